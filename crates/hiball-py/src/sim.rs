@@ -393,13 +393,14 @@ fn log_dict<'py>(py: Python<'py>, log: RunLog) -> PyResult<Bound<'py, PyDict>> {
     d.set_item("position_std_m", Array1::from(log.position_std_m).into_pyarray(py))?;
     d.set_item("view", Array1::from(log.view).into_pyarray(py))?;
     d.set_item("led", Array1::from(log.led).into_pyarray(py))?;
+    d.set_item("innovation_mahalanobis2", Array1::from(log.innovation_mahalanobis2).into_pyarray(py))?;
     Ok(d)
 }
 
 /// Run a whole closed-loop simulation in Rust (paper §6.2.2): the tracker drives `lab` for
 /// `run_options.duration_s` simulated seconds. Returns a dict: the log arrays (`t_s`, `ball`,
 /// `position_m`, `quat_xyzw`, `true_position_m`, `true_quat_xyzw`, `kind`, `locked`,
-/// `position_std_m`, `view`, `led`), `stats`, the final LED database (`led_positions_m`,
+/// `position_std_m`, `view`, `led`, `innovation_mahalanobis2`), `stats`, the final LED database (`led_positions_m`,
 /// `led_updates`, `led_database_json`) and `wall_seconds`.
 ///
 /// `led_database_json`, when given, is an LED database saved by an earlier run (what a restarted
@@ -457,7 +458,7 @@ impl PyTracker {
 
     /// One measurement cycle against `lab`. Returns a dict: `t_s`, `ball`, `position_m`,
     /// `quat_xyzw`, `kind` ('updated', 'rejected:<reason>', 'not_seen', 'saturated',
-    /// 'no_candidate'), `view`, `led` (None when no candidate), `locked`, `position_std_m`.
+    /// 'no_candidate'), `view`, `led` (None when no candidate), `locked`, `position_std_m`, `innovation_mahalanobis2` (NaN unless updated).
     fn step<'py>(&mut self, py: Python<'py>, lab: &mut PyLab) -> PyResult<Bound<'py, PyDict>> {
         let e = py_result(self.inner.step(&mut lab.inner))?;
         let d = PyDict::new(py);
@@ -473,6 +474,7 @@ impl PyTracker {
         d.set_item("led", e.choice.map(|c| c.led.0))?;
         d.set_item("locked", e.locked)?;
         d.set_item("position_std_m", e.position_std_m)?;
+        d.set_item("innovation_mahalanobis2", e.innovation_mahalanobis2)?;
         Ok(d)
     }
 

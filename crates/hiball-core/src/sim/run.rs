@@ -96,6 +96,8 @@ pub struct RunLog {
     pub view: Vec<u8>,
     /// LED measured (u32::MAX when none).
     pub led: Vec<u32>,
+    /// Normalised innovation squared of the fused measurement (NaN unless updated).
+    pub innovation_mahalanobis2: Vec<f64>,
 }
 
 fn quat_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
@@ -117,6 +119,7 @@ impl RunLog {
         self.position_std_m.push(e.position_std_m);
         self.view.push(e.choice.map(|c| c.view.0).unwrap_or(u8::MAX));
         self.led.push(e.choice.map(|c| c.led.0).unwrap_or(u32::MAX));
+        self.innovation_mahalanobis2.push(e.innovation_mahalanobis2);
     }
     /// Number of estimates.
     pub fn len(&self) -> usize {

@@ -126,6 +126,9 @@ pub struct Estimate {
     pub locked: bool,
     /// Largest per-axis position standard deviation of the filter, metres.
     pub position_std_m: f64,
+    /// The normalised innovation squared `rᵀS⁻¹r` of the measurement fused (§5.3; chi-square with
+    /// 2 degrees of freedom when the filter is consistent); NaN unless the step updated.
+    pub innovation_mahalanobis2: f64,
 }
 
 /// Per-ball tracking state.
@@ -334,7 +337,7 @@ impl Tracker {
             b.filter.predict(t_s);
             let kind = StepKind::NoCandidate;
             Self::track_lock(b, config, stats, false);
-            return Ok(Self::estimate(b, ball, t_s, kind, None));
+            return Ok(Self::estimate(b, ball, t_s, kind, None, f64::NAN));
         };
         let drive = drive_for(choice.led);
         let on_time_s = sensor::led_on_time_s(sensor, &drive);
@@ -347,6 +350,7 @@ impl Tracker {
         let distance_m = (led_pos(choice.led).coords - ball_pos).norm();
         agc.update(choice.led.0 as usize, distance_m, &drive, m.strength, matches!(m.outcome, Outcome::Saturated));
 
+        let mut innovation = f64::NAN;
         let kind = match m.outcome {
             Outcome::Seen { uv_m, var_uv_m2 } => {
                 let led = leds.get_mut(choice.led.0 as usize).ok_or_else(|| Error::invalid("led", "out of range"))?;
@@ -357,7 +361,10 @@ impl Tracker {
                 let refine = (ball_pos - *anchor).norm() >= config.autocal_min_baseline_m
                     && Self::position_std(&b.filter) <= config.autocal_max_position_std_m;
                 match b.filter.update_with(&obs, &b.camera, led, half_side, refine) {
-                    UpdateOutcome::Updated { .. } => StepKind::Updated,
+                    UpdateOutcome::Updated { mahalanobis2 } => {
+                        innovation = mahalanobis2;
+                        StepKind::Updated
+                    }
                     UpdateOutcome::Rejected(r) => StepKind::Rejected(r),
                 }
             }
@@ -376,7 +383,7 @@ impl Tracker {
         if b.locked && kind == StepKind::Updated {
             b.last_good = Some(b.filter.world_from_ball());
         }
-        Ok(Self::estimate(b, ball, m.t_s, kind, Some(choice)))
+        Ok(Self::estimate(b, ball, m.t_s, kind, Some(choice), innovation))
     }
 
     fn track_lock(b: &mut BallTracker, config: &TrackerConfig, stats: &mut TrackerStats, success: bool) {
@@ -396,7 +403,16 @@ impl Tracker {
         (0..3).map(|i| p[(i, i)]).fold(0.0f64, f64::max).sqrt()
     }
 
-    fn estimate(b: &BallTracker, ball: usize, t_s: f64, kind: StepKind, choice: Option<Choice>) -> Estimate {
-        Estimate { t_s, ball: ball as u8, world_from_ball: b.filter.world_from_ball(), kind, choice, locked: b.locked, position_std_m: Self::position_std(&b.filter) }
+    fn estimate(b: &BallTracker, ball: usize, t_s: f64, kind: StepKind, choice: Option<Choice>, innovation_mahalanobis2: f64) -> Estimate {
+        Estimate {
+            t_s,
+            ball: ball as u8,
+            world_from_ball: b.filter.world_from_ball(),
+            kind,
+            choice,
+            locked: b.locked,
+            position_std_m: Self::position_std(&b.filter),
+            innovation_mahalanobis2,
+        }
     }
 }
