@@ -47,6 +47,7 @@
 pub mod acquire;
 pub mod ball;
 pub mod ceiling;
+pub mod cib;
 pub mod device;
 pub mod error;
 pub mod filter;
