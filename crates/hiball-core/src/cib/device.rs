@@ -13,7 +13,7 @@ use std::net::TcpListener;
 use std::time::{Duration, Instant};
 
 use super::frame::{Feed, FrameDecoder, FrameError, MAX_FRAME, MAX_WIRE};
-use super::message::{ball_of, kind, Caps, DeviceCounters, ErrorCode, Hello, Message, NakReason, Packet, ParseError, Sample, VERSION};
+use super::message::{ball_of, Caps, DeviceCounters, ErrorCode, Hello, Message, NakReason, Packet, ParseError, Sample, VERSION};
 use super::{default_log, LogFn, MAX_WINDOW, NUM_TETHERS, UNITS_PER_TETHER};
 use crate::ball::{HiBall, ViewId, NUM_LEPDS};
 use crate::ceiling::{Ceiling, NUM_PORTS};
@@ -74,7 +74,7 @@ pub struct DeviceStats {
     pub bytes_received: u64,
     /// Bytes sent.
     pub bytes_sent: u64,
-    /// MEASURE requests executed.
+    /// MEASURE requests executed (answered with a SAMPLE; refusals count in `errors_sent`).
     pub measurements: u64,
     /// Executed MEASUREs per ceiling port (the interleaving across ports, §4.3).
     pub per_port: [u64; NUM_PORTS],
@@ -347,7 +347,10 @@ impl<H: Hardware> CibDevice<H> {
         let mut wire = [0u8; MAX_WIRE];
         let n = match p.msg {
             Message::Measure(m) => match self.execute(&m) {
-                Ok(sample) => Packet { seq: p.seq, msg: Message::Sample(sample) }.encode(&mut wire),
+                Ok(sample) => {
+                    self.stats.measurements += 1;
+                    Packet { seq: p.seq, msg: Message::Sample(sample) }.encode(&mut wire)
+                }
                 Err((code, text)) => {
                     self.stats.errors_sent += 1;
                     Packet { seq: p.seq, msg: Message::Error { code, text: &text } }.encode(&mut wire)
@@ -364,9 +367,6 @@ impl<H: Hardware> CibDevice<H> {
         *slot = Cached { seq: p.seq, valid: true, len: n, bytes: wire };
         self.out.extend_from_slice(&wire[..n]);
         self.stats.frames_sent += 1;
-        if p.kind() == kind::MEASURE {
-            self.stats.measurements += 1;
-        }
     }
 
     fn execute(&mut self, m: &super::message::MeasureCmd) -> std::result::Result<Sample, (ErrorCode, String)> {
