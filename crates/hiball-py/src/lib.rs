@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 
 mod ball;
 mod ceiling;
+mod cib;
 mod errors;
 mod motion;
 mod sensor;
@@ -22,5 +23,6 @@ fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
     motion::register(m)?;
     sim::register(m)?;
     server::register(m)?;
+    cib::register(m)?;
     Ok(())
 }

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use super::frame::{Feed, FrameDecoder, FrameError, MAX_FRAME, MAX_WIRE};
 use super::message::{ball_of, Caps, DeviceCounters, ErrorCode, Hello, Message, NakReason, Packet, ParseError, Sample, VERSION};
+use super::fault::{FaultRates, FaultyStream};
 use super::{default_log, LogFn, MAX_WINDOW, NUM_TETHERS, UNITS_PER_TETHER};
 use crate::ball::{HiBall, ViewId, NUM_LEPDS};
 use crate::ceiling::{Ceiling, NUM_PORTS};
@@ -38,13 +39,30 @@ pub struct DeviceConfig {
     /// Largest integrations per phase accepted. Default 64 (chosen: 8 × the sensor's default
     /// maximum; more would exceed the 200 µs LED limit at any sensible sample time).
     pub max_integrations: u16,
+    /// Stop serving once the hardware clock reaches this, seconds (e.g. the end of a simulated
+    /// path). Default: never (infinity).
+    pub until_s: f64,
+    /// Faults to inject into every TCP connection's frames, both directions (testing the host's
+    /// recovery against a separate device process). Default: none.
+    pub faults: FaultRates,
+    /// Seed of the fault injection (each connection adds its number).
+    pub fault_seed: u64,
     /// Where log lines go. Default: standard error, prefixed `hiball cib: `.
     pub log: LogFn,
 }
 
 impl Default for DeviceConfig {
     fn default() -> Self {
-        DeviceConfig { window: 16, idle_timeout_s: 10.0, poll_s: 0.02, max_integrations: 64, log: default_log() }
+        DeviceConfig {
+            window: 16,
+            idle_timeout_s: 10.0,
+            poll_s: 0.02,
+            max_integrations: 64,
+            until_s: f64::INFINITY,
+            faults: FaultRates::default(),
+            fault_seed: 1,
+            log: default_log(),
+        }
     }
 }
 
@@ -55,6 +73,9 @@ impl std::fmt::Debug for DeviceConfig {
             .field("idle_timeout_s", &self.idle_timeout_s)
             .field("poll_s", &self.poll_s)
             .field("max_integrations", &self.max_integrations)
+            .field("until_s", &self.until_s)
+            .field("faults", &self.faults)
+            .field("fault_seed", &self.fault_seed)
             .finish()
     }
 }
@@ -93,7 +114,8 @@ pub struct DeviceStats {
 pub enum SessionEnd {
     /// The host closed the stream.
     Closed,
-    /// The stop condition became true.
+    /// The stop condition became true, or the hardware clock reached
+    /// [`DeviceConfig::until_s`].
     Stopped,
     /// No valid frame for [`DeviceConfig::idle_timeout_s`].
     Idle,
@@ -153,6 +175,10 @@ impl<H: Hardware> CibDevice<H> {
         if !(config.poll_s.is_finite() && config.poll_s > 0.0 && config.idle_timeout_s.is_finite() && config.idle_timeout_s > 0.0) {
             return Err(Error::invalid("device config", "poll_s and idle_timeout_s must be finite and > 0"));
         }
+        if config.until_s.is_nan() {
+            return Err(Error::invalid("until_s", "must be a number (infinity: never stop)"));
+        }
+        config.faults.validate()?;
         let view_of_lepd = balls.iter().map(|b| std::array::from_fn(|lepd| b.views_of_lepd(lepd)[0])).collect();
         let empty = Cached { seq: 0, valid: false, len: 0, bytes: [0; MAX_WIRE] };
         Ok(CibDevice {
@@ -419,7 +445,7 @@ impl<H: Hardware> CibDevice<H> {
         let mut last_rx = Instant::now();
         let mut buf = [0u8; 8192];
         loop {
-            if stop() {
+            if stop() || self.done() {
                 return SessionEnd::Stopped;
             }
             match stream.read(&mut buf) {
@@ -442,13 +468,20 @@ impl<H: Hardware> CibDevice<H> {
         }
     }
 
+    /// Whether the hardware clock has reached [`DeviceConfig::until_s`].
+    pub fn done(&self) -> bool {
+        self.hw.now_s() >= self.config.until_s
+    }
+
     /// Serve hosts that connect to `listener`, one at a time (a CIB has one host), until
-    /// `stop()` returns true. Each connection is logged when it opens and when it ends.
+    /// `stop()` returns true or the clock reaches [`DeviceConfig::until_s`]. Each connection is
+    /// logged when it opens and when it ends. With [`DeviceConfig::faults`] set, every
+    /// connection's frames pass through a [`FaultyStream`].
     pub fn serve_tcp(&mut self, listener: &TcpListener, stop: &mut dyn FnMut() -> bool) -> Result<DeviceStats> {
         let name = listener.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| "?".into());
         listener.set_nonblocking(true).map_err(|e| Error::io(format!("cib listener {name}"), e))?;
         let poll = Duration::from_secs_f64(self.config.poll_s);
-        while !stop() {
+        while !stop() && !self.done() {
             match listener.accept() {
                 Ok((mut s, peer)) => {
                     let setup = s.set_nonblocking(false).and_then(|_| s.set_nodelay(true)).and_then(|_| s.set_read_timeout(Some(poll)));
@@ -458,7 +491,13 @@ impl<H: Hardware> CibDevice<H> {
                     }
                     self.stats.connections += 1;
                     (self.config.log)(&format!("host {peer} connected"));
-                    let end = self.serve_stream(&mut s, stop);
+                    let faults = self.config.faults;
+                    let end = if faults == FaultRates::default() {
+                        self.serve_stream(&mut s, stop)
+                    } else {
+                        let seed = self.config.fault_seed.wrapping_add(self.stats.connections);
+                        self.serve_stream(&mut FaultyStream::new(s, faults, faults, seed), stop)
+                    };
                     (self.config.log)(&format!("host {peer}: session ended ({end})"));
                 }
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::Interrupted => std::thread::sleep(poll.min(Duration::from_millis(5))),

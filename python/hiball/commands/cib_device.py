@@ -1,0 +1,97 @@
+"""``hiball cib-device``: a simulated Ceiling-HiBall Interface Board (paper §4.3) as a process of
+its own, serving the CIB protocol (``docs/cib-protocol.md``) on a TCP port.
+
+    hiball cib-device --listen 127.0.0.1:4000 --path walk,slow --seed 1 --duration 60
+
+Behind the port is a simulated lab (one HiBall per ``--path`` entry, up to four on the CIB's two
+tethers); a host (:class:`hiball.cib.CibHost`) connects, flashes LEDs and reads LEPDs through
+it. Only what a real board sends crosses the link — raw counts and the board's clock, never the
+simulator's truth. The device serves one host at a time, accepts the next after a disconnect,
+and stops when its clock reaches ``--duration`` (the paths' end) or on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .. import lab as lab_mod
+from ..cib import CibDevice
+from .simulate import positive_float, seed_int
+
+
+def listen_address(text: str) -> tuple[str, int]:
+    """argparse type: ``HOST:PORT`` (port 0 picks a free one)."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise argparse.ArgumentTypeError(f"{text!r} is not HOST:PORT")
+    try:
+        p = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: {port!r} is not a port number") from None
+    if not 0 <= p <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: port {p} is not in 0..65535 (0 picks a free one)")
+    return host, p
+
+
+def fault_rate(text: str) -> float:
+    """argparse type: a fault fraction in [0, 0.2]."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= v <= 0.2:
+        raise argparse.ArgumentTypeError(f"{text!r} must be in [0, 0.2] (the fraction of frames hit by each of five faults)")
+    return v
+
+
+def window_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 1 <= v <= 64:
+        raise argparse.ArgumentTypeError(f"{v} is not in 1..64")
+    return v
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("cib-device", help="a simulated CIB serving the CIB protocol on a TCP port")
+    p.add_argument("--listen", type=listen_address, default=("127.0.0.1", 0), metavar="HOST:PORT", help="address to listen on (default: 127.0.0.1:0, a free port, printed at start-up)")
+    p.add_argument("--path", default="walk", metavar="NAME[,NAME...]|FILE.tum", help="each HiBall's motion, comma-separated, up to four (default: walk)")
+    p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="length of the paths; the device stops when its clock gets there (default: 60)")
+    p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab (default: 1); a host's twin lab must use the same")
+    p.add_argument("--window", type=window_int, default=16, metavar="N", help="requests accepted outstanding, 1..64 (default: 16)")
+    p.add_argument("--fault-rate", type=fault_rate, default=0.0, metavar="P", help="inject each fault (corrupt, truncate, duplicate, reorder, drop) into this fraction of frames (default: 0)")
+    p.add_argument("--json", action="store_true", help="print the final counters as one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    paths = [s for s in args.path.split(",") if s] if "," in args.path else args.path
+    the_lab, _ = lab_mod.build_lab(path=paths, duration_s=args.duration, seed=args.seed)
+    host, port = args.listen
+    duration = min(float(args.duration), float(the_lab.duration_s))
+    device = CibDevice(the_lab, host, port, window=args.window, fault_rate=args.fault_rate, fault_seed=args.seed, until_s=duration)
+    print(
+        f"hiball cib-device: listening on {host}:{device.port} ({the_lab.num_balls} HiBall(s); "
+        f"serving until the device clock reaches {duration:g} s, or Ctrl-C)",
+        file=sys.stderr,
+        flush=True,
+    )
+    try:
+        stats = device.serve()
+    except KeyboardInterrupt:
+        stats = device.stats()
+    if args.json:
+        print(json.dumps(stats))
+    else:
+        rx = stats["rx"]
+        print(
+            f"served {stats['connections']} connection(s): {stats['measurements']} measurements "
+            f"(per port {stats['per_port']}), device clock {device.now_s:.3f} s; received "
+            f"{rx['rx_crc_errors']} corrupt, {rx['rx_malformed']} malformed, {rx['rx_out_of_order']} out-of-order, "
+            f"{rx['rx_duplicates']} duplicate frame(s); {stats['resent']} answers resent, {stats['naks_sent']} NAKs"
+        )
+    return 0
