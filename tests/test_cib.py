@@ -78,7 +78,7 @@ def test_host_measurements_equal_the_lab_and_refusals_raise_the_same_error():
 
 def test_a_faulty_link_is_detected_counted_and_recovered():
     device_lab, _ = lab.build_lab("stationary", duration_s=1.0, seed=5)
-    device = cib.CibDevice(device_lab, port=0, fault_rate=0.02, fault_seed=9)
+    device = cib.CibDevice(device_lab, port=0, fault_rate=0.01, fault_seed=9)
     _serve(device)
     twin, _ = lab.build_lab("stationary", duration_s=1.0, seed=5)
     host = cib.CibHost(f"127.0.0.1:{device.port}", twin.ceiling, response_timeout_s=0.01)

@@ -121,7 +121,9 @@ fn closed_loop_over_a_socket_pair_is_bit_identical_to_in_process() {
     drop(host);
     let device = handle.join().unwrap();
     assert_eq!(stats.measurements, device.stats().measurements);
-    assert_eq!((stats.crc_errors, stats.retransmits, stats.outage_misses), (0, 0, 0));
+    // A clean link: nothing corrupt, nothing lost for good (a retransmission after a scheduling
+    // stall of the loaded test machine is allowed: it is what the timeout is for).
+    assert_eq!((stats.crc_errors, stats.malformed, stats.outage_misses, stats.link_drops), (0, 0, 0, 0));
     assert!(reference.len() > 2000, "{} estimates in {duration} s", reference.len());
 }
 

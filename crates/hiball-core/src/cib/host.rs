@@ -125,7 +125,9 @@ pub struct HostConfig {
     /// A request unanswered this long is sent again, seconds. Default 50 ms: chosen, ~100 times
     /// a 330 µs measurement cycle plus a loopback round trip, so only a lost frame triggers it.
     pub response_timeout_s: f64,
-    /// Sending a request this many times without an answer means the link is down. Default 5.
+    /// A request whose answer times out this many times means the link is down (resends after
+    /// a NAK or a corrupt frame do not count). Default 5: with the 50 ms timeout, a link silent
+    /// for a quarter of a second.
     pub max_retransmits: u32,
     /// First wait before reconnecting after a drop, seconds; doubled after every failed attempt.
     /// Default 10 ms (chosen: a restarted device is usually back within milliseconds).
@@ -235,7 +237,8 @@ struct Slot {
     frame: [u8; MAX_WIRE],
     len: usize,
     sent_at: Instant,
-    sends: u32,
+    /// Times this request's answer timed out (NAK and fast resends do not count).
+    timeouts: u32,
     fast_resent: bool,
     done: Option<Done>,
 }
@@ -523,7 +526,6 @@ impl<C: Connector> CibHost<C> {
         let Some(s) = &mut self.slots[idx] else { return Ok(()) };
         let (frame, len) = (s.frame, s.len);
         s.sent_at = Instant::now();
-        s.sends += 1;
         self.stats.retransmits += 1;
         self.write_raw(&frame[..len])
     }
@@ -649,18 +651,25 @@ impl<C: Connector> CibHost<C> {
             let idx = head.wrapping_add(k) as usize % MAX_WINDOW;
             if let Some(s) = &self.slots[idx] {
                 if s.done.is_none() {
-                    oldest = Some((idx, s.sent_at, s.sends));
+                    oldest = Some((idx, s.sent_at));
                     break;
                 }
             }
         }
-        let Some((_, sent_at, sends)) = oldest else { return Ok(()) };
+        let Some((first, sent_at)) = oldest else { return Ok(()) };
         if sent_at.elapsed() < timeout {
             return Ok(());
         }
         self.stats.timeouts += 1;
-        if sends >= self.config.max_retransmits {
-            return Err(io::Error::new(io::ErrorKind::TimedOut, format!("no answer to a request sent {sends} times")));
+        let timeouts = match &mut self.slots[first] {
+            Some(s) => {
+                s.timeouts += 1;
+                s.timeouts
+            }
+            None => 0,
+        };
+        if timeouts >= self.config.max_retransmits {
+            return Err(io::Error::new(io::ErrorKind::TimedOut, format!("no answer to a request after {timeouts} timeouts")));
         }
         self.log_once(once::TIMEOUT, "did not answer a request in time; resending it and every later one");
         let n = self.pending();
@@ -802,7 +811,7 @@ impl<C: Connector> CibHost<C> {
         let seq = self.next_seq;
         let mut frame = [0u8; MAX_WIRE];
         let len = self.encode_request(seq, &r, &mut frame);
-        self.slots[seq as usize % MAX_WINDOW] = Some(Slot { seq, request: r, frame, len, sent_at: Instant::now(), sends: 1, fast_resent: false, done: None });
+        self.slots[seq as usize % MAX_WINDOW] = Some(Slot { seq, request: r, frame, len, sent_at: Instant::now(), timeouts: 0, fast_resent: false, done: None });
         self.next_seq = seq.wrapping_add(1);
         self.stats.requests += 1;
         self.stats.max_outstanding = self.stats.max_outstanding.max(self.in_flight() as u64);
@@ -901,7 +910,7 @@ impl<C: Connector> CibHost<C> {
             std::thread::sleep(Duration::from_secs_f64(m.duration_s.clamp(0.0, 0.01)));
         }
         self.slots[seq as usize % MAX_WINDOW] =
-            Some(Slot { seq, request: r, frame: [0; MAX_WIRE], len: 0, sent_at: Instant::now(), sends: 0, fast_resent: false, done: Some(done) });
+            Some(Slot { seq, request: r, frame: [0; MAX_WIRE], len: 0, sent_at: Instant::now(), timeouts: 0, fast_resent: false, done: Some(done) });
         self.next_seq = seq.wrapping_add(1);
         self.stats.requests += 1;
         Ok(seq)
