@@ -81,17 +81,13 @@ fn bench(c: &mut Criterion) {
             .expect("connect");
         let mut k = 0;
         g.bench_with_input(BenchmarkId::new("tcp_loopback_window", window), &window, |b, _| {
+            let mut out = Vec::with_capacity(BATCH);
             b.iter(|| {
-                let (mut sent, mut received) = (0, 0);
-                while received < BATCH {
-                    while sent < BATCH && host.pending() < host.window() {
-                        host.submit(&reqs[k % reqs.len()]).expect("submit");
-                        k += 1;
-                        sent += 1;
-                    }
-                    black_box(host.receive().expect("receive"));
-                    received += 1;
-                }
+                let batch: Vec<MeasureRequest> = (0..BATCH).map(|i| reqs[(k + i) % reqs.len()]).collect();
+                k += BATCH;
+                out.clear();
+                host.measure_all(&batch, &mut out).expect("measure");
+                black_box(&out);
             })
         });
         let stats = *host.stats();

@@ -415,17 +415,15 @@ fn pipelined_flashes_interleaved_across_the_four_ports_match_in_process() {
     let mut host = CibHost::connect(TcpConnector::new(addr, 1.0).unwrap(), &ceiling, LabConfig::default().sensor, host_config(quiet())).unwrap();
     assert_eq!(host.window(), 16);
     let mut got = Vec::new();
-    let mut next = 0;
-    while got.len() < requests.len() {
-        while next < requests.len() && host.pending() < host.window() {
-            host.submit(&requests[next]).unwrap();
-            next += 1;
-        }
-        got.push(host.receive().unwrap());
-    }
+    host.measure_all(&requests, &mut got).unwrap();
     assert_eq!(got, want, "answers in submission order, identical to in-process");
     assert!(host.stats().max_outstanding >= 8, "{:?}", host.stats());
     assert!(matches!(host.receive(), Err(hiball::Error::Invalid { .. })), "nothing left to receive");
+    // A refusal in a batch names its row; the rest of the window is drained.
+    let again = [requests[63], requests[62]];
+    let err = host.measure_all(&again, &mut got).unwrap_err();
+    assert!(matches!(&err, hiball::Error::Limit(m) if m.starts_with("row 0")), "{err}");
+    assert_eq!(host.pending(), 0);
     drop(host);
     stop.store(true, Ordering::Relaxed);
     let device = handle.join().unwrap();
@@ -444,14 +442,7 @@ fn pipelined_requests_survive_a_faulty_link_in_order() {
     let connector = FaultyTcp { address: addr, rates: FaultRates::uniform(0.02), cut_first_after: None, refuse_after_cut: 0, connects: 0, refused: 0 };
     let mut host = CibHost::connect(connector, &ceiling, LabConfig::default().sensor, HostConfig { max_retransmits: 10, ..host_config(quiet()) }).unwrap();
     let mut got = Vec::new();
-    let mut next = 0;
-    while got.len() < requests.len() {
-        while next < requests.len() && host.pending() < host.window() {
-            host.submit(&requests[next]).unwrap();
-            next += 1;
-        }
-        got.push(host.receive().unwrap());
-    }
+    host.measure_all(&requests, &mut got).unwrap();
     assert_eq!(got, want);
     let s = *host.stats();
     let _ = host.ping();

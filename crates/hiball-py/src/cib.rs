@@ -213,14 +213,7 @@ impl PyCibHost {
         let t0 = std::time::Instant::now();
         let got: hiball::Result<Vec<Measurement>> = py.detach(|| {
             let mut out = Vec::with_capacity(len);
-            let mut next = 0;
-            while out.len() < len {
-                while next < len && host.pending() < host.window() {
-                    host.submit(&reqs[next])?;
-                    next += 1;
-                }
-                out.push(host.receive().map_err(|e| hiball::Error::invalid("request", format!("row {}: {e}", out.len())))?);
-            }
+            host.measure_all(&reqs, &mut out)?;
             Ok(out)
         });
         let wall = t0.elapsed().as_secs_f64();

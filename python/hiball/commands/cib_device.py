@@ -18,6 +18,7 @@ import sys
 
 from .. import lab as lab_mod
 from ..cib import CibDevice
+from .serve import port_int
 from .simulate import positive_float, seed_int
 
 
@@ -26,13 +27,7 @@ def listen_address(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
     if not sep or not host:
         raise argparse.ArgumentTypeError(f"{text!r} is not HOST:PORT")
-    try:
-        p = int(port)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: {port!r} is not a port number") from None
-    if not 0 <= p <= 65535:
-        raise argparse.ArgumentTypeError(f"{text!r}: port {p} is not in 0..65535 (0 picks a free one)")
-    return host, p
+    return host, port_int(port)
 
 
 def fault_rate(text: str) -> float:

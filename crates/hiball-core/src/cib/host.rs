@@ -916,6 +916,43 @@ impl<C: Connector> CibHost<C> {
         Ok(seq)
     }
 
+    /// Measure every request of `requests`, pipelined: up to the window outstanding, answers
+    /// appended to `out` in order. On the first refusal no further requests are sent, the
+    /// outstanding ones are drained, and the error names the row. Errors as [`CibHost::submit`]
+    /// and [`CibHost::receive`]; [`Error::Invalid`] if requests are already outstanding.
+    pub fn measure_all(&mut self, requests: &[MeasureRequest], out: &mut Vec<Measurement>) -> Result<()> {
+        if self.pending() != 0 {
+            return Err(Error::invalid("CIB host", "measure_all() with pipelined requests outstanding: receive() them first"));
+        }
+        let (mut next, mut received) = (0, 0);
+        let mut first_error = None;
+        while received < next || (next < requests.len() && first_error.is_none()) {
+            while first_error.is_none() && next < requests.len() && self.pending() < self.window {
+                if let Err(e) = self.submit(&requests[next]) {
+                    first_error = Some(Error::invalid("request", format!("row {next}: {e}")));
+                    break;
+                }
+                next += 1;
+            }
+            if received == next {
+                break;
+            }
+            match self.receive() {
+                Ok(m) => out.push(m),
+                Err(e) => {
+                    if first_error.is_none() {
+                        first_error = Some(match e {
+                            Error::Limit(msg) => Error::Limit(format!("row {received}: {msg}")),
+                            e => Error::invalid("request", format!("row {received}: {e}")),
+                        });
+                    }
+                }
+            }
+            received += 1;
+        }
+        first_error.map_or(Ok(()), Err)
+    }
+
     fn pop(&mut self) -> Option<Done> {
         if self.pending() == 0 {
             return None;
