@@ -51,6 +51,7 @@ pub mod device;
 pub mod error;
 pub mod filter;
 pub mod motion;
+pub mod record;
 pub mod select;
 pub mod sensor;
 pub mod server;

@@ -15,5 +15,5 @@ pub mod serve;
 pub mod vrpn;
 pub mod wire;
 
-pub use serve::{serve_simulation, ServeSummary};
+pub use serve::{serve_simulation, serve_simulation_recorded, ServeSummary};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};

@@ -7,6 +7,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use super::vrpn::{TrackerReport, VrpnServer};
 use crate::device::Hardware;
+use crate::record::{Recorder, Tap};
 use crate::sim::{start_tracker, Lab, RunOptions};
 use crate::tracker::TrackerConfig;
 use crate::{Error, Result};
@@ -34,6 +35,12 @@ pub struct ServeSummary {
 /// time, velocity and angular velocity from the filter (angular velocity turned from the
 /// ball frame into the world frame). Stops early when `stop` is set.
 pub fn serve_simulation(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions, server: &VrpnServer, stop: &AtomicBool) -> Result<ServeSummary> {
+    serve_simulation_recorded(lab, config, opts, server, stop, None)
+}
+
+/// [`serve_simulation`], recording every measurement and estimate on `recorder` when given
+/// (issue 6 item 4; [`Recorder::begin`] is called here, [`Recorder::finish`] is the caller's).
+pub fn serve_simulation_recorded(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions, server: &VrpnServer, stop: &AtomicBool, mut recorder: Option<&mut Recorder>) -> Result<ServeSummary> {
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
         return Err(Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s)));
     }
@@ -44,9 +51,16 @@ pub fn serve_simulation(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions,
     let wall0 = Instant::now();
     let unix0 = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
     let offset = unix0 - t0;
+    if let Some(r) = recorder.as_deref_mut() {
+        r.begin(&tracker, offset, None, serde_json::json!({ "command": "serve", "run_options": opts }))?;
+    }
     let mut summary = ServeSummary { steps: 0, published: 0, sim_duration_s: 0.0, unix_from_sim_offset_s: offset, max_lag_s: 0.0, unlocked: 0 };
     while lab.now_s() < end && !stop.load(Ordering::Relaxed) {
-        let e = tracker.step(lab)?;
+        let mut tap = Tap::new(lab);
+        let e = tracker.step(&mut tap)?;
+        if let Some(r) = recorder.as_deref_mut() {
+            r.record_step(&tap, &e, &tracker)?;
+        }
         summary.steps += 1;
         // Wait for the wall clock to reach the measurement's time; sleep only when ahead by
         // more than a millisecond (the OS sleep granularity), else run on.
@@ -78,6 +92,9 @@ pub fn serve_simulation(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions,
         })?;
         summary.published += 1;
         summary.sim_duration_s = e.t_s - t0;
+    }
+    if let Some(r) = recorder {
+        r.snapshot_now(&tracker)?;
     }
     Ok(summary)
 }

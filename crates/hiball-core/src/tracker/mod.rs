@@ -12,7 +12,7 @@ use nalgebra::{Isometry3, Point3, SMatrix, Translation3, UnitQuaternion};
 use crate::acquire::{self, AcquireContext, AcquireParams, AcquireSummary};
 use crate::ball::{CameraModel, ViewId};
 use crate::ceiling::{Ceiling, LedId, PulseGuard};
-use crate::device::{Hardware, MeasureRequest, Outcome};
+use crate::device::{Hardware, MeasureRequest, Measurement, Outcome};
 use crate::filter::{FilterParams, LedDatabase, Observation, Rejection, ScaatFilter, UpdateOutcome, UpdateStats, STATE_DIM};
 use crate::select::{Choice, SelectParams, Selector};
 use crate::sensor::{self, Agc, LedDrive, SensorParams};
@@ -300,23 +300,61 @@ impl Tracker {
         self.balls.len()
     }
 
+    /// The runtime camera model of ball `ball`.
+    pub fn camera(&self, ball: usize) -> Option<&CameraModel> {
+        self.balls.get(ball).map(|b| &b.camera)
+    }
+    /// The ceiling (design positions) the tracker was built for.
+    pub fn ceiling(&self) -> &Ceiling {
+        &self.ceiling
+    }
+    /// The host's knowledge of the sensor electronics (AGC, timing).
+    pub fn sensor(&self) -> &SensorParams {
+        &self.sensor
+    }
+
     /// One measurement cycle for the next ball in turn (round-robin, so each ball gets an equal
     /// share of the cycles, §4.3). Returns the estimate after it.
+    ///
+    /// It is [`Tracker::choose_request`], then the hardware, then [`Tracker::apply_measurement`]
+    /// (or, with no candidate, one nominal cycle of waiting and [`Tracker::apply_no_candidate`]):
+    /// a recording can drive the same filter path without hardware (issue 6, replay).
     pub fn step(&mut self, hw: &mut dyn Hardware) -> Result<Estimate> {
         let ball = self.turn;
         self.turn = (self.turn + 1) % self.balls.len();
         let now_s = hw.now_s();
-        let Tracker { ceiling, sensor, leds, agc, guard, balls, stats, config, led_anchor_m, .. } = self;
-        let b = &mut balls[ball];
+        match self.choose_request(ball, now_s)? {
+            Some(request) => {
+                let m = hw.measure(&request)?;
+                self.apply_measurement(now_s, &m)
+            }
+            None => {
+                // Nothing to measure: let one nominal cycle pass so that time moves on.
+                let nominal = sensor::cycle_duration_s(&self.sensor, &LedDrive { current_a: 1.0, integrations: 1 });
+                hw.wait(nominal);
+                self.apply_no_candidate(ball, hw.now_s())
+            }
+        }
+    }
 
-        // The pose estimate extrapolated to now (constant velocity, §5.3 eq. (2)).
+    /// The pose of ball `b` extrapolated to `now_s` (constant velocity, §5.3 eq. (2)).
+    fn pose_at(b: &BallTracker, now_s: f64) -> Isometry3<f64> {
         let dt = (now_s - b.filter.time_s()).max(0.0);
         let est = b.filter.world_from_ball();
         let v = b.filter.velocity_m_per_s();
         let w = b.filter.angular_velocity_rad_per_s();
-        let pose_now = Isometry3::from_parts(Translation3::from(est.translation.vector + v * dt), est.rotation * UnitQuaternion::from_scaled_axis(w * dt));
-        let ball_pos = pose_now.translation.vector;
+        Isometry3::from_parts(Translation3::from(est.translation.vector + v * dt), est.rotation * UnitQuaternion::from_scaled_axis(w * dt))
+    }
 
+    /// Selection for ball `ball` at hardware time `now_s` (§5.3): a view and the
+    /// least-recently-used LED its footprint allows, driven by AGC (§5.2), recorded in the
+    /// pulse-guard mirror. `None` when no view has a usable candidate.
+    pub fn choose_request(&mut self, ball: usize, now_s: f64) -> Result<Option<MeasureRequest>> {
+        let n_balls = self.balls.len();
+        let Tracker { ceiling, sensor, leds, agc, guard, balls, .. } = self;
+        let b = balls.get_mut(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} out of range ({n_balls} balls)")))?;
+        let pose_now = Self::pose_at(b, now_s);
+        let ball_pos = pose_now.translation.vector;
         let half_side = 0.5 * b.camera.active_side_m(ViewId(0));
         let led_pos = |id: LedId| Point3::from(leds.get(id.0 as usize).map(|l| l.position_m).unwrap_or_default());
         let drive_for = |id: LedId| -> LedDrive { agc.drive_for(id.0 as usize, (led_pos(id).coords - ball_pos).norm()) };
@@ -325,35 +363,45 @@ impl Tracker {
             let drive = drive_for(id);
             guard.earliest_start_s(id, sensor::led_on_time_s(sensor, &drive)) <= flash_start(&drive)
         });
-        let Some(choice) = choice else {
-            // Nothing to measure: let one nominal cycle pass so that time moves on.
-            let nominal = sensor::cycle_duration_s(sensor, &LedDrive { current_a: 1.0, integrations: 1 });
-            hw.wait(nominal);
-            stats.no_candidate += 1;
-            let t_s = hw.now_s();
-            b.filter.predict(t_s);
-            let kind = StepKind::NoCandidate;
-            Self::track_lock(b, config, stats, false);
-            return Ok(Self::estimate(b, ball, t_s, kind, None));
-        };
+        let Some(choice) = choice else { return Ok(None) };
         let drive = drive_for(choice.led);
         let on_time_s = sensor::led_on_time_s(sensor, &drive);
         let start_s = flash_start(&drive);
         guard.record(choice.led, drive.current_a, on_time_s, start_s)?;
-        let request = MeasureRequest { ball: ball as u8, view: choice.view, led: choice.led, drive };
-        let m = hw.measure(&request)?;
+        Ok(Some(MeasureRequest { ball: ball as u8, view: choice.view, led: choice.led, drive }))
+    }
+
+    /// Fuse one measurement `m`, the answer to `m.request` asked at hardware time `now_s`:
+    /// AGC and LED-use bookkeeping, then the SCAAT update (§5.3, §5.4) or, for a reading not
+    /// seen or saturated, a prediction to its time. Returns the estimate after it. This is all
+    /// a measurement does to the tracker, so replaying a recording's measurements through it
+    /// gives the recorded estimates bit for bit.
+    pub fn apply_measurement(&mut self, now_s: f64, m: &Measurement) -> Result<Estimate> {
+        let n_balls = self.balls.len();
+        let n_leds = self.ceiling.len();
+        let Tracker { leds, agc, balls, stats, config, led_anchor_m, .. } = self;
+        let ball = m.request.ball as usize;
+        let b = balls.get_mut(ball).ok_or_else(|| Error::invalid("measurement ball", format!("{ball} out of range ({n_balls} balls)")))?;
+        let led_index = m.request.led.0 as usize;
+        if led_index >= n_leds {
+            return Err(Error::invalid("measurement LED", format!("{led_index} out of range ({n_leds} LEDs)")));
+        }
+        let choice = Choice { view: m.request.view, led: m.request.led };
+        let ball_pos = Self::pose_at(b, now_s).translation.vector;
+        let half_side = 0.5 * b.camera.active_side_m(ViewId(0));
         stats.measurements += 1;
         b.selector.mark_used(choice.led, m.t_s);
-        let distance_m = (led_pos(choice.led).coords - ball_pos).norm();
-        agc.update(choice.led.0 as usize, distance_m, &drive, m.strength, matches!(m.outcome, Outcome::Saturated));
+        let led_position = leds.get(led_index).map(|l| l.position_m).unwrap_or_default();
+        let distance_m = (led_position - ball_pos).norm();
+        agc.update(led_index, distance_m, &m.request.drive, m.strength, matches!(m.outcome, Outcome::Saturated));
 
         let kind = match m.outcome {
             Outcome::Seen { uv_m, var_uv_m2 } => {
-                let led = leds.get_mut(choice.led.0 as usize).ok_or_else(|| Error::invalid("led", "out of range"))?;
+                let led = leds.get_mut(led_index).ok_or_else(|| Error::invalid("led", "out of range"))?;
                 b.filter.age_led(led, m.t_s - led.last_used_s);
                 led.last_used_s = m.t_s;
                 let obs = Observation { t_s: m.t_s, view: choice.view, uv_measured_m: uv_m, var_uv_m2 };
-                let anchor = led_anchor_m[choice.led.0 as usize].get_or_insert(ball_pos);
+                let anchor = led_anchor_m[led_index].get_or_insert(ball_pos);
                 let refine = (ball_pos - *anchor).norm() >= config.autocal_min_baseline_m
                     && Self::position_std(&b.filter) <= config.autocal_max_position_std_m;
                 match b.filter.update_with(&obs, &b.camera, led, half_side, refine) {
@@ -377,6 +425,18 @@ impl Tracker {
             b.last_good = Some(b.filter.world_from_ball());
         }
         Ok(Self::estimate(b, ball, m.t_s, kind, Some(choice)))
+    }
+
+    /// A cycle in which ball `ball` had no candidate LED and time moved on to `t_s`: predict to
+    /// it and count the failure (§5.3).
+    pub fn apply_no_candidate(&mut self, ball: usize, t_s: f64) -> Result<Estimate> {
+        let n_balls = self.balls.len();
+        let Tracker { balls, stats, config, .. } = self;
+        let b = balls.get_mut(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} out of range ({n_balls} balls)")))?;
+        stats.no_candidate += 1;
+        b.filter.predict(t_s);
+        Self::track_lock(b, config, stats, false);
+        Ok(Self::estimate(b, ball, t_s, StepKind::NoCandidate, None))
     }
 
     fn track_lock(b: &mut BallTracker, config: &TrackerConfig, stats: &mut TrackerStats, success: bool) {

@@ -1,0 +1,155 @@
+//! Recordings (issue 6 item 4): a recorded closed-loop run replays bit for bit with its own
+//! tuning, differs (and says by how much) with another, and damaged files give clear errors.
+
+use std::sync::atomic::AtomicBool;
+
+use hiball::ceiling::Ceiling;
+use hiball::device::Hardware;
+use hiball::motion::{generated_path, Room};
+use hiball::record::{replay, Event, Recorder, RecorderOptions, Recording, Tap};
+use hiball::server::{serve_simulation_recorded, VrpnServer};
+use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
+use hiball::tracker::TrackerConfig;
+
+fn lab(duration_s: f64, seed: u64) -> Lab {
+    let ceiling = Ceiling::unc_default();
+    let room = Room::centred([2.7, 1.9], [4.4, 3.0], ceiling.height_m());
+    let path = generated_path("walk", duration_s, seed, &room).unwrap();
+    Lab::new(ceiling, vec![path], LabConfig::default()).unwrap()
+}
+
+/// Run the closed loop for `duration_s` recording into memory; returns the file's bytes, and
+/// the recorded run's estimates as the tracker produced them.
+fn record_run(duration_s: f64, opts: RecorderOptions, finish: bool) -> (Vec<u8>, Vec<hiball::tracker::Estimate>) {
+    let mut lab = lab(duration_s + 0.5, 3);
+    let run = RunOptions { duration_s, ..RunOptions::default() };
+    let mut tracker = start_tracker(&lab, TrackerConfig::default(), &run).unwrap();
+    let mut rec = Recorder::new(Vec::new(), "memory.mcap", opts).unwrap();
+    rec.begin(&tracker, 1.8e9, None, serde_json::json!({"test": true})).unwrap();
+    let end = lab.now_s() + duration_s;
+    let mut estimates = Vec::new();
+    while lab.now_s() < end {
+        let mut tap = Tap::new(&mut lab);
+        let e = tracker.step(&mut tap).unwrap();
+        rec.record_step(&tap, &e, &tracker).unwrap();
+        estimates.push(e);
+    }
+    let bytes = if finish {
+        rec.finish(Some(&tracker)).unwrap();
+        rec_into_bytes(rec)
+    } else {
+        rec_into_bytes(rec)
+    };
+    (bytes, estimates)
+}
+
+fn rec_into_bytes(rec: Recorder<Vec<u8>>) -> Vec<u8> {
+    rec.into_inner()
+}
+
+#[test]
+fn identical_tuning_replays_bit_for_bit() {
+    let (bytes, estimates) = record_run(0.5, RecorderOptions { led_snapshot_every_s: 0.2, ..RecorderOptions::default() }, true);
+    let rec = Recording::from_bytes(bytes, "memory.mcap", false).unwrap();
+    assert!(rec.truncated.is_none());
+    assert_eq!(rec.estimates().count(), estimates.len());
+    // snapshots: the start, every 0.2 s, the end
+    assert!(rec.led_snapshots.len() >= 4, "{}", rec.led_snapshots.len());
+    let (report, replayed) = replay(&rec, None, None).unwrap();
+    assert_eq!(report.estimates as usize, estimates.len());
+    assert_eq!(report.identical, report.estimates, "{report:?}");
+    assert_eq!((report.position_max_m, report.orientation_max_rad), (0.0, 0.0));
+    assert!(!report.config_changed);
+    // And the replayed estimates are the tracker's own, bit for bit.
+    for (e, r) in estimates.iter().zip(&replayed) {
+        assert_eq!(e.world_from_ball.translation.vector.x.to_bits(), r.position_m[0].to_bits());
+        assert_eq!(e.t_s.to_bits(), r.t_s.to_bits());
+    }
+    // The final LED snapshot is the replayed tracker's database.
+    let last = rec.led_snapshots.last().unwrap();
+    let mut tracker = rec.start_tracker(None, None).unwrap();
+    let mut pending = None;
+    for ev in &rec.events {
+        match ev {
+            Event::Measurement(m) => pending = Some(*m),
+            Event::Estimate(e) => match pending.take() {
+                Some(m) => {
+                    tracker.apply_measurement(m.t_request_s, &m.measurement).unwrap();
+                }
+                None => {
+                    tracker.apply_no_candidate(e.ball as usize, e.t_s).unwrap();
+                }
+            },
+        }
+    }
+    assert_eq!(tracker.led_database().to_json(), last.database.to_json());
+}
+
+#[test]
+fn other_tuning_reports_the_differences() {
+    let (bytes, _) = record_run(0.5, RecorderOptions::default(), true);
+    let rec = Recording::from_bytes(bytes, "memory.mcap", false).unwrap();
+    let mut config = rec.metadata.tracker.clone();
+    config.filter.position_noise_m2_per_s3 = config.filter.position_noise_m2_per_s3.map(|x| 10.0 * x);
+    let (report, _) = replay(&rec, Some(config), None).unwrap();
+    assert!(report.config_changed);
+    assert!(report.identical < report.estimates, "{report:?}");
+    assert!(report.position_rms_m > 0.0 && report.position_rms_m < 0.05, "{report:?}");
+    assert!(report.orientation_rms_rad > 0.0, "{report:?}");
+    assert!(report.first_difference_t_s.is_some());
+}
+
+#[test]
+fn a_killed_writer_leaves_a_file_that_says_so_and_still_replays() {
+    let (full, _) = record_run(0.3, RecorderOptions { flush_every_messages: 1, ..RecorderOptions::default() }, true);
+    let (unfinished, _) = record_run(0.3, RecorderOptions { flush_every_messages: 1, ..RecorderOptions::default() }, false);
+    for (bytes, what) in [(unfinished.clone(), "never finished"), (full[..full.len() * 2 / 3].to_vec(), "cut at 2/3")] {
+        let e = Recording::from_bytes(bytes.clone(), "cut.mcap", false).unwrap_err().to_string();
+        assert!(e.contains("cut.mcap") && e.contains("truncated") && e.contains("not closed"), "{what}: {e}");
+        let rec = Recording::from_bytes(bytes, "cut.mcap", true).unwrap();
+        assert!(rec.truncated.is_some());
+        let (report, _) = replay(&rec, None, None).unwrap();
+        assert!(report.estimates > 100, "{what}: {report:?}");
+        assert_eq!(report.identical, report.estimates, "{what}: {report:?}");
+        assert!(report.truncated.is_some());
+    }
+    // Cut inside the metadata: nothing to replay, and the error says why.
+    let e = Recording::from_bytes(full[..400].to_vec(), "cut.mcap", true).unwrap_err().to_string();
+    assert!(e.contains("no run metadata") && e.contains("truncated"), "{e}");
+}
+
+#[test]
+fn corrupt_files_give_clear_errors() {
+    let (full, _) = record_run(0.2, RecorderOptions::default(), true);
+    let mut flipped = full.clone();
+    let mid = full.len() / 2;
+    flipped[mid] ^= 0x20;
+    let e = Recording::from_bytes(flipped, "bad.mcap", false).unwrap_err().to_string();
+    assert!(e.contains("bad.mcap") && (e.contains("CRC mismatch") || e.contains("byte")), "{e}");
+    let e = Recording::from_bytes(b"hello world, not an mcap".to_vec(), "bad.mcap", false).unwrap_err().to_string();
+    assert!(e.contains("bad.mcap") && e.contains("not an MCAP file"), "{e}");
+    let e = Recording::read("/nonexistent/x.mcap", false).unwrap_err().to_string();
+    assert!(e.contains("/nonexistent/x.mcap"), "{e}");
+}
+
+#[test]
+fn serve_records_what_it_publishes() {
+    let dir = std::env::temp_dir().join(format!("hiball-record-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("serve.mcap");
+    let server = VrpnServer::bind(std::net::Ipv4Addr::LOCALHOST, 0).unwrap();
+    let mut lab = lab(1.0, 5);
+    let mut rec = Recorder::create(&path, RecorderOptions::default()).unwrap();
+    let opts = RunOptions { duration_s: 0.2, ..RunOptions::default() };
+    let stop = AtomicBool::new(false);
+    let summary = serve_simulation_recorded(&mut lab, TrackerConfig::default(), &opts, &server, &stop, Some(&mut rec)).unwrap();
+    let written = rec.finish(None).unwrap();
+    assert_eq!(written.estimates, summary.steps);
+    let rec = Recording::read(&path, false).unwrap();
+    assert_eq!(rec.estimates().count() as u64, summary.steps);
+    assert_eq!(rec.estimates().filter(|e| e.locked).count() as u64, summary.published);
+    assert_eq!(rec.metadata.unix_from_sim_offset_s, summary.unix_from_sim_offset_s);
+    let (report, _) = replay(&rec, None, None).unwrap();
+    assert_eq!(report.identical, report.estimates);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
