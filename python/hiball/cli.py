@@ -10,7 +10,7 @@ import sys
 from . import __version__
 
 #: Sub-command modules, in the order ``hiball --help`` lists them.
-COMMANDS = ["lab", "simulate", "demo", "serve", "calibrate", "tune", "analyze"]
+COMMANDS = ["lab", "simulate", "demo", "serve", "replay", "calibrate", "tune", "analyze"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,6 +8,7 @@ mod ball;
 mod ceiling;
 mod errors;
 mod motion;
+mod record;
 mod sensor;
 mod server;
 mod sim;
@@ -22,5 +23,6 @@ fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
     motion::register(m)?;
     sim::register(m)?;
     server::register(m)?;
+    record::register(m)?;
     Ok(())
 }

@@ -7,6 +7,7 @@ use std::sync::atomic::AtomicBool;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use hiball::record::{Recorder, RecorderOptions};
 use hiball::server::{self, VrpnConfig, VrpnServer};
 
 use crate::errors::{py_result, to_py};
@@ -62,23 +63,43 @@ impl PyVrpnServer {
 }
 
 /// Run the closed loop on `lab` in real time (paced by the simulated hardware clock) for the run
-/// options' `duration_s`, publishing every locked estimate on `server`. Returns a summary dict:
-/// `steps`, `published`, `unlocked`, `sim_duration_s`, `max_lag_s`.
+/// options' `duration_s`, publishing every locked estimate on `server`, and recording every
+/// measurement and estimate to the MCAP file `record` when given. Returns a summary dict:
+/// `steps`, `published`, `unlocked`, `sim_duration_s`, `max_lag_s` (and `record`: counts and
+/// bytes, when recording).
 #[pyfunction]
-#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None))]
+#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, record=None))]
 fn serve_simulation<'py>(
     py: Python<'py>,
     lab: &mut PyLab,
     server: &PyVrpnServer,
     tracker_config_json: Option<&str>,
     run_options_json: Option<&str>,
+    record: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
     let srv = server.server()?;
     let stop = AtomicBool::new(false);
     let lab_inner = &mut lab.inner;
-    let s = py_result(py.detach(|| server::serve_simulation(lab_inner, config, &opts, srv, &stop)))?;
+    let mut recorder = match record {
+        Some(path) => Some(py_result(Recorder::create(path, RecorderOptions::default()))?),
+        None => None,
+    };
+    let (s, written) = py_result(py.detach(|| {
+        let served = server::serve_simulation_recorded(lab_inner, config, &opts, srv, &stop, recorder.as_mut());
+        // Close the recording even when serving failed: what it holds is valid.
+        let written = recorder.as_mut().map(|r| r.finish(None)).transpose();
+        Ok::<_, hiball::Error>((served?, written?))
+    }))?;
     let d = PyDict::new(py);
+    if let Some(w) = written {
+        let r = PyDict::new(py);
+        r.set_item("measurements", w.measurements)?;
+        r.set_item("estimates", w.estimates)?;
+        r.set_item("led_snapshots", w.led_snapshots)?;
+        r.set_item("bytes", w.bytes)?;
+        d.set_item("record", r)?;
+    }
     d.set_item("steps", s.steps)?;
     d.set_item("published", s.published)?;
     d.set_item("unlocked", s.unlocked)?;

@@ -5,8 +5,8 @@ The simulated lab stands in for the hardware; the tracking loop runs paced by it
 clock, and each locked estimate goes out as a ``vrpn_Tracker`` Pos_Quat and velocity report of
 device ``Tracker0`` (one sensor per HiBall), so stock VRPN clients (``vrpn_print_devices
 Tracker0@localhost``, vrpn_client_ros, game-engine plugins) can read it. Binds to localhost
-unless told otherwise. (The CIB protocol, the WebSocket feed, the live viewer and recordings are
-the rest of issue 6.)
+unless told otherwise. ``--record FILE.mcap`` records the session for ``hiball replay``. (The CIB
+protocol, the WebSocket feed and the live viewer are the rest of issue 6.)
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--host", default="127.0.0.1", help="IPv4 address to bind (default: 127.0.0.1, this machine only)")
     p.add_argument("--vrpn-port", type=port_int, default=3883, metavar="PORT", help="VRPN TCP and UDP port (default: 3883; 0 picks a free one, printed at start-up)")
     p.add_argument("--device", default="Tracker0", help="VRPN device name (default: Tracker0)")
+    p.add_argument("--record", default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=run)
 
@@ -54,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
             server,
             json.dumps(lab_mod.tracker_config(seed=int(args.seed))),
             json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed))),
+            record=args.record,
         )
         summary["server"] = server.stats()
     finally:
@@ -68,4 +70,7 @@ def run(args: argparse.Namespace) -> int:
             f"({summary['unlocked']} withheld while not in lock), lag at most {1e3 * summary['max_lag_s']:.1f} ms; "
             f"{s['clients_total']} client(s), {s['reports_dropped']} reports dropped for slow clients"
         )
+        if "record" in summary:
+            r = summary["record"]
+            print(f"recorded {r['measurements']} measurements, {r['estimates']} estimates, {r['led_snapshots']} LED snapshots to {args.record} ({r['bytes'] / 1e6:.1f} MB)")
     return 0

@@ -1,0 +1,84 @@
+//! Python binding of `hiball::record`: reading recordings (MCAP) and replaying them through the
+//! filter (`hiball replay`). Recording itself happens inside `serve_simulation(record=...)`.
+
+use numpy::ndarray::{Array1, Array2};
+use numpy::IntoPyArray;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use hiball::ceiling::Ceiling;
+use hiball::record::{self, EstimateRecord, Recording};
+use hiball::tracker::TrackerConfig;
+
+use crate::errors::{py_result, to_py};
+
+fn estimates_into<'py>(py: Python<'py>, d: &Bound<'py, PyDict>, prefix: &str, est: &[&EstimateRecord]) -> PyResult<()> {
+    let n = est.len();
+    let t = Array1::from_iter(est.iter().map(|e| e.t_s));
+    let ball = Array1::from_iter(est.iter().map(|e| e.ball));
+    let p = Array2::from_shape_fn((n, 3), |(i, k)| est[i].position_m[k]);
+    let q = Array2::from_shape_fn((n, 4), |(i, k)| est[i].quat_xyzw[k]);
+    let kind = Array1::from_iter(est.iter().map(|e| e.kind));
+    let locked = Array1::from_iter(est.iter().map(|e| e.locked));
+    d.set_item(format!("{prefix}t_s"), t.into_pyarray(py))?;
+    d.set_item(format!("{prefix}ball"), ball.into_pyarray(py))?;
+    d.set_item(format!("{prefix}position_m"), p.into_pyarray(py))?;
+    d.set_item(format!("{prefix}quat_xyzw"), q.into_pyarray(py))?;
+    d.set_item(format!("{prefix}kind"), kind.into_pyarray(py))?;
+    d.set_item(format!("{prefix}locked"), locked.into_pyarray(py))?;
+    Ok(())
+}
+
+fn read(path: &str, allow_truncated: bool) -> PyResult<Recording> {
+    py_result(Recording::read(path, allow_truncated))
+}
+
+/// Read a recording: ``metadata`` (JSON text), ``measurements``, ``led_snapshots`` (count),
+/// ``truncated`` (``None`` or why), and the recorded estimates as arrays ``t_s``, ``ball``,
+/// ``position_m`` (N×3), ``quat_xyzw`` (N×4), ``kind``, ``locked``.
+#[pyfunction]
+#[pyo3(signature = (path, allow_truncated=false))]
+fn read_recording<'py>(py: Python<'py>, path: &str, allow_truncated: bool) -> PyResult<Bound<'py, PyDict>> {
+    let rec = py.detach(|| read(path, allow_truncated))?;
+    let d = PyDict::new(py);
+    d.set_item("metadata", serde_json::to_string(&rec.metadata).map_err(|e| to_py(hiball::Error::invalid("metadata", e.to_string())))?)?;
+    d.set_item("measurements", rec.events.iter().filter(|e| matches!(e, record::Event::Measurement(_))).count())?;
+    d.set_item("led_snapshots", rec.led_snapshots.len())?;
+    d.set_item("truncated", rec.truncated.clone())?;
+    let est: Vec<&EstimateRecord> = rec.estimates().collect();
+    estimates_into(py, &d, "", &est)?;
+    Ok(d)
+}
+
+/// Replay a recording through the filter with its own tracker configuration, or the one given
+/// as JSON (a whole configuration), and compare with the recorded estimates. Returns the
+/// report (``estimates``, ``identical``, ``position_rms_m``, ``position_max_m``,
+/// ``orientation_rms_rad``, ``orientation_max_rad``, ``kind_changed``, ``locked_recorded``,
+/// ``locked_replayed``, ``first_difference_t_s``, ``config_changed``, ``truncated``,
+/// ``measurements``) plus the replayed estimates as ``replayed_*`` arrays. ``ceiling`` is needed
+/// only for a recording made under a ceiling that is neither built in nor recorded.
+#[pyfunction]
+#[pyo3(signature = (path, tracker_config_json=None, allow_truncated=true, ceiling=None))]
+fn replay_recording<'py>(py: Python<'py>, path: &str, tracker_config_json: Option<&str>, allow_truncated: bool, ceiling: Option<PyRef<'_, crate::ceiling::PyCeiling>>) -> PyResult<Bound<'py, PyDict>> {
+    let config: Option<TrackerConfig> = match tracker_config_json {
+        Some(t) => Some(serde_json::from_str(t).map_err(|e| to_py(hiball::Error::invalid("tracker config", e.to_string())))?),
+        None => None,
+    };
+    let ceiling: Option<Ceiling> = ceiling.map(|c| (*c.inner).clone());
+    let (report, replayed) = py.detach(|| -> PyResult<_> {
+        let rec = read(path, allow_truncated)?;
+        py_result(record::replay(&rec, config, ceiling))
+    })?;
+    let v = serde_json::to_value(&report).map_err(|e| to_py(hiball::Error::invalid("report", e.to_string())))?;
+    let json = py.import("json")?;
+    let d: Bound<'py, PyDict> = json.call_method1("loads", (v.to_string(),))?.cast_into().map_err(PyErr::from)?;
+    let est: Vec<&EstimateRecord> = replayed.iter().collect();
+    estimates_into(py, &d, "replayed_", &est)?;
+    Ok(d)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(read_recording, m)?)?;
+    m.add_function(wrap_pyfunction!(replay_recording, m)?)?;
+    Ok(())
+}
