@@ -26,10 +26,10 @@ def run(args: argparse.Namespace) -> int:
     summary = {k: v for k, v in report.items() if not k.startswith("replayed_")}
     summary["file"] = args.file
     summary["tuning"] = args.tuning
+    n, same = summary["estimates"], summary["identical"]
     if args.json:
         print(json.dumps(summary))
     else:
-        n, same = summary["estimates"], summary["identical"]
         if summary["truncated"]:
             print(f"warning: {summary['truncated']}")
         verdict = "every estimate identical, bit for bit" if n == same else f"{n - same} of {n} estimates differ (first at t = {summary['first_difference_t_s']:.4f} s)"

@@ -65,6 +65,11 @@ pub struct VrpnConfig {
     pub use_udp: bool,
     /// Where log lines go. Default: standard error, prefixed `hiball vrpn: `.
     pub log: LogFn,
+    /// Measure latency (issue 6 item 5): for reports given to [`VrpnServer::publish_stamped`],
+    /// keep the time from their measurement's arrival to the moment their bytes were handed to
+    /// each client's socket (see [`VrpnServer::take_latency_samples_s`]). Default false; when
+    /// on it costs one clock read per write batch.
+    pub measure_latency: bool,
 }
 
 impl Default for VrpnConfig {
@@ -77,6 +82,7 @@ impl Default for VrpnConfig {
             velocity_quat_dt_s: 0.01,
             use_udp: true,
             log: Arc::new(|line: &str| eprintln!("hiball vrpn: {line}")),
+            measure_latency: false,
         }
     }
 }
@@ -90,6 +96,7 @@ impl std::fmt::Debug for VrpnConfig {
             .field("handshake_timeout_s", &self.handshake_timeout_s)
             .field("velocity_quat_dt_s", &self.velocity_quat_dt_s)
             .field("use_udp", &self.use_udp)
+            .field("measure_latency", &self.measure_latency)
             .finish()
     }
 }
@@ -156,8 +163,15 @@ pub struct ClientStats {
     pub udp_target: Option<SocketAddrV4>,
 }
 
+/// One encoded report and, when latency is measured, its measurement's arrival.
+type Queued = ([u8; REPORT_LEN], Option<Instant>);
+
+/// Latency samples kept at most (then further ones are counted, not kept): 2^20, chosen, about
+/// 8 minutes of one client at 2 kHz, 8 MB.
+const MAX_LATENCY_SAMPLES: usize = 1 << 20;
+
 struct Queue {
-    reports: VecDeque<[u8; REPORT_LEN]>,
+    reports: VecDeque<Queued>,
     control: VecDeque<Vec<u8>>,
 }
 
@@ -188,6 +202,8 @@ struct Shared {
     reports_published: AtomicU64,
     reports_dropped: AtomicU64,
     bad_requests: AtomicU64,
+    /// Arrival-to-socket latencies, nanoseconds (when `config.measure_latency`).
+    latency_ns: Mutex<Vec<u64>>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -298,6 +314,7 @@ impl VrpnServer {
             reports_published: AtomicU64::new(0),
             reports_dropped: AtomicU64::new(0),
             bad_requests: AtomicU64::new(0),
+            latency_ns: Mutex::new(Vec::new()),
         });
         let s = shared.clone();
         shared.spawn("vrpn-accept", move || accept_loop(&s, listener));
@@ -320,6 +337,23 @@ impl VrpnServer {
     /// message with the report's time stamp (§10). Never waits on the network; allocation-free.
     /// Errors only on a non-finite value.
     pub fn publish(&self, r: &TrackerReport) -> Result<()> {
+        self.publish_at(r, None)
+    }
+
+    /// [`VrpnServer::publish`] for a report whose measurement arrived at the host at `arrived`
+    /// (after `Hardware::measure` returned): with [`VrpnConfig::measure_latency`] on, the time
+    /// from then until its bytes are written to each client's socket is kept.
+    pub fn publish_stamped(&self, r: &TrackerReport, arrived: Instant) -> Result<()> {
+        self.publish_at(r, Some(arrived))
+    }
+
+    /// The latencies measured since the last call (one per report and client), seconds, in
+    /// the order they were taken; at most 2^20 are kept between calls.
+    pub fn take_latency_samples_s(&self) -> Vec<f64> {
+        std::mem::take(&mut *lock(&self.shared.latency_ns)).into_iter().map(|ns| ns as f64 * 1e-9).collect()
+    }
+
+    fn publish_at(&self, r: &TrackerReport, arrived: Option<Instant>) -> Result<()> {
         let all = r
             .position_m
             .iter()
@@ -339,7 +373,7 @@ impl VrpnServer {
                 c.reports_dropped.fetch_add(1, Ordering::Relaxed);
                 self.shared.reports_dropped.fetch_add(1, Ordering::Relaxed);
             }
-            q.reports.push_back(bytes);
+            q.reports.push_back((bytes, arrived));
             drop(q);
             c.wake.notify_one();
         }
@@ -654,7 +688,20 @@ fn write_loop(shared: &Shared, c: &Client, mut stream: TcpStream) -> std::result
     let mut udp_seq = 0u32;
     let mut udp: Option<(UdpSocket, SocketAddrV4)> = None;
     let mut udp_batch: Vec<u8> = Vec::with_capacity(wire::MAX_DATAGRAM_LEN);
-    let mut reports: Vec<[u8; REPORT_LEN]> = Vec::with_capacity(shared.config.queue_capacity);
+    let mut reports: Vec<Queued> = Vec::with_capacity(shared.config.queue_capacity);
+    let note_latency = |sent: &[Queued]| {
+        if shared.config.measure_latency {
+            let now = Instant::now();
+            let mut l = lock(&shared.latency_ns);
+            for (_, arrived) in sent {
+                if let Some(a) = arrived {
+                    if l.len() < MAX_LATENCY_SAMPLES {
+                        l.push(now.saturating_duration_since(*a).as_nanos() as u64);
+                    }
+                }
+            }
+        }
+    };
     loop {
         if !tcp.is_empty() {
             wire::stamp_sequence(&mut tcp, &mut tcp_seq).map_err(bug)?;
@@ -672,25 +719,27 @@ fn write_loop(shared: &Shared, c: &Client, mut stream: TcpStream) -> std::result
                         // 8 reports of 184 bytes fill one 1472-byte datagram exactly (§5).
                         for chunk in reports.chunks(wire::MAX_DATAGRAM_LEN / REPORT_LEN) {
                             udp_batch.clear();
-                            for r in chunk {
+                            for (r, _) in chunk {
                                 udp_batch.extend_from_slice(r);
                             }
                             wire::stamp_sequence(&mut udp_batch, &mut udp_seq).map_err(bug)?;
                             // A lost datagram is a lost report, as in VRPN; not an error.
                             if sock.send(&udp_batch).is_ok() {
                                 c.reports_sent.fetch_add(chunk.len() as u64, Ordering::Relaxed);
+                                note_latency(chunk);
                             }
                         }
                     }
                 }
                 None => {
-                    for r in &reports {
+                    for (r, _) in &reports {
                         tcp.extend_from_slice(r);
                     }
                     wire::stamp_sequence(&mut tcp, &mut tcp_seq).map_err(bug)?;
                     stream.write_all(&tcp).map_err(io)?;
                     tcp.clear();
                     c.reports_sent.fetch_add(reports.len() as u64, Ordering::Relaxed);
+                    note_latency(&reports);
                 }
             }
             reports.clear();
