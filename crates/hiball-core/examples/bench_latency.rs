@@ -37,18 +37,11 @@ struct Paced<'a> {
 impl Paced<'_> {
     fn wait_for_clock(&self) {
         let due = self.wall0 + Duration::from_secs_f64((self.lab.now_s() - self.t0_s).max(0.0));
-        // Sleep while far ahead, then spin: the OS sleep overshoots by ~0.1 ms.
-        loop {
-            let now = Instant::now();
-            if now >= due {
-                return;
-            }
-            let left = due - now;
-            if left > Duration::from_micros(300) {
-                std::thread::sleep(left - Duration::from_micros(200));
-            } else {
-                std::hint::spin_loop();
-            }
+        // Sleep, never spin, so the pacing leaves the CPU to the server's threads; a late wake-up
+        // only delays the arrival stamp, which is taken after it.
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
         }
     }
 }

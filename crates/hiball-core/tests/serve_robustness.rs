@@ -262,3 +262,52 @@ fn random_churn_during_a_served_run_changes_nothing_and_stays_bounded() {
     let other: Vec<_> = lines.iter().filter(|l| !l.contains("client ") && !l.contains("ignoring UDP datagram")).collect();
     assert!(other.is_empty(), "{other:?}");
 }
+
+#[test]
+fn latency_is_stamped_per_report_and_client_only_when_asked() {
+    use hiball::server::TrackerReport;
+    let report = |k: u32| TrackerReport {
+        sensor: 0,
+        t_unix_s: 1.8e9 + k as f64,
+        position_m: [1.0, 2.0, 1.5],
+        quat_xyzw: [0.0, 0.0, 0.0, 1.0],
+        velocity_m_per_s: [0.0; 3],
+        angular_velocity_rad_per_s: [0.0; 3],
+    };
+    for measure_latency in [false, true] {
+        let config = VrpnConfig { measure_latency, log: Arc::new(|_| {}), ..VrpnConfig::default() };
+        let server = VrpnServer::bind_with(Ipv4Addr::LOCALHOST, 0, config).unwrap();
+        let mut readers = Vec::new();
+        for _ in 0..2 {
+            let mut s = TcpStream::connect((Ipv4Addr::LOCALHOST, server.port())).unwrap();
+            s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+            assert!(read_cookie(&mut s));
+            s.write_all(&wire::cookie(0).unwrap()).unwrap();
+            readers.push(s);
+        }
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while server.stats().clients < 2 {
+            assert!(Instant::now() < deadline);
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        // Arrived 3 ms ago: every sample is at least that.
+        let arrived = Instant::now() - Duration::from_millis(3);
+        for k in 0..10 {
+            server.publish_stamped(&report(k), arrived).unwrap();
+        }
+        server.publish(&report(99)).unwrap(); // not stamped: no sample
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while server.clients().iter().any(|c| c.reports_sent < 11) {
+            assert!(Instant::now() < deadline, "{:?}", server.clients());
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let samples = server.take_latency_samples_s();
+        if measure_latency {
+            assert_eq!(samples.len(), 20, "one per stamped report and client");
+            assert!(samples.iter().all(|s| *s >= 0.003 && *s < 10.0), "{samples:?}");
+            assert!(server.take_latency_samples_s().is_empty(), "taken once");
+        } else {
+            assert!(samples.is_empty());
+        }
+    }
+}
