@@ -250,7 +250,7 @@ fn random_churn_during_a_served_run_changes_nothing_and_stays_bounded() {
             Act::Garbage => assert!(line.ends_with("disconnected") || line.contains("dropped: "), "{a:?}: {line}"),
         }
     }
-    let reused: usize = uses.values().filter(|n| **n > 1).map(|n| *n).sum();
+    let reused: usize = uses.values().filter(|n| **n > 1).copied().sum();
     if reused == 0 {
         assert_eq!(stats.clients_dropped, dropped, "{stats:?}");
     }

@@ -362,7 +362,7 @@ fn unix_ns(t_s: f64, offset_s: f64) -> u64 {
 impl<W: Write> Recorder<W> {
     /// Start a recording on `out` (`source` names it in errors): header, schemas, channels.
     pub fn new(out: W, source: &str, opts: RecorderOptions) -> Result<Self> {
-        if !(opts.led_snapshot_every_s > 0.0) || opts.flush_every_messages == 0 {
+        if opts.led_snapshot_every_s.is_nan() || opts.led_snapshot_every_s <= 0.0 || opts.flush_every_messages == 0 {
             return Err(Error::invalid("recorder options", format!("{opts:?}: the snapshot period and the flush count must be positive")));
         }
         let io = |e| Error::io(source, e);
