@@ -94,3 +94,29 @@ def test_truncated_and_corrupt_files(recording, tmp_path, capsys):
     assert "bad.mcap" in err and ("CRC mismatch" in err or "byte" in err), err
     assert cli.main(["replay", str(tmp_path / "missing.mcap")]) == 2
     assert "missing.mcap" in capsys.readouterr().err
+
+
+def test_a_killed_server_leaves_a_recording_that_replays(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "killed.mcap"
+    argv = [sys.executable, "-m", "hiball.cli", "serve", "--duration", "30", "--vrpn-port", "0", "--record", str(path)]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 60
+        # wait until well past the metadata and the first LED snapshot (~0.7 MB)
+        while time.time() < deadline and (not path.exists() or path.stat().st_size < 2_000_000):
+            time.sleep(0.05)
+        assert path.exists() and path.stat().st_size >= 2_000_000, "the recording did not grow"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    with pytest.raises(ParseError, match=r"killed\.mcap.*truncated.*not closed"):
+        record.read(path)
+    r = record.replay(path)
+    assert r["truncated"] and r["estimates"] > 500
+    assert r["identical"] == r["estimates"], r

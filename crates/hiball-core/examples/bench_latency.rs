@@ -7,10 +7,11 @@
 //! `measure` returns when the wall clock reaches the end of the measurement cycle (the host
 //! cannot have the data earlier), and the time stamp is taken then. What follows — the SCAAT
 //! update, encoding, queueing, the client's writer thread and the socket write — is what is
-//! measured.
+//! measured. `host p99` is the tracking thread's own share: arrival to the end of publishing
+//! (and of recording, with `--record FILE.mcap`, which records as `hiball serve --record` does).
 //!
 //! ```sh
-//! cargo run --release -p hiball-core --example bench_latency -- [--clients 1,4,16] [--duration 3] [--json]
+//! cargo run --release -p hiball-core --example bench_latency -- [--clients 1,4,16] [--duration 3] [--record FILE.mcap] [--json]
 //! ```
 
 use std::io::{Read, Write};
@@ -22,7 +23,7 @@ use std::time::{Duration, Instant};
 use hiball::ceiling::Ceiling;
 use hiball::device::{Hardware, MeasureRequest, Measurement};
 use hiball::motion::{generated_path, Room};
-use hiball::record::Tap;
+use hiball::record::{Recorder, RecorderOptions, Tap};
 use hiball::server::{wire, TrackerReport, VrpnConfig, VrpnServer};
 use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
@@ -88,6 +89,8 @@ struct Row {
     p99_ms: f64,
     max_ms: f64,
     bytes_per_client: f64,
+    host_p50_ms: f64,
+    host_p99_ms: f64,
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -98,7 +101,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-fn run(n_clients: usize, duration_s: f64) -> hiball::Result<Row> {
+fn run(n_clients: usize, duration_s: f64, record: Option<&str>) -> hiball::Result<Row> {
     let config = VrpnConfig { measure_latency: true, log: Arc::new(|_| {}), ..VrpnConfig::default() };
     let server = VrpnServer::bind_with(Ipv4Addr::LOCALHOST, 0, config)?;
     let received = Arc::new(AtomicU64::new(0));
@@ -116,6 +119,16 @@ fn run(n_clients: usize, duration_s: f64) -> hiball::Result<Row> {
     let mut lab = Lab::new(ceiling, vec![path], LabConfig::default())?;
     let opts = RunOptions { duration_s, ..RunOptions::default() };
     let mut tracker = start_tracker(&lab, TrackerConfig::default(), &opts)?;
+    let mut recorder = match record {
+        Some(path) => {
+            let mut r = Recorder::create(path, RecorderOptions::default())?;
+            r.begin(&tracker, 0.0, None, serde_json::json!({"command": "bench_latency"}))?;
+            Some(r)
+        }
+        None => None,
+    };
+    // Host time per measurement: from its arrival to the end of publishing (and recording).
+    let mut host_s = Vec::new();
     let t0_s = lab.now_s();
     let wall0 = Instant::now();
     let mut published = 0u64;
@@ -124,27 +137,33 @@ fn run(n_clients: usize, duration_s: f64) -> hiball::Result<Row> {
         let mut tap = Tap::new(&mut paced);
         let e = tracker.step(&mut tap)?;
         let Some((_, arrived, _)) = tap.last else { continue };
-        if !e.locked {
-            continue;
+        if let (true, Some(f)) = (e.locked, tracker.filter(e.ball as usize)) {
+            let q = e.world_from_ball.rotation;
+            let w = q * f.angular_velocity_rad_per_s();
+            let v = f.velocity_m_per_s();
+            let p = e.world_from_ball.translation.vector;
+            server.publish_stamped(
+                &TrackerReport {
+                    sensor: e.ball as u16,
+                    t_unix_s: 1.8e9 + e.t_s,
+                    position_m: [p.x, p.y, p.z],
+                    quat_xyzw: [q.i, q.j, q.k, q.w],
+                    velocity_m_per_s: [v.x, v.y, v.z],
+                    angular_velocity_rad_per_s: [w.x, w.y, w.z],
+                },
+                arrived,
+            )?;
+            published += 1;
         }
-        let Some(f) = tracker.filter(e.ball as usize) else { continue };
-        let q = e.world_from_ball.rotation;
-        let w = q * f.angular_velocity_rad_per_s();
-        let v = f.velocity_m_per_s();
-        let p = e.world_from_ball.translation.vector;
-        server.publish_stamped(
-            &TrackerReport {
-                sensor: e.ball as u16,
-                t_unix_s: 1.8e9 + e.t_s,
-                position_m: [p.x, p.y, p.z],
-                quat_xyzw: [q.i, q.j, q.k, q.w],
-                velocity_m_per_s: [v.x, v.y, v.z],
-                angular_velocity_rad_per_s: [w.x, w.y, w.z],
-            },
-            arrived,
-        )?;
-        published += 1;
+        if let Some(r) = recorder.as_mut() {
+            r.record_step(&tap, &e, &tracker)?;
+        }
+        host_s.push(arrived.elapsed().as_secs_f64());
     }
+    if let Some(r) = recorder.as_mut() {
+        r.finish(Some(&tracker))?;
+    }
+    host_s.sort_by(f64::total_cmp);
     let wall_s = wall0.elapsed().as_secs_f64();
     std::thread::sleep(Duration::from_millis(200)); // let the writers drain
     let mut samples = server.take_latency_samples_s();
@@ -162,6 +181,8 @@ fn run(n_clients: usize, duration_s: f64) -> hiball::Result<Row> {
         p99_ms: 1e3 * percentile(&samples, 99.0),
         max_ms: 1e3 * samples.last().copied().unwrap_or(f64::NAN),
         bytes_per_client: received.load(Ordering::Relaxed) as f64 / n_clients.max(1) as f64,
+        host_p50_ms: 1e3 * percentile(&host_s, 50.0),
+        host_p99_ms: 1e3 * percentile(&host_s, 99.0),
     })
 }
 
@@ -169,28 +190,30 @@ fn main() {
     let mut clients = vec![1usize, 4, 16];
     let mut duration_s = 3.0;
     let mut json = false;
+    let mut record: Option<String> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--clients" => clients = args.next().unwrap_or_default().split(',').filter_map(|s| s.trim().parse().ok()).collect(),
             "--duration" => duration_s = args.next().and_then(|s| s.parse().ok()).unwrap_or(duration_s),
             "--json" => json = true,
+            "--record" => record = args.next(),
             other => {
-                eprintln!("bench_latency: unknown argument {other:?} (use --clients 1,4,16 --duration SECONDS --json)");
+                eprintln!("bench_latency: unknown argument {other:?} (use --clients 1,4,16 --duration SECONDS --record FILE.mcap --json)");
                 std::process::exit(2);
             }
         }
     }
     if !json {
         println!("measurement arrival -> estimate bytes written to the VRPN socket (loopback, tcp:// clients), {duration_s} s per row");
-        println!("{:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8}", "clients", "estimates", "rate/Hz", "samples", "p50/ms", "p99/ms", "max/ms");
+        println!("{:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>10}", "clients", "estimates", "rate/Hz", "samples", "p50/ms", "p99/ms", "max/ms", "host p99");
     }
     let mut rows = Vec::new();
     for n in clients {
-        match run(n, duration_s) {
+        match run(n, duration_s, record.as_deref()) {
             Ok(r) => {
                 if !json {
-                    println!("{:>7} {:>9} {:>9.0} {:>9} {:>8.3} {:>8.3} {:>8.3}", r.clients, r.estimates, r.rate_hz, r.samples, r.p50_ms, r.p99_ms, r.max_ms);
+                    println!("{:>7} {:>9} {:>9.0} {:>9} {:>8.3} {:>8.3} {:>8.3} {:>10.3}", r.clients, r.estimates, r.rate_hz, r.samples, r.p50_ms, r.p99_ms, r.max_ms, r.host_p99_ms);
                 }
                 rows.push(r);
             }
@@ -205,7 +228,8 @@ fn main() {
             .iter()
             .map(|r| {
                 serde_json::json!({"clients": r.clients, "estimates": r.estimates, "rate_hz": r.rate_hz, "samples": r.samples,
-                    "p50_ms": r.p50_ms, "p99_ms": r.p99_ms, "max_ms": r.max_ms, "bytes_per_client": r.bytes_per_client})
+                    "p50_ms": r.p50_ms, "p99_ms": r.p99_ms, "max_ms": r.max_ms, "bytes_per_client": r.bytes_per_client,
+                    "host_p50_ms": r.host_p50_ms, "host_p99_ms": r.host_p99_ms})
             })
             .collect();
         println!("{}", serde_json::Value::Array(v));
