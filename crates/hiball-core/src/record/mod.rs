@@ -338,6 +338,9 @@ pub struct Recorder<W: Write = BufWriter<File>> {
     opts: RecorderOptions,
     offset_s: f64,
     next_snapshot_s: f64,
+    /// Periodic snapshots being serialised on a helper thread (the JSON of a 3,000-LED
+    /// database takes milliseconds, which the real-time loop must not wait for).
+    pending: Vec<std::thread::JoinHandle<(f64, String)>>,
     last_t_s: f64,
     since_flush: u64,
     summary: RecordSummary,
@@ -377,7 +380,7 @@ impl<W: Write> Recorder<W> {
             estimate: channel("hiball.Estimate", schemas::ESTIMATE, TOPIC_ESTIMATE)?,
             leds: channel("hiball.LedDatabase", schemas::LED_DATABASE, TOPIC_LEDS)?,
         };
-        Ok(Recorder { mcap: Some(w), source: source.into(), ch, opts, offset_s: 0.0, next_snapshot_s: f64::INFINITY, last_t_s: 0.0, since_flush: 0, summary: RecordSummary::default(), buf: Vec::with_capacity(1024), finished: None })
+        Ok(Recorder { mcap: Some(w), source: source.into(), ch, opts, offset_s: 0.0, next_snapshot_s: f64::INFINITY, pending: Vec::new(), last_t_s: 0.0, since_flush: 0, summary: RecordSummary::default(), buf: Vec::with_capacity(1024), finished: None })
     }
 
     fn write(&mut self, channel: u16, t_s: f64, json: &[u8]) -> Result<()> {
@@ -416,10 +419,40 @@ impl<W: Write> Recorder<W> {
 
     /// Write an LED database snapshot at hardware time `t_s`.
     pub fn snapshot(&mut self, t_s: f64, leds: &LedDatabase) -> Result<()> {
-        let t_json = serde_json::to_string(&t_s).map_err(|e| Error::invalid("t_s", e.to_string()))?;
-        let text = format!("{{\"t_s\":{t_json},\"database\":{}}}", leds.to_json());
+        let text = snapshot_text(t_s, leds);
+        self.write_snapshot(t_s, &text)
+    }
+
+    fn write_snapshot(&mut self, t_s: f64, text: &str) -> Result<()> {
         self.write(self.ch.leds, t_s, text.as_bytes())?;
         self.summary.led_snapshots += 1;
+        Ok(())
+    }
+
+    /// Start serialising a snapshot of `leds` on a helper thread; it is written by a later
+    /// step once ready (so snapshots may follow a few steps after their time in the file).
+    fn snapshot_in_background(&mut self, t_s: f64, leds: &LedDatabase) {
+        let copy = leds.clone();
+        match std::thread::Builder::new().name("hiball-record-snapshot".into()).spawn(move || (t_s, snapshot_text(t_s, &copy))) {
+            Ok(h) => self.pending.push(h),
+            Err(_) => {
+                // No thread to be had: serialise here rather than lose the snapshot.
+                let text = snapshot_text(t_s, leds);
+                let _ = self.write_snapshot(t_s, &text);
+            }
+        }
+    }
+
+    /// Write the background snapshots that are ready (all of them when `wait`).
+    fn write_ready_snapshots(&mut self, wait: bool) -> Result<()> {
+        while let Some(h) = self.pending.first() {
+            if !wait && !h.is_finished() {
+                break;
+            }
+            let h = self.pending.remove(0);
+            let (t_s, text) = h.join().map_err(|_| Error::invalid("recorder", "the LED snapshot thread panicked"))?;
+            self.write_snapshot(t_s, &text)?;
+        }
         Ok(())
     }
 
@@ -433,8 +466,11 @@ impl<W: Write> Recorder<W> {
         self.write_json(self.ch.estimate, e.t_s, &EstimateRecord::of(e, tracker))?;
         self.summary.estimates += 1;
         self.last_t_s = e.t_s;
+        if !self.pending.is_empty() {
+            self.write_ready_snapshots(false)?;
+        }
         if e.t_s >= self.next_snapshot_s {
-            self.snapshot(e.t_s, tracker.led_database())?;
+            self.snapshot_in_background(e.t_s, tracker.led_database());
             while self.next_snapshot_s <= e.t_s {
                 self.next_snapshot_s += self.opts.led_snapshot_every_s;
             }
@@ -444,6 +480,7 @@ impl<W: Write> Recorder<W> {
 
     /// Write an LED database snapshot of `tracker` at the time of the last recorded step.
     pub fn snapshot_now(&mut self, tracker: &Tracker) -> Result<()> {
+        self.write_ready_snapshots(true)?;
         self.snapshot(self.last_t_s, tracker.led_database())
     }
 
@@ -455,6 +492,7 @@ impl<W: Write> Recorder<W> {
     /// Write the final LED snapshot (if `tracker` is given), the summary section and the
     /// footer, and flush. Further writes are errors.
     pub fn finish(&mut self, tracker: Option<&Tracker>) -> Result<RecordSummary> {
+        self.write_ready_snapshots(true)?;
         if let Some(t) = tracker {
             self.snapshot_now(t)?;
         }
@@ -475,6 +513,12 @@ impl<W: Write> Recorder<W> {
             (None, None) => unreachable!("a recorder holds its writer until finished"),
         }
     }
+}
+
+/// The `/hiball/leds` message: `{"t_s": ..., "database": <the LED database file format>}`.
+fn snapshot_text(t_s: f64, leds: &LedDatabase) -> String {
+    let t_json = serde_json::to_string(&t_s).unwrap_or_else(|_| "null".into());
+    format!("{{\"t_s\":{t_json},\"database\":{}}}", leds.to_json())
 }
 
 /// One LED database snapshot of a recording.
