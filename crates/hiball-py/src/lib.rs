@@ -9,6 +9,7 @@ mod ceiling;
 mod cib;
 mod errors;
 mod motion;
+mod record;
 mod sensor;
 mod server;
 mod sim;
@@ -24,5 +25,6 @@ fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
     sim::register(m)?;
     server::register(m)?;
     cib::register(m)?;
+    record::register(m)?;
     Ok(())
 }
