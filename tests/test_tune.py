@@ -13,18 +13,26 @@ from hiball import cli, lab, tune
 
 def test_vector_maps_onto_the_filter_fields_by_name():
     x0 = tune.default_vector()
-    assert x0.shape == (6,)
+    assert x0.shape == (7,) and len(tune.PARAMETER_NAMES) == 7
     cfg = lab.tracker_config()["filter"]
-    assert np.allclose(10**x0, cfg["position_noise_m2_per_s3"] + cfg["orientation_noise_rad2_per_s3"])
+    assert np.allclose(10**x0, cfg["position_noise_m2_per_s3"] + cfg["orientation_noise_rad2_per_s3"] + [cfg["measurement_variance_floor_m2"]])
     frag = tune.tracker_fragment([0, 1, 2, 3, 4, 5])
     merged = lab.tracker_config(**frag)["filter"]
     assert merged["position_noise_m2_per_s3"] == [1.0, 10.0, 100.0]
     assert merged["orientation_noise_rad2_per_s3"] == [1e3, 1e4, 1e5]
-    assert np.allclose(tune.default_vector(frag), [0, 1, 2, 3, 4, 5])
-    with pytest.raises(ValueError, match="6 finite"):
+    assert merged["measurement_variance_floor_m2"] == cfg["measurement_variance_floor_m2"]  # 6 entries: the floor untouched
+    assert np.allclose(tune.default_vector(frag)[:6], [0, 1, 2, 3, 4, 5])
+    frag7 = tune.tracker_fragment([0, 1, 2, 3, 4, 5, -11])
+    assert lab.tracker_config(**frag7)["filter"]["measurement_variance_floor_m2"] == pytest.approx(1e-11)
+    assert np.allclose(tune.default_vector(frag7), [0, 1, 2, 3, 4, 5, -11])
+    with pytest.raises(ValueError, match="6 or 7 finite"):
         tune.tracker_fragment([0, 1, 2])
-    with pytest.raises(ValueError, match="6 finite"):
+    with pytest.raises(ValueError, match="6 or 7 finite"):
         tune.tracker_fragment([0, 1, 2, 3, 4, float("nan")])
+    for bounds in tune.LOG10_BOUNDS:
+        assert bounds[0] < bounds[1]
+    # The shipped defaults lie inside the search box.
+    assert all(lo < v < hi for v, (lo, hi) in zip(x0, tune.LOG10_BOUNDS))
 
 
 def test_objective_is_deterministic_and_sees_the_parameters():
@@ -41,11 +49,12 @@ def test_objective_is_deterministic_and_sees_the_parameters():
 def test_powell_lowers_the_metric_from_a_poor_start():
     x0 = tune.default_vector()
     x0[:3] = -4.0
-    res = tune.tune(["walk"], duration_s=3.0, seed=4, holdout=["slow"], x0=x0, max_evals=10, workers=2)
+    res = tune.tune(["walk"], duration_s=3.0, seed=4, holdout=["slow"], x0=x0, max_evals=10, workers=2, holdout_duration_s=2.0)
     assert res["after"]["training"] < res["before"]["training"]
     assert res["evaluations"] >= 10
     assert min(h["value"] for h in res["history"]) == pytest.approx(res["after"]["training"])
     assert np.isfinite(res["before"]["holdout"]) and np.isfinite(res["after"]["holdout"])
+    assert res["holdout_duration_s"] == 2.0 and res["cpu_count"] >= 1
     assert set(res["parameters"]) == set(tune.PARAMETER_NAMES)
 
 
@@ -68,10 +77,11 @@ def test_tuning_file_round_trip_and_errors(tmp_path):
 
 def test_cli_tune_then_simulate_with_the_file(tmp_path, capsys):
     out = tmp_path / "tuning.json"
-    rc = cli.main(["tune", "--paths", "walk", "--holdout", "slow", "--duration", "2", "--max-evals", "3", "--out", str(out), "--no-progress", "--json"])
+    rc = cli.main(["tune", "--paths", "walk", "--seeds", "1", "--holdout", "slow", "--holdout-duration", "1.5", "--duration", "2", "--max-evals", "3", "--out", str(out), "--no-progress", "--json"])
     assert rc == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["training_paths"] == ["walk"] and rep["holdout_paths"] == ["slow"]
+    assert rep["holdout_duration_s"] == 1.5 and rep["seeds"] == [1] and rep["space"] == "tied+floor"
     assert rep["after"]["training"] <= rep["before"]["training"]
     frag = tune.load_tuning(out)
 
@@ -112,16 +122,60 @@ def test_objective_averages_over_seeds():
     a, _ = tune.evaluate(["walk"], 2.0, 1, frag)
     b, _ = tune.evaluate(["walk"], 2.0, 2, frag)
     both, runs = tune.evaluate(["walk"], 2.0, [1, 2], frag)
-    assert both == pytest.approx((a + b) / 2, rel=1e-12) and a != b
+    assert both == pytest.approx(np.sqrt(a * b), rel=1e-12) and a != b  # geometric mean (default)
+    mean, _ = tune.evaluate(["walk"], 2.0, [1, 2], frag, how="mean")
+    assert mean == pytest.approx((a + b) / 2, rel=1e-12)
     assert [r["seed"] for r in runs] == [1, 2]
+
+
+def test_aggregate_and_its_errors():
+    assert tune.aggregate([1.0, 4.0]) == pytest.approx(2.0)
+    assert tune.aggregate([1.0, 4.0], "mean") == pytest.approx(2.5)
+    with pytest.raises(ValueError, match="positive"):
+        tune.aggregate([])
+    with pytest.raises(ValueError, match="positive"):
+        tune.aggregate([1.0, 0.0])
+    with pytest.raises(ValueError, match="median"):
+        tune.aggregate([1.0], "median")
+    with pytest.raises(ValueError, match="space"):
+        tune.tune(["walk"], duration_s=1.0, space="nine")
 
 
 def test_tied_axes_search_two_parameters():
     x0 = tune.default_vector()
     x0[:3] = -4.0
-    res = tune.tune(["walk"], duration_s=2.0, seed=4, x0=x0, max_evals=6, workers=1, tie_axes=True)
-    assert res["tie_axes"] is True
+    res = tune.tune(["walk"], duration_s=2.0, seed=4, x0=x0, max_evals=6, workers=1, space="tied")
+    assert res["space"] == "tied" and len(res["searched"]) == 2
     for h in res["history"]:
         x = h["x_log10"]
         assert x[0] == x[1] == x[2] and x[3] == x[4] == x[5]
+        assert x[6] == x0[6]  # the floor is not searched
     assert res["after"]["training"] <= res["before"]["training"]
+
+
+def test_spaces_map_searched_values_onto_the_vector():
+    base = np.arange(7.0)
+    assert list(tune.expand("tied+floor", [1, 2, -10], base)) == [1, 1, 1, 2, 2, 2, -10]
+    assert list(tune.expand("tied", [1, 2], base)) == [1, 1, 1, 2, 2, 2, 6]  # floor kept
+    assert list(tune.expand("six", [9, 8, 7, 6, 5, 4], base)) == [9, 8, 7, 6, 5, 4, 6]
+    assert list(tune.expand("six+floor", list(range(7)), base)) == list(range(7))
+    assert tune.DEFAULT_SPACE == "tied+floor"
+    with pytest.raises(ValueError, match="needs 3"):
+        tune.expand("tied+floor", [1, 2], base)
+    with pytest.raises(ValueError, match="space"):
+        tune.expand("nine", [1], base)
+
+
+def test_shipped_defaults_are_the_shipped_tuning_file():
+    """The Rust FilterParams defaults are the values of the shipped tuning file (rounded to
+    four significant figures), and that file records a tuning that lowered the metric on its
+    held-out paths as well as on its training paths."""
+    frag = tune.load_tuning(tune.SHIPPED_TUNING)
+    assert np.allclose(tune.default_vector(), tune.default_vector(frag), rtol=0, atol=1e-3)  # log10: 0.2 %
+    with open(tune.SHIPPED_TUNING, encoding="utf-8") as f:
+        doc = json.load(f)
+    # Held out: paths not trained on (recorded ones), or a training path on other seeds.
+    assert doc["holdout_paths"] and any(p not in doc["training_paths"] for p in doc["holdout_paths"])
+    assert set(doc["holdout_seeds"]).isdisjoint(doc["seeds"])
+    assert doc["after"]["training"] < doc["before"]["training"]
+    assert doc["after"]["holdout"] < doc["before"]["holdout"]

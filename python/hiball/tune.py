@@ -6,35 +6,45 @@ run. The optimizer makes a small adjustment to the parameters and the process is
 
 - **Parameters**: the six noise spectral densities μ of §5.3 eq. (1) — velocity x, y, z
   (``filter.position_noise_m2_per_s3``, m²/s³) and angular velocity x, y, z
-  (``filter.orientation_noise_rad2_per_s3``, rad²/s³) — optimised as ``log10 μ`` (they span
-  decades and must stay positive), within :data:`LOG10_BOUNDS`. :func:`tracker_fragment` is the
-  one place that maps the vector onto configuration fields, by name.
-- **Objective**: the mean over the training paths of the §6.2.2 error metric's RMS point
+  (``filter.orientation_noise_rad2_per_s3``, rad²/s³) — and the measurement-variance floor
+  (``filter.measurement_variance_floor_m2``, m², what the sensor's predicted variance does not
+  know: residual LED and camera calibration error), optimised as ``log10`` (they span decades
+  and must stay positive), within :data:`LOG10_BOUNDS`. :data:`SPACES` says which are searched
+  (default ``tied+floor``: one μ for the position axes, one for the orientation axes, and the
+  floor). :func:`tracker_fragment` is the one place that maps the vector onto configuration
+  fields, by name. Other filter parameters were looked at and left alone: the gate only
+  matters with outliers, the LED random walk only with a moving ceiling, and the LED prior
+  (``led_sigma_m``) is the installation tolerance, a known physical figure, not a tunable.
+- **Objective** (:func:`evaluate`): the §6.2.2 error metric of every run — the RMS point
   distance (:func:`hiball.metrics.error_metric`, ``rms``, mm; 8 points 1 m from the ball) after
-  the first second of convergence, averaged over one or several seeds per path. Each run has a
-  fixed seed (lab, path, tracker), so the objective is a deterministic function of the
-  parameters (common random numbers) and Powell's line searches are not misled by run-to-run
-  noise; several seeds keep it from fitting one noise realisation (the metric of one 20 s run
-  varies by ~20 % from seed to seed).
-- **Parallel**: each evaluation runs its paths at once, one process each
+  the first second of convergence — over training paths × seeds, combined as their geometric
+  mean (:data:`AGGREGATES`). Every evaluation uses the same seeds (lab, LED errors, optics, path,
+  tracker: common random numbers), so the objective is a deterministic function of the
+  parameters.
+- **Why so many runs, measured**: common random numbers hold only until the first differing
+  LED choice — a different parameter sends the tracker down a different sequence of LEDs, so
+  the measurement noise it draws (one stream) differs from there on — and one run's metric
+  changes by up to ±30 % between neighbouring parameter points. Powell's line searches and its
+  "keep the lowest" then chase noise: session 1's tuning with 4–12 runs of two paths improved
+  its training runs by 11–21 % and made held-out runs 9–10 % worse. Averaging 12 runs (four
+  built-in paths × three seeds) brings the objective's jitter to ~2–8 % (e.g. 1.344 vs 1.455 mm
+  at points 0.017 decades apart), below the effects worth finding (a decade of orientation μ
+  or of the floor moves it 10–30 %); the search is in ``log10`` with steps of half a decade
+  and stops at 0.1 decade (finer is below the noise), over three parameters, not seven.
+- **Parallel**: each evaluation runs its paths × seeds at once, one process each
   (:class:`concurrent.futures.ProcessPoolExecutor` over all local cores), or on a Dask cluster
   given its scheduler's address (``distributed.Client(...).get_executor()``); each run is one
   call into Rust (:func:`hiball.lab.simulate`).
-- **Caution, measured**: one 20 s run's metric changes by ±30 % between neighbouring parameter
-  points even at a fixed seed (a different parameter sends the tracker down a different
-  sequence of LED choices, so common random numbers do not hold), and Powell keeps the lowest
-  of many noisy evaluations. With 4–12 training runs per evaluation the "improvement" on the
-  training runs (11–21 %) did not carry over to held-out runs (which got 9–10 % worse): average
-  over many more runs (``seeds``, longer ``duration_s``) before trusting a tuning, and always
-  check it on held-out seeds.
 - **Result**: a tuning file (JSON, format ``hiball-tuning`` v1) whose ``tracker`` entry is a
   :func:`hiball.lab.tracker_config` fragment; ``hiball simulate --tuning FILE`` loads it
-  (:func:`load_tuning`).
+  (:func:`load_tuning`). The shipped defaults of the Rust ``FilterParams`` are the result of
+  ``hiball tune`` with its defaults; that file is :data:`SHIPPED_TUNING` (a test keeps the two
+  equal), with its training and held-out figures.
 
 Example::
 
     from hiball import tune
-    result = tune.tune(["walk", "vigorous"], duration_s=20.0, max_evals=40)
+    result = tune.tune(["walk", "vigorous"], seed=[1, 2, 3], duration_s=10.0, holdout=["slow"], holdout_seeds=[11, 12])
     tune.write_tuning("tuning.json", result)
 """
 
@@ -55,8 +65,12 @@ from . import metrics
 __all__ = [
     "LOG10_BOUNDS",
     "PARAMETER_NAMES",
+    "SHIPPED_TUNING",
+    "SPACES",
+    "aggregate",
     "default_vector",
     "evaluate",
+    "expand",
     "load_tuning",
     "run_metric",
     "tracker_fragment",
@@ -64,7 +78,8 @@ __all__ = [
     "write_tuning",
 ]
 
-#: The tuned parameters, in vector order (units in the names).
+#: The tunable parameters, in vector order (units in the names): the six process-noise
+#: spectral densities μ of §5.3 eq. (1) and the filter's measurement-variance floor.
 PARAMETER_NAMES = (
     "position_noise_x_m2_per_s3",
     "position_noise_y_m2_per_s3",
@@ -72,28 +87,80 @@ PARAMETER_NAMES = (
     "orientation_noise_x_rad2_per_s3",
     "orientation_noise_y_rad2_per_s3",
     "orientation_noise_z_rad2_per_s3",
+    "measurement_variance_floor_m2",
 )
-#: Search box of each ``log10 μ`` (chosen: six decades either side of the hand-chosen defaults,
-#: 1 m²/s³ and 10⁴ rad²/s³, far past anything a person's motion calls for).
-LOG10_BOUNDS = ((-6.0, 6.0),) * 3 + ((-2.0, 10.0),) * 3
+#: Search box of each ``log10`` value (chosen: about six decades either side of the values a
+#: person's motion and the LEPD's noise call for — far past any optimum — for the μ; the floor
+#: from (0.01 µm)² (nothing) to (100 µm)², a third of a view's pixel-equivalent, where the
+#: measurements would no longer be trusted at all).
+LOG10_BOUNDS = ((-6.0, 6.0),) * 3 + ((-2.0, 10.0),) * 3 + ((-16.0, -8.0),)
+#: The searched spaces: each is a list of groups of :data:`PARAMETER_NAMES` indices, one
+#: searched ``log10`` value per group (a group's entries share it). ``tied`` — one μ for the
+#: three position axes, one for the three orientation axes — is what a noisy objective can
+#: resolve at modest cost; ``+floor`` adds the measurement-variance floor (measured worth it:
+#: at 10⁻¹⁰ m² instead of 10⁻¹² it lowered the 12-run objective by ~10 %, against ~2 % noise).
+SPACES: dict[str, tuple[tuple[int, ...], ...]] = {
+    "tied": ((0, 1, 2), (3, 4, 5)),
+    "tied+floor": ((0, 1, 2), (3, 4, 5), (6,)),
+    "six": ((0,), (1,), (2,), (3,), (4,), (5,)),
+    "six+floor": ((0,), (1,), (2,), (3,), (4,), (5,), (6,)),
+}
+DEFAULT_SPACE = "tied+floor"
+#: How the per-run metrics of one evaluation are combined: ``geometric`` (default) is
+#: ``exp(mean log rms)`` — every run weighs by its relative change, so the stationary run, whose
+#: error is set by the LED map and barely moves with the filter, does not dilute the others, and
+#: one bad run does not swamp the rest; ``mean`` is the plain mean of the runs' RMS, mm.
+AGGREGATES = ("geometric", "mean")
 #: Value of a run that fails outright (the filter refused the parameters), mm.
 FAILED_RUN_MM = 1e6
 FORMAT = "hiball-tuning"
+#: The tuning file whose values are the shipped defaults (``hiball tune --out`` with its
+#: defaults, from the hand-chosen values μ_p = 1 m²/s³, μ_o = 10⁴ rad²/s³, floor 10⁻¹² m²).
+SHIPPED_TUNING = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "tuning.json")
+#: The training set the shipped defaults were tuned on (``hiball tune`` with no ``--paths``,
+#: ``--seeds``, ``--duration``): the four built-in paths, three seeds each, 20 s each — 12 runs
+#: per evaluation (20 s rather than 10 s so that autocalibration's progress counts: with 10 s
+#: runs the optimum was an orientation model stiff enough to hurt 60 s of fast motion).
+DEFAULT_PATHS = ("stationary", "slow", "walk", "vigorous")
+DEFAULT_SEEDS = (1, 2, 3)
+DEFAULT_DURATION_S = 20.0
 
 
 def tracker_fragment(x_log10: Sequence[float]) -> dict[str, Any]:
-    """The :func:`hiball.lab.tracker_config` fragment of a parameter vector (``log10 μ``)."""
+    """The :func:`hiball.lab.tracker_config` fragment of a parameter vector (``log10`` of the
+    :data:`PARAMETER_NAMES`: 6 entries, the μ only, or 7, the μ and the floor)."""
     x = [float(v) for v in x_log10]
-    if len(x) != 6 or not all(math.isfinite(v) for v in x):
-        raise ValueError(f"the parameter vector must have 6 finite entries, got {x_log10!r}")
-    mu = [10.0**v for v in x]
-    return {"filter": {"position_noise_m2_per_s3": mu[:3], "orientation_noise_rad2_per_s3": mu[3:]}}
+    if len(x) not in (6, 7) or not all(math.isfinite(v) for v in x):
+        raise ValueError(f"the parameter vector must have 6 or 7 finite entries (log10), got {x_log10!r}")
+    v = [10.0**e for e in x]
+    f: dict[str, Any] = {"position_noise_m2_per_s3": v[:3], "orientation_noise_rad2_per_s3": v[3:6]}
+    if len(v) == 7:
+        f["measurement_variance_floor_m2"] = v[6]
+    return {"filter": f}
 
 
 def default_vector(tracker: dict[str, Any] | None = None) -> np.ndarray:
-    """``log10 μ`` of a tracker configuration (default: the shipped defaults)."""
+    """``log10`` of the :data:`PARAMETER_NAMES` in a tracker configuration (default: the
+    shipped defaults), 7 entries."""
     f = lab_mod.tracker_config(**(tracker or {}))["filter"]
-    return np.log10(np.asarray(list(f["position_noise_m2_per_s3"]) + list(f["orientation_noise_rad2_per_s3"]), float))
+    vals = list(f["position_noise_m2_per_s3"]) + list(f["orientation_noise_rad2_per_s3"]) + [f["measurement_variance_floor_m2"]]
+    return np.log10(np.asarray(vals, float))
+
+
+def expand(space: str, x_search: Sequence[float], x_base: Sequence[float]) -> np.ndarray:
+    """The full 7-entry ``log10`` vector of a point ``x_search`` of ``space`` (one value per
+    group of :data:`SPACES`, given to every entry of its group); entries no group names keep
+    their value in ``x_base``."""
+    if space not in SPACES:
+        raise ValueError(f"space: {space!r} is not one of {', '.join(SPACES)}")
+    groups = SPACES[space]
+    xs = np.asarray(x_search, float)
+    out = np.array(x_base, dtype=float)
+    if xs.shape != (len(groups),) or out.shape != (len(PARAMETER_NAMES),):
+        raise ValueError(f"space {space!r}: needs {len(groups)} searched values and a base of {len(PARAMETER_NAMES)}, got {xs.shape} and {out.shape}")
+    for g, v in zip(groups, xs):
+        out[list(g)] = v
+    return out
 
 
 def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any]) -> dict[str, Any]:
@@ -129,69 +196,99 @@ def _run_metric_args(args: tuple[str, float, int, dict[str, Any]]) -> dict[str, 
     return run_metric(*args)
 
 
+def aggregate(values: Sequence[float], how: str = "geometric") -> float:
+    """Combine per-run metrics (mm) into one objective value, mm (see :data:`AGGREGATES`)."""
+    v = np.asarray(values, float)
+    if v.size == 0 or not np.all(v > 0):
+        raise ValueError(f"aggregate needs one or more positive run metrics, got {list(values)!r}")
+    if how == "geometric":
+        return float(np.exp(np.mean(np.log(v))))
+    if how == "mean":
+        return float(np.mean(v))
+    raise ValueError(f"aggregate: {how!r} is not one of {', '.join(AGGREGATES)}")
+
+
 def evaluate(
-    paths: Sequence[str], duration_s: float, seed: int | Sequence[int], tracker: dict[str, Any], pool: Executor | None = None
+    paths: Sequence[str],
+    duration_s: float,
+    seed: int | Sequence[int],
+    tracker: dict[str, Any],
+    pool: Executor | None = None,
+    how: str = "geometric",
 ) -> tuple[float, list[dict[str, Any]]]:
-    """The objective: the mean error-metric RMS (mm) over ``paths`` × seeds (``seed``: one or
-    several), each run in ``pool`` (in this process if ``None``). Returns ``(value, per-run
-    results)``, each result carrying its ``path`` and ``seed``."""
+    """The objective: the error-metric RMS (mm) of every run of ``paths`` × seeds (``seed``: one
+    or several), combined by :func:`aggregate` (``how``), each run in ``pool`` (in this process
+    if ``None``). The same seeds at every call are the common random numbers: lab, LED errors,
+    path and the first measurements' noise are the same for every parameter vector. Returns
+    ``(value, per-run results)``, each result carrying its ``path`` and ``seed``."""
     seeds = [int(seed)] if isinstance(seed, (int, np.integer)) else [int(v) for v in seed]
     jobs = [(p, float(duration_s), sd, tracker) for p in paths for sd in seeds]
     results = list(pool.map(_run_metric_args, jobs)) if pool is not None else [run_metric(*j) for j in jobs]
     for (_, _, sd, _), r in zip(jobs, results):
         r["seed"] = sd
-    return float(np.mean([r["rms"] for r in results])), results
+    return aggregate([r["rms"] for r in results], how), results
 
 
 def tune(
-    paths: Sequence[str],
-    duration_s: float = 20.0,
-    seed: int | Sequence[int] = 1,
+    paths: Sequence[str] = DEFAULT_PATHS,
+    duration_s: float = DEFAULT_DURATION_S,
+    seed: int | Sequence[int] = DEFAULT_SEEDS,
     holdout: Sequence[str] = (),
     holdout_seeds: Sequence[int] | None = None,
     x0: Sequence[float] | None = None,
-    max_evals: int = 150,
-    xtol: float = 0.05,
-    ftol: float = 1e-3,
+    max_evals: int = 80,
+    xtol: float = 0.1,
+    ftol: float = 5e-3,
     step_decades: float = 0.5,
     workers: int | None = None,
     progress: Callable[[int, float, float], None] | None = None,
     scheduler: str | None = None,
-    tie_axes: bool = False,
+    space: str = DEFAULT_SPACE,
+    how: str = "geometric",
+    holdout_duration_s: float | None = None,
 ) -> dict[str, Any]:
-    """Minimise the objective over ``log10 μ`` with Powell's method
-    (``scipy.optimize.minimize(method="Powell")``, bounded by :data:`LOG10_BOUNDS`, initial
-    directions ``step_decades`` along each axis, stopping at ``xtol`` decades, relative ``ftol``
-    or ``max_evals`` evaluations), from ``x0`` (default: the shipped defaults). ``seed`` is
-    one seed or several: the objective averages over paths × seeds (several seeds keep Powell
-    from fitting one noise realisation). ``holdout`` paths are scored before and after over
-    ``holdout_seeds`` (default: the training seeds) but never seen by the optimiser. ``progress(evals,
-    value, best)`` is called after each evaluation. ``scheduler`` is the address of a Dask
-    scheduler (``tcp://host:8786``): the runs then go to its workers (which need this package
-    installed) instead of local processes. ``tie_axes`` searches two parameters only — one
-    ``μ`` for the three position axes, one for the three orientation axes — which a noisy
-    objective overfits less. Returns a JSON-ready dict (see
+    """Minimise the objective (:func:`evaluate`) over ``log10`` of the parameters of ``space``
+    (:data:`SPACES`) with Powell's method (``scipy.optimize.minimize(method="Powell")``, bounded
+    by :data:`LOG10_BOUNDS`, initial directions ``step_decades`` along each axis, stopping at
+    ``xtol`` decades, relative ``ftol`` or ``max_evals`` evaluations), from ``x0`` (6 or 7
+    ``log10`` entries; default: the shipped defaults). ``seed`` is one seed or several: the
+    objective combines paths × seeds (``how``, :data:`AGGREGATES`). ``holdout`` paths are
+    scored before and after over ``holdout_seeds`` (default: the training seeds) and
+    ``holdout_duration_s`` (default: ``duration_s``) but never seen by the optimiser.
+    ``progress(evals, value, best)`` is called after each evaluation. ``scheduler`` is the
+    address of a Dask scheduler (``tcp://host:8786``): the runs then go to its workers (which
+    need this package installed) instead of local processes. Returns a JSON-ready dict (see
     :func:`write_tuning`)."""
     from scipy.optimize import minimize
 
     if not paths:
         raise ValueError("tuning needs at least one training path")
+    if space not in SPACES:
+        raise ValueError(f"space: {space!r} is not one of {', '.join(SPACES)}")
+    if how not in AGGREGATES:
+        raise ValueError(f"aggregate: {how!r} is not one of {', '.join(AGGREGATES)}")
     started = time.perf_counter()
     seeds = [int(seed)] if isinstance(seed, (int, np.integer)) else [int(v) for v in seed]
     hold_seeds = list(holdout_seeds) if holdout_seeds is not None else seeds
     if not seeds or not hold_seeds:
         raise ValueError("tuning needs at least one seed")
-    x_start = np.asarray(x0 if x0 is not None else default_vector(), float)
-    if x_start.shape != (6,):
-        raise ValueError(f"x0 must have 6 entries (log10 mu), got {x_start.shape}")
+    hold_s = float(holdout_duration_s) if holdout_duration_s is not None else float(duration_s)
+    x_default = default_vector()
+    x_start = np.asarray(x0 if x0 is not None else x_default, float)
+    if x_start.shape == (6,):
+        x_start = np.append(x_start, x_default[6])
+    if x_start.shape != (7,):
+        raise ValueError(f"x0 must have 6 or 7 entries (log10), got {x_start.shape}")
+    groups = SPACES[space]
+    # A group's entries share one searched value: start it at their mean.
+    search_start = np.array([x_start[list(g)].mean() for g in groups])
+    for g, v in zip(groups, search_start):
+        x_start[list(g)] = v
+    bounds = [LOG10_BOUNDS[g[0]] for g in groups]
 
     def full(x: np.ndarray) -> np.ndarray:
-        return np.repeat(np.asarray(x, float), 3) if tie_axes else np.asarray(x, float)
+        return expand(space, x, x_start)
 
-    search_start = np.array([x_start[:3].mean(), x_start[3:].mean()]) if tie_axes else x_start
-    if tie_axes:
-        x_start = full(search_start)
-    bounds = (LOG10_BOUNDS[0], LOG10_BOUNDS[3]) if tie_axes else LOG10_BOUNDS
     n_workers = workers or os.cpu_count() or 1
     history: list[dict[str, Any]] = []
     best = [math.inf]
@@ -204,31 +301,36 @@ def tune(
         pool_cm: Any = client.get_executor()
     else:
         pool_cm = ProcessPoolExecutor(max_workers=max(1, min(n_workers, max(len(paths) * len(seeds), len(holdout) * len(hold_seeds)))))
-    with pool_cm as pool:
+    try:
+        with pool_cm as pool:
 
-        def objective(x: np.ndarray) -> float:
-            x6 = full(x)
-            value, _ = evaluate(paths, duration_s, seeds, tracker_fragment(x6), pool)
-            best[0] = min(best[0], value)
-            history.append({"x_log10": [float(v) for v in x6], "value": value})
-            if progress is not None:
-                progress(len(history), value, best[0])
-            return value
+            def objective(x: np.ndarray) -> float:
+                x7 = full(x)
+                value, _ = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how)
+                best[0] = min(best[0], value)
+                history.append({"x_log10": [float(v) for v in x7], "value": value})
+                if progress is not None:
+                    progress(len(history), value, best[0])
+                return value
 
-        before_train = evaluate(paths, duration_s, seeds, tracker_fragment(x_start), pool)
-        before_hold = evaluate(holdout, duration_s, hold_seeds, tracker_fragment(x_start), pool) if holdout else (float("nan"), [])
-        res = minimize(
-            objective, search_start, method="Powell", bounds=bounds,
-            options={"maxfev": int(max_evals), "xtol": xtol, "ftol": ftol, "direc": np.eye(len(search_start)) * step_decades},
-        )
-        x_best = full(res.x)
-        # Powell's result is its current point; keep the best point evaluated if it beat it.
-        if history and min(h["value"] for h in history) < float(res.fun):
-            x_best = np.asarray(min(history, key=lambda h: h["value"])["x_log10"], float)
-        after_train = evaluate(paths, duration_s, seeds, tracker_fragment(x_best), pool)
-        after_hold = evaluate(holdout, duration_s, hold_seeds, tracker_fragment(x_best), pool) if holdout else (float("nan"), [])
-    if client is not None:
-        client.close()
+            def score(x7: np.ndarray) -> tuple[tuple[float, list], tuple[float, list]]:
+                train = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how)
+                hold = evaluate(holdout, hold_s, hold_seeds, tracker_fragment(x7), pool, how) if holdout else (float("nan"), [])
+                return train, hold
+
+            before_train, before_hold = score(x_start)
+            res = minimize(
+                objective, search_start, method="Powell", bounds=bounds,
+                options={"maxfev": int(max_evals), "xtol": xtol, "ftol": ftol, "direc": np.eye(len(groups)) * step_decades},
+            )
+            x_best = full(res.x)
+            # Powell's result is its current point; keep the best point evaluated if it beat it.
+            if history and min(h["value"] for h in history) < float(res.fun):
+                x_best = np.asarray(min(history, key=lambda h: h["value"])["x_log10"], float)
+            after_train, after_hold = score(x_best)
+    finally:
+        if client is not None:
+            client.close()
     return {
         "format": FORMAT,
         "version": 1,
@@ -236,19 +338,23 @@ def tune(
         "parameters": dict(zip(PARAMETER_NAMES, [10.0**v for v in x_best])),
         "x_log10": [float(v) for v in x_best],
         "x0_log10": [float(v) for v in x_start],
-        "objective": "mean over training paths of the §6.2.2 error metric, RMS point distance (8 points at 1 m), mm, after 1 s",
+        "space": space,
+        "searched": [[PARAMETER_NAMES[i] for i in g] for g in groups],
+        "aggregate": how,
+        "objective": f"{how} mean over training paths x seeds of the §6.2.2 error metric, RMS point distance (8 points at 1 m), mm, after 1 s",
         "training_paths": list(paths),
         "holdout_paths": list(holdout),
         "duration_s": float(duration_s),
+        "holdout_duration_s": hold_s,
         "seeds": seeds,
         "holdout_seeds": hold_seeds,
         "before": {"training": before_train[0], "training_runs": before_train[1], "holdout": before_hold[0], "holdout_runs": before_hold[1]},
         "after": {"training": after_train[0], "training_runs": after_train[1], "holdout": after_hold[0], "holdout_runs": after_hold[1]},
         "evaluations": len(history),
-        "tie_axes": bool(tie_axes),
         "optimizer": {"method": "Powell", "success": bool(res.success), "message": str(res.message), "iterations": int(getattr(res, "nit", 0))},
         "history": history,
         "workers": n_workers,
+        "cpu_count": os.cpu_count(),
         "scheduler": scheduler,
         "wall_seconds": time.perf_counter() - started,
     }

@@ -26,20 +26,25 @@ type Cov = SMatrix<f64, STATE_DIM, STATE_DIM>;
 #[serde(default, deny_unknown_fields)]
 pub struct FilterParams {
     /// Spectral density μ of the white noise driving each velocity axis (x, y, z), m²/s³
-    /// (§5.3 eq. (1)). Default 1.0: hand-chosen from a coarse scan (1, 100, 10⁴) on the built-in
-    /// `walk` and `vigorous` paths with autocalibration, pending Powell tuning (§6.2.3).
+    /// (§5.3 eq. (1)). Default 3.195: tuned by Powell's method (§6.2.3, `hiball tune` with its
+    /// defaults: the four built-in paths × 3 seeds × 20 s, one μ for the three axes; the file is
+    /// `python/hiball/data/tuning.json`), from the hand-chosen 1.0.
     pub position_noise_m2_per_s3: [f64; 3],
     /// Spectral density μ of the white noise driving each angular-velocity axis, rad²/s³.
-    /// Default 10⁴: from the same scan. The HiBall's measurements are so precise (µrad) that a
-    /// loose orientation model, led by the measurements, both tracks head turns and lets
-    /// autocalibration converge (LED error 5 mm → 0.5 mm in 40 s of `walk`, against 1.6 mm at
-    /// μ = 1).
+    /// Default 14.45: tuned with the position μ, from the hand-chosen 10⁴ — that loose model
+    /// (chosen so that autocalibration would converge) let the orientation follow every
+    /// measurement's noise; with the variance floor below also tuned, the stiffer model halves
+    /// the orientation noise and still lets autocalibration converge.
     pub orientation_noise_rad2_per_s3: [f64; 3],
     /// Innovation gate: a measurement whose squared Mahalanobis distance `rᵀS⁻¹r` exceeds this is
     /// rejected as an outlier. Default 16.0 ≈ the 99.97 % point of χ² with 2 degrees of freedom.
     pub gate_chi2: f64,
     /// Floor added to the sensor's predicted variance per axis, m², for what the noise model
-    /// does not know (residual calibration error). Default (1 µm)².
+    /// does not know (residual calibration error: LED positions still being learned, the camera
+    /// model's residual). Default 3.326·10⁻¹⁰ ≈ (18 µm)²: tuned with the process noise
+    /// (§6.2.3), from the hand-chosen (1 µm)²; it is larger than the sensor's own σ ≈ 5–7 µm
+    /// because in the lab the LEDs start millimetres off (at 2–3 m, 1 mm ≈ 0.4 mrad ≈ 20 µm on
+    /// the LEPD), so measurements are trusted less than their noise alone would say.
     pub measurement_variance_floor_m2: f64,
     /// Random walk of each LED's position while tracking, m²/s per axis: lets autocalibration
     /// follow a ceiling that moves (a bumped panel). Default 1e-12 (1 µm/√s).
@@ -51,10 +56,10 @@ pub struct FilterParams {
 impl Default for FilterParams {
     fn default() -> Self {
         FilterParams {
-            position_noise_m2_per_s3: [1.0; 3],
-            orientation_noise_rad2_per_s3: [1e4; 3],
+            position_noise_m2_per_s3: [3.195; 3],
+            orientation_noise_rad2_per_s3: [14.45; 3],
             gate_chi2: 16.0,
-            measurement_variance_floor_m2: 1e-12,
+            measurement_variance_floor_m2: 3.326e-10,
             led_process_noise_m2_per_s: 1e-12,
             use_autocal: true,
         }
