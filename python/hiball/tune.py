@@ -40,6 +40,13 @@ run. The optimizer makes a small adjustment to the parameters and the process is
   (:func:`load_tuning`). The shipped defaults of the Rust ``FilterParams`` are the result of
   ``hiball tune`` with its defaults; that file is :data:`SHIPPED_TUNING` (a test keeps the two
   equal), with its training and held-out figures.
+- **Measured** (``hiball tune --holdout head,fr1_xyz,room1,walk --holdout-seeds 11,12
+  --holdout-duration 20``, the held-out paths the recorded files of ``shared/motion``, 80
+  evaluations × 12 runs, 1,525 s wall on 2 cores shared with other jobs): μ_p 1 → 3.2 m²/s³,
+  μ_o 10⁴ → 14 rad²/s³, floor (1 µm)² → (18 µm)²; metric 1.448 → 1.005 mm on the training runs
+  (−31 %) and 1.193 → 0.966 mm on the 8 held-out runs (−19 %; 7 of 8 better, one ``room1`` run
+  14 % worse). Trained on 10 s runs instead, the optimum was nearly the same (μ_p 1, μ_o 10,
+  floor (17 µm)²; held out −13 %) but 60 s of ``vigorous`` got 22 % worse, hence 20 s.
 
 Example::
 

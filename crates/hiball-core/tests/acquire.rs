@@ -310,15 +310,31 @@ fn blackout_of_two_seconds_is_recovered() {
     assert!(r.max_locked_error_m < 5e-3, "max locked error {:.2} mm", r.max_locked_error_m * 1e3);
 }
 
-/// A short occlusion (0.4 s): the local search near the last good pose recovers without a scan.
+/// A short occlusion (0.4 s), over ten seeds: every loss of lock is recovered within 0.5 s,
+/// never claiming lock more than 5 mm off, and mostly by the local search near the last good
+/// pose, without a scan. Whether the local search's verification converges in the moments after
+/// the views clear varies from seed to seed: with the Powell-tuned filter defaults (§6.2.3) it
+/// did in 6 of 10 (relock 0.02–0.03 s), the others recovering by the full scan (0.13 s); with
+/// the earlier hand-chosen defaults in all 8 that lost lock (0.04–0.06 s). (This test used one
+/// seed, 8, whose local search the tuned defaults happen to miss.)
 #[test]
 fn short_occlusion_is_recovered_locally() {
-    let r = blackout_run("stationary", 1.0, 1.4, 2.5, 8);
-    eprintln!("acquisitions {:?}\nmax locked error {:.2} mm, relock after {:.3} s", r.acquisitions, r.max_locked_error_m * 1e3, r.relock_after_s);
-    assert!(r.acquisitions.len() >= 2, "{:?}", r.acquisitions);
-    assert!(r.acquisitions[1..].iter().any(|a| a.local && a.locked), "{:?}", r.acquisitions);
-    assert!(r.relock_after_s < 0.5, "relocked {:.3} s after the occlusion", r.relock_after_s);
-    assert!(r.max_locked_error_m < 5e-3, "max locked error {:.2} mm", r.max_locked_error_m * 1e3);
+    let (mut lost, mut local) = (0, 0);
+    for seed in 1..=10 {
+        let r = blackout_run("stationary", 1.0, 1.4, 2.5, seed);
+        eprintln!("seed {seed}: acquisitions {:?}\nmax locked error {:.2} mm, relock after {:.3} s", r.acquisitions, r.max_locked_error_m * 1e3, r.relock_after_s);
+        assert!(r.max_locked_error_m < 5e-3, "seed {seed}: max locked error {:.2} mm", r.max_locked_error_m * 1e3);
+        if r.acquisitions.len() < 2 {
+            continue; // the filter coasted through the occlusion without losing lock
+        }
+        lost += 1;
+        assert!(r.acquisitions[1..].iter().all(|a| a.locked), "seed {seed}: {:?}", r.acquisitions);
+        assert!(r.relock_after_s < 0.5, "seed {seed}: relocked {:.3} s after the occlusion", r.relock_after_s);
+        local += r.acquisitions[1..].iter().any(|a| a.local && a.locked) as usize;
+    }
+    eprintln!("{lost} of 10 runs lost lock; {local} recovered by the local search");
+    assert!(lost >= 5, "only {lost} of 10 occlusions made the tracker lose lock");
+    assert!(2 * local > lost, "only {local} of {lost} recovered by the local search");
 }
 
 /// The same blackout while the user sways and looks around (`slow` path): printed, not asserted
