@@ -451,24 +451,28 @@ fn nees_lies_in_its_chi_square_band_over_many_seeds() {
     assert!((plo..=phi).contains(&st.mean_position), "position NEES {:.3} outside [{plo:.3}, {phi:.3}]", st.mean_position);
 }
 
-/// The same set-up with the default measurement variance floor, (1 µm)² per axis — small beside
-/// the sensor's own predicted variance (σ ≈ 5–7 µm at head height, mostly the amplifiers' flicker
+/// The same set-up with a small measurement variance floor, (1 µm)² per axis — small beside the
+/// sensor's own predicted variance (σ ≈ 5–7 µm at head height, mostly the amplifiers' flicker
 /// residual): the filter stays consistent. And the test has the power to see a wrong `R`: with a
 /// floor of (7 µm)², about doubling `R`, the filter is conservative and its NEES falls below the
-/// band.
+/// band. The shipped default floor, (18 µm)², is tuned (§6.2.3) for a lab whose LEDs and camera
+/// model are not exact; in this exact set-up it is deliberately conservative, and is seen to be.
 #[test]
-fn default_variance_floor_keeps_the_filter_consistent_and_a_large_one_is_detected() {
+fn small_variance_floor_keeps_the_filter_consistent_and_a_large_one_is_detected() {
     const RUNS: usize = 50;
     const STEPS: usize = 400;
     let (lo, hi) = anees_band(RUNS, 2.575829);
-    let floor = FilterParams::default().measurement_variance_floor_m2;
-    let st = nees_runs(RUNS, STEPS, floor);
-    let mean_default = st.anees.iter().sum::<f64>() / STEPS as f64;
+    let st = nees_runs(RUNS, STEPS, 1e-12);
+    let mean_small = st.anees.iter().sum::<f64>() / STEPS as f64;
     let big = nees_runs(RUNS, STEPS, 49e-12);
     let mean_big = big.anees.iter().sum::<f64>() / STEPS as f64;
-    println!("NEES with the default floor {floor:e} m^2: mean {mean_default:.3}; with (7 µm)^2: {mean_big:.3} (6 for a consistent filter; band [{lo:.3}, {hi:.3}])");
-    assert!((lo..=hi).contains(&mean_default), "with the default floor, mean ANEES {mean_default:.3} outside [{lo:.3}, {hi:.3}]");
+    let floor = FilterParams::default().measurement_variance_floor_m2;
+    let tuned = nees_runs(RUNS, STEPS, floor);
+    let mean_tuned = tuned.anees.iter().sum::<f64>() / STEPS as f64;
+    println!("NEES with a floor of (1 µm)^2: mean {mean_small:.3}; with (7 µm)^2: {mean_big:.3}; with the default {floor:e} m^2: {mean_tuned:.3} (6 for a consistent filter; band [{lo:.3}, {hi:.3}])");
+    assert!((lo..=hi).contains(&mean_small), "with a (1 µm)^2 floor, mean ANEES {mean_small:.3} outside [{lo:.3}, {hi:.3}]");
     assert!(mean_big < lo, "a doubled R should make the filter conservative: mean ANEES {mean_big:.3}");
+    assert!(floor > 49e-12 && mean_tuned < mean_big, "the tuned floor {floor:e} m^2 should be more conservative still: mean ANEES {mean_tuned:.3}");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -745,12 +749,20 @@ fn closed_loop_gates_every_outlier_and_keeps_tracking() {
 /// axis (manufactured optics, the calibrated camera model), tracked with the default tuning
 /// except autocalibration on/off and, when given, the orientation process noise μ (rad²/s³).
 fn autocal_walk(orientation_mu: Option<f64>, use_autocal: bool) -> (Lab, Tracker, RunLog) {
+    autocal_walk_with(orientation_mu, None, use_autocal)
+}
+
+/// [`autocal_walk`], and, when given, the measurement variance floor (m²).
+fn autocal_walk_with(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool) -> (Lab, Tracker, RunLog) {
     let duration = 60.0;
     let mut lab = lab_on_path("walk", duration, 1, LabConfig { led_error_sigma_m: 5e-3, seed: 1, ..LabConfig::default() });
     let mut config = TrackerConfig::default();
     config.filter.use_autocal = use_autocal;
     if let Some(mu) = orientation_mu {
         config.filter.orientation_noise_rad2_per_s3 = [mu; 3];
+    }
+    if let Some(floor) = floor_m2 {
+        config.filter.measurement_variance_floor_m2 = floor;
     }
     let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: duration, ..RunOptions::default() }).unwrap();
     (lab, tracker, log)
@@ -772,17 +784,24 @@ fn autocalibration_reaches_five_fold_with_the_default_tuning() {
     assert!(on < 0.5 * off, "pose error with autocal {:.2} mm, without {:.2} mm", on * 1e3, off * 1e3);
 }
 
-/// What makes it converge: with a stiff orientation model (μ = 1 rad²/s³ instead of the default
-/// 10⁴) each newly seen LED soaks up the current orientation error, and — the per-LED filter of
-/// §5.4 dropping the LED–pose cross-covariance — keeps it; the map converges far less.
+/// What makes it converge: a filter that does not over-trust single measurements. With the
+/// hand-chosen variance floor of (1 µm)² and a stiff orientation model (μ = 1 rad²/s³) each newly
+/// seen LED soaks up the current orientation error, and — the per-LED filter of §5.4 dropping
+/// the LED–pose cross-covariance — keeps it; the map converges far less. (The hand-chosen
+/// defaults cured that with a very loose orientation model, μ = 10⁴; Powell tuning (§6.2.3)
+/// found the tuned floor, (18 µm)², cures it instead — here with μ = 1 as well as with the
+/// tuned μ — and the stiffer orientation model halves the orientation noise.)
 #[test]
-fn a_stiff_orientation_model_slows_autocalibration() {
+fn a_tiny_variance_floor_with_a_stiff_orientation_model_slows_autocalibration() {
     let (lab, tracker, _) = autocal_walk(None, true);
     let (d, e, _) = led_rms(&lab, tracker.led_database(), 50);
-    let (lab1, tracker1, _) = autocal_walk(Some(1.0), true);
+    let (lab1, tracker1, _) = autocal_walk_with(Some(1.0), None, true);
     let (d1, e1, _) = led_rms(&lab1, tracker1.led_database(), 50);
-    println!("LED error reduction: {:.2}x with the default orientation noise, {:.2}x with mu = 1", d / e, d1 / e1);
-    assert!(d / e > 2.0 * (d1 / e1));
+    let (lab2, tracker2, _) = autocal_walk_with(Some(1.0), Some(1e-12), true);
+    let (d2, e2, _) = led_rms(&lab2, tracker2.led_database(), 50);
+    println!("LED error reduction: {:.2}x with the defaults, {:.2}x with mu = 1, {:.2}x with mu = 1 and a (1 µm)^2 floor", d / e, d1 / e1, d2 / e2);
+    assert!(d / e > 2.0 * (d2 / e2));
+    assert!(d1 / e1 > 2.0 * (d2 / e2));
 }
 
 /// The LED database a tracker learned is saved (atomically: no temporary file is left) and
@@ -832,7 +851,34 @@ fn led_database_round_trips_through_a_tracker_and_damage_is_refused() {
     }
     let (_, rmse_learned) = restart(Some(loaded.clone()));
     println!("restart: position RMSE over the first second {:.3} mm with the learned LEDs, {:.3} mm from the design", rmse_learned * 1e3, rmse_design * 1e3);
-    assert!(rmse_learned < 0.5 * rmse_design, "learned {rmse_learned:e} m vs design {rmse_design:e} m");
+    assert!(rmse_learned < rmse_design, "learned {rmse_learned:e} m vs design {rmse_design:e} m");
+    // The benefit, over five labs (one seed's first second is a noisy figure: with the tuned
+    // filter defaults this seed's ratio is 0.62, the others' 0.22–0.50; with the hand-chosen
+    // ones 0.33 here): the mean RMSE with the learned LEDs is under half that from the design.
+    let (mut sum_learned, mut sum_design) = (rmse_learned, rmse_design);
+    for seed in [1, 2, 3, 5] {
+        let lab_config = LabConfig { led_error_sigma_m: 5e-3, seed, ..LabConfig::default() };
+        let mut lab = lab_on_path("slow", 20.0, seed, lab_config.clone());
+        let (learned, _) = run_closed_loop(&mut lab, config.clone(), &RunOptions { duration_s: 20.0, ..RunOptions::default() }).unwrap();
+        for db in [None, Some(learned.led_database().clone())] {
+            let mut lab = lab_on_path("slow", 20.0, seed, lab_config.clone());
+            let mut tracker = start_tracker(&lab, config.clone(), &RunOptions::default()).unwrap();
+            let is_learned = db.is_some();
+            if let Some(db) = db {
+                tracker.set_led_database(db).unwrap();
+            }
+            let (mut se, mut k) = (0.0, 0);
+            while lab.now_s() < 1.0 {
+                let e = tracker.step(&mut lab).unwrap();
+                se += (e.world_from_ball.translation.vector - lab.truth().world_from_ball(0, e.t_s).translation.vector).norm_squared();
+                k += 1;
+            }
+            let rmse = (se / k as f64).sqrt();
+            println!("seed {seed}: first-second position RMSE {:.3} mm {}", rmse * 1e3, if is_learned { "learned" } else { "design" });
+            *(if is_learned { &mut sum_learned } else { &mut sum_design }) += rmse;
+        }
+    }
+    assert!(sum_learned < 0.5 * sum_design, "mean over 5 labs: learned {:.3} mm vs design {:.3} mm", sum_learned / 5e-3, sum_design / 5e-3);
 
     // damage: one digit of one LED's position
     let text = std::fs::read_to_string(&path).unwrap();
