@@ -1,19 +1,31 @@
 //! Publishing the tracker's estimates to applications (paper §6.1: the HiBall was read through
-//! VRPN in daily use).
+//! VRPN in daily use) and to a live view in the browser.
 //!
 //! - [`wire`] — the VRPN 07.xx message layer: cookie, framing, descriptions, the UDP connection
 //!   request, ping/pong, `vrpn_Tracker` reports. Pure functions, no I/O.
 //! - [`vrpn`] — [`VrpnServer`]: TCP and UDP on one port, both connection modes, bounded
 //!   per-client queues, `publish` from the tracking loop.
-//! - [`serve`] — [`serve_simulation`]: the simulator's closed loop in real time, every estimate
-//!   published.
+//! - [`ws`], [`http`] — WebSocket framing and handshake (RFC 6455, with its SHA-1 and base64)
+//!   and the little HTTP/1.1 the viewer needs. Pure functions, no I/O.
+//! - [`web`] — [`WebServer`]: HTTP and WebSocket on one port; the viewer's page compiled in
+//!   (`viewer/`), `broadcast` of text messages to bounded per-client queues.
+//! - [`feed`] — [`ViewerFeed`]: the JSON messages the viewer reads (scene, poses at the
+//!   display rate, LED confidence, noise and error).
+//! - [`serve`] — [`serve_simulation`] / [`serve_simulation_to`]: the simulator's closed loop in
+//!   real time, every estimate handed to a list of [`EstimateSink`]s (VRPN, the viewer, ...).
 //!
 //! The server sits at the end of the pipeline: it may use tracker and device types, nothing
 //! depends on it.
 
+pub mod feed;
+pub mod http;
 pub mod serve;
 pub mod vrpn;
+pub mod web;
 pub mod wire;
+pub mod ws;
 
-pub use serve::{serve_simulation, ServeSummary};
+pub use feed::{FeedConfig, ViewerFeed};
+pub use serve::{serve_simulation, serve_simulation_to, EstimateSink, ServeSummary, Step, VrpnSink};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};
+pub use web::{WebConfig, WebServer, WebStats, DEFAULT_HTTP_PORT, WS_PATH};

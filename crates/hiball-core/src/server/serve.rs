@@ -1,14 +1,20 @@
-//! The simulator's closed loop in real time, every estimate published over VRPN (issue 6
+//! The simulator's closed loop in real time, every estimate handed to a list of sinks (issue 6
 //! item 2): the tracker drives a [`Lab`] and waits for the wall clock to reach each
 //! measurement's simulated time, as it would wait for the hardware's measurement clock.
+//!
+//! A sink is anything that takes estimates as they are made ([`EstimateSink`]): the VRPN server
+//! ([`VrpnSink`]), the live viewer's feed ([`super::feed::ViewerFeed`]), a recorder. The loop
+//! calls each in order after every measurement cycle, with the same [`Step`].
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use nalgebra::Isometry3;
+
 use super::vrpn::{TrackerReport, VrpnServer};
 use crate::device::Hardware;
 use crate::sim::{start_tracker, Lab, RunOptions};
-use crate::tracker::TrackerConfig;
+use crate::tracker::{Estimate, Tracker, TrackerConfig};
 use crate::{Error, Result};
 
 /// What a real-time run did.
@@ -16,24 +22,91 @@ use crate::{Error, Result};
 pub struct ServeSummary {
     /// Measurement cycles run (one estimate each).
     pub steps: u64,
-    /// Estimates published (one VRPN Pos_Quat + Velocity each).
+    /// Estimates in lock (the ones published over VRPN: one Pos_Quat + Velocity each).
     pub published: u64,
     /// Simulated seconds covered.
     pub sim_duration_s: f64,
-    /// Add this to a simulated time to get the Unix time put on its VRPN report, seconds.
+    /// Add this to a simulated time to get the Unix time put on its reports, seconds.
     pub unix_from_sim_offset_s: f64,
     /// Largest lag of the loop behind the wall clock, seconds (0 if it always kept up).
     pub max_lag_s: f64,
-    /// Estimates not published because their ball was not in lock.
+    /// Estimates not in lock (withheld from VRPN, shown as such by the viewer).
     pub unlocked: u64,
+    /// The run was stopped early by the stop flag.
+    pub stopped: bool,
+}
+
+/// What the loop hands every sink after one measurement cycle.
+#[derive(Clone, Copy)]
+pub struct Step<'a> {
+    /// The estimate just made.
+    pub estimate: &'a Estimate,
+    /// The tracker after the step (its filters, LED database and counters).
+    pub tracker: &'a Tracker,
+    /// `estimate.t_s` as Unix time, seconds.
+    pub t_unix_s: f64,
+    /// The simulator's true pose of the ball at the estimate's time, for scoring only (`None`
+    /// from real hardware).
+    pub truth: Option<Isometry3<f64>>,
+}
+
+/// A consumer of estimates: called once per measurement cycle, in order, from the tracking
+/// loop's thread, so it must not wait on the network (queue and return).
+pub trait EstimateSink {
+    /// Take one step's estimate. An error stops the run.
+    fn publish(&mut self, step: &Step<'_>) -> Result<()>;
+    /// Called once after the last step. Default: nothing.
+    fn finish(&mut self, _summary: &ServeSummary) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Publishes every locked estimate on a [`VrpnServer`]: sensor = ball index, time = the
+/// measurement's time as Unix time, velocity and angular velocity from the filter (angular
+/// velocity turned from the ball frame into the world frame). VRPN has no "lost" flag, so an
+/// unlocked estimate is simply not published: a pose not in lock is never reported as tracked.
+pub struct VrpnSink<'a> {
+    server: &'a VrpnServer,
+}
+
+impl<'a> VrpnSink<'a> {
+    /// A sink publishing on `server`.
+    pub fn new(server: &'a VrpnServer) -> Self {
+        VrpnSink { server }
+    }
+}
+
+impl EstimateSink for VrpnSink<'_> {
+    fn publish(&mut self, step: &Step<'_>) -> Result<()> {
+        let e = step.estimate;
+        if !e.locked {
+            return Ok(());
+        }
+        let Some(filter) = step.tracker.filter(e.ball as usize) else { return Ok(()) };
+        let q = e.world_from_ball.rotation;
+        let w_world = q * filter.angular_velocity_rad_per_s();
+        let v = filter.velocity_m_per_s();
+        let p = e.world_from_ball.translation.vector;
+        self.server.publish(&TrackerReport {
+            sensor: e.ball as u16,
+            t_unix_s: step.t_unix_s,
+            position_m: [p.x, p.y, p.z],
+            quat_xyzw: [q.i, q.j, q.k, q.w],
+            velocity_m_per_s: [v.x, v.y, v.z],
+            angular_velocity_rad_per_s: [w_world.x, w_world.y, w_world.z],
+        })
+    }
 }
 
 /// Run the closed loop on `lab` for `opts.duration_s` simulated seconds (at most the lab's
-/// paths), paced so that simulated time advances with the wall clock, and publish every
-/// estimate on `server`: sensor = ball index, time = the measurement's time mapped to Unix
-/// time, velocity and angular velocity from the filter (angular velocity turned from the
-/// ball frame into the world frame). Stops early when `stop` is set.
+/// paths), paced so that simulated time advances with the wall clock, and publish every locked
+/// estimate on `server` (see [`VrpnSink`]). Stops early when `stop` is set.
 pub fn serve_simulation(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions, server: &VrpnServer, stop: &AtomicBool) -> Result<ServeSummary> {
+    serve_simulation_to(lab, config, opts, &mut [&mut VrpnSink::new(server)], stop)
+}
+
+/// [`serve_simulation`] with any list of sinks: each gets every step, in the order given.
+pub fn serve_simulation_to(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions, sinks: &mut [&mut dyn EstimateSink], stop: &AtomicBool) -> Result<ServeSummary> {
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
         return Err(Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s)));
     }
@@ -44,8 +117,12 @@ pub fn serve_simulation(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions,
     let wall0 = Instant::now();
     let unix0 = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
     let offset = unix0 - t0;
-    let mut summary = ServeSummary { steps: 0, published: 0, sim_duration_s: 0.0, unix_from_sim_offset_s: offset, max_lag_s: 0.0, unlocked: 0 };
-    while lab.now_s() < end && !stop.load(Ordering::Relaxed) {
+    let mut summary = ServeSummary { steps: 0, published: 0, sim_duration_s: 0.0, unix_from_sim_offset_s: offset, max_lag_s: 0.0, unlocked: 0, stopped: false };
+    while lab.now_s() < end {
+        if stop.load(Ordering::Relaxed) {
+            summary.stopped = true;
+            break;
+        }
         let e = tracker.step(lab)?;
         summary.steps += 1;
         // Wait for the wall clock to reach the measurement's time; sleep only when ahead by
@@ -57,27 +134,19 @@ pub fn serve_simulation(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions,
         } else if now > due {
             summary.max_lag_s = summary.max_lag_s.max((now - due).as_secs_f64());
         }
-        // Never report a pose that is not in lock as tracked: VRPN has no "lost" flag, so an
-        // unlocked estimate is simply not published.
-        if !e.locked {
+        if e.locked {
+            summary.published += 1;
+        } else {
             summary.unlocked += 1;
-            continue;
         }
-        let Some(filter) = tracker.filter(e.ball as usize) else { continue };
-        let q = e.world_from_ball.rotation;
-        let w_world = q * filter.angular_velocity_rad_per_s();
-        let v = filter.velocity_m_per_s();
-        let p = e.world_from_ball.translation.vector;
-        server.publish(&TrackerReport {
-            sensor: e.ball as u16,
-            t_unix_s: e.t_s + offset,
-            position_m: [p.x, p.y, p.z],
-            quat_xyzw: [q.i, q.j, q.k, q.w],
-            velocity_m_per_s: [v.x, v.y, v.z],
-            angular_velocity_rad_per_s: [w_world.x, w_world.y, w_world.z],
-        })?;
-        summary.published += 1;
+        let step = Step { estimate: &e, tracker: &tracker, t_unix_s: e.t_s + offset, truth: Some(lab.truth().world_from_ball(e.ball, e.t_s)) };
+        for sink in sinks.iter_mut() {
+            sink.publish(&step)?;
+        }
         summary.sim_duration_s = e.t_s - t0;
+    }
+    for sink in sinks.iter_mut() {
+        sink.finish(&summary)?;
     }
     Ok(summary)
 }
