@@ -359,3 +359,27 @@ fn served_simulation_feeds_the_viewer() {
     assert!((3..=5).contains(&leds.len()), "{} leds messages", leds.len());
     assert_eq!(vrpn.stats().reports_published, summary.published);
 }
+
+#[test]
+fn a_client_connected_before_the_greeting_gets_it_first() {
+    let (web, _) = server_with_log(WebConfig::default());
+    let mut c = Client::connect(web.port());
+    wait_for("the client", || web.stats().ws_clients == 1);
+    web.broadcast("early".into());
+    web.set_greeting(vec!["hello".into(), "leds".into()]);
+    web.broadcast("late".into());
+    // The greeting goes ahead of anything still queued; "early" may already have been sent.
+    let mut got = Vec::new();
+    while got.last().map(String::as_str) != Some("late") {
+        got.push(c.text());
+    }
+    let got: Vec<&str> = got.iter().map(String::as_str).collect();
+    assert!(got == ["early", "hello", "leds", "late"] || got == ["hello", "leds", "early", "late"], "{got:?}");
+    // Set again: not sent again to a greeted client.
+    web.set_greeting(vec!["hello2".into()]);
+    web.broadcast("last".into());
+    assert_eq!(c.text(), "last");
+    // A new client gets the new greeting.
+    let mut d = Client::connect(web.port());
+    assert_eq!(d.text(), "hello2");
+}

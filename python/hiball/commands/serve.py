@@ -1,23 +1,33 @@
-"""``hiball serve``: track in real time and publish every estimate over VRPN (paper §6.1: the
-HiBall's applications read it through VRPN).
+"""``hiball serve``: track in real time and publish every estimate over VRPN and to a live view in
+the browser (paper §6.1: the HiBall's applications read it through VRPN).
 
 The simulated lab stands in for the hardware; the tracking loop runs paced by its measurement
 clock, and each locked estimate goes out as a ``vrpn_Tracker`` Pos_Quat and velocity report of
 device ``Tracker0`` (one sensor per HiBall), so stock VRPN clients (``vrpn_print_devices
-Tracker0@localhost``, vrpn_client_ros, game-engine plugins) can read it. Binds to localhost
-unless told otherwise. (The CIB protocol, the WebSocket feed, the live viewer and recordings are
-the rest of issue 6.)
+Tracker0@localhost``, vrpn_client_ros, game-engine plugins) can read it. The live viewer is at
+``http://HOST:HTTP_PORT/``: the room, the ceiling's LEDs coloured by autocalibration confidence,
+each HiBall's pose and trail, the LED flashing now, noise and error plots; its JSON feed is the
+WebSocket at ``/ws``. Binds to localhost unless told otherwise.
+
+One to four HiBalls (the CIB's limit, §4.3): ``--path head=walk,hand=vigorous`` names each ball
+and its motion (a built-in path or a TUM file); ``--balls N`` repeats one path for N balls (each
+with its own seed). VRPN sensor numbers follow the order given.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
 
 from .. import lab as lab_mod
-from .._hiball import VrpnServer, serve_simulation
+from .._hiball import VrpnServer, WebServer, serve_simulation
 from .simulate import positive_float, seed_int
+
+MAX_BALLS = 4
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 
 
 def port_int(text: str) -> int:
@@ -30,42 +40,128 @@ def port_int(text: str) -> int:
     return v
 
 
+def balls_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of HiBalls") from None
+    if not 1 <= v <= MAX_BALLS:
+        raise argparse.ArgumentTypeError(f"{v} HiBalls: a CIB serves 1 to {MAX_BALLS} (§4.3)")
+    return v
+
+
+def parse_balls(path_arg: str, balls: int | None) -> list[tuple[str, str]]:
+    """The ``--path`` / ``--balls`` pair as ``[(name, path), ...]``, one per HiBall.
+
+    ``path_arg`` is a comma-separated list of ``[NAME=]PATH`` (PATH a built-in path name or a TUM
+    file; an item that is an existing file is taken whole). Unnamed balls are ``ball0``,
+    ``ball1``, ... by position. ``balls`` repeats a single path that many times (a given name gets
+    the ball's number appended: ``head0``, ``head1``); with a list it must match its length. Raises ``ValueError`` naming the item that is wrong."""
+    items = [p.strip() for p in path_arg.split(",")] if not os.path.exists(path_arg) else [path_arg]
+    if any(not p for p in items):
+        raise ValueError(f"--path {path_arg!r}: an empty item (write NAME=PATH,NAME=PATH)")
+    pairs: list[tuple[str | None, str]] = []
+    for item in items:
+        name, sep, rest = item.partition("=")
+        if sep and not os.path.exists(item):
+            if not _NAME.match(name):
+                raise ValueError(f"--path item {item!r}: ball name {name!r} must be a letter then letters, digits, '_' or '-'")
+            if not rest:
+                raise ValueError(f"--path item {item!r}: no path after '='")
+            pairs.append((name, rest))
+        else:
+            pairs.append((None, item))
+    if balls is not None:
+        if len(pairs) == 1 and balls > 1:
+            # One path for every ball: a given name gets the ball's number appended.
+            name, path = pairs[0]
+            pairs = [(None if name is None else f"{name}{i}", path) for i in range(balls)]
+        elif len(pairs) > 1 and len(pairs) != balls:
+            raise ValueError(f"--balls {balls} but --path lists {len(pairs)} paths")
+    if not 1 <= len(pairs) <= MAX_BALLS:
+        raise ValueError(f"--path lists {len(pairs)} HiBalls: a CIB serves 1 to {MAX_BALLS} (§4.3)")
+    out = [(name if name is not None else f"ball{i}", path) for i, (name, path) in enumerate(pairs)]
+    names = [n for n, _ in out]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ValueError(f"--path: ball name(s) {', '.join(dupes)} used twice")
+    return out
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("serve", help="track in real time and publish the estimates over VRPN")
-    p.add_argument("--path", default="walk", metavar="NAME|FILE.tum", help="the simulated user's motion (default: walk)")
+    p = sub.add_parser("serve", help="track in real time; publish over VRPN and to a live view in the browser")
+    p.add_argument(
+        "--path",
+        default="walk",
+        metavar="[NAME=]PATH,...",
+        help="each HiBall's motion, a built-in path or a TUM file, optionally named: e.g. walk, or head=walk,hand=vigorous (default: walk)",
+    )
+    p.add_argument("--balls", type=balls_int, default=None, metavar="N", help="serve N HiBalls (1-4) on the one --path, each with its own seed")
     p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="how long to serve, seconds (default: 60; at most the path's length)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab and the tracker (default: 1)")
     p.add_argument("--host", default="127.0.0.1", help="IPv4 address to bind (default: 127.0.0.1, this machine only)")
     p.add_argument("--vrpn-port", type=port_int, default=3883, metavar="PORT", help="VRPN TCP and UDP port (default: 3883; 0 picks a free one, printed at start-up)")
+    p.add_argument("--http-port", type=port_int, default=8080, metavar="PORT", help="the live viewer's HTTP/WebSocket port (default: 8080; 0 picks a free one, printed at start-up)")
+    p.add_argument("--no-viewer", dest="viewer", action="store_false", help="serve VRPN only, no HTTP port")
+    p.add_argument("--display-rate", type=positive_float, default=60.0, metavar="HZ", help="viewer pose messages per ball per second (default: 60)")
     p.add_argument("--device", default="Tracker0", help="VRPN device name (default: Tracker0)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    the_lab, _ = lab_mod.build_lab(path=args.path, duration_s=args.duration, seed=args.seed)
-    server = VrpnServer(args.host, args.vrpn_port, args.device)
-    duration = min(float(args.duration), float(the_lab.duration_s))
-    port = server.port
-    print(f"hiball serve: VRPN {args.device}@{args.host}:{port} for {duration:g} s (Ctrl-C stops after the run)", file=sys.stderr, flush=True)
     try:
+        balls = parse_balls(args.path, args.balls)
+    except ValueError as e:
+        print(f"hiball serve: {e}", file=sys.stderr)
+        return 2
+    names = [n for n, _ in balls]
+    paths = [p for _, p in balls]
+    the_lab, _ = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed)
+    server = VrpnServer(args.host, args.vrpn_port, args.device)
+    web = None
+    try:
+        web = WebServer(args.host, args.http_port) if args.viewer else None
+        duration = min(float(args.duration), float(the_lab.duration_s))
+        port = server.port
+        sensors = ", ".join(f"sensor {i} = {n} ({p})" for i, (n, p) in enumerate(balls))
+        viewer = f"; viewer {web.url}" if web is not None else ""
+        print(
+            f"hiball serve: VRPN {args.device}@{args.host}:{port} ({sensors}){viewer} for {duration:g} s (Ctrl-C stops)",
+            file=sys.stderr,
+            flush=True,
+        )
         summary = serve_simulation(
             the_lab,
             server,
             json.dumps(lab_mod.tracker_config(seed=int(args.seed))),
             json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed))),
+            web=web,
+            ball_names=names,
+            display_rate_hz=float(args.display_rate),
         )
         summary["server"] = server.stats()
+        if web is not None:
+            summary["web"] = web.stats()
+            summary["http_port"] = web.port
     finally:
         server.shutdown()
+        if web is not None:
+            web.shutdown()
     summary["vrpn_port"] = port
+    summary["balls"] = [{"sensor": i, "name": n, "path": p} for i, (n, p) in enumerate(balls)]
     if args.json:
         print(json.dumps(summary))
     else:
         s = summary["server"]
-        print(
-            f"served {summary['sim_duration_s']:.2f} s: {summary['published']} estimates published "
+        stopped = " (stopped early)" if summary["stopped"] else ""
+        line = (
+            f"served {summary['sim_duration_s']:.2f} s{stopped}: {summary['published']} estimates published "
             f"({summary['unlocked']} withheld while not in lock), lag at most {1e3 * summary['max_lag_s']:.1f} ms; "
-            f"{s['clients_total']} client(s), {s['reports_dropped']} reports dropped for slow clients"
+            f"VRPN: {s['clients_total']} client(s), {s['reports_dropped']} reports dropped for slow clients"
         )
+        if web is not None:
+            w = summary["web"]
+            line += f"; viewer: {w['ws_clients_total']} client(s), {w['ws_clients_dropped']} dropped"
+        print(line)
     return 0

@@ -116,6 +116,9 @@ struct WsClient {
     wake: Condvar,
     /// No more messages are queued (closing or dropped).
     closed: AtomicBool,
+    /// It has been given the greeting (a client that connected before there was one gets it
+    /// when it is first set).
+    greeted: AtomicBool,
     messages_sent: AtomicU64,
 }
 
@@ -269,10 +272,25 @@ impl WebServer {
     }
 
     /// The messages every WebSocket client gets first, in order, when it connects (the scene;
-    /// the latest state). Replaces the previous greeting; clients already connected are not
-    /// sent it again.
+    /// the latest state). Replaces the previous greeting; clients already greeted are not sent
+    /// it again, clients that connected before any greeting get it now, ahead of anything else.
     pub fn set_greeting(&self, messages: Vec<Arc<str>>) {
-        *lock(&self.shared.greeting) = messages;
+        // Lock order: greeting, then clients (as in registering a client).
+        let mut greeting = lock(&self.shared.greeting);
+        *greeting = messages;
+        if greeting.is_empty() {
+            return;
+        }
+        for c in lock(&self.shared.clients).iter() {
+            if !c.greeted.swap(true, Ordering::SeqCst) {
+                let mut q = lock(&c.queue);
+                for m in greeting.iter().rev() {
+                    q.messages.push_front(m.clone());
+                }
+                drop(q);
+                c.wake.notify_one();
+            }
+        }
     }
 
     /// Queue `message` (a text message) for every WebSocket client connected now. Never waits on
@@ -480,22 +498,30 @@ fn ws_session(shared: &Arc<Shared>, stream: TcpStream, peer: SocketAddr, leftove
         shared.log(&format!("WebSocket client {peer}: socket setup failed"));
         return;
     };
-    let greeting = lock(&shared.greeting).clone();
-    let client = Arc::new(WsClient {
-        peer,
-        stream,
-        queue: Mutex::new(WsQueue { messages: greeting.into_iter().collect(), control: VecDeque::new(), close: None }),
-        wake: Condvar::new(),
-        closed: AtomicBool::new(false),
-        messages_sent: AtomicU64::new(0),
-    });
-    {
+    let client = {
+        // Lock order: greeting, then clients (as in set_greeting), so a client gets the
+        // greeting exactly once.
+        let greeting = lock(&shared.greeting);
+        let client = Arc::new(WsClient {
+            peer,
+            stream,
+            queue: Mutex::new(WsQueue { messages: greeting.iter().cloned().collect(), control: VecDeque::new(), close: None }),
+            wake: Condvar::new(),
+            closed: AtomicBool::new(false),
+            greeted: AtomicBool::new(!greeting.is_empty()),
+            messages_sent: AtomicU64::new(0),
+        });
         let mut clients = lock(&shared.clients);
         if shared.stop.load(Ordering::SeqCst) {
             return;
         }
         clients.push(client.clone());
-    }
+        client
+    };
+    ws_session_run(shared, client, writer, leftover);
+}
+
+fn ws_session_run(shared: &Arc<Shared>, client: Arc<WsClient>, writer: TcpStream, leftover: Vec<u8>) {
     shared.ws_clients_total.fetch_add(1, Ordering::Relaxed);
     let (s, c) = (shared.clone(), client.clone());
     let writer_started = shared.spawn("web-ws-write", move || {

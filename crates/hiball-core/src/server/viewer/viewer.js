@@ -237,20 +237,21 @@
     const g = c.getContext('2d');
     g.setTransform(dpr, 0, 0, dpr, 0, 0);
     g.clearRect(0, 0, w, h);
-    let tmax = -Infinity, ymax = 0;
-    for (const s of series) for (const [t, y] of s.data) { tmax = Math.max(tmax, t); ymax = Math.max(ymax, y); }
+    let tmin = Infinity, tmax = -Infinity, ymax = 0;
+    for (const s of series) for (const [t, y] of s.data) { tmin = Math.min(tmin, t); tmax = Math.max(tmax, t); ymax = Math.max(ymax, y); }
     g.font = '10px system-ui, sans-serif';
     g.fillStyle = '#8a94a6';
     if (!isFinite(tmax)) { g.fillText('waiting for data', 8, 16); return; }
     ymax = ymax > 0 ? ymax * 1.15 : 1;
     const L = 36, R = 6, T = 6, B = 16;
-    const X = (t) => L + ((t - (tmax - PLOT_SECONDS)) / PLOT_SECONDS) * (w - L - R);
+    const t0 = Math.max(tmin, tmax - PLOT_SECONDS); // fills from the left, then scrolls
+    const X = (t) => L + ((t - t0) / PLOT_SECONDS) * (w - L - R);
     const Y = (y) => h - B - (y / ymax) * (h - T - B);
     g.strokeStyle = '#262d38';
     g.beginPath(); g.moveTo(L, T); g.lineTo(L, h - B); g.lineTo(w - R, h - B); g.stroke();
     g.fillText(ymax.toPrecision(2), 2, T + 8);
     g.fillText('0', 2, h - B);
-    g.fillText(`last ${PLOT_SECONDS} s`, w - 60, h - 3);
+    g.fillText(`t = ${t0.toFixed(0)} … ${(t0 + PLOT_SECONDS).toFixed(0)} s`, w - 90, h - 3);
     let lx = L + 4;
     for (const s of series) {
       g.strokeStyle = s.colour;
