@@ -313,8 +313,7 @@ fn served_simulation_feeds_the_viewer() {
             let sinks: &mut [&mut dyn EstimateSink] = &mut [&mut vrpn_sink, &mut feed];
             serve_simulation_to(&mut lab, TrackerConfig::default(), &opts, sinks, &stop).unwrap()
         });
-        loop {
-            let Some(f) = c.frame() else { break };
+        while let Some(f) = c.frame() {
             if f.opcode != Opcode::Text {
                 break;
             }
@@ -353,7 +352,7 @@ fn served_simulation_feeds_the_viewer() {
         let q: Vec<f64> = last["quat_xyzw"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
         assert!((q.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-5);
     }
-    assert_eq!(poses.last().unwrap()["estimates_all"].as_u64().unwrap() <= summary.steps, true);
+    assert!(poses.last().unwrap()["estimates_all"].as_u64().unwrap() <= summary.steps);
     // LED-confidence updates every 0.25 s, autocalibration under way.
     let leds: Vec<_> = messages.iter().filter(|m| m["type"] == "leds").collect();
     assert!((3..=5).contains(&leds.len()), "{} leds messages", leds.len());

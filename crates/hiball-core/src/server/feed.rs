@@ -243,7 +243,7 @@ impl Jitter {
             return;
         };
         let dt = t_s - t_prev;
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return;
         }
         // tan(π f_c dt) stays finite below Nyquist; clamp for a long gap.
