@@ -38,11 +38,11 @@
   let room = { min_m: [0, 0, 0], max_m: [5, 5, 3], ceiling_height_m: 3 };
   const confColour = [];
   for (let c = 0; c <= 100; c++) {
-    // red (0) -> amber (50) -> green (100)
+    // dim red (0: the design position) -> amber (50) -> green (100: calibrated)
     const t = c / 100;
-    const r = t < 0.5 ? 160 + (208 - 160) * (t / 0.5) : 208 - (208 - 48) * ((t - 0.5) / 0.5);
-    const g = t < 0.5 ? 48 + (176 - 48) * (t / 0.5) : 176 + (192 - 176) * ((t - 0.5) / 0.5);
-    const b = t < 0.5 ? 48 + (32 - 48) * (t / 0.5) : 32 + (96 - 32) * ((t - 0.5) / 0.5);
+    const r = t < 0.5 ? 120 + (208 - 120) * (t / 0.5) : 208 - (208 - 48) * ((t - 0.5) / 0.5);
+    const g = t < 0.5 ? 40 + (176 - 40) * (t / 0.5) : 176 + (192 - 176) * ((t - 0.5) / 0.5);
+    const b = t < 0.5 ? 40 + (32 - 40) * (t / 0.5) : 32 + (96 - 32) * ((t - 0.5) / 0.5);
     confColour.push(`rgb(${r | 0},${g | 0},${b | 0})`);
   }
 
@@ -51,7 +51,7 @@
   function resetCamera() {
     const [x0, y0] = room.min_m, [x1, y1, z1] = room.max_m;
     cam.target = [(x0 + x1) / 2, (y0 + y1) / 2, z1 / 2];
-    cam.dist = 1.3 * Math.hypot(x1 - x0, y1 - y0, z1);
+    cam.dist = 1.05 * Math.hypot(x1 - x0, y1 - y0, z1);
     cam.yaw = -2.2;
     cam.pitch = 0.45;
   }
@@ -127,7 +127,11 @@
       b.trail.push([m.t_s, m.position_m]);
       while (b.trail.length && b.trail[0][0] < m.t_s - TRAIL_SECONDS) b.trail.shift();
       if (m.truth) b.err.push([m.t_s, m.truth.error_mm]);
-      b.jitter.push([m.t_s, m.noise.jitter_mm]);
+      // Noise: in simulation the 2 Hz high-passed error against the truth (no motion in it);
+      // from real hardware the 2 Hz high-passed estimate itself (§6.1.2), which motion above
+      // 2 Hz also feeds.
+      b.noiseKind = m.truth ? 'vs truth' : 'jitter';
+      b.jitter.push([m.t_s, m.truth ? m.truth.noise_mm : m.noise.jitter_mm]);
       b.fstd.push([m.t_s, m.noise.filter_std_mm]);
       for (const s of [b.err, b.jitter, b.fstd]) while (s.length && s[0][0] < m.t_s - PLOT_SECONDS) s.shift();
     } else if (m.type === 'end') {
@@ -215,8 +219,8 @@
         ctx.fillText(`LED ${m.flash.id} · view ${m.flash.view}`, l[0] + 8, l[1] - 6);
       }
     }
-    // pose axes: x red, y green, z blue, 0.25 m
-    const axes = [[[0.25, 0, 0], '#ff5050'], [[0, 0.25, 0], '#50e070'], [[0, 0, 0.25], '#5090ff']];
+    // pose axes: x red, y green, z blue (up through the top lens), 0.35 m
+    const axes = [[[0.35, 0, 0], '#ff5050'], [[0, 0.35, 0], '#50e070'], [[0, 0, 0.35], '#5090ff']];
     ctx.lineWidth = 2.5;
     for (const [v, c] of axes) {
       const d = rotate(m.quat_xyzw, v);
@@ -307,7 +311,7 @@
     const balls = Object.values(state.balls);
     drawPlot('plot-error', balls.map((b) => ({ label: b.name, colour: BALL_COLOURS[b.index % 4], data: b.err })));
     drawPlot('plot-noise', balls.flatMap((b) => [
-      { label: `${b.name} jitter`, colour: BALL_COLOURS[b.index % 4], data: b.jitter },
+      { label: `${b.name} ${b.noiseKind || 'noise'}`, colour: BALL_COLOURS[b.index % 4], data: b.jitter },
       { label: 'σ', colour: BALL_COLOURS[b.index % 4], data: b.fstd, dash: [3, 3] },
     ]));
     if (now - lastTable > 200) { updateTable(); lastTable = now; }
