@@ -5,6 +5,7 @@ NUL-terminated JSON on file descriptors 3 and 4, so no npm and no extra port).""
 from __future__ import annotations
 
 import base64
+import fcntl
 import hashlib
 import json
 import os
@@ -111,17 +112,24 @@ class Browser:
         self.profile = tempfile.mkdtemp(prefix="hiball-chromium-")
         to_browser_r, self._to_browser = os.pipe()
         self._from_browser, from_browser_w = os.pipe()
-        # The child reads commands on fd 3 and writes on fd 4.
+        # The child reads commands on fd 3 and writes on fd 4. bash puts the pipe ends there
+        # (no preexec_fn, which is unsafe with threads running; dash takes no fd above 9); the
+        # ends are first moved to 10 and up so that neither is already 3 or 4.
+        child_r = fcntl.fcntl(to_browser_r, fcntl.F_DUPFD, 10)
+        child_w = fcntl.fcntl(from_browser_w, fcntl.F_DUPFD, 10)
+        os.close(to_browser_r)
+        os.close(from_browser_w)
+        args = [executable, *self.FLAGS, f"--user-data-dir={self.profile}", f"--window-size={width},{height}", "about:blank"]
+        bash = shutil.which("bash") or "/bin/bash"
         self.proc = subprocess.Popen(
-            [executable, *self.FLAGS, f"--user-data-dir={self.profile}", f"--window-size={width},{height}", "about:blank"],
+            [bash, "-c", f'exec "$0" "$@" 3<&{child_r} 4>&{child_w} {child_r}<&- {child_w}>&-', *args],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
-            pass_fds=tuple(sorted({3, 4, to_browser_r, from_browser_w})),
-            preexec_fn=lambda: (os.dup2(to_browser_r, 3), os.dup2(from_browser_w, 4)),
+            pass_fds=(child_r, child_w),
         )
-        os.close(to_browser_r)
-        os.close(from_browser_w)
+        os.close(child_r)
+        os.close(child_w)
         self._next_id = 0
         self._pending = b""
         self.session = None
