@@ -382,3 +382,24 @@ fn a_client_connected_before_the_greeting_gets_it_first() {
     let mut d = Client::connect(web.port());
     assert_eq!(d.text(), "hello2");
 }
+
+#[test]
+fn slow_requests_time_out_and_connections_are_bounded() {
+    let (web, _) = server_with_log(WebConfig { max_connections: 2, request_timeout_s: 0.3, ..WebConfig::default() });
+    let p = web.port();
+    // Half a request head, then nothing: 408 after the timeout.
+    let mut half = TcpStream::connect((Ipv4Addr::LOCALHOST, p)).unwrap();
+    half.write_all(b"GET / HTTP/1.1\r\nHost: x\r\n").unwrap();
+    // Two connections held open: a third is refused with 503 at once.
+    let _a = TcpStream::connect((Ipv4Addr::LOCALHOST, p)).unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    let third = get(p, "/");
+    assert!(third.starts_with("HTTP/1.1 503"), "{third}");
+    half.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut out = String::new();
+    half.read_to_string(&mut out).unwrap();
+    assert!(out.starts_with("HTTP/1.1 408"), "{out}");
+    // Once they are gone, pages are served again.
+    drop(_a);
+    wait_for("a free slot", || get(p, "/").starts_with("HTTP/1.1 200"));
+}

@@ -383,6 +383,7 @@ fn accept_loop(shared: &Arc<Shared>, listener: TcpListener) {
                     let _ = stream.set_nonblocking(false);
                     let _ = stream.set_write_timeout(Some(POLL));
                     let _ = stream.write_all(&http::error_response(&e));
+                    linger_close(&mut stream, Duration::from_millis(20));
                     continue;
                 }
                 let s = shared.clone();
@@ -445,7 +446,7 @@ fn connection(shared: &Arc<Shared>, mut stream: TcpStream, peer: SocketAddr) {
     shared.http_requests.fetch_add(1, Ordering::Relaxed);
     let answer = |stream: &mut TcpStream, bytes: &[u8]| {
         let _ = stream.write_all(bytes);
-        let _ = stream.shutdown(Shutdown::Write);
+        linger_close(stream, Duration::from_millis(200));
     };
     let (req, used) = match parsed {
         Ok(x) => x,
@@ -488,6 +489,22 @@ fn connection(shared: &Arc<Shared>, mut stream: TcpStream, peer: SocketAddr) {
                 }
             }
             answer(&mut stream, &bytes);
+        }
+    }
+}
+
+/// Close after a response: end our side, then read and discard what the client still sends
+/// (for at most `linger`), so that unread request bytes do not turn the close into a reset that
+/// would destroy the response before the client reads it (RFC 9112 §9.6).
+fn linger_close(stream: &mut TcpStream, linger: Duration) {
+    let _ = stream.shutdown(Shutdown::Write);
+    let _ = stream.set_read_timeout(Some(linger.max(Duration::from_millis(1))));
+    let deadline = Instant::now() + linger;
+    let mut scratch = [0u8; 4096];
+    while Instant::now() < deadline {
+        match stream.read(&mut scratch) {
+            Ok(0) | Err(_) => break,
+            Ok(_) => {}
         }
     }
 }
