@@ -459,8 +459,14 @@ impl<W: Write> Recorder<W> {
     /// Record one step: the measurement `tap` caught (none for a cycle without a candidate)
     /// and the estimate `e` after it; a snapshot when one is due.
     pub fn record_step(&mut self, tap: &Tap<'_>, e: &Estimate, tracker: &Tracker) -> Result<()> {
-        if let Some((t_request_s, _, m)) = &tap.last {
-            self.write_json(self.ch.measurement, m.t_s, &MeasurementRecord { t_request_s: *t_request_s, measurement: *m })?;
+        self.record(tap.last.as_ref().map(|(t_request_s, _, m)| (*t_request_s, m)), e, tracker)
+    }
+
+    /// Record one step: `measured` = (hardware time of the request, the measurement), none for
+    /// a cycle without a candidate; the estimate `e` after it; a snapshot when one is due.
+    pub fn record(&mut self, measured: Option<(f64, &Measurement)>, e: &Estimate, tracker: &Tracker) -> Result<()> {
+        if let Some((t_request_s, m)) = measured {
+            self.write_json(self.ch.measurement, m.t_s, &MeasurementRecord { t_request_s, measurement: *m })?;
             self.summary.measurements += 1;
         }
         self.write_json(self.ch.estimate, e.t_s, &EstimateRecord::of(e, tracker))?;
