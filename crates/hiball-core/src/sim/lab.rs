@@ -12,6 +12,8 @@ use crate::motion::Trajectory;
 use crate::sensor::{self, SensorParams, Spot};
 use crate::{Error, Result};
 
+use super::faults::{FaultState, Faults};
+
 /// How a lab is built. Every field has a unit and a default with its reasoning.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -65,14 +67,14 @@ pub struct LabTruth<'a> {
     lab: &'a Lab,
 }
 
-impl LabTruth<'_> {
+impl<'a> LabTruth<'a> {
     /// True `world_from_ball` of ball `ball` at lab time `t_s`.
     pub fn world_from_ball(&self, ball: BallIndex, t_s: f64) -> Isometry3<f64> {
         let b = &self.lab.balls[ball as usize];
         b.path.pose_at(b.path.t_s[0] + t_s)
     }
     /// True LED positions, world frame, indexed by [`LedId`].
-    pub fn led_positions_m(&self) -> &[Point3<f64>] {
+    pub fn led_positions_m(&self) -> &'a [Point3<f64>] {
         &self.lab.true_led_in_world
     }
     /// The true optics of ball `ball`.
@@ -91,6 +93,8 @@ pub struct Lab {
     guard: PulseGuard,
     rng: ChaCha8Rng,
     clock_s: f64,
+    /// Faults acted out by the simulated hardware (issue 4); healthy by default.
+    faults: FaultState,
 }
 
 impl Lab {
@@ -130,7 +134,8 @@ impl Lab {
             })
             .collect();
         let guard = PulseGuard::new(&ceiling);
-        Ok(Lab { config, ceiling, true_led_in_world, balls, guard, rng, clock_s: 0.0 })
+        let faults = FaultState::new(Faults::default(), ceiling.len());
+        Ok(Lab { config, ceiling, true_led_in_world, balls, guard, rng, clock_s: 0.0, faults })
     }
 
     /// The ceiling as designed: what a tracker is told (design LED positions, addresses).
@@ -157,6 +162,32 @@ impl Lab {
     pub fn truth(&self) -> LabTruth<'_> {
         LabTruth { lab: self }
     }
+    /// Act out `faults` from now on (issue 4): occlusions, dead LEDs, panel shifts and wild
+    /// measurements happen inside the simulated hardware, so the tracker meets them only through
+    /// its readings. Replaces any faults set before; panel shifts already applied stay applied.
+    pub fn set_faults(&mut self, faults: Faults) -> Result<()> {
+        faults.validate(self.ceiling.len(), self.ceiling.panels().len(), self.balls.len())?;
+        let mut state = FaultState::new(faults, self.ceiling.len());
+        state.next_shift = state.faults.panel_shifts.iter().take_while(|s| s.at_s < self.clock_s).count();
+        // Shifts already in the past when the faults are set happen at once.
+        for i in 0..state.next_shift {
+            self.shift_panel(&state.faults.panel_shifts[i].clone());
+        }
+        self.faults = state;
+        Ok(())
+    }
+    /// The faults this lab acts out.
+    pub fn faults(&self) -> &Faults {
+        &self.faults.faults
+    }
+
+    fn shift_panel(&mut self, shift: &super::faults::PanelShift) {
+        let d = Vector3::from(shift.offset_m);
+        for led in self.ceiling.leds().iter().filter(|l| l.panel == shift.panel) {
+            self.true_led_in_world[led.id.0 as usize] += d;
+        }
+    }
+
     /// The path duration of the shortest ball's path, seconds.
     pub fn duration_s(&self) -> f64 {
         self.balls.iter().map(|b| b.path.duration_s()).fold(f64::INFINITY, f64::min)
@@ -165,7 +196,12 @@ impl Lab {
     /// Photocurrent spots that LED `led` at `current_a` makes on the LEPD of `view` of `ball`
     /// when the ball is at `world_from_ball`: one per lens that images it there (§4.1). Returns
     /// the number of spots written into `out`.
-    fn spots(&self, ball: BallIndex, view: ViewId, led: LedId, current_a: f64, world_from_ball: &Isometry3<f64>, out: &mut [Spot; 6]) -> usize {
+    /// Light through a lens in `blocked_lenses` (bit per lens) does not arrive (an occlusion).
+    #[allow(clippy::too_many_arguments)]
+    fn spots(&self, ball: BallIndex, view: ViewId, led: LedId, current_a: f64, world_from_ball: &Isometry3<f64>, blocked_lenses: u8, out: &mut [Spot; 6]) -> usize {
+        if self.faults.is_dead(led.0) {
+            return 0;
+        }
         let b = &self.balls[ball as usize];
         let led_in_world = self.true_led_in_world[led.0 as usize];
         let led_in_ball = world_from_ball.inverse_transform_point(&led_in_world);
@@ -174,7 +210,11 @@ impl Lab {
         let images = b.optics.images_on_lepd(lepd, &led_in_ball);
         let mut n = 0;
         for (seen_view, image) in images.iter() {
-            let lens = &b.design.lenses()[b.design.view(*seen_view).lens];
+            let lens_index = b.design.view(*seen_view).lens;
+            if blocked_lenses & (1 << lens_index) != 0 {
+                continue;
+            }
+            let lens = &b.design.lenses()[lens_index];
             let lens_in_world = world_from_ball * lens.centre_in_ball;
             let to_lens: Vector3<f64> = lens_in_world - led_in_world;
             let d2 = to_lens.norm_squared();
@@ -210,6 +250,12 @@ impl Lab {
 impl Hardware for Lab {
     fn measure(&mut self, request: &MeasureRequest) -> Result<Measurement> {
         self.check_request(request)?;
+        // A panel bumped by the time of this flash has moved (issue 4's faults).
+        let flash_middle_s = self.clock_s + sensor::flash_middle_offset_s(&self.config.sensor, &request.drive);
+        while let Some(shift) = self.faults.faults.panel_shifts.get(self.faults.next_shift).filter(|s| s.at_s <= flash_middle_s).cloned() {
+            self.shift_panel(&shift);
+            self.faults.next_shift += 1;
+        }
         let params = &self.config.sensor;
         let on_time_s = sensor::led_on_time_s(params, &request.drive);
         let duration_s = sensor::cycle_duration_s(params, &request.drive);
@@ -220,7 +266,17 @@ impl Hardware for Lab {
         let t_s = self.clock_s + sensor::flash_middle_offset_s(params, &request.drive);
         let world_from_ball = self.truth().world_from_ball(request.ball, t_s);
         let mut spots = [Spot { uv_m: [0.0; 2], current_a: 0.0 }; 6];
-        let n = self.spots(request.ball, request.view, request.led, request.drive.current_a, &world_from_ball, &mut spots);
+        let blocked = self.faults.blocked_lenses(request.ball, t_s);
+        let mut n = self.spots(request.ball, request.view, request.led, request.drive.current_a, &world_from_ball, blocked, &mut spots);
+        if n > 0 {
+            if let Some(at) = self.faults.draw_wild() {
+                // A wild reading: all the light arrives as one spot anywhere on the active area.
+                let side = self.balls[request.ball as usize].design.lens_and_lepd(request.view).1.active_side_m;
+                let current_a = spots[..n].iter().map(|s| s.current_a).sum();
+                spots[0] = Spot { uv_m: [at[0] * side, at[1] * side], current_a };
+                n = 1;
+            }
+        }
         let raw = sensor::simulate_reading(params, &spots[..n], self.config.background_a, &request.drive, &mut self.rng);
         let (strength, outcome) = sensor::interpret(params, &raw);
         self.clock_s += duration_s;

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use super::Lab;
-use crate::acquire::AcquireParams;
+use crate::acquire::{AcquireParams, AcquireSummary};
 use crate::ball::CameraModel;
 use crate::filter::{LedDatabase, ScaatFilter};
 use crate::tracker::{Estimate, Tracker, TrackerConfig};
@@ -51,6 +51,10 @@ pub struct RunOptions {
     /// Start from nothing and acquire (§5.5) instead of from the perturbed true pose, and
     /// reacquire whenever a ball loses lock. Default `false` (the stand-in start above).
     pub use_acquisition: bool,
+    /// With `use_acquisition`: start from nothing (`true`, a cold start), or from the perturbed
+    /// true pose as above (`false`: the ball was already being tracked) and acquire only after
+    /// a loss of lock. Default `true`.
+    pub acquire_at_start: bool,
     /// Acquisition tunables, when `use_acquisition` is on.
     pub acquire: AcquireParams,
 }
@@ -66,6 +70,7 @@ impl Default for RunOptions {
             seed: 1,
             camera: CameraChoice::Calibrated,
             use_acquisition: false,
+            acquire_at_start: true,
             acquire: AcquireParams::default(),
         }
     }
@@ -96,6 +101,74 @@ pub struct RunLog {
     pub view: Vec<u8>,
     /// LED measured (u32::MAX when none).
     pub led: Vec<u32>,
+    /// Lab time the run started, seconds.
+    pub start_s: f64,
+    /// Lab time the run ended, seconds.
+    pub end_s: f64,
+    /// Per ball, whether it was in lock when the run started (`false` for a cold start).
+    pub started_locked: Vec<bool>,
+    /// Every acquisition the run made, in order (issue 4, §5.5). No estimate is logged while a
+    /// ball is being acquired: that time counts as not locked.
+    pub acquisitions: Vec<AcquireSummary>,
+}
+
+/// A mean and a maximum; both `None` when there was nothing to average.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct MeanMax {
+    /// The mean.
+    pub mean: Option<f64>,
+    /// The largest value.
+    pub max: Option<f64>,
+}
+
+impl MeanMax {
+    /// Of `values` (`None`s when empty).
+    pub fn of(values: &[f64]) -> MeanMax {
+        if values.is_empty() {
+            return MeanMax::default();
+        }
+        MeanMax { mean: Some(values.iter().sum::<f64>() / values.len() as f64), max: Some(values.iter().cloned().fold(f64::NEG_INFINITY, f64::max)) }
+    }
+}
+
+/// Lock figures of a run (issue 4), computed from the log's per-estimate `locked` flags and the
+/// truth beside them, so that they mean the same whatever the tracker counts internally.
+///
+/// A ball is *unlocked* from the start of the run (if it started unlocked) or from the first
+/// estimate marked not locked, until the next estimate marked locked; time spent in acquisition
+/// (when nothing is logged) falls inside such an interval.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct RunMetrics {
+    /// Acquisitions run (successful or not), all balls.
+    pub acquisitions: usize,
+    /// ... of which found a pose.
+    pub acquisitions_locked: usize,
+    /// Unlocked intervals that ended in lock: their durations, seconds (time to lock from a cold
+    /// start, or from the loss of lock to lock again).
+    pub time_to_lock_s: MeanMax,
+    /// Number of unlocked intervals (those that ended in lock and any still open at the end).
+    pub unlocked_intervals: usize,
+    /// Total time not locked, seconds, summed over balls.
+    pub time_unlocked_s: f64,
+    /// Balls not in lock at the end of the run.
+    pub unlocked_at_end: usize,
+    /// Largest position error of any estimate marked locked, millimetres (`None`: none was).
+    pub max_error_while_locked_mm: Option<f64>,
+    /// Fraction of the run's time (summed over balls) in lock.
+    pub locked_fraction: f64,
+}
+
+/// One unlocked interval of one ball: `[from_s, to_s)`, and whether lock came back at `to_s`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct UnlockedInterval {
+    /// Which ball.
+    pub ball: u8,
+    /// Start (the run's start, or the first estimate not locked), seconds.
+    pub from_s: f64,
+    /// End (the first estimate locked again, or the run's end), seconds.
+    pub to_s: f64,
+    /// Lock came back at `to_s` (`false`: the run ended first).
+    pub relocked: bool,
 }
 
 fn quat_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
@@ -118,6 +191,55 @@ impl RunLog {
         self.view.push(e.choice.map(|c| c.view.0).unwrap_or(u8::MAX));
         self.led.push(e.choice.map(|c| c.led.0).unwrap_or(u32::MAX));
     }
+    /// Position error of estimate `i`, metres.
+    pub fn position_error_m(&self, i: usize) -> f64 {
+        (0..3).map(|k| (self.position_m[i][k] - self.true_position_m[i][k]).powi(2)).sum::<f64>().sqrt()
+    }
+
+    /// Every interval in which a ball was not locked, in time order per ball.
+    pub fn unlocked_intervals(&self) -> Vec<UnlockedInterval> {
+        let mut out = Vec::new();
+        let n_balls = self.started_locked.len().max(self.ball.iter().map(|&b| b as usize + 1).max().unwrap_or(0));
+        for b in 0..n_balls {
+            let mut open: Option<f64> = if self.started_locked.get(b).copied().unwrap_or(true) { None } else { Some(self.start_s) };
+            for i in (0..self.len()).filter(|&i| self.ball[i] as usize == b) {
+                match (open, self.locked[i]) {
+                    (Some(from_s), true) => {
+                        out.push(UnlockedInterval { ball: b as u8, from_s, to_s: self.t_s[i], relocked: true });
+                        open = None;
+                    }
+                    (None, false) => open = Some(self.t_s[i]),
+                    _ => {}
+                }
+            }
+            if let Some(from_s) = open {
+                out.push(UnlockedInterval { ball: b as u8, from_s, to_s: self.end_s.max(from_s), relocked: false });
+            }
+        }
+        out
+    }
+
+    /// The run's lock figures (issue 4's `--json` fields).
+    pub fn metrics(&self) -> RunMetrics {
+        let intervals = self.unlocked_intervals();
+        let times: Vec<f64> = intervals.iter().filter(|u| u.relocked).map(|u| u.to_s - u.from_s).collect();
+        // (`+ 0.0`: an empty f64 sum is -0.0.)
+        let unlocked: f64 = intervals.iter().map(|u| u.to_s - u.from_s).sum::<f64>() + 0.0;
+        let n_balls = self.started_locked.len().max(1);
+        let total = (self.end_s - self.start_s) * n_balls as f64;
+        let max_err = (0..self.len()).filter(|&i| self.locked[i]).map(|i| self.position_error_m(i)).fold(None, |m: Option<f64>, e| Some(m.map_or(e, |m| m.max(e))));
+        RunMetrics {
+            acquisitions: self.acquisitions.len(),
+            acquisitions_locked: self.acquisitions.iter().filter(|a| a.locked).count(),
+            time_to_lock_s: MeanMax::of(&times),
+            unlocked_intervals: intervals.len(),
+            time_unlocked_s: unlocked,
+            unlocked_at_end: intervals.iter().filter(|u| !u.relocked).count(),
+            max_error_while_locked_mm: max_err.map(|e| e * 1e3),
+            locked_fraction: if total > 0.0 { (1.0 - unlocked / total).clamp(0.0, 1.0) } else { 0.0 },
+        }
+    }
+
     /// Number of estimates.
     pub fn len(&self) -> usize {
         self.t_s.len()
@@ -221,7 +343,7 @@ pub fn run_closed_loop_with_cameras(
         return Err(Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s)));
     }
     let duration = opts.duration_s.min(lab.duration_s());
-    let mut tracker = if opts.use_acquisition {
+    let mut tracker = if opts.use_acquisition && opts.acquire_at_start {
         start_unlocked_with_cameras(lab, config, opts, cameras)?
     } else {
         start_tracker_with_cameras(lab, config, opts, cameras)?
@@ -229,7 +351,8 @@ pub fn run_closed_loop_with_cameras(
     if let Some(db) = leds {
         tracker.set_led_database(db)?;
     }
-    let mut log = RunLog::default();
+    let mut log = RunLog { start_s: lab.now_s_internal(), ..RunLog::default() };
+    log.started_locked = (0..tracker.num_balls()).map(|b| tracker.is_locked(b)).collect();
     let end = lab.now_s_internal() + duration;
     while crate::device::Hardware::now_s(lab) < end {
         // --- acquisition (issue 4): a ball without lock is (re)acquired before it is tracked.
@@ -244,5 +367,7 @@ pub fn run_closed_loop_with_cameras(
         let truth = lab.truth().world_from_ball(e.ball, e.t_s);
         log.push(&e, &truth);
     }
+    log.end_s = lab.now_s_internal();
+    log.acquisitions = tracker.acquisitions().to_vec();
     Ok((tracker, log))
 }

@@ -1,0 +1,642 @@
+//! Fault scenarios (issue 4, paper §5.5 and §6.1.1): scripted runs in the simulated lab in which
+//! something goes wrong, each with a pass criterion.
+//!
+//! A [`Scenario`] is a definition — a motion path, the [`Faults`] the simulated hardware acts
+//! out, a duration and a seed — built by name ([`Scenario::build`]); [`Scenario::run`] runs the
+//! closed loop with acquisition on (a ball that loses lock is reacquired, §5.5) and scores it
+//! against the truth into a [`ScenarioReport`], whose [`Check`]s are the pass criterion. Faults
+//! act inside the [`Lab`] (it implements the hardware), never by telling the tracker.
+//!
+//! Every scenario runs on the built-in UNC ceiling ([`Ceiling::unc_default`], true LEDs off
+//! their design positions by σ = 3 mm per axis) with a *calibrated* LED map, as after
+//! autocalibration in daily use (§5.4): the true positions plus N(0, 0.5 mm) per axis, with a
+//! prior σ of 0.5 mm — so the scenarios test the tracker's robustness, not the convergence of a
+//! new ceiling. Except `cold-start`, the tracker starts from the true pose plus the run options'
+//! small error (it was already tracking when the fault came) and acquires only after a loss of
+//! lock.
+//!
+//! Every scenario's criterion includes the issue's two promises: **no estimate marked locked is
+//! more than 5 mm from the truth**, and **after every blackout or occlusion the ball is back in
+//! lock within 0.5 s of the LEDs becoming visible** (when it lost lock at all).
+
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use super::faults::{Faults, Occlusion, PanelShift};
+use super::run::{run_closed_loop_with, RunLog, RunMetrics, RunOptions};
+use super::{views_seeing_leds, Lab, LabConfig};
+use crate::acquire::central_views;
+use crate::ball::{CameraModel, ViewId, NUM_VIEWS};
+use crate::select::{footprint_box, view_footprint_on_ceiling, SelectParams};
+use crate::ceiling::Ceiling;
+use crate::filter::LedDatabase;
+use crate::motion::{generated_path, Room, Trajectory};
+use crate::tracker::{Tracker, TrackerConfig};
+use crate::{Error, Result};
+
+/// A scenario's name, one-line description and pass criterion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct ScenarioInfo {
+    /// The name (`hiball simulate --scenario NAME`).
+    pub name: &'static str,
+    /// What happens, in one line.
+    pub summary: &'static str,
+    /// What must hold for it to pass.
+    pub criterion: &'static str,
+}
+
+/// Every scenario, in the issue's order.
+pub const SCENARIOS: [ScenarioInfo; 9] = [
+    ScenarioInfo {
+        name: "occlusion",
+        summary: "standing, swaying, looking around; hands waved over 1-5 of the 6 lenses at a time for 0.1-1 s, 8 times in 8 s",
+        criterion: "no locked estimate > 5 mm off; back in lock within 0.5 s after every occlusion; locked >= 90 % of the time",
+    },
+    ScenarioInfo {
+        name: "table-edge",
+        summary: "lying still on a table (0.75 m) near the ceiling's edge, where the views see only 3-4 LEDs, for 6 s",
+        criterion: "no locked estimate > 5 mm off; locked >= 95 % of the time and at the end",
+    },
+    ScenarioInfo {
+        name: "crawl",
+        summary: "crawling on the floor (ball 0.3-0.5 m high, 0.3 m/s, tilted up to 25 deg) for 8 s",
+        criterion: "no locked estimate > 5 mm off; locked >= 95 % of the time",
+    },
+    ScenarioInfo {
+        name: "lean",
+        summary: "standing and leaning far over (ball tilted up to 60 deg, 0.5 m forward and down) four times in 10 s",
+        criterion: "no locked estimate > 5 mm off; locked >= 90 % of the time",
+    },
+    ScenarioInfo {
+        name: "dead-leds",
+        summary: "walking for 8 s with 5 % of the LEDs dead",
+        criterion: "no locked estimate > 5 mm off; locked >= 99 % of the time",
+    },
+    ScenarioInfo {
+        name: "panel-bump",
+        summary: "standing, swaying; at 3 s the ceiling panel overhead moves 1 cm sideways (the LED map does not know); 12 s",
+        criterion: "no locked estimate > 5 mm off; position RMSE over the last 3 s <= 2 mm; the moved LEDs that were measured after the bump are estimated closer to their new positions than to their old",
+    },
+    ScenarioInfo {
+        name: "outliers",
+        summary: "walking for 8 s with 1 % wild measurements (the spot anywhere on the LEPD)",
+        criterion: "no locked estimate > 5 mm off; locked >= 99 % of the time",
+    },
+    ScenarioInfo {
+        name: "cold-start",
+        summary: "starting with no pose, held still anywhere in the room (1.0-1.7 m high, any yaw, tilt <= 30 deg), 3 s",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s and still at the end",
+    },
+    ScenarioInfo {
+        name: "blackout",
+        summary: "standing, swaying, looking around; every lens blocked from 2 s to 4 s; 6 s",
+        criterion: "no locked estimate > 5 mm off; lock dropped within 0.5 s of the blackout's start; back in lock within 0.5 s of its end",
+    },
+];
+
+/// The names of every scenario, in order.
+pub fn scenario_names() -> Vec<&'static str> {
+    SCENARIOS.iter().map(|s| s.name).collect()
+}
+
+/// The info of scenario `name`, or an error listing the names.
+pub fn scenario_info(name: &str) -> Result<&'static ScenarioInfo> {
+    SCENARIOS.iter().find(|s| s.name == name).ok_or_else(|| Error::invalid("scenario", format!("{name:?} is not a scenario; known: {}", scenario_names().join(", "))))
+}
+
+/// The floor rectangle of the default lab (what Python's `hiball.lab.default_room` gives for the
+/// UNC ceiling: the full-width arm of the L, inset by 0.3 m), metres.
+const FLOOR_MIN_XY_M: [f64; 2] = [0.34, 0.38];
+/// ... its far corner.
+const FLOOR_MAX_XY_M: [f64; 2] = [5.24, 3.38];
+
+/// Height of the table-edge ball's centre above the floor, metres. Chosen: a desk is 0.72-0.76 m
+/// high and the ball (≈5 cm across, §4.1) lies on it.
+pub const TABLE_HEIGHT_M: f64 = 0.75;
+
+/// Prior standard deviation of the calibrated LED map the scenarios start from, per axis,
+/// metres (and the error it really has). Chosen: what autocalibration reaches on LEDs it has seen
+/// often (the `hiball simulate` LED figures: ≈0.7 mm RMS after 10 s of walking).
+pub const CALIBRATED_MAP_SIGMA_M: f64 = 0.5e-3;
+
+/// What a scenario demands of its run (the pass criterion).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Criteria {
+    /// No estimate marked locked may be farther than this from the truth, millimetres.
+    pub max_error_while_locked_mm: f64,
+    /// After each time in [`Scenario::light_back_s`], a ball that is not locked must be locked
+    /// again within this, seconds.
+    pub relock_within_s: Option<f64>,
+    /// The ball must be locked for at least this fraction of the run.
+    pub min_locked_fraction: Option<f64>,
+    /// The ball must be locked at the end of the run.
+    pub locked_at_end: bool,
+    /// Every unlocked interval that ended in lock lasted at most this, seconds.
+    pub max_time_to_lock_s: Option<f64>,
+    /// After each time in [`Scenario::light_lost_s`], the tracker must mark its estimates not
+    /// locked within this, seconds (it noticed the blackout).
+    pub detect_within_s: Option<f64>,
+    /// Position RMSE over the last `.0` seconds of the run at most `.1` millimetres.
+    pub final_rmse: Option<(f64, f64)>,
+    /// The moved panel's LEDs that were measured after the shift must be estimated closer to
+    /// their new true positions than to their old ones (autocalibration absorbed the shift).
+    pub panel_absorbed: bool,
+}
+
+impl Default for Criteria {
+    fn default() -> Self {
+        Criteria {
+            max_error_while_locked_mm: 5.0,
+            relock_within_s: Some(0.5),
+            min_locked_fraction: None,
+            locked_at_end: false,
+            max_time_to_lock_s: None,
+            detect_within_s: None,
+            final_rmse: None,
+            panel_absorbed: false,
+        }
+    }
+}
+
+/// A scenario: the path, the faults, the duration and the seed, and how the tracker starts.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// Its name.
+    pub name: String,
+    /// Its seed (lab, path, faults, tracker).
+    pub seed: u64,
+    /// Simulated seconds.
+    pub duration_s: f64,
+    /// The motion, in words.
+    pub path_description: String,
+    /// The ball's true motion.
+    pub path: Trajectory,
+    /// The lab.
+    pub lab: LabConfig,
+    /// The faults the lab acts out.
+    pub faults: Faults,
+    /// The tracker's configuration.
+    pub tracker: TrackerConfig,
+    /// How the run starts (acquisition is always on: a ball that loses lock is reacquired).
+    pub run: RunOptions,
+    /// Times at which LEDs become visible again (ends of occlusions), lab seconds.
+    pub light_back_s: Vec<f64>,
+    /// Times at which every LED is hidden (starts of blackouts), lab seconds.
+    pub light_lost_s: Vec<f64>,
+    /// The pass criterion.
+    pub criteria: Criteria,
+}
+
+/// One line of a pass criterion, evaluated.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Check {
+    /// What is checked, with its limit, in words.
+    pub what: String,
+    /// The measured value (`None`: nothing to measure, e.g. never locked).
+    pub value: Option<f64>,
+    /// The limit.
+    pub limit: f64,
+    /// Whether it held.
+    pub passed: bool,
+}
+
+impl Check {
+    fn at_most(what: impl Into<String>, value: Option<f64>, limit: f64) -> Check {
+        Check { what: what.into(), value, limit, passed: value.is_some_and(|v| v <= limit) }
+    }
+    fn at_least(what: impl Into<String>, value: Option<f64>, limit: f64) -> Check {
+        Check { what: what.into(), value, limit, passed: value.is_some_and(|v| v >= limit) }
+    }
+}
+
+/// How a scenario went.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ScenarioReport {
+    /// The scenario's name.
+    pub name: String,
+    /// Its seed.
+    pub seed: u64,
+    /// What happens.
+    pub summary: String,
+    /// The pass criterion, in words.
+    pub criterion: String,
+    /// The motion, in words.
+    pub path: String,
+    /// Simulated seconds.
+    pub duration_s: f64,
+    /// The faults acted out (times, lenses, dead LEDs, the shift, the wild fraction).
+    pub faults: Faults,
+    /// Lock figures (the `--json` fields).
+    pub metrics: RunMetrics,
+    /// Position RMSE of the locked estimates, millimetres.
+    pub position_rmse_locked_mm: Option<f64>,
+    /// For each time the LEDs became visible again: seconds until the ball was in lock (0 when
+    /// it never lost lock; `None` when it never came back).
+    pub relock_after_s: Vec<Option<f64>>,
+    /// Each line of the criterion, evaluated.
+    pub checks: Vec<Check>,
+    /// Every check passed.
+    pub passed: bool,
+}
+
+/// A finished scenario: its report, the run log, the tracker and the lab as they ended.
+pub struct ScenarioRun {
+    /// The report.
+    pub report: ScenarioReport,
+    /// Every estimate beside the truth.
+    pub log: RunLog,
+    /// The tracker at the end.
+    pub tracker: Tracker,
+    /// The lab at the end (truth after any panel shift).
+    pub lab: Lab,
+}
+
+/// `10τ³ − 15τ⁴ + 6τ⁵`, the minimum-jerk blend from 0 to 1 over `τ ∈ [0, 1]` (clamped).
+fn min_jerk(tau: f64) -> f64 {
+    let t = tau.clamp(0.0, 1.0);
+    t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
+}
+
+/// A path sampled at 1 kHz from a pose function of time.
+fn sampled(duration_s: f64, pose: impl Fn(f64) -> Isometry3<f64>) -> Result<Trajectory> {
+    let n = (duration_s * 1000.0).ceil() as usize + 1;
+    let t: Vec<f64> = (0..n).map(|k| k as f64 / 1000.0).collect();
+    let poses = t.iter().map(|&t| pose(t)).collect();
+    Trajectory::new(t, poses)
+}
+
+fn default_room(ceiling: &Ceiling) -> Room {
+    Room {
+        centre_xy_m: [0.5 * (FLOOR_MIN_XY_M[0] + FLOOR_MAX_XY_M[0]), 0.5 * (FLOOR_MIN_XY_M[1] + FLOOR_MAX_XY_M[1])],
+        floor_min_xy_m: FLOOR_MIN_XY_M,
+        floor_max_xy_m: FLOOR_MAX_XY_M,
+        ceiling_height_m: ceiling.height_m(),
+    }
+}
+
+/// Views (of 26) that see at least one LED from `pose`, the views of the central LEPD among them,
+/// and the LEDs seen in all, by the lab's true optics and LED positions (the coverage code,
+/// [`views_seeing_leds`]). With `usable_fraction < 1`, an LED counts only if its image (through
+/// the design pinhole) also lies within that fraction of the LEPD's half-side — the part of the
+/// LEPD the tracker's selection uses ([`crate::select::SelectParams::usable_fraction`]).
+pub fn visibility(lab: &Lab, pose: &Isometry3<f64>, usable_fraction: f64) -> (usize, usize, u32) {
+    let camera = CameraModel::pinhole(lab.design(0));
+    let mut counts = [0u32; NUM_VIEWS];
+    let mut scratch = Vec::new();
+    if usable_fraction >= 1.0 {
+        views_seeing_leds(lab.ceiling(), lab.truth().led_positions_m(), &camera, lab.truth().optics(0), pose, 0.05, &mut counts, &mut scratch);
+    } else {
+        let leds = lab.truth().led_positions_m();
+        for view in ViewId::all() {
+            let Some(corners) = view_footprint_on_ceiling(&camera, view, pose, lab.ceiling().height_m()) else { continue };
+            let (lo, hi) = footprint_box(&corners, 0.05);
+            let limit = usable_fraction * 0.5 * camera.active_side_m(view);
+            scratch.clear();
+            lab.ceiling().leds_in_box(lo, hi, &mut scratch);
+            for led in &scratch {
+                let led_in_ball = pose.inverse_transform_point(&leds[led.0 as usize]);
+                let usable = camera.project(view, &led_in_ball).is_some_and(|uv| uv[0].abs() <= limit && uv[1].abs() <= limit);
+                if usable && lab.truth().optics(0).image(view, &led_in_ball).is_some() {
+                    counts[view.index()] += 1;
+                }
+            }
+        }
+    }
+    let central = central_views().iter().filter(|v| counts[v.index()] > 0).count();
+    (counts.iter().filter(|&&c| c > 0).count(), central, counts.iter().sum())
+}
+
+/// The table-edge spot of the lab built from `config` (the lab's truth depends only on its
+/// seed): over a 10 cm grid at [`TABLE_HEIGHT_M`] from 3 m outside the ceiling's bounding box to
+/// 3 m beyond its far side, top lens up, yaw 0, the place where the views see 3 or 4 LEDs in all
+/// on the part of the LEPD that selection uses ([`visibility`] with the default
+/// `usable_fraction`), spread over the most views (then the most LEDs,
+/// then the first in grid order). Returns the pose and (views, LEDs) seen.
+///
+/// At table height the side views look far out: 1 m outside the UNC ceiling's edge they still
+/// see 24 LEDs or more, and only ≈1.5 m outside it does the count fall to 3-4.
+pub fn table_edge_spot(config: &LabConfig) -> Result<(Isometry3<f64>, usize, u32)> {
+    let ceiling = Ceiling::unc_default();
+    let probe = Trajectory::new(vec![0.0], vec![Isometry3::identity()])?;
+    let lab = Lab::new(ceiling, vec![probe], config.clone())?;
+    let (lo, hi) = lab.ceiling().bounds_xy();
+    let (step, out) = (0.1, 3.0);
+    let mut best: Option<(usize, u32, Isometry3<f64>)> = None;
+    let nx = ((hi[0] - lo[0] + 2.0 * out) / step) as usize;
+    let ny = ((hi[1] - lo[1] + 2.0 * out) / step) as usize;
+    for iy in 0..=ny {
+        for ix in 0..=nx {
+            let pose = Isometry3::translation(lo[0] - out + ix as f64 * step, lo[1] - out + iy as f64 * step, TABLE_HEIGHT_M);
+            let (views, _, leds) = visibility(&lab, &pose, SelectParams::default().usable_fraction);
+            if (3..=4).contains(&leds) && best.as_ref().is_none_or(|b| (views, leds) > (b.0, b.1)) {
+                best = Some((views, leds, pose));
+            }
+        }
+    }
+    let (views, leds, pose) = best.ok_or_else(|| Error::invalid("table-edge", "no place in the lab where the views see 3-4 LEDs"))?;
+    Ok((pose, views, leds))
+}
+
+/// Crawling on the floor: the ball 0.3-0.5 m high on the back of the head, round an ellipse at
+/// ≈0.3 m/s, head bobbing at the ≈0.7 Hz crawling gait, tilted forward 10-25° and rolling ±10°,
+/// looking ±20° about the heading.
+fn crawl_path(duration_s: f64, rng: &mut ChaCha8Rng) -> Result<Trajectory> {
+    let (cx, cy) = (0.5 * (FLOOR_MIN_XY_M[0] + FLOOR_MAX_XY_M[0]), 0.5 * (FLOOR_MIN_XY_M[1] + FLOOR_MAX_XY_M[1]));
+    let (ax, ay) = (1.6, 0.9);
+    let w = 0.3 / (0.5 * (ax + ay)); // rad/s round the ellipse at ≈0.3 m/s
+    let phase: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+    let gait_hz = rng.gen_range(0.6..0.8);
+    let look: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+    sampled(duration_s, |t| {
+        let a = phase + w * t;
+        let (x, y) = (cx + ax * a.cos(), cy + ay * a.sin());
+        let heading = (ay * a.cos()).atan2(-ax * a.sin());
+        let g = std::f64::consts::TAU * gait_hz * t;
+        let z = 0.4 + 0.1 * g.sin();
+        let yaw = heading + 20f64.to_radians() * (0.4 * t + look).sin();
+        let pitch = (17.5f64 + 7.5 * (0.5 * g).sin()).to_radians();
+        let roll = 10f64.to_radians() * g.cos();
+        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw))
+    })
+}
+
+/// Leaning far over (to reach across a table): standing at the room centre, the torso bends
+/// about the hips (1.0 m high, 0.7 m below the ball) by 45° and the head pitches another 15°,
+/// so the ball tilts 60° and moves ≈0.5 m forward and 0.2 m down; four leans in 10 s (0.8 s
+/// down, 0.7 s held, 0.8 s up, 0.2 s upright), each toward a new random direction.
+fn lean_path(duration_s: f64, rng: &mut ChaCha8Rng) -> Result<Trajectory> {
+    let (cx, cy) = (0.5 * (FLOOR_MIN_XY_M[0] + FLOOR_MAX_XY_M[0]), 0.5 * (FLOOR_MIN_XY_M[1] + FLOOR_MAX_XY_M[1]));
+    let period = 2.5;
+    let n = (duration_s / period).ceil() as usize + 1;
+    let yaws: Vec<f64> = (0..n).map(|_| rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI)).collect();
+    let (hip_m, torso_m) = (1.0, 0.7);
+    sampled(duration_s, |t| {
+        let k = ((t / period) as usize).min(n - 1);
+        let s = t - k as f64 * period;
+        let bend = if s < 0.8 { min_jerk(s / 0.8) } else if s < 1.5 { 1.0 } else if s < 2.3 { 1.0 - min_jerk((s - 1.5) / 0.8) } else { 0.0 };
+        // Turn to the next direction while upright (the last 0.2 s) and during the way down.
+        let prev = if k == 0 { yaws[0] } else { yaws[k - 1] };
+        let turn = min_jerk(s / 0.5);
+        let mut d = yaws[k] - prev;
+        d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let yaw = prev + turn * d;
+        let torso = 45f64.to_radians() * bend;
+        let head = 15f64.to_radians() * bend;
+        let fwd = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+        let p = Vector3::new(cx, cy, hip_m) + fwd * (torso_m * torso.sin()) + Vector3::z() * (torso_m * torso.cos());
+        let r = UnitQuaternion::from_euler_angles(0.0, torso + head, yaw);
+        Isometry3::from_parts(Translation3::from(p), r)
+    })
+}
+
+/// A random still pose anywhere over the floor, 1.0-1.7 m high, any yaw, tilted up to 30° about
+/// a random horizontal axis, from which at least 8 views see LEDs, 2 of them of the central LEPD
+/// (the cold-start acceptance's eligibility, `tests/acquire.rs`).
+fn cold_start_pose(lab: &Lab, rng: &mut ChaCha8Rng) -> Result<Isometry3<f64>> {
+    for _ in 0..1000 {
+        let x = rng.gen_range(FLOOR_MIN_XY_M[0]..FLOOR_MAX_XY_M[0]);
+        let y = rng.gen_range(FLOOR_MIN_XY_M[1]..FLOOR_MAX_XY_M[1]);
+        let z = rng.gen_range(1.0..1.7);
+        let yaw = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let a = rng.gen_range(0.0..std::f64::consts::TAU);
+        let tilt = rng.gen_range(0.0..30f64.to_radians());
+        let axis = Unit::new_normalize(Vector3::new(a.cos(), a.sin(), 0.0));
+        let r = UnitQuaternion::from_axis_angle(&axis, tilt) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+        let pose = Isometry3::from_parts(Translation3::new(x, y, z), r);
+        let (views, central, _) = visibility(lab, &pose, 1.0);
+        if views >= 8 && central >= 2 {
+            return Ok(pose);
+        }
+    }
+    Err(Error::invalid("cold-start", "no eligible pose found in 1000 draws"))
+}
+
+/// Hands waved over the ball: from 1 s on, an occlusion every 0.3-1.0 s after the last, each
+/// lasting 0.1-1.0 s and covering 1-4 neighbouring side lenses, and the top lens with even odds.
+fn waved_hands(duration_s: f64, count: usize, rng: &mut ChaCha8Rng) -> Vec<Occlusion> {
+    let mut out = Vec::new();
+    let mut t = 1.0;
+    for _ in 0..count {
+        let d = rng.gen_range(0.1..1.0);
+        if t + d > duration_s - 0.6 {
+            break;
+        }
+        let first = rng.gen_range(0..5u8);
+        let width = rng.gen_range(1..=4u8);
+        let mut lenses: Vec<u8> = (0..width).map(|k| 1 + (first + k) % 5).collect();
+        if rng.gen::<bool>() {
+            lenses.insert(0, 0);
+        }
+        out.push(Occlusion { from_s: t, to_s: t + d, lenses, ball: None });
+        t += d + rng.gen_range(0.3..1.0);
+    }
+    out
+}
+
+impl Scenario {
+    /// Build scenario `name` ([`SCENARIOS`]) for `seed`: its path, faults and criterion.
+    pub fn build(name: &str, seed: u64) -> Result<Scenario> {
+        let info = scenario_info(name)?;
+        let ceiling = Ceiling::unc_default();
+        let room = default_room(&ceiling);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5CE7_A210);
+        let lab = LabConfig { seed, ..LabConfig::default() };
+        let tracker = TrackerConfig { seed, ..TrackerConfig::default() };
+        let base_run = RunOptions { seed, use_acquisition: true, acquire_at_start: false, ..RunOptions::default() };
+        let mut faults = Faults { seed: seed ^ 0xFA17, ..Faults::default() };
+        let mut criteria = Criteria::default();
+        let mut light_lost_s = Vec::new();
+        let mut run = base_run;
+        let (duration_s, path, path_description) = match info.name {
+            "occlusion" => {
+                let d = 8.0;
+                faults.occlusions = waved_hands(d, 8, &mut rng);
+                criteria.min_locked_fraction = Some(0.9);
+                (d, generated_path("slow", d + 0.5, seed, &room)?, "slow (standing, swaying, looking around)".to_string())
+            }
+            "table-edge" => {
+                let d = 6.0;
+                let (pose, views, leds) = table_edge_spot(&lab)?;
+                let p = pose.translation.vector;
+                criteria.min_locked_fraction = Some(0.95);
+                criteria.locked_at_end = true;
+                let desc = format!("still on a table at ({:.2}, {:.2}, {:.2}) m, top lens up: {views} views see {leds} LEDs", p.x, p.y, p.z);
+                (d, Trajectory::new(vec![0.0, d + 0.5], vec![pose, pose])?, desc)
+            }
+            "crawl" => {
+                let d = 8.0;
+                criteria.min_locked_fraction = Some(0.95);
+                (d, crawl_path(d + 0.5, &mut rng)?, "crawling round the floor, 0.3-0.5 m high, 0.3 m/s".to_string())
+            }
+            "lean" => {
+                let d = 10.0;
+                criteria.min_locked_fraction = Some(0.9);
+                (d, lean_path(d + 0.5, &mut rng)?, "standing, leaning over to 60 deg tilt four times".to_string())
+            }
+            "dead-leds" => {
+                let d = 8.0;
+                let mut ids: Vec<u32> = (0..ceiling.len() as u32).collect();
+                ids.shuffle(&mut rng);
+                ids.truncate((ceiling.len() as f64 * 0.05).round() as usize);
+                ids.sort_unstable();
+                faults.dead_leds = ids;
+                criteria.min_locked_fraction = Some(0.99);
+                (d, generated_path("walk", d + 0.5, seed, &room)?, "walk (round the floor at ~1 m/s)".to_string())
+            }
+            "panel-bump" => {
+                let d = 12.0;
+                let at_s = 3.0;
+                let path = generated_path("slow", d + 0.5, seed, &room)?;
+                let above = path.pose_at(path.t_s[0] + at_s).translation.vector;
+                let panel = ceiling
+                    .panels()
+                    .iter()
+                    .min_by(|a, b| (a.centre_m.coords.xy() - above.xy()).norm().total_cmp(&(b.centre_m.coords.xy() - above.xy()).norm()))
+                    .map(|p| p.index)
+                    .ok_or_else(|| Error::invalid("panel-bump", "the ceiling has no panels"))?;
+                let a = rng.gen_range(0.0..std::f64::consts::TAU);
+                faults.panel_shifts = vec![PanelShift { at_s, panel, offset_m: [0.01 * a.cos(), 0.01 * a.sin(), 0.0] }];
+                criteria.final_rmse = Some((3.0, 2.0));
+                criteria.panel_absorbed = true;
+                (d, path, "slow (standing, swaying, looking around)".to_string())
+            }
+            "outliers" => {
+                let d = 8.0;
+                faults.wild_fraction = 0.01;
+                criteria.min_locked_fraction = Some(0.99);
+                (d, generated_path("walk", d + 0.5, seed, &room)?, "walk (round the floor at ~1 m/s)".to_string())
+            }
+            "cold-start" => {
+                let d = 3.0;
+                let probe = Lab::new(ceiling.clone(), vec![Trajectory::new(vec![0.0], vec![Isometry3::identity()])?], lab.clone())?;
+                let pose = cold_start_pose(&probe, &mut rng)?;
+                run.acquire_at_start = true;
+                criteria.max_time_to_lock_s = Some(1.0);
+                criteria.locked_at_end = true;
+                let p = pose.translation.vector;
+                let tilt = pose.rotation.angle_to(&UnitQuaternion::from_axis_angle(&Vector3::z_axis(), pose.rotation.euler_angles().2));
+                let desc = format!("still at ({:.2}, {:.2}, {:.2}) m, tilt {:.0} deg, no pose known", p.x, p.y, p.z, tilt.to_degrees());
+                (d, Trajectory::new(vec![0.0, d + 0.5], vec![pose, pose])?, desc)
+            }
+            "blackout" => {
+                let d = 6.0;
+                faults.occlusions = vec![Occlusion::blackout(2.0, 4.0)];
+                light_lost_s.push(2.0);
+                criteria.detect_within_s = Some(0.5);
+                (d, generated_path("slow", d + 0.5, seed, &room)?, "slow (standing, swaying, looking around)".to_string())
+            }
+            other => return Err(Error::invalid("scenario", format!("{other:?} has no definition"))),
+        };
+        run.duration_s = duration_s;
+        let light_back_s = faults.occlusions.iter().map(|o| o.to_s).collect();
+        Ok(Scenario { name: info.name.to_string(), seed, duration_s, path_description, path, lab, faults, tracker, run, light_back_s, light_lost_s, criteria })
+    }
+
+    /// Run the scenario: build the lab, act out the faults, track with acquisition on, score.
+    pub fn run(&self) -> Result<ScenarioRun> {
+        let info = scenario_info(&self.name)?;
+        let mut lab = Lab::new(Ceiling::unc_default(), vec![self.path.clone()], self.lab.clone())?;
+        lab.set_faults(self.faults.clone())?;
+        let before_m: Vec<Point3<f64>> = lab.truth().led_positions_m().to_vec();
+        // The calibrated LED map (see the module docs): the true positions plus N(0, σ).
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xCA11_B4A7);
+        let normal = Normal::new(0.0, CALIBRATED_MAP_SIGMA_M).map_err(|e| Error::invalid("calibrated map", e.to_string()))?;
+        let map: Vec<Point3<f64>> = before_m.iter().map(|p| p + Vector3::new(normal.sample(&mut rng), normal.sample(&mut rng), normal.sample(&mut rng))).collect();
+        let db = LedDatabase::from_design(&map, CALIBRATED_MAP_SIGMA_M)?;
+        let (tracker, log) = run_closed_loop_with(&mut lab, self.tracker.clone(), &self.run, Some(db))?;
+        let report = self.score(info, &log, &tracker, &lab, &before_m);
+        Ok(ScenarioRun { report, log, tracker, lab })
+    }
+
+    fn score(&self, info: &ScenarioInfo, log: &RunLog, tracker: &Tracker, lab: &Lab, before_m: &[Point3<f64>]) -> ScenarioReport {
+        let metrics = log.metrics();
+        let c = &self.criteria;
+        let intervals = log.unlocked_intervals();
+        let locked_errs: Vec<f64> = (0..log.len()).filter(|&i| log.locked[i]).map(|i| log.position_error_m(i)).collect();
+        let rmse = |e: &[f64]| if e.is_empty() { None } else { Some((e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt() * 1e3) };
+        let mut checks = vec![Check::at_most(format!("largest error of a locked estimate, mm (<= {})", c.max_error_while_locked_mm), Some(metrics.max_error_while_locked_mm.unwrap_or(0.0)), c.max_error_while_locked_mm)];
+        // Relock after the light comes back: the unlocked interval (if any) that holds the time.
+        let relock_after_s: Vec<Option<f64>> = self
+            .light_back_s
+            .iter()
+            .map(|&t| match intervals.iter().find(|u| u.from_s <= t && (t < u.to_s || !u.relocked)) {
+                Some(u) if u.relocked => Some(u.to_s - t),
+                Some(_) => None,
+                None => Some(0.0),
+            })
+            .collect();
+        if let Some(limit) = c.relock_within_s {
+            for (t, r) in self.light_back_s.iter().zip(&relock_after_s) {
+                checks.push(Check::at_most(format!("back in lock after the LEDs became visible at {t:.2} s, s (<= {limit})"), *r, limit));
+            }
+        }
+        if let Some(limit) = c.detect_within_s {
+            for &t in &self.light_lost_s {
+                let first_unlocked = (0..log.len()).find(|&i| log.t_s[i] >= t && !log.locked[i]).map(|i| log.t_s[i] - t);
+                checks.push(Check::at_most(format!("lock dropped after every LED was hidden at {t:.2} s, s (<= {limit})"), first_unlocked, limit));
+            }
+        }
+        if let Some(limit) = c.min_locked_fraction {
+            checks.push(Check::at_least(format!("fraction of the time in lock (>= {limit})"), Some(metrics.locked_fraction), limit));
+        }
+        if c.locked_at_end {
+            checks.push(Check::at_most("balls not in lock at the end (<= 0)", Some(metrics.unlocked_at_end as f64), 0.0));
+        }
+        if let Some(limit) = c.max_time_to_lock_s {
+            checks.push(Check::at_most(format!("longest time to lock, s (<= {limit})"), metrics.time_to_lock_s.max, limit));
+        }
+        if let Some((window_s, limit)) = c.final_rmse {
+            let from = log.end_s - window_s;
+            let e: Vec<f64> = (0..log.len()).filter(|&i| log.t_s[i] >= from).map(|i| log.position_error_m(i)).collect();
+            checks.push(Check::at_most(format!("position RMSE over the last {window_s} s, mm (<= {limit})"), rmse(&e), limit));
+        }
+        if c.panel_absorbed {
+            for shift in &self.faults.panel_shifts {
+                let truth = lab.truth();
+                let after = truth.led_positions_m();
+                let db = tracker.led_database();
+                // The shifted LEDs seen after the shift (fused or rejected by the gate; the log
+                // says which LED each estimate used).
+                let mut used = vec![false; after.len()];
+                for i in 0..log.len() {
+                    if log.kind[i] <= 1 && log.t_s[i] > shift.at_s && (log.led[i] as usize) < used.len() {
+                        used[log.led[i] as usize] = true;
+                    }
+                }
+                let moved: Vec<usize> = lab.ceiling().leds().iter().filter(|l| l.panel == shift.panel && used[l.id.0 as usize]).map(|l| l.id.0 as usize).collect();
+                let closer = moved
+                    .iter()
+                    .filter(|&&i| {
+                        let est = Point3::from(db.leds()[i].position_m);
+                        (est - after[i]).norm() < (est - before_m[i]).norm()
+                    })
+                    .count();
+                let frac = if moved.is_empty() { None } else { Some(closer as f64 / moved.len() as f64) };
+                checks.push(Check::at_least(format!("fraction of the {} moved LEDs seen after the bump now estimated nearer their new place (>= 1)", moved.len()), frac, 1.0));
+            }
+        }
+        let passed = checks.iter().all(|c| c.passed);
+        ScenarioReport {
+            name: self.name.clone(),
+            seed: self.seed,
+            summary: info.summary.to_string(),
+            criterion: info.criterion.to_string(),
+            path: self.path_description.clone(),
+            duration_s: self.duration_s,
+            faults: self.faults.clone(),
+            metrics,
+            position_rmse_locked_mm: rmse(&locked_errs),
+            relock_after_s,
+            checks,
+            passed,
+        }
+    }
+}
+
+/// Build and run scenario `name` for `seed` ([`Scenario::build`], [`Scenario::run`]).
+pub fn run_scenario(name: &str, seed: u64) -> Result<ScenarioRun> {
+    Scenario::build(name, seed)?.run()
+}
