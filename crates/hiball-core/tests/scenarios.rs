@@ -159,3 +159,106 @@ fn a_panel_shift_moves_the_truth_at_its_time_only() {
         }
     }
 }
+
+/// The LED whose image through view 0 lies nearest the LEPD's centre, for the still lab's pose.
+fn led_seen_by_top_view(lab: &Lab) -> hiball::ceiling::LedId {
+    let camera = hiball::ball::CameraModel::pinhole(lab.design(0));
+    let pose = lab.truth().world_from_ball(0, 0.0);
+    let mut best = (f64::INFINITY, hiball::ceiling::LedId(0));
+    for (i, p) in lab.truth().led_positions_m().iter().enumerate() {
+        if let Some(uv) = camera.project(hiball::ball::ViewId(0), &pose.inverse_transform_point(p)) {
+            let r = uv[0].hypot(uv[1]);
+            if r < best.0 {
+                best = (r, hiball::ceiling::LedId(i as u32));
+            }
+        }
+    }
+    best.1
+}
+
+fn read(lab: &mut Lab, led: hiball::ceiling::LedId) -> hiball::device::Measurement {
+    use hiball::device::Hardware;
+    let req = hiball::device::MeasureRequest { ball: 0, view: hiball::ball::ViewId(0), led, drive: hiball::sensor::LedDrive { current_a: 1.0, integrations: 2 } };
+    lab.wait(0.05); // the LED's duty-cycle rest (§4.2)
+    lab.measure(&req).unwrap()
+}
+
+#[test]
+fn occluded_lenses_and_dead_leds_give_no_light() {
+    use hiball::device::Outcome;
+    let healthy = still_lab(Faults::default());
+    let led = led_seen_by_top_view(&healthy);
+    let mut lab = still_lab(Faults::default());
+    assert!(matches!(read(&mut lab, led).outcome, Outcome::Seen { .. }), "the top view sees LED {}", led.0);
+    // The top lens blocked from 0.2 s to 0.4 s: view 0 (through the top lens) goes dark, then back.
+    let mut lab = still_lab(Faults { occlusions: vec![Occlusion { from_s: 0.2, to_s: 0.4, lenses: vec![0], ball: None }], ..Faults::default() });
+    lab_wait(&mut lab, 0.2);
+    assert_eq!(read(&mut lab, led).outcome, Outcome::NotSeen);
+    lab_wait(&mut lab, 0.2);
+    assert!(matches!(read(&mut lab, led).outcome, Outcome::Seen { .. }));
+    // Another lens blocked: view 0 still sees.
+    let mut lab = still_lab(Faults { occlusions: vec![Occlusion { from_s: 0.0, to_s: 1.0, lenses: vec![1, 2, 3], ball: None }], ..Faults::default() });
+    assert!(matches!(read(&mut lab, led).outcome, Outcome::Seen { .. }));
+    // A blackout and a dead LED.
+    let mut lab = still_lab(Faults { occlusions: vec![Occlusion::blackout(0.0, 1.0)], ..Faults::default() });
+    assert_eq!(read(&mut lab, led).outcome, Outcome::NotSeen);
+    let mut lab = still_lab(Faults { dead_leds: vec![led.0], ..Faults::default() });
+    assert_eq!(read(&mut lab, led).outcome, Outcome::NotSeen);
+}
+
+fn lab_wait(lab: &mut Lab, dt_s: f64) {
+    hiball::device::Hardware::wait(lab, dt_s);
+}
+
+#[test]
+fn wild_readings_land_anywhere_at_the_stated_rate() {
+    use hiball::device::Outcome;
+    let healthy = still_lab(Faults::default());
+    let led = led_seen_by_top_view(&healthy);
+    let mut good = still_lab(Faults::default());
+    let mut wild = still_lab(Faults { wild_fraction: 0.2, seed: 3, ..Faults::default() });
+    let (mut n_wild, n) = (0, 400);
+    for _ in 0..n {
+        let (Outcome::Seen { uv_m: a, .. }, Outcome::Seen { uv_m: b, .. }) = (read(&mut good, led).outcome, read(&mut wild, led).outcome) else { panic!("not seen") };
+        if (a[0] - b[0]).hypot(a[1] - b[1]) > 1e-4 {
+            n_wild += 1;
+        }
+    }
+    // 20 % of 400 = 80 (binomial σ 8); a wild spot within 0.1 mm of the true one is rare.
+    assert!((50..=110).contains(&n_wild), "{n_wild} wild readings of {n}");
+}
+
+#[test]
+fn run_metrics_come_from_the_locked_flags() {
+    use hiball::sim::RunLog;
+    // Ball 0 starts unlocked at 0 s, locks at 0.3 s, loses lock at 1.0 s, locks again at 1.2 s;
+    // the run ends at 2.0 s. Locked estimates are 1 mm, 2 mm and 4 mm off.
+    let t = [0.3, 0.5, 1.0, 1.1, 1.2, 1.5];
+    let locked = [true, true, false, false, true, true];
+    let err_mm = [1.0, 2.0, 30.0, 40.0, 4.0, 1.0];
+    let n = t.len();
+    let log = RunLog {
+        t_s: t.to_vec(),
+        ball: vec![0; n],
+        position_m: err_mm.iter().map(|e| [e * 1e-3, 0.0, 0.0]).collect(),
+        quat_xyzw: vec![[0.0, 0.0, 0.0, 1.0]; n],
+        true_position_m: vec![[0.0; 3]; n],
+        true_quat_xyzw: vec![[0.0, 0.0, 0.0, 1.0]; n],
+        kind: vec![0; n],
+        locked: locked.to_vec(),
+        position_std_m: vec![1e-3; n],
+        view: vec![0; n],
+        led: vec![0; n],
+        start_s: 0.0,
+        end_s: 2.0,
+        started_locked: vec![false],
+        acquisitions: vec![],
+    };
+    let m = log.metrics();
+    assert_eq!(m.unlocked_intervals, 2);
+    assert!((m.time_unlocked_s - 0.5).abs() < 1e-12, "{m:?}");
+    assert!((m.time_to_lock_s.mean.unwrap() - 0.25).abs() < 1e-12 && (m.time_to_lock_s.max.unwrap() - 0.3).abs() < 1e-12, "{m:?}");
+    assert!((m.max_error_while_locked_mm.unwrap() - 4.0).abs() < 1e-9);
+    assert!((m.locked_fraction - 0.75).abs() < 1e-12);
+    assert_eq!(m.unlocked_at_end, 0);
+}
