@@ -29,6 +29,8 @@ from ._hiball import (
     Tracker as _Tracker,
     lab_config_default_json,
     run_options_default_json,
+    run_scenario as _run_scenario,
+    scenario_list,
     simulate as _simulate,
     tracker_config_default_json,
     view_footprints,
@@ -43,6 +45,9 @@ __all__ = [
     "lab_config",
     "make_path",
     "run_options",
+    "run_scenario",
+    "scenario_list",
+    "scenarios",
     "simulate",
     "tracker_config",
     "view_footprints",
@@ -213,14 +218,38 @@ def simulate(
     it learned; ``camera_model`` a :class:`hiball.ball.CameraModel` (e.g. a bench calibration,
     :mod:`hiball.calibrate`) every ball's tracker uses instead of the ``camera`` option; other
     keyword arguments are :func:`run_options`. Returns the log arrays, ``stats``, the final LED
-    database and ``wall_seconds``."""
+    database, ``wall_seconds`` and ``run_metrics``: the lock figures of issue 4 computed from the
+    log's ``locked`` flags (``acquisitions``, ``time_to_lock_s`` ``{"mean", "max"}``,
+    ``time_unlocked_s``, ``max_error_while_locked_mm``, ``locked_fraction``, ...)."""
     cfg = tracker_config(**(tracker or {}))
     opts = run_options(**options)
     db_json = None
     if led_database is not None:
         with open(led_database, encoding="utf-8") as f:
             db_json = f.read()
-    return _simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model)
+    out = _simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model)
+    out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
+    return out
+
+
+def scenarios() -> dict[str, dict[str, str]]:
+    """The fault scenarios of issue 4, in order: ``{name: {"summary", "criterion"}}``."""
+    return {name: {"summary": summary, "criterion": criterion} for name, summary, criterion in scenario_list()}
+
+
+def run_scenario(name: str, seed: int = 1) -> dict[str, Any]:
+    """Run the fault scenario ``name`` (see :func:`scenarios`) with ``seed``, in Rust: the
+    simulated lab acts out the scenario's faults (occlusions, dead LEDs, a bumped panel, wild
+    readings, a blackout) and the tracker, with acquisition on, must cope. Returns the log arrays
+    (as :func:`simulate`), ``stats``, ``led_positions_m`` / ``true_led_positions_m`` at the end,
+    ``wall_seconds`` and ``report``: the scenario's ``metrics``, ``relock_after_s``, each of its
+    ``checks`` (``what``, ``value``, ``limit``, ``passed``) and ``passed``. An unknown name raises
+    ``ValueError`` listing the names."""
+    if not isinstance(seed, int) or not 0 <= seed < 2**64:
+        raise ValueError(f"seed must be an integer in [0, 2^64), got {seed!r}")
+    out = _run_scenario(str(name), int(seed))
+    out["report"] = json.loads(out.pop("report_json"))
+    return out
 
 
 class Tracker:

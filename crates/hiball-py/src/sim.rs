@@ -427,12 +427,46 @@ fn simulate<'py>(
     let result = py.detach(|| sim::run_closed_loop_with_cameras(lab_inner, config, &opts, leds, cameras));
     let wall = started.elapsed().as_secs_f64();
     let (tracker, log) = py_result(result)?;
+    let metrics_json = to_json(&log.metrics());
     let d = log_dict(py, log)?;
+    d.set_item("run_metrics_json", metrics_json)?;
     d.set_item("stats", stats_dict(py, &tracker)?)?;
     let (pos, upd) = led_db_arrays(py, &tracker);
     d.set_item("led_positions_m", pos)?;
     d.set_item("led_updates", upd)?;
     d.set_item("led_database_json", tracker.led_database().to_json())?;
+    d.set_item("wall_seconds", wall)?;
+    Ok(d)
+}
+
+/// The fault scenarios (issue 4): a list of `(name, summary, criterion)`, in order.
+#[pyfunction]
+fn scenario_list() -> Vec<(String, String, String)> {
+    sim::SCENARIOS.iter().map(|s| (s.name.to_string(), s.summary.to_string(), s.criterion.to_string())).collect()
+}
+
+/// Run fault scenario `name` with `seed` (issue 4; `hiball::sim::Scenario`): the lab acts out
+/// the scenario's faults, the tracker runs with acquisition on, and the run is scored against
+/// the scenario's pass criterion. Returns a dict: `report_json` (the report: metrics, relock
+/// times, every check and `passed`), the log arrays as `simulate` gives them, `stats`, the true
+/// and estimated LED positions at the end, and `wall_seconds`. An unknown name raises
+/// `ValueError` listing the names.
+#[pyfunction]
+#[pyo3(signature = (name, seed=1))]
+fn run_scenario<'py>(py: Python<'py>, name: &str, seed: u64) -> PyResult<Bound<'py, PyDict>> {
+    let started = std::time::Instant::now();
+    let name = name.to_string();
+    let run = py_result(py.detach(move || sim::run_scenario(&name, seed)))?;
+    let wall = started.elapsed().as_secs_f64();
+    let sim::ScenarioRun { report, log, tracker, lab } = run;
+    let d = log_dict(py, log)?;
+    d.set_item("report_json", to_json(&report))?;
+    d.set_item("stats", stats_dict(py, &tracker)?)?;
+    let (pos, upd) = led_db_arrays(py, &tracker);
+    d.set_item("led_positions_m", pos)?;
+    d.set_item("led_updates", upd)?;
+    let truth = lab.truth().led_positions_m().to_vec();
+    d.set_item("true_led_positions_m", Array2::from_shape_fn((truth.len(), 3), |(i, a)| truth[i][a]).into_pyarray(py))?;
     d.set_item("wall_seconds", wall)?;
     Ok(d)
 }
@@ -518,6 +552,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyLab>()?;
     m.add_class::<PyTracker>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(scenario_list, m)?)?;
+    m.add_function(wrap_pyfunction!(run_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(view_footprints, m)?)?;
     m.add_function(wrap_pyfunction!(lab_config_default_json, m)?)?;
     m.add_function(wrap_pyfunction!(tracker_config_default_json, m)?)?;

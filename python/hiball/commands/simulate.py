@@ -3,12 +3,21 @@ scored against the simulator's truth (:mod:`hiball.metrics`).
 
     hiball simulate --path walk --duration 60 --seed 1 --led-error-mm 5 --json
     hiball simulate --path recording.tum --duration 20 --out run1
+    hiball simulate --scenario occlusion --json          # a fault scenario (issue 4)
+    hiball simulate --scenario list                      # the scenarios, one line each
 
 The run itself is one call into Rust (:func:`hiball.lab.simulate`); this module builds the lab,
 scores the log and prints it (a table, or one JSON object with ``--json``). ``--out DIR`` writes
 ``estimate.tum`` and ``truth.tum`` (world_from_ball, TUM: ``t tx ty tz qx qy qz qw``) and
 ``leds.json`` (the tracker's LED database after the run, the file a restarted tracker loads),
 each atomically.
+
+``--scenario NAME`` runs one of the fault scenarios of issue 4 instead (:func:`hiball.lab.run_scenario`:
+its own path, faults, duration and pass criterion; ``--seed`` picks the variant) and exits 1 when
+it fails its criterion. Every run's JSON carries the lock figures ``acquisitions``,
+``time_to_lock_s`` (``{"mean", "max"}``, seconds; ``null`` when lock was never lost),
+``time_unlocked_s`` and ``max_error_while_locked_mm``, computed from the per-estimate
+``locked`` flags.
 """
 
 from __future__ import annotations
@@ -62,6 +71,18 @@ def seed_int(text: str) -> int:
     return v
 
 
+#: The lock figures (issue 4) every run's JSON carries, from :func:`hiball.lab.simulate`'s
+#: ``run_metrics``.
+LOCK_FIELDS = ("acquisitions", "time_to_lock_s", "time_unlocked_s", "max_error_while_locked_mm")
+
+
+def scenario_listing() -> str:
+    """The fault scenarios, one line each: name and what happens."""
+    rows = lab_mod.scenarios()
+    w = max(len(n) for n in rows)
+    return "\n".join(f"  {n:<{w}}  {r['summary']}" for n, r in rows.items())
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     names = ", ".join(motion.GENERATED_PATH_NAMES)
     p = sub.add_parser(
@@ -69,8 +90,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="run the SCAAT tracker closed-loop in the simulated lab and score it",
         description="Run the SCAAT tracker closed-loop against the simulated lab (paper §6.2.2) and "
         "score it against the simulator's truth: rate, pose error, the §6.2.2 error metric, "
-        "noise (§6.1.2) and LED autocalibration (§5.4).",
+        "noise (§6.1.2) and LED autocalibration (§5.4). With --scenario, run a fault scenario "
+        "(issue 4) and check its pass criterion (exit status 1 when it fails).",
+        epilog="fault scenarios (--scenario NAME):\n" + scenario_listing(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    p.add_argument("--scenario", default=None, metavar="NAME", help="run a fault scenario (listed below; 'list' prints them) instead of --path; --seed picks the variant")
     p.add_argument("--path", default="stationary", metavar="NAME|FILE.tum", help=f"built-in path ({names}) or a TUM file (default: stationary)")
     p.add_argument("--duration", type=positive_float, default=10.0, metavar="SECONDS", help="simulated seconds (default: 10; at most a file's length)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab, the path and the tracker (default: 1)")
@@ -143,6 +168,7 @@ def run_path(
         path_info["drop_outs"] = info["gaps"]["summary"]
         path_info["gaps"] = info["gaps"]
         path_info["placement"] = info.get("placement")
+    summary.update(lock_fields(run["run_metrics"]))
     summary["path"] = path_info
     summary["config"] = {
         "seed": int(seed),
@@ -153,6 +179,11 @@ def run_path(
         "tuning": tuning if isinstance(tuning, str) or tuning is None else "given",
     }
     return summary, run, the_lab
+
+
+def lock_fields(run_metrics: dict[str, Any]) -> dict[str, Any]:
+    """The four lock figures of issue 4 from a run's ``run_metrics``."""
+    return {k: run_metrics[k] for k in LOCK_FIELDS}
 
 
 def jsonable(x: Any) -> Any:
@@ -220,6 +251,7 @@ def table(s: dict[str, Any]) -> str:
         ("estimates/s", f"{_fmt(s['estimates_per_second'], 0)} (updates; {_fmt(s['cycles_per_second'], 0)} cycles/s)"),
         ("updates", f"{_fmt(s['updates'])} of {_fmt(s['measurements'])} measurements; rejected {_fmt(s['rejected'])} ({reasons}); not seen {_fmt(s['not_seen'])}, saturated {_fmt(s['saturated'])}, no candidate {_fmt(s['no_candidate'])}"),
         ("lost lock", f"{s['lost_lock']} (locked {100 * s['locked_fraction']:.1f} % of estimates)"),
+        ("lock", lock_row(s)),
         ("position error", f"RMSE {_fmt(s['position_rmse_mm'])} mm, peak {_fmt(s['position_peak_mm'])} mm"),
         ("orientation error", f"RMSE {_fmt(s['orientation_rmse_deg'], 4)} deg, peak {_fmt(s['orientation_peak_deg'], 4)} deg"),
         (f"error metric ({s['error_metric_points']} pts at {_fmt(s['error_metric_point_distance_m'], 2)} m)", f"RSS {_fmt(s['error_metric_rss'], 1)} mm, peak {_fmt(s['error_metric_peak'])} mm, RMS per point {_fmt(s['error_metric_rms'])} mm"),
@@ -234,7 +266,68 @@ def table(s: dict[str, Any]) -> str:
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
 
+def lock_row(s: dict[str, Any]) -> str:
+    """The lock figures in one line."""
+    ttl = s["time_to_lock_s"]
+    ttl_text = "n/a (lock never lost)" if ttl["max"] is None else f"mean {_fmt(ttl['mean'])} s, max {_fmt(ttl['max'])} s"
+    return (
+        f"{s['acquisitions']} acquisitions; time to lock {ttl_text}; unlocked {_fmt(s['time_unlocked_s'])} s; "
+        f"largest error while locked {_fmt(s['max_error_while_locked_mm'])} mm"
+    )
+
+
+def scenario_summary(name: str, seed: int) -> dict[str, Any]:
+    """Run scenario ``name`` and return its report with the four lock figures at the top level
+    (as in a normal run's JSON) and ``wall_seconds``."""
+    out = lab_mod.run_scenario(name, seed)
+    report = out["report"]
+    summary: dict[str, Any] = {"scenario": report["name"], "seed": report["seed"], "passed": report["passed"]}
+    summary.update(lock_fields(report["metrics"]))
+    summary.update(report)
+    summary["wall_seconds"] = out["wall_seconds"]
+    return summary
+
+
+def scenario_table(s: dict[str, Any]) -> str:
+    """A human summary of :func:`scenario_summary`."""
+    m = s["metrics"]
+    rows = [
+        ("scenario", f"{s['name']} (seed {s['seed']}): {'PASSED' if s['passed'] else 'FAILED'}"),
+        ("what happens", s["summary"]),
+        ("path", s["path"]),
+        ("simulated", f"{_fmt(s['duration_s'], 2)} s"),
+        ("lock", lock_row(s)),
+        ("locked", f"{100 * m['locked_fraction']:.1f} % of the time; position RMSE while locked {_fmt(s['position_rmse_locked_mm'])} mm"),
+        ("criterion", s["criterion"]),
+    ]
+    for c in s["checks"]:
+        rows.append(("  pass" if c["passed"] else "  FAIL", f"{c['what']}: {_fmt(c['value'])}"))
+    rows.append(("wall time", f"{_fmt(s['wall_seconds'])} s"))
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
+
+
+def run_scenario_command(args: argparse.Namespace) -> int:
+    if args.out:
+        raise ValueError("--out is not available with --scenario (use hiball.lab.run_scenario for the log)")
+    if args.scenario == "list":
+        if args.json:
+            print(json.dumps(lab_mod.scenarios()))
+        else:
+            print(scenario_listing())
+        return 0
+    summary = scenario_summary(args.scenario, args.seed)
+    if args.json:
+        print(json.dumps(jsonable(summary), allow_nan=False))
+    else:
+        print(scenario_table(summary))
+    sys.stdout.flush()
+    return 0 if summary["passed"] else 1
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.scenario is not None:
+        return run_scenario_command(args)
     summary, result, _ = run_path(
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, args.camera, args.metric_distance_m, args.leds,
         camera_file=args.camera_file, tuning=args.tuning,

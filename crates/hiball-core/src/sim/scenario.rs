@@ -52,7 +52,7 @@ pub struct ScenarioInfo {
 pub const SCENARIOS: [ScenarioInfo; 9] = [
     ScenarioInfo {
         name: "occlusion",
-        summary: "standing, swaying, looking around; hands waved over 1-5 of the 6 lenses at a time for 0.1-1 s, 8 times in 8 s",
+        summary: "standing, swaying, looking around; hands waved over 1-5 of the 6 lenses at a time for 0.1-1 s, up to 8 times in 8 s",
         criterion: "no locked estimate > 5 mm off; back in lock within 0.5 s after every occlusion; locked >= 90 % of the time",
     },
     ScenarioInfo {
