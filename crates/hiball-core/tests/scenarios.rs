@@ -22,6 +22,8 @@ fn assert_passes(r: &ScenarioReport) {
     assert!(r.passed && failed.is_empty(), "{} failed: {}", r.name, failed.join("; "));
 }
 
+/// Seed 1 passes (largest locked error 3.8 mm, never loses lock); seeds 2-5 do not yet, see
+/// [`every_scenario_on_every_seed`].
 #[test]
 fn occlusion() {
     let r = run("occlusion");
@@ -68,11 +70,11 @@ fn dead_leds() {
 }
 
 /// Measured: pose error recovers (RMSE over the last 3 s 0.53 mm, largest locked error 2.7
-/// mm), but none of the 8 moved LEDs seen after the bump is estimated nearer its new place: with
+/// mm), but none of the 22 moved LEDs seen after the bump is estimated nearer its new place: with
 /// a calibrated map (σ 0.5 mm) a 1 cm shift is far outside the gate, every reading of them is
 /// rejected, and autocalibration never re-opens them.
 #[test]
-#[ignore = "needs filter/autocal work: LEDs whose readings are gated again and again must be re-opened; 0 of 8 moved LEDs absorbed"]
+#[ignore = "needs filter/autocal work: LEDs whose readings are gated again and again must be re-opened; 0 of 22 moved LEDs absorbed"]
 fn panel_bump() {
     let r = run("panel-bump");
     assert_eq!(r.faults.panel_shifts.len(), 1);
@@ -101,6 +103,35 @@ fn blackout() {
     let r = run("blackout");
     assert!(r.metrics.acquisitions >= 1, "the blackout must cost lock and be reacquired");
     assert_passes(&r);
+}
+
+/// Every scenario over seeds 1-5 (the tests above use seed 1, each scenario's default): prints
+/// one line per run and asserts that all pass. Measured before work-acq:
+/// - occlusion fails on seeds 2-5: estimates marked locked 7.7, 5.3, 8.6, 5.2 mm off during
+///   occlusions (seed 4 also lost lock once, back in 0.49 s);
+/// - crawl fails on seeds 1, 3, 4, 5 (5.4, 6.1, 6.0, 6.4 mm; seed 2: 4.9 mm);
+/// - blackout fails on seeds 1-4: 13.1, 4.1, 5.1, 11.4 mm while coasting into the blackout;
+///   back in lock 0.18, 1.26, 0.54, 1.65 s after it (seed 5 passes: 3.5 mm, relock < 0.5 s);
+/// - table-edge fails on all (locked 0.5 % of the time), panel-bump on all (0 of 17-22 moved
+///   LEDs absorbed; pose error fine, 2.3-3.1 mm at most);
+/// - lean (3.3-3.8 mm), dead-leds (2.9-3.7 mm), outliers (2.7-3.7 mm) and cold-start (lock in
+///   0.08-0.15 s, 2.1-3.9 mm) pass on all five.
+/// `cargo test --release -p hiball-core --test scenarios every_seed -- --ignored --nocapture`
+#[test]
+#[ignore = "needs work-acq: occlusion seeds 2-5, crawl, blackout, table-edge (and panel-bump: autocal) fail; see the doc comment"]
+fn every_scenario_on_every_seed() {
+    let mut failed = Vec::new();
+    for info in &SCENARIOS {
+        for seed in 1..=5 {
+            let r = run_scenario(info.name, seed).unwrap().report;
+            let fails: Vec<String> = r.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {:?}", c.what, c.value)).collect();
+            eprintln!("{:10} seed {seed}: {} max locked error {:?} mm, time to lock {:?}, unlocked {:.3} s {fails:?}", info.name, if r.passed { "pass" } else { "FAIL" }, r.metrics.max_error_while_locked_mm, r.metrics.time_to_lock_s, r.metrics.time_unlocked_s);
+            if !r.passed {
+                failed.push(format!("{} seed {seed}", info.name));
+            }
+        }
+    }
+    assert!(failed.is_empty(), "failed: {}", failed.join(", "));
 }
 
 #[test]
