@@ -96,3 +96,20 @@ def test_normal_runs_carry_the_lock_figures(capsys):
     assert s["time_to_lock_s"] == {"mean": None, "max": None}
     assert s["time_unlocked_s"] == 0.0
     assert 0 < s["max_error_while_locked_mm"] < 5.0
+
+
+def test_faults_set_from_python_act_inside_the_lab():
+    the_lab, _ = lab.build_lab(path="stationary", duration_s=3.0, seed=1)
+    healthy = lab.simulate(the_lab, duration_s=1.0)
+    the_lab, _ = lab.build_lab(path="stationary", duration_s=3.0, seed=1)
+    lab.set_faults(the_lab, occlusions=[{"from_s": 0.3, "to_s": 0.6, "lenses": [0, 1, 2, 3, 4, 5]}])
+    assert json.loads(the_lab.faults_json())["occlusions"][0]["lenses"] == [0, 1, 2, 3, 4, 5]
+    dark = lab.simulate(the_lab, duration_s=1.0)
+    t = np.asarray(dark["t_s"])
+    during = (t > 0.31) & (t < 0.59)
+    assert during.any() and np.all(np.asarray(dark["kind"])[during] == 2), "every reading in a blackout is 'not seen'"
+    assert np.all(np.asarray(healthy["kind"]) == 0)
+    with pytest.raises(ValueError, match="lens 7"):
+        lab.set_faults(the_lab, occlusions=[{"from_s": 0.0, "to_s": 1.0, "lenses": [7]}])
+    with pytest.raises(ValueError, match="wild_fraction"):
+        lab.set_faults(the_lab, wild_fraction=2.0)

@@ -48,6 +48,7 @@ __all__ = [
     "run_scenario",
     "scenario_list",
     "scenarios",
+    "set_faults",
     "simulate",
     "tracker_config",
     "view_footprints",
@@ -230,6 +231,30 @@ def simulate(
     out = _simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model)
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
     return out
+
+
+def set_faults(
+    the_lab: Lab,
+    occlusions: list[dict[str, Any]] | None = None,
+    dead_leds: list[int] | None = None,
+    panel_shifts: list[dict[str, Any]] | None = None,
+    wild_fraction: float = 0.0,
+    seed: int = 0,
+) -> None:
+    """Make ``the_lab`` act out faults from now on (issue 4), inside the simulated hardware:
+    ``occlusions`` (dicts ``from_s``, ``to_s``, ``lenses`` — indices 0..5, lens 0 on top — and
+    optionally ``ball``; all six lenses is a blackout), ``dead_leds`` (LED ids that emit
+    nothing), ``panel_shifts`` (dicts ``at_s``, ``panel``, ``offset_m``: the true LEDs of a panel
+    move then; the tracker's map does not), ``wild_fraction`` (readings whose spot lands anywhere
+    on the LEPD) and the faults' own ``seed``."""
+    faults = {
+        "occlusions": list(occlusions or []),
+        "dead_leds": [int(i) for i in (dead_leds or [])],
+        "panel_shifts": list(panel_shifts or []),
+        "wild_fraction": float(wild_fraction),
+        "seed": int(seed),
+    }
+    the_lab.set_faults(json.dumps(faults))
 
 
 def scenarios() -> dict[str, dict[str, str]]:

@@ -113,6 +113,20 @@ impl PyLab {
         to_json(self.inner.config())
     }
 
+    /// Act out faults from now on (issue 4), given as JSON: `occlusions` (list of `from_s`,
+    /// `to_s`, `lenses`, optional `ball`), `dead_leds`, `panel_shifts` (`at_s`, `panel`,
+    /// `offset_m`), `wild_fraction`, `seed`. They happen inside the simulated hardware. Bad
+    /// values raise `ValueError` naming the field.
+    fn set_faults(&mut self, faults_json: &str) -> PyResult<()> {
+        let faults: sim::Faults = from_json("faults", faults_json)?;
+        py_result(self.inner.set_faults(faults))
+    }
+
+    /// The faults this lab acts out, as JSON.
+    fn faults_json(&self) -> String {
+        to_json(self.inner.faults())
+    }
+
     /// The ceiling as designed (what a tracker is told).
     #[getter]
     fn ceiling(&self) -> PyCeiling {
