@@ -166,6 +166,10 @@ impl Default for Criteria {
 pub struct Scenario {
     /// Its name.
     pub name: String,
+    /// What happens, in one line.
+    pub summary: String,
+    /// The pass criterion, in words (what [`Scenario::criteria`] checks).
+    pub criterion: String,
     /// Its seed (lab, path, faults, tracker).
     pub seed: u64,
     /// Simulated seconds.
@@ -181,7 +185,7 @@ pub struct Scenario {
     /// The tracker's configuration.
     pub tracker: TrackerConfig,
     /// How the run starts (acquisition is always on: a ball that loses lock is reacquired).
-    pub run: RunOptions,
+    pub run_options: RunOptions,
     /// Times at which LEDs become visible again (ends of occlusions), lab seconds.
     pub light_back_s: Vec<f64>,
     /// Times at which every LED is hidden (starts of blackouts), lab seconds.
@@ -532,12 +536,15 @@ impl Scenario {
         };
         run.duration_s = duration_s;
         let light_back_s = faults.occlusions.iter().map(|o| o.to_s).collect();
-        Ok(Scenario { name: info.name.to_string(), seed, duration_s, path_description, path, lab, faults, tracker, run, light_back_s, light_lost_s, criteria })
+        Ok(Scenario { name: info.name.to_string(), summary: info.summary.to_string(), criterion: info.criterion.to_string(), seed, duration_s, path_description, path, lab, faults, tracker, run_options: run, light_back_s, light_lost_s, criteria })
     }
 
-    /// Run the scenario: build the lab, act out the faults, track with acquisition on, score.
+    /// Run the scenario: build the lab on the UNC ceiling from [`Scenario::lab`] with
+    /// [`Scenario::path`], act out [`Scenario::faults`], track from the calibrated LED map with
+    /// [`Scenario::tracker`] and [`Scenario::run_options`] (acquisition on), and score the log against
+    /// [`Scenario::criteria`]. Fields may be changed between [`Scenario::build`] and this, e.g.
+    /// to try a tracker configuration on a scenario.
     pub fn run(&self) -> Result<ScenarioRun> {
-        let info = scenario_info(&self.name)?;
         let mut lab = Lab::new(Ceiling::unc_default(), vec![self.path.clone()], self.lab.clone())?;
         lab.set_faults(self.faults.clone())?;
         let before_m: Vec<Point3<f64>> = lab.truth().led_positions_m().to_vec();
@@ -546,12 +553,12 @@ impl Scenario {
         let normal = Normal::new(0.0, CALIBRATED_MAP_SIGMA_M).map_err(|e| Error::invalid("calibrated map", e.to_string()))?;
         let map: Vec<Point3<f64>> = before_m.iter().map(|p| p + Vector3::new(normal.sample(&mut rng), normal.sample(&mut rng), normal.sample(&mut rng))).collect();
         let db = LedDatabase::from_design(&map, CALIBRATED_MAP_SIGMA_M)?;
-        let (tracker, log) = run_closed_loop_with(&mut lab, self.tracker.clone(), &self.run, Some(db))?;
-        let report = self.score(info, &log, &tracker, &lab, &before_m);
+        let (tracker, log) = run_closed_loop_with(&mut lab, self.tracker.clone(), &self.run_options, Some(db))?;
+        let report = self.score(&log, &tracker, &lab, &before_m);
         Ok(ScenarioRun { report, log, tracker, lab })
     }
 
-    fn score(&self, info: &ScenarioInfo, log: &RunLog, tracker: &Tracker, lab: &Lab, before_m: &[Point3<f64>]) -> ScenarioReport {
+    fn score(&self, log: &RunLog, tracker: &Tracker, lab: &Lab, before_m: &[Point3<f64>]) -> ScenarioReport {
         let metrics = log.metrics();
         let c = &self.criteria;
         let intervals = log.unlocked_intervals();
@@ -622,8 +629,8 @@ impl Scenario {
         ScenarioReport {
             name: self.name.clone(),
             seed: self.seed,
-            summary: info.summary.to_string(),
-            criterion: info.criterion.to_string(),
+            summary: self.summary.clone(),
+            criterion: self.criterion.clone(),
             path: self.path_description.clone(),
             duration_s: self.duration_s,
             faults: self.faults.clone(),
