@@ -116,7 +116,8 @@ fn blackout() {
 ///   LEDs absorbed; pose error fine, 2.3-3.1 mm at most);
 /// - lean (3.3-3.8 mm), dead-leds (2.9-3.7 mm), outliers (2.7-3.7 mm) and cold-start (lock in
 ///   0.08-0.15 s, 2.1-3.9 mm) pass on all five.
-/// `cargo test --release -p hiball-core --test scenarios every_seed -- --ignored --nocapture`
+///
+/// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --ignored --nocapture`
 #[test]
 #[ignore = "needs work-acq: occlusion seeds 2-5, crawl, blackout, table-edge (and panel-bump: autocal) fail; see the doc comment"]
 fn every_scenario_on_every_seed() {
