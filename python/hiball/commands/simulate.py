@@ -27,6 +27,7 @@ import json
 import math
 import os
 import sys
+import textwrap
 from typing import Any
 
 import numpy as np
@@ -88,10 +89,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate",
         help="run the SCAAT tracker closed-loop in the simulated lab and score it",
-        description="Run the SCAAT tracker closed-loop against the simulated lab (paper §6.2.2) and "
-        "score it against the simulator's truth: rate, pose error, the §6.2.2 error metric, "
-        "noise (§6.1.2) and LED autocalibration (§5.4). With --scenario, run a fault scenario "
-        "(issue 4) and check its pass criterion (exit status 1 when it fails).",
+        description=textwrap.fill(
+            "Run the SCAAT tracker closed-loop against the simulated lab (paper §6.2.2) and "
+            "score it against the simulator's truth: rate, pose error, the §6.2.2 error metric, "
+            "noise (§6.1.2) and LED autocalibration (§5.4). With --scenario, run a fault scenario "
+            "(issue 4) and check its pass criterion (exit status 1 when it fails).",
+            width=90,
+        ),
         epilog="fault scenarios (--scenario NAME):\n" + scenario_listing(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
