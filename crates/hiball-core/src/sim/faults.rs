@@ -113,11 +113,6 @@ impl Faults {
         }
         Ok(())
     }
-
-    /// The end of every occlusion that blocks all six lenses (a blackout), lab seconds.
-    pub fn blackout_ends_s(&self) -> Vec<f64> {
-        self.occlusions.iter().filter(|o| o.mask() == (1 << NUM_LENSES) - 1).map(|o| o.to_s).collect()
-    }
 }
 
 /// The lab's running state of its faults: lookup tables built once, the next panel shift, the
