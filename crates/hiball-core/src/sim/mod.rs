@@ -13,14 +13,25 @@
 //! [`crate::device::Hardware`]: asked to flash an LED and read a view's LEPD, it returns exactly
 //! what real hardware would (raw counts, the chain's reading, strength, timing). The truth — true
 //! poses and true LED positions — is only reachable through [`Lab::truth`], for scoring.
+//!
+//! A lab can also act out [`Faults`] (issue 4): lenses occluded for a while (a waved hand, a
+//! blackout), dead LEDs, a ceiling panel that moves during the run, wild readings. They happen
+//! inside the simulated hardware; the tracker meets them only through its readings. The nine
+//! fault scenarios ([`Scenario`], [`SCENARIOS`]) script them, with a pass criterion each, and
+//! [`RunLog::metrics`] gives any run's lock figures (acquisitions, time to lock, time unlocked,
+//! largest error while locked).
 
 mod coverage;
+mod faults;
 mod lab;
 mod run;
+mod scenario;
 
 pub use coverage::{views_seeing_leds, Coverage, CoverageOptions};
+pub use faults::{Faults, Occlusion, PanelShift};
+pub use scenario::{run_scenario, scenario_info, scenario_names, table_edge_spot, visibility, Check, Criteria, Scenario, ScenarioInfo, ScenarioReport, ScenarioRun, SCENARIOS, TABLE_HEIGHT_M, CALIBRATED_MAP_SIGMA_M};
 pub use lab::{Lab, LabConfig, LabTruth, SimBall};
 pub use run::{
     camera_for, run_closed_loop, run_closed_loop_with, run_closed_loop_with_cameras, start_tracker, start_tracker_with_cameras, start_unlocked,
-    start_unlocked_with_cameras, CameraChoice, RunLog, RunOptions,
+    start_unlocked_with_cameras, CameraChoice, MeanMax, RunLog, RunMetrics, RunOptions, UnlockedInterval,
 };

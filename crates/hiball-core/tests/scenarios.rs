@@ -1,0 +1,297 @@
+//! The fault scenarios of issue 4 (`hiball::sim::scenario`), one test each with its pass
+//! criterion (the scenario's [`hiball::sim::Criteria`], printed with the figures).
+//!
+//! Run with `cargo test --release -p hiball-core --test scenarios -- --nocapture`.
+
+use hiball::sim::{run_scenario, Faults, Lab, LabConfig, Occlusion, PanelShift, ScenarioReport, SCENARIOS};
+
+/// Run scenario `name` with seed 1, print its figures, and return the report.
+fn run(name: &str) -> ScenarioReport {
+    let r = run_scenario(name, 1).unwrap().report;
+    eprintln!("{name}: {} — {}", r.summary, r.path);
+    eprintln!("  metrics {:?}", r.metrics);
+    eprintln!("  position RMSE while locked {:?} mm; relock after {:?} s", r.position_rmse_locked_mm, r.relock_after_s);
+    for c in &r.checks {
+        eprintln!("  [{}] {}: {:?}", if c.passed { "pass" } else { "FAIL" }, c.what, c.value);
+    }
+    r
+}
+
+fn assert_passes(r: &ScenarioReport) {
+    let failed: Vec<String> = r.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {:?}", c.what, c.value)).collect();
+    assert!(r.passed && failed.is_empty(), "{} failed: {}", r.name, failed.join("; "));
+}
+
+/// Seed 1 passes (largest locked error 3.8 mm, never loses lock); seeds 2-5 do not yet, see
+/// [`every_scenario_on_every_seed`].
+#[test]
+fn occlusion() {
+    let r = run("occlusion");
+    assert!(r.faults.occlusions.len() >= 5, "{:?}", r.faults.occlusions);
+    for o in &r.faults.occlusions {
+        let d = o.to_s - o.from_s;
+        assert!((0.1..=1.0).contains(&d), "occlusion of {d} s");
+    }
+    assert_passes(&r);
+}
+
+/// Seed 1: the spot is (6.94, 7.88, 0.75) m, 1.5 m beyond the ceiling's edge, where 3 views see
+/// 4 usable LEDs. Measured before work-acq: the 1:50 LED duty limit (§4.2) leaves most cycles
+/// with no candidate; the tracker counts each as a failure, its position std passes 2 cm within
+/// 0.25 s and lock is lost (largest locked error 6.8 mm), and acquisition cannot find the pose
+/// from 4 LEDs (20,000 cycles, no scan hit): locked 0.5 % of the time.
+#[test]
+#[ignore = "needs work-acq: keeps lock with 3-4 LEDs (no-candidate cycles count as failures), locked 0.5 %, locked error 6.8 mm"]
+fn table_edge() {
+    let r = run("table-edge");
+    assert_passes(&r);
+}
+
+/// Measured before work-acq: never loses lock, position RMSE 1.8 mm, but the filter's own
+/// position std is 2-3.6 mm at 0.3-0.5 m height, and estimates marked locked reach 5.43 mm.
+#[test]
+#[ignore = "needs work-acq: claims lock with a 5.4 mm error (filter std 2-3.6 mm far below the ceiling)"]
+fn crawl() {
+    let r = run("crawl");
+    assert_passes(&r);
+}
+
+#[test]
+fn lean() {
+    let r = run("lean");
+    assert_passes(&r);
+}
+
+#[test]
+fn dead_leds() {
+    let r = run("dead-leds");
+    assert_eq!(r.faults.dead_leds.len(), 150, "5 % of 3008 LEDs");
+    assert_passes(&r);
+}
+
+/// Measured: pose error recovers (RMSE over the last 3 s 0.53 mm, largest locked error 2.7
+/// mm), but none of the 22 moved LEDs seen after the bump is estimated nearer its new place: with
+/// a calibrated map (σ 0.5 mm) a 1 cm shift is far outside the gate, every reading of them is
+/// rejected, and autocalibration never re-opens them.
+#[test]
+#[ignore = "needs filter/autocal work: LEDs whose readings are gated again and again must be re-opened; 0 of 22 moved LEDs absorbed"]
+fn panel_bump() {
+    let r = run("panel-bump");
+    assert_eq!(r.faults.panel_shifts.len(), 1);
+    assert_passes(&r);
+}
+
+#[test]
+fn outliers() {
+    let r = run("outliers");
+    assert_passes(&r);
+}
+
+#[test]
+fn cold_start() {
+    let r = run("cold-start");
+    assert!(r.metrics.acquisitions >= 1);
+    assert_passes(&r);
+}
+
+/// Measured before work-acq: lock is dropped 0.098 s into the blackout and regained 0.18 s
+/// after it (one full acquisition, 7,778 cycles), but while coasting into the blackout the
+/// estimates marked locked drift to 13.1 mm (position std threshold 2 cm).
+#[test]
+#[ignore = "needs work-acq: detect the blackout before the coasting estimate drifts (13.1 mm while marked locked)"]
+fn blackout() {
+    let r = run("blackout");
+    assert!(r.metrics.acquisitions >= 1, "the blackout must cost lock and be reacquired");
+    assert_passes(&r);
+}
+
+/// Every scenario over seeds 1-5 (the tests above use seed 1, each scenario's default): prints
+/// one line per run and asserts that all pass. Measured before work-acq:
+/// - occlusion fails on seeds 2-5: estimates marked locked 7.7, 5.3, 8.6, 5.2 mm off during
+///   occlusions (seed 4 also lost lock once, back in 0.49 s);
+/// - crawl fails on seeds 1, 3, 4, 5 (5.4, 6.1, 6.0, 6.4 mm; seed 2: 4.9 mm);
+/// - blackout fails on seeds 1-4: 13.1, 4.1, 5.1, 11.4 mm while coasting into the blackout;
+///   back in lock 0.18, 1.26, 0.54, 1.65 s after it (seed 5 passes: 3.5 mm, relock < 0.5 s);
+/// - table-edge fails on all (locked 0.5 % of the time), panel-bump on all (0 of 17-22 moved
+///   LEDs absorbed; pose error fine, 2.3-3.1 mm at most);
+/// - lean (3.3-3.8 mm), dead-leds (2.9-3.7 mm), outliers (2.7-3.7 mm) and cold-start (lock in
+///   0.08-0.15 s, 2.1-3.9 mm) pass on all five.
+///
+/// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --ignored --nocapture`
+#[test]
+#[ignore = "needs work-acq: occlusion seeds 2-5, crawl, blackout, table-edge (and panel-bump: autocal) fail; see the doc comment"]
+fn every_scenario_on_every_seed() {
+    let mut failed = Vec::new();
+    for info in &SCENARIOS {
+        for seed in 1..=5 {
+            let r = run_scenario(info.name, seed).unwrap().report;
+            let fails: Vec<String> = r.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {:?}", c.what, c.value)).collect();
+            eprintln!("{:10} seed {seed}: {} max locked error {:?} mm, time to lock {:?}, unlocked {:.3} s {fails:?}", info.name, if r.passed { "pass" } else { "FAIL" }, r.metrics.max_error_while_locked_mm, r.metrics.time_to_lock_s, r.metrics.time_unlocked_s);
+            if !r.passed {
+                failed.push(format!("{} seed {seed}", info.name));
+            }
+        }
+    }
+    assert!(failed.is_empty(), "failed: {}", failed.join(", "));
+}
+
+#[test]
+fn every_scenario_is_named_as_the_issue_says() {
+    let names: Vec<&str> = SCENARIOS.iter().map(|s| s.name).collect();
+    assert_eq!(names, ["occlusion", "table-edge", "crawl", "lean", "dead-leds", "panel-bump", "outliers", "cold-start", "blackout"]);
+    assert!(run_scenario("nonesuch", 1).err().unwrap().to_string().contains("table-edge"));
+}
+
+// --- the faults act inside the lab -------------------------------------------------------------
+
+fn still_lab(faults: Faults) -> Lab {
+    use nalgebra::Isometry3;
+    let pose = Isometry3::translation(2.7, 1.9, 1.7);
+    let path = hiball::motion::Trajectory::new(vec![0.0, 10.0], vec![pose, pose]).unwrap();
+    let mut lab = Lab::new(hiball::ceiling::Ceiling::unc_default(), vec![path], LabConfig::default()).unwrap();
+    lab.set_faults(faults).unwrap();
+    lab
+}
+
+#[test]
+fn bad_faults_are_refused_with_their_name() {
+    let mut lab = still_lab(Faults::default());
+    let e = lab.set_faults(Faults { occlusions: vec![Occlusion { from_s: 2.0, to_s: 1.0, lenses: vec![0], ball: None }], ..Faults::default() }).unwrap_err();
+    assert!(e.to_string().contains("occlusions"), "{e}");
+    let e = lab.set_faults(Faults { occlusions: vec![Occlusion { from_s: 0.0, to_s: 1.0, lenses: vec![6], ball: None }], ..Faults::default() }).unwrap_err();
+    assert!(e.to_string().contains("lens 6"), "{e}");
+    let e = lab.set_faults(Faults { dead_leds: vec![1_000_000], ..Faults::default() }).unwrap_err();
+    assert!(e.to_string().contains("dead_leds"), "{e}");
+    let e = lab.set_faults(Faults { wild_fraction: 1.5, ..Faults::default() }).unwrap_err();
+    assert!(e.to_string().contains("wild_fraction"), "{e}");
+    let e = lab.set_faults(Faults { panel_shifts: vec![PanelShift { at_s: 0.0, panel: 99_999, offset_m: [0.0; 3] }], ..Faults::default() }).unwrap_err();
+    assert!(e.to_string().contains("panel"), "{e}");
+}
+
+#[test]
+fn a_panel_shift_moves_the_truth_at_its_time_only() {
+    use hiball::device::Hardware;
+    let shift = PanelShift { at_s: 0.5, panel: 3, offset_m: [0.01, 0.0, 0.0] };
+    let mut lab = still_lab(Faults { panel_shifts: vec![shift], ..Faults::default() });
+    let before = lab.truth().led_positions_m().to_vec();
+    let on_panel: Vec<usize> = lab.ceiling().leds().iter().filter(|l| l.panel == 3).map(|l| l.id.0 as usize).collect();
+    assert!(!on_panel.is_empty());
+    let req = hiball::device::MeasureRequest { ball: 0, view: hiball::ball::ViewId(0), led: hiball::ceiling::LedId(0), drive: hiball::sensor::LedDrive { current_a: 0.5, integrations: 1 } };
+    lab.measure(&req).unwrap();
+    assert_eq!(lab.truth().led_positions_m(), before.as_slice(), "nothing moves before the shift");
+    lab.wait(1.0);
+    lab.measure(&hiball::device::MeasureRequest { led: hiball::ceiling::LedId(1), ..req }).unwrap();
+    let after = lab.truth().led_positions_m();
+    for (i, (a, b)) in after.iter().zip(&before).enumerate() {
+        let moved = (a - b).norm();
+        if on_panel.contains(&i) {
+            assert!((moved - 0.01).abs() < 1e-12, "LED {i} moved {moved}");
+        } else {
+            assert_eq!(moved, 0.0, "LED {i} is not on the panel");
+        }
+    }
+}
+
+/// The LED whose image through view 0 lies nearest the LEPD's centre, for the still lab's pose.
+fn led_seen_by_top_view(lab: &Lab) -> hiball::ceiling::LedId {
+    let camera = hiball::ball::CameraModel::pinhole(lab.design(0));
+    let pose = lab.truth().world_from_ball(0, 0.0);
+    let mut best = (f64::INFINITY, hiball::ceiling::LedId(0));
+    for (i, p) in lab.truth().led_positions_m().iter().enumerate() {
+        if let Some(uv) = camera.project(hiball::ball::ViewId(0), &pose.inverse_transform_point(p)) {
+            let r = uv[0].hypot(uv[1]);
+            if r < best.0 {
+                best = (r, hiball::ceiling::LedId(i as u32));
+            }
+        }
+    }
+    best.1
+}
+
+fn read(lab: &mut Lab, led: hiball::ceiling::LedId) -> hiball::device::Measurement {
+    use hiball::device::Hardware;
+    let req = hiball::device::MeasureRequest { ball: 0, view: hiball::ball::ViewId(0), led, drive: hiball::sensor::LedDrive { current_a: 1.0, integrations: 2 } };
+    lab.wait(0.05); // the LED's duty-cycle rest (§4.2)
+    lab.measure(&req).unwrap()
+}
+
+#[test]
+fn occluded_lenses_and_dead_leds_give_no_light() {
+    use hiball::device::Outcome;
+    let healthy = still_lab(Faults::default());
+    let led = led_seen_by_top_view(&healthy);
+    let mut lab = still_lab(Faults::default());
+    assert!(matches!(read(&mut lab, led).outcome, Outcome::Seen { .. }), "the top view sees LED {}", led.0);
+    // The top lens blocked from 0.2 s to 0.4 s: view 0 (through the top lens) goes dark, then back.
+    let mut lab = still_lab(Faults { occlusions: vec![Occlusion { from_s: 0.2, to_s: 0.4, lenses: vec![0], ball: None }], ..Faults::default() });
+    lab_wait(&mut lab, 0.2);
+    assert_eq!(read(&mut lab, led).outcome, Outcome::NotSeen);
+    lab_wait(&mut lab, 0.2);
+    assert!(matches!(read(&mut lab, led).outcome, Outcome::Seen { .. }));
+    // Another lens blocked: view 0 still sees.
+    let mut lab = still_lab(Faults { occlusions: vec![Occlusion { from_s: 0.0, to_s: 1.0, lenses: vec![1, 2, 3], ball: None }], ..Faults::default() });
+    assert!(matches!(read(&mut lab, led).outcome, Outcome::Seen { .. }));
+    // A blackout and a dead LED.
+    let mut lab = still_lab(Faults { occlusions: vec![Occlusion::blackout(0.0, 1.0)], ..Faults::default() });
+    assert_eq!(read(&mut lab, led).outcome, Outcome::NotSeen);
+    let mut lab = still_lab(Faults { dead_leds: vec![led.0], ..Faults::default() });
+    assert_eq!(read(&mut lab, led).outcome, Outcome::NotSeen);
+}
+
+fn lab_wait(lab: &mut Lab, dt_s: f64) {
+    hiball::device::Hardware::wait(lab, dt_s);
+}
+
+#[test]
+fn wild_readings_land_anywhere_at_the_stated_rate() {
+    use hiball::device::Outcome;
+    let healthy = still_lab(Faults::default());
+    let led = led_seen_by_top_view(&healthy);
+    let mut good = still_lab(Faults::default());
+    let mut wild = still_lab(Faults { wild_fraction: 0.2, seed: 3, ..Faults::default() });
+    let (mut n_wild, n) = (0, 400);
+    for _ in 0..n {
+        let (Outcome::Seen { uv_m: a, .. }, Outcome::Seen { uv_m: b, .. }) = (read(&mut good, led).outcome, read(&mut wild, led).outcome) else { panic!("not seen") };
+        if (a[0] - b[0]).hypot(a[1] - b[1]) > 1e-4 {
+            n_wild += 1;
+        }
+    }
+    // 20 % of 400 = 80 (binomial σ 8); a wild spot within 0.1 mm of the true one is rare.
+    assert!((50..=110).contains(&n_wild), "{n_wild} wild readings of {n}");
+}
+
+#[test]
+fn run_metrics_come_from_the_locked_flags() {
+    use hiball::sim::RunLog;
+    // Ball 0 starts unlocked at 0 s, locks at 0.3 s, loses lock at 1.0 s, locks again at 1.2 s;
+    // the run ends at 2.0 s. Locked estimates are 1 mm, 2 mm and 4 mm off.
+    let t = [0.3, 0.5, 1.0, 1.1, 1.2, 1.5];
+    let locked = [true, true, false, false, true, true];
+    let err_mm = [1.0, 2.0, 30.0, 40.0, 4.0, 1.0];
+    let n = t.len();
+    let log = RunLog {
+        t_s: t.to_vec(),
+        ball: vec![0; n],
+        position_m: err_mm.iter().map(|e| [e * 1e-3, 0.0, 0.0]).collect(),
+        quat_xyzw: vec![[0.0, 0.0, 0.0, 1.0]; n],
+        true_position_m: vec![[0.0; 3]; n],
+        true_quat_xyzw: vec![[0.0, 0.0, 0.0, 1.0]; n],
+        kind: vec![0; n],
+        locked: locked.to_vec(),
+        position_std_m: vec![1e-3; n],
+        view: vec![0; n],
+        led: vec![0; n],
+        innovation_mahalanobis2: vec![f64::NAN; n],
+        start_s: 0.0,
+        end_s: 2.0,
+        started_locked: vec![false],
+        acquisitions: vec![],
+    };
+    let m = log.metrics();
+    assert_eq!(m.unlocked_intervals, 2);
+    assert!((m.time_unlocked_s - 0.5).abs() < 1e-12, "{m:?}");
+    assert!((m.time_to_lock_s.mean.unwrap() - 0.25).abs() < 1e-12 && (m.time_to_lock_s.max.unwrap() - 0.3).abs() < 1e-12, "{m:?}");
+    assert!((m.max_error_while_locked_mm.unwrap() - 4.0).abs() < 1e-9);
+    assert!((m.locked_fraction - 0.75).abs() < 1e-12);
+    assert_eq!(m.unlocked_at_end, 0);
+}
