@@ -560,9 +560,10 @@ fn ws_session_run(shared: &Arc<Shared>, client: Arc<WsClient>, writer: TcpStream
                 shared.drop_client(&client, &format!("{} (closed with {})", e.reason, e.code));
             }
         }
-        // Give the writer a moment to send a pending close frame, then cut the connection.
+        // Give the writer a moment to send a pending close frame (also on shutdown: the
+        // clients are owed their 1001), then cut the connection.
         let deadline = Instant::now() + Duration::from_secs(1);
-        while Instant::now() < deadline && lock(&client.queue).close.is_some() && !shared.stop.load(Ordering::SeqCst) {
+        while Instant::now() < deadline && lock(&client.queue).close.is_some() {
             std::thread::sleep(Duration::from_millis(5));
         }
     }
@@ -591,7 +592,8 @@ fn ws_write_loop(shared: &Shared, c: &WsClient, mut stream: TcpStream) -> std::r
             }
             control.extend(q.control.drain(..));
             batch.extend(q.messages.drain(..));
-            q.close.take()
+            // Left in the queue until written, so that the session can wait for it to go out.
+            q.close.clone()
         };
         out.clear();
         for (op, payload) in control.drain(..) {
@@ -605,7 +607,11 @@ fn ws_write_loop(shared: &Shared, c: &WsClient, mut stream: TcpStream) -> std::r
             ws::encode_frame(&mut out, Opcode::Close, payload, None);
         }
         if !out.is_empty() {
-            stream.write_all(&out).map_err(io)?;
+            let written = stream.write_all(&out);
+            if close.is_some() {
+                lock(&c.queue).close = None;
+            }
+            written.map_err(io)?;
             c.messages_sent.fetch_add(n, Ordering::Relaxed);
         }
         if close.is_some() {
