@@ -257,6 +257,11 @@ pub struct AcquireSummary {
     pub hits: u32,
     /// Hypotheses verified.
     pub hypotheses_verified: u32,
+    /// Measurement cycles spent sampling patches around hits (part of `measurements`).
+    pub patch_measurements: u32,
+    /// Measurement cycles spent verifying hypotheses and local searches (part of
+    /// `measurements`).
+    pub verify_measurements: u32,
     /// The local search succeeded.
     pub local: bool,
     /// A pose was acquired.
@@ -660,7 +665,7 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
     params.validate()?;
     let started_s = hw.now_s();
     let mut report = AcquireReport {
-        summary: AcquireSummary { ball: ctx.ball, started_s, ended_s: started_s, measurements: 0, hits: 0, hypotheses_verified: 0, local: false, locked: false },
+        summary: AcquireSummary { ball: ctx.ball, started_s, ended_s: started_s, measurements: 0, hits: 0, hypotheses_verified: 0, patch_measurements: 0, verify_measurements: 0, local: false, locked: false },
         filter: None,
     };
     let n = ctx.ceiling.len();

@@ -18,24 +18,231 @@ use crate::select::{Choice, SelectParams, Selector};
 use crate::sensor::{self, Agc, LedDrive, SensorParams};
 use crate::{Error, Result};
 
-/// When a ball is considered to have lost lock (§5.5: "the filter diverges and 'loses lock' as a
-/// result of blocked sensor views, for example"). Recovery is the acquisition issue's; here loss
-/// is detected, counted and reported.
+/// When a ball is considered to have lost lock, and when the tracker may regain it by itself
+/// (§5.5: "the filter diverges and 'loses lock' as a result of blocked sensor views, for
+/// example"). Lock is lost as soon as the estimate can no longer be trusted to a few
+/// millimetres — before it is wrong (issue 4: never claim lock with a pose error over 5 mm) —
+/// by any of four signs, each in the filter's own terms:
+/// 1. *covariance growth while coasting*: the position standard deviation has grown by more than
+///    [`LockParams::max_coast_std_m`] (in quadrature) since the last accepted update;
+/// 2. *absolute covariance*: the position standard deviation exceeds
+///    [`LockParams::max_position_std_m`];
+/// 3. *innovation statistics*: the mean squared Mahalanobis distance over the last
+///    [`LockParams::nis_window`] measurements that reached the gate (a gated one counts as the
+///    gate's value) exceeds [`LockParams::max_mean_nis`];
+/// 4. *a run of misses*: [`LockParams::max_failures_in_a_row`] cycles in a row without an update.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LockParams {
     /// Lock is lost when the filter's position standard deviation (largest axis) exceeds this, m.
-    /// Default 0.02 m: with views under 6° wide, a pose uncertain by centimetres no longer predicts
-    /// which LEDs a view sees (§6.1.1).
+    /// Default 6 mm: a gross-divergence backstop (the covariance growth below is the fine
+    /// criterion). With one ball it stays under 1.7 mm with a calibrated ceiling and under
+    /// 2.7 mm with the design positions (LEDs off by 3 mm) on the built-in paths; three balls
+    /// sharing the cycles on the design positions reach 4.6 mm (measured; that σ is the LED
+    /// map's uncertainty, not divergence). Acquisition hands over at under 4 mm
+    /// ([`crate::acquire::AcquireParams::accept_position_std_m`]).
     pub max_position_std_m: f64,
+    /// Lock is lost when the position standard deviation has grown by more than this, metres,
+    /// since the last accepted update: `sqrt(σ² − σ_last²)`, the filter's own bound on how far
+    /// the ball may have moved unseen. Default 1.5 mm: one missed cycle adds at most 0.4 mm in
+    /// normal tracking (measured on `vigorous`); with the velocity known to ≈ 0.1 m/s and the
+    /// process noise of §5.3 this is reached after ≈ 12 ms without an update, when a walking
+    /// ball has drifted well under 1 mm.
+    pub max_coast_std_m: f64,
+    /// Number of recent measurements over which the innovation statistic is averaged. Default 32
+    /// (16 ms at 2 kHz).
+    pub nis_window: usize,
+    /// Lock is lost when the windowed mean of `rᵀS⁻¹r` (gated measurements counting as the gate
+    /// value, [`FilterParams::gate_chi2`]) exceeds this. Default 6: consistent tracking gives a
+    /// mean of 2 (χ², 2 degrees of freedom) or less (measured 0.2–0.4, the LED prior is
+    /// conservative; the largest 32-window mean on the built-in paths 1.2); 1 % wild readings
+    /// add 0.16; 6 means about a third of the readings disagree with the estimate.
+    pub max_mean_nis: f64,
     /// Lock is lost after this many measurement cycles in a row without a successful update
-    /// (not seen, saturated, rejected, no candidate). Default 400 (≈ 0.2 s at 2 kHz).
+    /// (not seen, saturated, rejected, no candidate). Default 100 (≈ 50 ms at 2 kHz; normal
+    /// tracking never misses more than 2 in a row). A backstop: the covariance growth usually
+    /// trips first.
     pub max_failures_in_a_row: u32,
+    /// Without acquisition ([`Tracker::new`]), a ball that lost lock regains it by itself only
+    /// after a probation: at least this many accepted updates since the loss... Default 40, as
+    /// acquisition's verification ([`crate::acquire::AcquireParams::min_updates`]).
+    pub relock_min_updates: u32,
+    /// ... from at least this many different LEPDs among the last `relock_min_updates`
+    /// updates... Default 3.
+    pub relock_min_lepds: usize,
+    /// ... with at most this fraction of failures among the last `relock_min_updates` cycles,
+    /// and every loss criterion clear. Default 0.3.
+    pub relock_max_failure_fraction: f64,
 }
 
 impl Default for LockParams {
     fn default() -> Self {
-        LockParams { max_position_std_m: 0.02, max_failures_in_a_row: 400 }
+        LockParams {
+            max_position_std_m: 6e-3,
+            max_coast_std_m: 1.5e-3,
+            nis_window: 32,
+            max_mean_nis: 6.0,
+            max_failures_in_a_row: 100,
+            relock_min_updates: 40,
+            relock_min_lepds: 3,
+            relock_max_failure_fraction: 0.3,
+        }
+    }
+}
+
+impl LockParams {
+    /// Check ranges.
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [("max_position_std_m", self.max_position_std_m), ("max_coast_std_m", self.max_coast_std_m), ("max_mean_nis", self.max_mean_nis)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::invalid(name, format!("must be finite and > 0, got {v}")));
+            }
+        }
+        if self.nis_window == 0 || self.nis_window > 4096 {
+            return Err(Error::invalid("nis_window", format!("must be 1..=4096, got {}", self.nis_window)));
+        }
+        if self.relock_min_updates == 0 || self.relock_min_updates > 4096 {
+            return Err(Error::invalid("relock_min_updates", format!("must be 1..=4096, got {}", self.relock_min_updates)));
+        }
+        if !(0.0..=1.0).contains(&self.relock_max_failure_fraction) {
+            return Err(Error::invalid("relock_max_failure_fraction", format!("must be in [0, 1], got {}", self.relock_max_failure_fraction)));
+        }
+        Ok(())
+    }
+}
+
+/// Why a ball is not in lock (or `None` while it is).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum LockLoss {
+    /// Never acquired.
+    NotAcquired,
+    /// Position uncertainty grew too much since the last update ([`LockParams::max_coast_std_m`]).
+    Coasting,
+    /// Position uncertainty too large ([`LockParams::max_position_std_m`]).
+    Uncertain,
+    /// Innovations inconsistent with the estimate ([`LockParams::max_mean_nis`]).
+    Innovations,
+    /// Too many cycles in a row without an update ([`LockParams::max_failures_in_a_row`]).
+    Misses,
+    /// Still recovering: the loss criteria are clear, the probation is not yet passed (or
+    /// acquisition has not yet run).
+    Recovering,
+}
+
+/// The lock monitor of one ball: the recent history the loss criteria look at. Fixed-size
+/// rings, no allocation per step.
+#[derive(Debug, Clone)]
+struct LockMonitor {
+    /// Position σ right after the last accepted update, m.
+    std_at_update_m: f64,
+    /// The last `nis_window` innovation statistics (ring).
+    nis: Vec<f64>,
+    nis_next: usize,
+    nis_sum: f64,
+    /// The last `relock_min_updates` cycles: `Some(lepd)` for an accepted update, `None` for a
+    /// failure (ring).
+    recent: Vec<Option<u8>>,
+    recent_next: usize,
+    /// Accepted updates since lock was lost.
+    updates_since_loss: u32,
+    failures_in_a_row: u32,
+}
+
+impl LockMonitor {
+    fn new(p: &LockParams, std_m: f64) -> LockMonitor {
+        LockMonitor {
+            std_at_update_m: std_m,
+            nis: Vec::with_capacity(p.nis_window),
+            nis_next: 0,
+            nis_sum: 0.0,
+            recent: Vec::with_capacity(p.relock_min_updates as usize),
+            recent_next: 0,
+            updates_since_loss: 0,
+            failures_in_a_row: 0,
+        }
+    }
+
+    fn push_ring<T: Copy>(ring: &mut Vec<T>, next: &mut usize, cap: usize, v: T) -> Option<T> {
+        if ring.len() < cap {
+            ring.push(v);
+            None
+        } else {
+            let old = std::mem::replace(&mut ring[*next], v);
+            *next = (*next + 1) % cap;
+            Some(old)
+        }
+    }
+
+    /// Record one cycle: `lepd` of an accepted update, the innovation statistic of a measurement
+    /// that reached the gate, the position σ after the step.
+    fn record(&mut self, p: &LockParams, gate_chi2: f64, updated_lepd: Option<u8>, nis: Option<f64>, std_m: f64) {
+        if let Some(d2) = nis {
+            let d2 = d2.min(gate_chi2);
+            if let Some(old) = Self::push_ring(&mut self.nis, &mut self.nis_next, p.nis_window, d2) {
+                self.nis_sum -= old;
+            }
+            self.nis_sum += d2;
+            // Re-sum now and then so round-off cannot accumulate.
+            if self.nis_next == 0 {
+                self.nis_sum = self.nis.iter().sum();
+            }
+        }
+        Self::push_ring(&mut self.recent, &mut self.recent_next, p.relock_min_updates as usize, updated_lepd);
+        if updated_lepd.is_some() {
+            self.std_at_update_m = std_m;
+            self.failures_in_a_row = 0;
+            self.updates_since_loss = self.updates_since_loss.saturating_add(1);
+        } else {
+            self.failures_in_a_row = self.failures_in_a_row.saturating_add(1);
+        }
+    }
+
+    /// The first loss criterion that holds, if any.
+    fn loss(&self, p: &LockParams, std_m: f64) -> Option<LockLoss> {
+        let growth2 = std_m * std_m - self.std_at_update_m * self.std_at_update_m;
+        if growth2 > p.max_coast_std_m * p.max_coast_std_m {
+            Some(LockLoss::Coasting)
+        } else if std_m > p.max_position_std_m || !std_m.is_finite() {
+            Some(LockLoss::Uncertain)
+        } else if self.nis.len() >= p.nis_window && self.nis_sum > p.max_mean_nis * p.nis_window as f64 {
+            Some(LockLoss::Innovations)
+        } else if self.failures_in_a_row >= p.max_failures_in_a_row {
+            Some(LockLoss::Misses)
+        } else {
+            None
+        }
+    }
+
+    /// Whether the probation after a loss is passed (the loss criteria being clear).
+    fn probation_passed(&self, p: &LockParams) -> bool {
+        if self.updates_since_loss < p.relock_min_updates || self.recent.len() < p.relock_min_updates as usize {
+            return false;
+        }
+        let failures = self.recent.iter().filter(|r| r.is_none()).count();
+        let mut lepds = [false; 6];
+        for l in self.recent.iter().flatten() {
+            if let Some(s) = lepds.get_mut(*l as usize) {
+                *s = true;
+            }
+        }
+        failures as f64 <= p.relock_max_failure_fraction * self.recent.len() as f64 && lepds.iter().filter(|&&s| s).count() >= p.relock_min_lepds
+    }
+
+    /// Start a probation (after a loss or a fresh filter): forget the updates so far.
+    fn reset_probation(&mut self) {
+        self.updates_since_loss = 0;
+        self.recent.clear();
+        self.recent_next = 0;
+    }
+
+    /// A fresh filter (from acquisition) with position σ `std_m`: forget the history.
+    fn restart(&mut self, std_m: f64) {
+        self.std_at_update_m = std_m;
+        self.nis.clear();
+        self.nis_next = 0;
+        self.nis_sum = 0.0;
+        self.reset_probation();
+        self.failures_in_a_row = 0;
     }
 }
 
@@ -126,6 +333,11 @@ pub struct Estimate {
     pub locked: bool,
     /// Largest per-axis position standard deviation of the filter, metres.
     pub position_std_m: f64,
+    /// Why the ball is not in lock (`None` exactly when `locked`).
+    pub lock_loss: Option<LockLoss>,
+    /// For an accepted update, the squared Mahalanobis distance of its innovation `rᵀS⁻¹r`
+    /// (χ² with 2 degrees of freedom when the filter is consistent); `None` otherwise.
+    pub mahalanobis2: Option<f64>,
 }
 
 /// Per-ball tracking state.
@@ -134,9 +346,13 @@ struct BallTracker {
     filter: ScaatFilter,
     camera: CameraModel,
     selector: Selector,
-    failures_in_a_row: u32,
+    monitor: LockMonitor,
     locked: bool,
+    /// Why not locked (`None` while locked).
+    loss: Option<LockLoss>,
     lost_lock: u32,
+    /// Device time of this ball's last estimate or acquisition, seconds (for `time_unlocked_s`).
+    last_event_s: f64,
     // --- acquisition (issue 4, §5.5) ---
     /// Lock is regained only through acquisition ([`Tracker::acquire`]), never by the filter
     /// alone, so a diverged pose is never reported as tracked. Set by [`Tracker::new_unlocked`]
@@ -159,6 +375,25 @@ pub struct TrackerStats {
     pub no_candidate: u64,
     /// Times a ball went from locked to not locked.
     pub lost_lock: u64,
+    /// ... of which by covariance growth while coasting, by absolute covariance, by innovation
+    /// statistics, by a run of misses (issue 4; see [`LockParams`]).
+    pub lost_lock_coasting: u64,
+    /// See `lost_lock_coasting`.
+    pub lost_lock_uncertain: u64,
+    /// See `lost_lock_coasting`.
+    pub lost_lock_innovations: u64,
+    /// See `lost_lock_coasting`.
+    pub lost_lock_misses: u64,
+    /// Acquisition runs ([`Tracker::acquire`]), successful or not.
+    pub acquisitions: u64,
+    /// ... of which ended in lock.
+    pub acquisitions_locked: u64,
+    /// Times a ball regained lock by itself, after the probation of [`LockParams`] (trackers
+    /// made with [`Tracker::new`] only).
+    pub relocked_by_probation: u64,
+    /// Device time the balls spent not in lock, summed over balls, seconds: from the start (or
+    /// the loss of lock) to the next lock, acquisitions included.
+    pub time_unlocked_s: f64,
 }
 
 /// The tracker: one filter per HiBall, one LED database and AGC for the ceiling they share.
@@ -199,11 +434,13 @@ impl Tracker {
         let leds = LedDatabase::from_design(&design, config.led_sigma_m)?;
         let agc = Agc::new(ceiling.len(), &sensor);
         let guard = PulseGuard::new(&ceiling);
+        config.lock.validate()?;
         let mut balls = Vec::new();
         for (i, (camera, (pose, p0))) in cameras.into_iter().zip(initial).enumerate() {
             let filter = ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?;
             let selector = Selector::new(ceiling.len(), config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)), config.select.clone());
-            balls.push(BallTracker { filter, camera, selector, failures_in_a_row: 0, locked: true, lost_lock: 0, relock_by_acquisition: false, last_good: None });
+            let monitor = LockMonitor::new(&config.lock, Self::position_std(&filter));
+            balls.push(BallTracker { filter, camera, selector, monitor, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, last_good: None });
         }
         let led_anchor_m = vec![None; ceiling.len()];
         Ok(Tracker { config, ceiling, sensor, leds, agc, guard, balls, led_anchor_m, turn: 0, stats: TrackerStats::default(), acquisitions: Vec::new() })
@@ -225,6 +462,7 @@ impl Tracker {
         let mut t = Tracker::new(ceiling, sensor, cameras, initial, t0_s, config)?;
         for b in &mut t.balls {
             b.locked = false;
+            b.loss = Some(LockLoss::NotAcquired);
             b.relock_by_acquisition = true;
         }
         Ok(t)
@@ -246,7 +484,7 @@ impl Tracker {
     /// unlocked. Runs many measurement cycles on `hw`; the pulse-guard mirror and AGC are shared
     /// with tracking.
     pub fn acquire(&mut self, hw: &mut dyn Hardware, ball: usize, params: &AcquireParams) -> Result<AcquireSummary> {
-        let Tracker { ceiling, sensor, leds, agc, guard, balls, config, acquisitions, .. } = self;
+        let Tracker { ceiling, sensor, leds, agc, guard, balls, config, acquisitions, stats, .. } = self;
         let n_balls = balls.len();
         let b = balls.get_mut(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} out of range ({n_balls} balls)")))?;
         let mut ctx = AcquireContext { ceiling, leds, sensor, agc, guard, camera: &b.camera, filter: &config.filter, ball: ball as u8 };
@@ -255,12 +493,19 @@ impl Tracker {
             None => acquire::acquire(&mut ctx, hw, params)?,
         };
         let summary = report.summary;
+        stats.acquisitions += 1;
+        if !b.locked {
+            stats.time_unlocked_s += (summary.ended_s - b.last_event_s).max(0.0);
+        }
+        b.last_event_s = summary.ended_s;
         if let Some(filter) = report.filter {
             b.filter = filter;
             b.locked = true;
-            b.failures_in_a_row = 0;
+            b.loss = None;
+            b.monitor.restart(Self::position_std(&b.filter));
             b.relock_by_acquisition = true;
             b.last_good = Some(b.filter.world_from_ball());
+            stats.acquisitions_locked += 1;
         }
         acquisitions.push(summary);
         Ok(summary)
@@ -333,8 +578,8 @@ impl Tracker {
             let t_s = hw.now_s();
             b.filter.predict(t_s);
             let kind = StepKind::NoCandidate;
-            Self::track_lock(b, config, stats, false);
-            return Ok(Self::estimate(b, ball, t_s, kind, None));
+            Self::track_lock(b, config, stats, None, None, t_s);
+            return Ok(Self::estimate(b, ball, t_s, kind, None, None));
         };
         let drive = drive_for(choice.led);
         let on_time_s = sensor::led_on_time_s(sensor, &drive);
@@ -347,6 +592,8 @@ impl Tracker {
         let distance_m = (led_pos(choice.led).coords - ball_pos).norm();
         agc.update(choice.led.0 as usize, distance_m, &drive, m.strength, matches!(m.outcome, Outcome::Saturated));
 
+        let mut d2 = None;
+        let mut d2_gated = false;
         let kind = match m.outcome {
             Outcome::Seen { uv_m, var_uv_m2 } => {
                 let led = leds.get_mut(choice.led.0 as usize).ok_or_else(|| Error::invalid("led", "out of range"))?;
@@ -354,11 +601,22 @@ impl Tracker {
                 led.last_used_s = m.t_s;
                 let obs = Observation { t_s: m.t_s, view: choice.view, uv_measured_m: uv_m, var_uv_m2 };
                 let anchor = led_anchor_m[choice.led.0 as usize].get_or_insert(ball_pos);
-                let refine = (ball_pos - *anchor).norm() >= config.autocal_min_baseline_m
+                // Only a ball in lock refines the LED map: a pose that is not trusted must not be
+                // written into it.
+                let refine = b.locked
+                    && (ball_pos - *anchor).norm() >= config.autocal_min_baseline_m
                     && Self::position_std(&b.filter) <= config.autocal_max_position_std_m;
                 match b.filter.update_with(&obs, &b.camera, led, half_side, refine) {
-                    UpdateOutcome::Updated { .. } => StepKind::Updated,
-                    UpdateOutcome::Rejected(r) => StepKind::Rejected(r),
+                    UpdateOutcome::Updated { mahalanobis2 } => {
+                        d2 = Some(mahalanobis2);
+                        StepKind::Updated
+                    }
+                    UpdateOutcome::Rejected(r) => {
+                        if r == Rejection::Gate {
+                            d2_gated = true;
+                        }
+                        StepKind::Rejected(r)
+                    }
                 }
             }
             Outcome::NotSeen => {
@@ -372,23 +630,59 @@ impl Tracker {
                 StepKind::Saturated
             }
         };
-        Self::track_lock(b, config, stats, kind == StepKind::Updated);
+        let lepd = (kind == StepKind::Updated).then(|| crate::ball::geometry::VIEW_TOPOLOGY[choice.view.index()].1 as u8);
+        let nis = if d2_gated { Some(config.filter.gate_chi2) } else { d2 };
+        Self::track_lock(b, config, stats, lepd, nis, m.t_s);
         if b.locked && kind == StepKind::Updated {
             b.last_good = Some(b.filter.world_from_ball());
         }
-        Ok(Self::estimate(b, ball, m.t_s, kind, Some(choice)))
+        Ok(Self::estimate(b, ball, m.t_s, kind, Some(choice), d2))
     }
 
-    fn track_lock(b: &mut BallTracker, config: &TrackerConfig, stats: &mut TrackerStats, success: bool) {
-        b.failures_in_a_row = if success { 0 } else { b.failures_in_a_row.saturating_add(1) };
+    /// The lock monitor after one cycle (see [`LockParams`]): `lepd` of an accepted update,
+    /// the innovation statistic of a measurement that reached the gate, the estimate's time.
+    fn track_lock(b: &mut BallTracker, config: &TrackerConfig, stats: &mut TrackerStats, lepd: Option<u8>, nis: Option<f64>, t_s: f64) {
         let std = Self::position_std(&b.filter);
-        let ok = std <= config.lock.max_position_std_m && b.failures_in_a_row < config.lock.max_failures_in_a_row;
-        if b.locked && !ok {
-            b.lost_lock += 1;
-            stats.lost_lock += 1;
+        let lock = &config.lock;
+        b.monitor.record(lock, config.filter.gate_chi2, lepd, nis, std);
+        let loss = b.monitor.loss(lock, std);
+        if !b.locked {
+            stats.time_unlocked_s += (t_s - b.last_event_s).max(0.0);
         }
-        // With acquisition in use, lock once lost comes back only through acquisition.
-        b.locked = ok && (b.locked || !b.relock_by_acquisition);
+        b.last_event_s = t_s;
+        match (b.locked, loss) {
+            (true, Some(l)) => {
+                b.locked = false;
+                b.loss = Some(l);
+                b.lost_lock += 1;
+                stats.lost_lock += 1;
+                match l {
+                    LockLoss::Coasting => stats.lost_lock_coasting += 1,
+                    LockLoss::Uncertain => stats.lost_lock_uncertain += 1,
+                    LockLoss::Innovations => stats.lost_lock_innovations += 1,
+                    _ => stats.lost_lock_misses += 1,
+                }
+                b.monitor.reset_probation();
+            }
+            (true, None) => {}
+            (false, Some(l)) => {
+                if b.loss != Some(LockLoss::NotAcquired) {
+                    b.loss = Some(l);
+                }
+                b.monitor.reset_probation();
+            }
+            (false, None) => {
+                // With acquisition in use, lock once lost comes back only through acquisition;
+                // without it, only after the probation.
+                if !b.relock_by_acquisition && b.monitor.probation_passed(lock) {
+                    b.locked = true;
+                    b.loss = None;
+                    stats.relocked_by_probation += 1;
+                } else if b.loss != Some(LockLoss::NotAcquired) {
+                    b.loss = Some(LockLoss::Recovering);
+                }
+            }
+        }
     }
 
     fn position_std(filter: &ScaatFilter) -> f64 {
@@ -396,7 +690,7 @@ impl Tracker {
         (0..3).map(|i| p[(i, i)]).fold(0.0f64, f64::max).sqrt()
     }
 
-    fn estimate(b: &BallTracker, ball: usize, t_s: f64, kind: StepKind, choice: Option<Choice>) -> Estimate {
-        Estimate { t_s, ball: ball as u8, world_from_ball: b.filter.world_from_ball(), kind, choice, locked: b.locked, position_std_m: Self::position_std(&b.filter) }
+    fn estimate(b: &BallTracker, ball: usize, t_s: f64, kind: StepKind, choice: Option<Choice>, mahalanobis2: Option<f64>) -> Estimate {
+        Estimate { t_s, ball: ball as u8, world_from_ball: b.filter.world_from_ball(), kind, choice, locked: b.locked, position_std_m: Self::position_std(&b.filter), lock_loss: b.loss, mahalanobis2 }
     }
 }
