@@ -120,13 +120,26 @@ pub struct AcquireParams {
     /// 0.3 s: long enough that a patch never re-reads the scan's LEDs, short enough that a ball
     /// that moved (or was uncovered) is looked for again soon.
     pub retry_after_s: f64,
+    /// The views are disambiguated and hypotheses verified as soon as the patch has this many
+    /// sightings (in at least two clusters)... Default 4: 8 constraints for the 6 degrees of
+    /// freedom of the pose.
+    pub min_sightings_to_fit: usize,
+    /// ... and again after every this many new sightings, and at the end of the patch. Default
+    /// 3. (Earlier fits cost verification cycles when wrong, ≈ 20 each; later ones let a moving
+    /// ball's sightings smear.)
+    pub refit_every: usize,
     /// Sightings older than this are dropped before the views are disambiguated, seconds.
-    /// Default 0.5 s: a still ball's sightings from two patches combine; a turning ball's
-    /// older sightings no longer fit its pose.
+    /// Default 0.1 s: one patch's sightings are fitted within ≈ 30 ms of the hit; older ones
+    /// describe where a walking ball was (0.1 m away after 0.1 s at 1 m/s) and, in the largest
+    /// clusters, outvote the fresh ones (measured: with 0.5 s, reacquisition on `walk` took up
+    /// to 3.5 s; a still ball loses nothing, its patch alone fixes the pose).
     pub max_sighting_age_s: f64,
     /// During reacquisition, repeat the local search every this many scan flashes. Default 100
     /// (≈ 15 ms of scanning; a local search that sees nothing costs 20 cycles).
     pub local_every: u32,
+    /// ... but only during the first this many seconds after the loss of lock: later the last
+    /// good pose says little about where a moving ball is. Default 1 s.
+    pub local_for_s: f64,
     /// Give a hypothesis up after this many verification cycles. Default 400 (≈ 0.1 s).
     pub max_verify_measurements: u32,
     /// Give the whole acquisition up after this many measurement cycles. Default 20,000 (a few
@@ -156,8 +169,11 @@ impl Default for AcquireParams {
             accept_position_std_m: 4e-3,
             max_failure_fraction: 0.3,
             retry_after_s: 0.3,
-            max_sighting_age_s: 0.5,
+            max_sighting_age_s: 0.1,
+            min_sightings_to_fit: 4,
+            refit_every: 3,
             local_every: 100,
+            local_for_s: 1.0,
             max_verify_measurements: 400,
             max_measurements: 20_000,
         }
@@ -184,6 +200,7 @@ impl AcquireParams {
             ("accept_position_std_m", self.accept_position_std_m),
             ("retry_after_s", self.retry_after_s),
             ("max_sighting_age_s", self.max_sighting_age_s),
+            ("local_for_s", self.local_for_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::invalid(name, format!("must be finite and > 0, got {v}")));
@@ -191,6 +208,9 @@ impl AcquireParams {
         }
         if !(0.0..=1.0).contains(&self.max_failure_fraction) {
             return Err(Error::invalid("max_failure_fraction", format!("must be in [0, 1], got {}", self.max_failure_fraction)));
+        }
+        if self.min_sightings_to_fit < 3 || self.refit_every == 0 {
+            return Err(Error::invalid("min_sightings_to_fit", format!("must be at least 3 (and refit_every at least 1), got {} and {}", self.min_sightings_to_fit, self.refit_every)));
         }
         if self.max_clusters == 0 || self.max_clusters > 6 {
             return Err(Error::invalid("max_clusters", format!("must be 1..=6 (LEPD 0 has six views), got {}", self.max_clusters)));
@@ -314,7 +334,13 @@ fn flash(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, view: ViewId, led:
     ctx.guard.record(led, drive.current_a, on_s, start)?;
     let m = hw.measure(&MeasureRequest { ball: ctx.ball, view, led, drive })?;
     *count += 1;
-    ctx.agc.update(led.0 as usize, distance_m, &drive, m.strength, matches!(m.outcome, Outcome::Saturated));
+    // AGC learns only from readings that saw the LED: during a search most flashes are not seen
+    // because the LED is outside every view (or the views are blocked), which says nothing of its
+    // strength — learning from them would drive every LED to full power and long integrations
+    // (slower cycles, saturated sightings) by the time the ball is found.
+    if !matches!(m.outcome, Outcome::NotSeen) {
+        ctx.agc.update(led.0 as usize, distance_m, &drive, m.strength, matches!(m.outcome, Outcome::Saturated));
+    }
     Ok(m)
 }
 
@@ -691,10 +717,13 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
             // Every `local_every` scan flashes, look again near the last good pose (cheap when
             // nothing is seen: a verification gives up after 20 cycles).
             if let Some(pose) = near {
-                if since_local >= params.local_every {
+                if since_local >= params.local_every && hw.now_s() - started_s <= params.local_for_s {
                     since_local = 0;
                     report.summary.hypotheses_verified += 1;
-                    if let Some(f) = verify(ctx, hw, pose, params.local_position_sigma_m, params.local_orientation_sigma_rad, params, &mut count)? {
+                    let before = count;
+                    let found = verify(ctx, hw, pose, params.local_position_sigma_m, params.local_orientation_sigma_rad, params, &mut count)?;
+                    report.summary.verify_measurements += count - before;
+                    if let Some(f) = found {
                         report.filter = Some(f);
                         report.summary.local = true;
                         break 'scan;
@@ -736,39 +765,35 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
             }
         });
         patch.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1 .0.cmp(&b.1 .0)));
-        for (_, id) in patch {
+        // 3. Disambiguate and fit; 4. verify the best few — as soon as the sightings can fix a
+        // pose (two clusters, `min_sightings_to_fit` sightings), and again every
+        // `refit_every` new sightings: a moving ball must not wait for the whole patch, whose
+        // sightings would be smeared over its motion.
+        let mut new_since_fit = 0usize;
+        let patch_len = patch.len();
+        for (k, (_, id)) in patch.into_iter().enumerate() {
             if count >= params.max_measurements {
                 break 'scan;
             }
             tried_at[id.0 as usize] = hw.now_s();
+            let before = count;
             let m = flash(ctx, hw, central, id, params.scan_distance_m, &mut count)?;
+            report.summary.patch_measurements += count - before;
             if let Outcome::Seen { uv_m, .. } = m.outcome {
                 sightings.push(Sighting { led: id, uv_measured_m: uv_m });
                 sighting_t_s.push(m.t_s);
+                new_since_fit += 1;
             }
-        }
-        // 3. Disambiguate and fit; 4. verify the best few.
-        // Sightings older than `max_sighting_age_s` describe where a moving ball was: drop them.
-        let oldest = hw.now_s() - params.max_sighting_age_s;
-        let keep: Vec<bool> = sighting_t_s.iter().map(|&t| t >= oldest).collect();
-        let mut k = keep.iter();
-        sightings.retain(|_| *k.next().unwrap_or(&false));
-        sighting_t_s.retain(|&t| t >= oldest);
-        let hyps = hypotheses(ctx.camera, ctx.ceiling, ctx.leds, &sightings, params);
-        let mut fresh = 0;
-        for h in &hyps {
-            if fresh >= params.verify_candidates {
-                break;
-            }
-            if verified.iter().any(|v: &Isometry3<f64>| same_pose(v, &h.world_from_ball)) {
-                continue;
-            }
-            fresh += 1;
-            verified.push(h.world_from_ball);
-            report.summary.hypotheses_verified += 1;
-            if let Some(f) = verify(ctx, hw, &h.world_from_ball, params.verify_position_sigma_m, params.verify_orientation_sigma_rad, params, &mut count)? {
-                report.filter = Some(f);
-                break 'scan;
+            let last = k + 1 == patch_len;
+            if (new_since_fit >= params.refit_every && sightings.len() >= params.min_sightings_to_fit) || (last && new_since_fit > 0) {
+                new_since_fit = 0;
+                let before = count;
+                let found = fit_and_verify(ctx, hw, params, &mut sightings, &mut sighting_t_s, &mut verified, &mut report.summary, &mut count)?;
+                report.summary.verify_measurements += count - before;
+                if let Some(f) = found {
+                    report.filter = Some(f);
+                    break 'scan;
+                }
             }
         }
     }
@@ -776,6 +801,48 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
     report.summary.ended_s = hw.now_s();
     report.summary.locked = report.filter.is_some();
     Ok(report)
+}
+
+/// Steps 3 and 4 on the sightings so far: drop those older than `params.max_sighting_age_s`
+/// (a moving ball was elsewhere), disambiguate and fit ([`hypotheses`]), and verify the best
+/// `params.verify_candidates` not verified before. Returns the converged filter of the first
+/// hypothesis that passes.
+#[allow(clippy::too_many_arguments)]
+fn fit_and_verify(
+    ctx: &mut AcquireContext<'_>,
+    hw: &mut dyn Hardware,
+    params: &AcquireParams,
+    sightings: &mut Vec<Sighting>,
+    sighting_t_s: &mut Vec<f64>,
+    verified: &mut Vec<Isometry3<f64>>,
+    summary: &mut AcquireSummary,
+    count: &mut u32,
+) -> Result<Option<ScaatFilter>> {
+    let oldest = hw.now_s() - params.max_sighting_age_s;
+    let mut k = 0;
+    sightings.retain(|_| {
+        let keep = sighting_t_s[k] >= oldest;
+        k += 1;
+        keep
+    });
+    sighting_t_s.retain(|&t| t >= oldest);
+    let hyps = hypotheses(ctx.camera, ctx.ceiling, ctx.leds, sightings, params);
+    let mut tried = 0;
+    for h in &hyps {
+        if tried >= params.verify_candidates {
+            break;
+        }
+        if verified.iter().any(|v| same_pose(v, &h.world_from_ball)) {
+            continue;
+        }
+        tried += 1;
+        verified.push(h.world_from_ball);
+        summary.hypotheses_verified += 1;
+        if let Some(f) = verify(ctx, hw, &h.world_from_ball, params.verify_position_sigma_m, params.verify_orientation_sigma_rad, params, count)? {
+            return Ok(Some(f));
+        }
+    }
+    Ok(None)
 }
 
 /// Reacquisition after loss of lock: first a local search — [`verify`] from the last good pose
