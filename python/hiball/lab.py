@@ -27,6 +27,7 @@ from ._hiball import (
     Ceiling,
     Lab,
     Tracker as _Tracker,
+    acquire as _acquire,
     lab_config_default_json,
     run_options_default_json,
     simulate as _simulate,
@@ -38,6 +39,7 @@ __all__ = [
     "Ceiling",
     "Lab",
     "Tracker",
+    "acquire",
     "build_lab",
     "default_room",
     "lab_config",
@@ -221,6 +223,28 @@ def simulate(
         with open(led_database, encoding="utf-8") as f:
             db_json = f.read()
     return _simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model)
+
+
+def acquire(
+    the_lab: Lab,
+    tracker: dict[str, Any] | None = None,
+    led_database: str | os.PathLike[str] | None = None,
+    ball: int = 0,
+    **options: Any,
+) -> dict[str, Any]:
+    """Acquire ``ball`` of ``the_lab`` from nothing (paper §5.5), in Rust, on the lab's clock from
+    its current time. ``tracker`` is a (partial) :func:`tracker_config`, ``led_database`` an LED
+    map saved by an earlier run, other keyword arguments :func:`run_options` (``acquire`` holds
+    the acquisition tunables, e.g. ``acquire={"scan_stride": 13}``). Returns the summary dict
+    (``locked``, ``duration_s``, ``measurements``, ``hits``, ...) and, when locked, the acquired
+    ``position_m``/``quat_xyzw`` beside the lab's truth (``position_error_m``)."""
+    cfg = tracker_config(**(tracker or {}))
+    opts = run_options(**options)
+    db_json = None
+    if led_database is not None:
+        with open(led_database, encoding="utf-8") as f:
+            db_json = f.read()
+    return _acquire(the_lab, json.dumps(cfg), json.dumps(opts), db_json, int(ball))
 
 
 class Tracker:

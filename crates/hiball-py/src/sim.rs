@@ -522,5 +522,73 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lab_config_default_json, m)?)?;
     m.add_function(wrap_pyfunction!(tracker_config_default_json, m)?)?;
     m.add_function(wrap_pyfunction!(run_options_default_json, m)?)?;
+    register_acquisition(m)?;
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// acquisition (issue 4, paper §5.5) — kept in this one block
+
+/// Acquire ball `ball` of `lab` from nothing (paper §5.5: scan every 13th LED with the central
+/// LEPD, sample a patch around the hit, disambiguate the views, verify by selective measurement),
+/// on the lab's clock from its current time. `run_options_json` gives the camera choice and the
+/// acquisition tunables (`acquire`); `led_database_json` an LED map saved by an earlier run
+/// (default: the design positions). Returns a dict: the summary (`ball`, `started_s`, `ended_s`,
+/// `duration_s`, `measurements`, `hits`, `hypotheses_verified`, `patch_measurements`,
+/// `verify_measurements`, `local`, `locked`), and when locked the acquired `position_m`,
+/// `quat_xyzw`, `position_std_m`, with the lab's truth at the same time (`true_position_m`,
+/// `true_quat_xyzw`, `position_error_m`) for scoring.
+#[pyfunction]
+#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, ball=0))]
+fn acquire<'py>(
+    py: Python<'py>,
+    lab: &mut PyLab,
+    tracker_config_json: Option<&str>,
+    run_options_json: Option<&str>,
+    led_database_json: Option<&str>,
+    ball: u8,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (config, opts) = configs(tracker_config_json, run_options_json)?;
+    if ball as usize >= lab.inner.num_balls() {
+        return Err(invalid("ball", format!("{ball} out of range (the lab has {} balls)", lab.inner.num_balls())));
+    }
+    let mut tracker = py_result(sim::start_unlocked(&lab.inner, config, &opts))?;
+    if let Some(text) = led_database_json {
+        let db = py_result(hiball::filter::LedDatabase::from_json(text, "LED database", Some(lab.inner.ceiling().len())))?;
+        py_result(tracker.set_led_database(db))?;
+    }
+    let lab_inner = &mut lab.inner;
+    let summary = py_result(py.detach(|| tracker.acquire(lab_inner, ball as usize, &opts.acquire)))?;
+    let d = PyDict::new(py);
+    d.set_item("ball", summary.ball)?;
+    d.set_item("started_s", summary.started_s)?;
+    d.set_item("ended_s", summary.ended_s)?;
+    d.set_item("duration_s", summary.duration_s())?;
+    d.set_item("measurements", summary.measurements)?;
+    d.set_item("hits", summary.hits)?;
+    d.set_item("hypotheses_verified", summary.hypotheses_verified)?;
+    d.set_item("patch_measurements", summary.patch_measurements)?;
+    d.set_item("verify_measurements", summary.verify_measurements)?;
+    d.set_item("local", summary.local)?;
+    d.set_item("locked", summary.locked)?;
+    if summary.locked {
+        let f = tracker.filter(ball as usize).ok_or_else(|| invalid("ball", "out of range"))?;
+        let est = f.world_from_ball();
+        let truth = lab.inner.truth().world_from_ball(ball, f.time_s());
+        let (p, q) = (est.translation.vector, est.rotation);
+        let (tp, tq) = (truth.translation.vector, truth.rotation);
+        d.set_item("position_m", vec![p.x, p.y, p.z])?;
+        d.set_item("quat_xyzw", vec![q.i, q.j, q.k, q.w])?;
+        let c = f.covariance();
+        d.set_item("position_std_m", (0..3).map(|i| c[(i, i)]).fold(0.0f64, f64::max).sqrt())?;
+        d.set_item("true_position_m", vec![tp.x, tp.y, tp.z])?;
+        d.set_item("true_quat_xyzw", vec![tq.i, tq.j, tq.k, tq.w])?;
+        d.set_item("position_error_m", (p - tp).norm())?;
+    }
+    Ok(d)
+}
+
+fn register_acquisition(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(acquire, m)?)?;
     Ok(())
 }

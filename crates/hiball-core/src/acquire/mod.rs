@@ -17,6 +17,9 @@
 //! 2. **Patch**: every LED within [`AcquireParams::patch_radius_m`] of the hit is flashed, nearest
 //!    first, read by the same LEPD. Hits are grouped into clusters on the ceiling (one cluster per
 //!    view: the views of LEPD 0 look 34° apart, a metre or more apart on the ceiling).
+//!    Steps 3 and 4 run *during* the patch, as soon as its sightings can fix a pose
+//!    ([`AcquireParams::min_sightings_to_fit`]) and again as more arrive: a moving ball is found
+//!    before its sightings smear over its motion.
 //! 3. **Disambiguate**: every injective assignment of clusters to the six views of LEPD 0 is a
 //!    hypothesis. For each, orientation seeds (yaw every 30°; upright, tilted 15° six ways and 30°
 //!    eight ways)
@@ -33,7 +36,11 @@
 //!    tracker switches to tracking with that filter.
 //!
 //! Reacquisition after loss of lock ([`reacquire_near`]) first runs step 4 from the last good
-//! pose with a wide covariance, then the full scan.
+//! pose with a wide covariance, then the full scan, repeating the local search during the first
+//! [`AcquireParams::local_for_s`].
+//!
+//! Automatic gain control learns only from readings that saw their LED: a search's many
+//! not-seen flashes say nothing about an LED's strength.
 //!
 //! The LED pulse limits (§4.2) are respected through a mirror of the ceiling's
 //! [`PulseGuard`]: a flash that is not yet allowed waits.
@@ -117,8 +124,10 @@ pub struct AcquireParams {
     /// rejections. Default 0.3.
     pub max_failure_fraction: f64,
     /// The scan and the patches skip an LED flashed less than this long ago, seconds. Default
-    /// 0.3 s: long enough that a patch never re-reads the scan's LEDs, short enough that a ball
-    /// that moved (or was uncovered) is looked for again soon.
+    /// 0.1 s: about a patch's duration, so a patch seldom re-reads the scan's LEDs, and short
+    /// enough that LEDs flashed while the views were blocked are tried again soon after they
+    /// clear (measured on `slow`/`walk` blackouts: 0.3 s let 3 of 20 reacquisitions exceed
+    /// 0.5 s, 0.1 s one).
     pub retry_after_s: f64,
     /// The views are disambiguated and hypotheses verified as soon as the patch has this many
     /// sightings (in at least two clusters)... Default 4: 8 constraints for the 6 degrees of
@@ -168,7 +177,7 @@ impl Default for AcquireParams {
             min_lepds: 3,
             accept_position_std_m: 4e-3,
             max_failure_fraction: 0.3,
-            retry_after_s: 0.3,
+            retry_after_s: 0.1,
             max_sighting_age_s: 0.1,
             min_sightings_to_fit: 4,
             refit_every: 3,
@@ -625,8 +634,17 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
             guard.earliest_start_s(id, sensor::led_on_time_s(sp, &d)) <= now + sensor::led_on_offset_s(sp, &d)
         });
         let Some(choice) = choice else {
-            // The hypothesis predicts no visible LED at all: not this pose.
-            return Ok(None);
+            // Either the hypothesis predicts no visible LED at all (not this pose), or the few
+            // LEDs it predicts were flashed so recently that the pulse limits (§4.2, 1:50
+            // on:off) do not allow them yet — common near the ceiling's edge, where a ball sees
+            // a dozen LEDs: then let one nominal cycle pass, as tracking does.
+            let predicted = selector.choose(ctx.camera, &pose, ceiling, half_side, |id| led_position(leds, ceiling, id), |_| true);
+            if predicted.is_none() {
+                return Ok(None);
+            }
+            hw.wait(sensor::cycle_duration_s(ctx.sensor, &crate::sensor::LedDrive { current_a: 1.0, integrations: 1 }));
+            filter.predict(hw.now_s());
+            continue;
         };
         let distance = (led_position(leds, ceiling, choice.led).coords - ball_pos).norm();
         let m = flash(ctx, hw, choice.view, choice.led, distance, count)?;
