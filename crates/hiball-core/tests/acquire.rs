@@ -281,6 +281,7 @@ impl Hardware for Blackout<'_> {
 
 struct BlackoutRun {
     acquisitions: Vec<AcquireSummary>,
+    stats: hiball::tracker::TrackerStats,
     /// Largest position error of an estimate marked locked, m.
     max_locked_error_m: f64,
     /// ... of those during the blackout (before the loss was noticed), m.
@@ -338,7 +339,7 @@ fn blackout_run_with(path_name: &str, from_s: f64, to_s: f64, duration_s: f64, s
             }
         }
     }
-    BlackoutRun { acquisitions: tracker.acquisitions().to_vec(), max_locked_error_m: max_err, max_coasting_error_m: max_coast, locked_during, relock_after_s }
+    BlackoutRun { acquisitions: tracker.acquisitions().to_vec(), stats: *tracker.stats(), max_locked_error_m: max_err, max_coasting_error_m: max_coast, locked_during, relock_after_s }
 }
 
 /// A 2 s blackout with the user standing still: the tracker notices, says "not locked"
@@ -350,6 +351,15 @@ fn blackout_of_two_seconds_is_recovered() {
     eprintln!("acquisitions {:?}\nmax locked error {:.2} mm, locked during {}, relock after {:.3} s", r.acquisitions, r.max_locked_error_m * 1e3, r.locked_during, r.relock_after_s);
     assert!(r.acquisitions.len() >= 2 && r.acquisitions[0].locked, "{:?}", r.acquisitions);
     assert_eq!(r.locked_during, 0, "estimates claimed lock during the blackout");
+    // What a scenario report needs: acquisitions counted, lock lost once (by covariance growth),
+    // and the time unlocked = the first acquisition + the blackout (less the ≈ 12 ms before the
+    // loss is noticed) + the time to relock.
+    let s = r.stats;
+    assert_eq!(s.acquisitions as usize, r.acquisitions.len());
+    assert_eq!(s.acquisitions_locked as usize, r.acquisitions.iter().filter(|a| a.locked).count());
+    assert_eq!((s.lost_lock, s.lost_lock_coasting), (1, 1), "{s:?}");
+    let expected = r.acquisitions[0].duration_s() + 2.0 + r.relock_after_s;
+    assert!((s.time_unlocked_s - expected).abs() < 0.05, "time unlocked {:.3} s, expected ≈ {expected:.3} s", s.time_unlocked_s);
     assert!(r.relock_after_s < 0.5, "relocked {:.3} s after the blackout", r.relock_after_s);
     assert!(r.max_locked_error_m < 5e-3, "max locked error {:.2} mm", r.max_locked_error_m * 1e3);
 }
@@ -535,4 +545,48 @@ fn lock_statistics_figure() {
                 tracker.stats().lost_lock, q(&stds, 0.5) * 1e3, q(&stds, 0.999) * 1e3, max_std * 1e3, max_gap * 1e3, nis_sum / nis_n as f64, max_win, q(&errs, 0.5) * 1e3, q(&errs, 0.999) * 1e3, max_err * 1e3, max_growth * 1e3, max_sv * 1e3);
         }
     }
+}
+
+/// Without acquisition (a tracker started from a known pose, [`Tracker::new`]): a 50 ms
+/// blackout of a still ball loses lock within ≈ 12 ms, the estimates say so, and lock comes back
+/// only after the probation (40 consistent updates from 3 LEPDs), never with a pose more than
+/// 5 mm off.
+#[test]
+fn without_acquisition_lock_returns_only_after_probation() {
+    use hiball::sim::{start_tracker, RunOptions};
+    let pose = Isometry3::from_parts(Translation3::new(2.7, 1.9, 1.7), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3));
+    let mut lab = Lab::new(Ceiling::unc_default(), vec![stationary(pose, 3.0)], LabConfig { seed: 4, ..LabConfig::default() }).unwrap();
+    let mut tracker = start_tracker(&lab, TrackerConfig::default(), &RunOptions::default()).unwrap();
+    tracker.set_led_database(hiball::filter::LedDatabase::from_design(lab.truth().led_positions_m(), 0.5e-3).unwrap()).unwrap();
+    let (from_s, to_s) = (1.0, 1.05);
+    let (mut lost_at, mut back_at, mut max_err) = (f64::NAN, f64::NAN, 0.0f64);
+    let mut updates_unlocked = 0;
+    while lab.now_s() < 2.0 {
+        let mut hw = Blackout { lab: &mut lab, from_s, to_s };
+        let e = tracker.step(&mut hw).unwrap();
+        assert_eq!(e.locked, e.lock_loss.is_none());
+        if e.locked {
+            // (the first half second is the stand-in start's convergence from 2 mm off)
+            if e.t_s > 0.5 {
+                max_err = max_err.max(position_error_m(&e.world_from_ball, &pose));
+            }
+            if !lost_at.is_nan() && back_at.is_nan() {
+                back_at = e.t_s;
+            }
+        } else {
+            if lost_at.is_nan() {
+                lost_at = e.t_s;
+            }
+            if e.kind == hiball::tracker::StepKind::Updated {
+                updates_unlocked += 1;
+            }
+        }
+    }
+    let s = *tracker.stats();
+    eprintln!("lost at {lost_at:.4} s, back at {back_at:.4} s after {updates_unlocked} updates; max locked error {:.2} mm; {s:?}", max_err * 1e3);
+    assert!(lost_at > from_s && lost_at < from_s + 0.02, "lock lost at {lost_at} s");
+    assert_eq!(s.lost_lock_coasting, 1);
+    assert!(back_at > to_s && s.relocked_by_probation == 1, "back at {back_at} s; {s:?}");
+    assert!(updates_unlocked >= 40, "relocked after only {updates_unlocked} updates");
+    assert!(max_err < 5e-3, "max locked error {:.2} mm", max_err * 1e3);
 }
