@@ -327,6 +327,9 @@ fn blackout_run_with(path_name: &str, from_s: f64, to_s: f64, duration_s: f64, s
             let truth = lab.truth().world_from_ball(0, e.t_s);
             let err = position_error_m(&e.world_from_ball, &truth);
             max_err = max_err.max(err);
+            if std::env::var("DEBUG_ERR").is_ok() && err > 2.5e-3 {
+                eprintln!("t {:.4} err {:.2} mm σ {:.2} mm kind {:?} d2 {:?}", e.t_s, err * 1e3, e.position_std_m * 1e3, e.kind, e.mahalanobis2);
+            }
             if (from_s..to_s).contains(&e.t_s) {
                 max_coast = max_coast.max(err);
             }
@@ -388,11 +391,14 @@ fn blackout_while_moving_figure() {
         Err(_) => AcquireParams::default(),
     };
     let seeds: u64 = std::env::var("SEEDS").map(|v| v.parse().unwrap()).unwrap_or(5);
+    let first: u64 = std::env::var("FIRST_SEED").map(|v| v.parse().unwrap()).unwrap_or(1);
     let mut all = Vec::new();
-    for path in ["slow", "walk"] {
-        for len in [0.5, 2.0] {
+    let paths: Vec<String> = std::env::var("PATHS").map(|v| v.split(',').map(String::from).collect()).unwrap_or(vec!["slow".into(), "walk".into()]);
+    let lens: Vec<f64> = std::env::var("LENS").map(|v| v.split(',').map(|x| x.parse().unwrap()).collect()).unwrap_or(vec![0.5, 2.0]);
+    for path in paths.iter().map(|s| s.as_str()) {
+        for len in lens.iter().copied() {
             let mut worst = 0.0f64;
-            for seed in 1..=seeds {
+            for seed in first..first + seeds {
                 let r = blackout_run_with(path, 1.5, 1.5 + len, 3.5 + len, seed, &params, LockParams::default().max_position_std_m);
                 println!("{path} {len} s seed {seed}: relock after {:.3} s, max locked error {:.2} mm (coasting {:.2} mm), locked during {}", r.relock_after_s, r.max_locked_error_m * 1e3, r.max_coasting_error_m * 1e3, r.locked_during);
                 for a in &r.acquisitions {

@@ -123,6 +123,12 @@ pub struct AcquireParams {
     /// ... and the last `min_updates` measurement cycles had at most this fraction of misses and
     /// rejections. Default 0.3.
     pub max_failure_fraction: f64,
+    /// ... and the mean squared Mahalanobis distance `rᵀS⁻¹r` of the last 20 measurements that
+    /// reached the gate (a gated one counting as the gate's value) is at most this. Default 3
+    /// (χ² with 2 degrees of freedom has mean 2; tracking measures 0.2–1.2): a filter that still
+    /// lags a moving ball has a small covariance but large innovations (measured on `walk`:
+    /// without this rule one reacquisition in 40 handed over a pose 7.9 mm off with σ 1.1 mm).
+    pub accept_max_mean_nis: f64,
     /// The scan and the patches skip an LED flashed less than this long ago, seconds. Default
     /// 0.1 s: about a patch's duration, so a patch seldom re-reads the scan's LEDs, and short
     /// enough that LEDs flashed while the views were blocked are tried again soon after they
@@ -177,6 +183,7 @@ impl Default for AcquireParams {
             min_lepds: 3,
             accept_position_std_m: 4e-3,
             max_failure_fraction: 0.3,
+            accept_max_mean_nis: 3.0,
             retry_after_s: 0.1,
             max_sighting_age_s: 0.1,
             min_sightings_to_fit: 4,
@@ -207,6 +214,7 @@ impl AcquireParams {
             ("velocity_sigma_m_per_s", self.velocity_sigma_m_per_s),
             ("angular_velocity_sigma_rad_per_s", self.angular_velocity_sigma_rad_per_s),
             ("accept_position_std_m", self.accept_position_std_m),
+            ("accept_max_mean_nis", self.accept_max_mean_nis),
             ("retry_after_s", self.retry_after_s),
             ("max_sighting_age_s", self.max_sighting_age_s),
             ("local_for_s", self.local_for_s),
@@ -622,6 +630,11 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
     let mut recent: std::collections::VecDeque<bool> = std::collections::VecDeque::new();
     let window = params.min_updates.max(1) as usize;
     let mut std_history: Vec<f64> = Vec::new();
+    // The innovation statistics of the last measurements that reached the gate (a gated one
+    // counts as the gate's value).
+    const NIS_WINDOW: usize = 20;
+    let gate = ctx.filter.gate_chi2;
+    let mut nis_recent: std::collections::VecDeque<f64> = std::collections::VecDeque::with_capacity(NIS_WINDOW + 1);
     for _ in 0..params.max_verify_measurements {
         let pose = filter.world_from_ball();
         let ball_pos = pose.translation.vector;
@@ -653,7 +666,19 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
             Outcome::Seen { uv_m, var_uv_m2 } => {
                 let mut led = ctx.leds.get(choice.led.0 as usize).cloned().ok_or_else(|| Error::invalid("led", "out of range"))?;
                 let obs = Observation { t_s: m.t_s, view: choice.view, uv_measured_m: uv_m, var_uv_m2 };
-                matches!(filter.update_with(&obs, ctx.camera, &mut led, half_side, false), UpdateOutcome::Updated { .. })
+                let outcome = filter.update_with(&obs, ctx.camera, &mut led, half_side, false);
+                let d2 = match outcome {
+                    UpdateOutcome::Updated { mahalanobis2 } => Some(mahalanobis2.min(gate)),
+                    UpdateOutcome::Rejected(crate::filter::Rejection::Gate) => Some(gate),
+                    UpdateOutcome::Rejected(_) => None,
+                };
+                if let Some(d2) = d2 {
+                    nis_recent.push_back(d2);
+                    if nis_recent.len() > NIS_WINDOW {
+                        nis_recent.pop_front();
+                    }
+                }
+                matches!(outcome, UpdateOutcome::Updated { .. })
             }
             _ => {
                 filter.predict(m.t_s);
@@ -685,6 +710,8 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
             && lepds_seen.iter().filter(|&&s| s).count() >= params.min_lepds
             && std <= params.accept_position_std_m
             && levelled
+            && nis_recent.len() >= NIS_WINDOW
+            && nis_recent.iter().sum::<f64>() <= params.accept_max_mean_nis * NIS_WINDOW as f64
         {
             return Ok(Some(filter));
         }
