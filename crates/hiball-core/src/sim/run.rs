@@ -192,7 +192,7 @@ impl RunLog {
         self.position_std_m.push(e.position_std_m);
         self.view.push(e.choice.map(|c| c.view.0).unwrap_or(u8::MAX));
         self.led.push(e.choice.map(|c| c.led.0).unwrap_or(u32::MAX));
-        self.innovation_mahalanobis2.push(e.innovation_mahalanobis2);
+        self.innovation_mahalanobis2.push(e.mahalanobis2.unwrap_or(f64::NAN));
     }
     /// Position error of estimate `i`, metres.
     pub fn position_error_m(&self, i: usize) -> f64 {
