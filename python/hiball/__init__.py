@@ -13,6 +13,10 @@ paper's parts (Welch et al., Presence 10(1), 2001):
 - :mod:`hiball.calibrate` — bench-top calibration on a simulated goniometer (§5.1)
 - :mod:`hiball.tune` — Powell tuning of the filter's process noise (§6.2.3)
 - :mod:`hiball.analysis` — noise analysis of estimate files (§6.1.2)
+- :mod:`hiball.probe` — the probe, pivot calibration and the Boeing coupon experiment (§6.1.3)
+- :mod:`hiball.report` — the self-contained HTML report (``hiball report``)
+- :mod:`hiball.cib` — the Ceiling-HiBall Interface Board protocol: simulated board and host (§4.3)
+- :mod:`hiball.record` — MCAP recordings and replay through the filter
 
 Conventions: SI units, world z up, ball z up through the top lens, Hamilton quaternions written
 ``x y z w`` (w last), transforms named ``world_from_ball``.

@@ -479,6 +479,7 @@ def summarize(
         "saturated": int(stats["saturated"]),
         "no_candidate": int(stats["no_candidate"]),
         "lost_lock": int(stats["lost_lock"]),
+        "lost_lock_by_reason": dict(stats.get("lost_lock_by_reason", {})),
         "locked_fraction": float(np.mean(np.asarray(run["locked"])[sel])),
         "settle_s": settle,
         "noise_edge_s": 0.0 if path_is_stationary else edge,

@@ -3,7 +3,7 @@
 //! This crate is the Rust core: the models of the hardware described in Welch et al.,
 //! "High-Performance Wide-Area Optical Tracking: The HiBall Tracking System", *Presence* 10(1),
 //! 2001 (cited below as "the paper", with its section numbers), the simulator that stands in for
-//! that hardware, and (in later modules) the SCAAT filter that tracks with it. There is no Python
+//! that hardware, the SCAAT filter that tracks with it, and the services around it. There is no Python
 //! in this crate; the `hiball-py` crate is a thin binding over it.
 //!
 //! ## Conventions (stated once, for the whole crate)
@@ -31,8 +31,8 @@
 //!   shot/Johnson/ADC noise and the predicted variance, cycle timing (§5.2, §6.2.1).
 //! - [`motion`] — motion paths: TUM files, 2 Hz zero-phase low-pass, 1 kHz slerp resampling,
 //!   capture drop-outs, placing a path in the lab, built-in generated paths (§6.2.2).
-//! - [`device`] — the [`device::Hardware`] trait that the simulator (and later the CIB driver and
-//!   replay) implement, and the one [`device::Measurement`] type they all emit.
+//! - [`device`] — the [`device::Hardware`] trait that the simulator and the CIB host driver
+//!   implement, and the one [`device::Measurement`] type they all emit.
 //! - [`select`] — LED and view selection: a random view, its LEPD's footprint on the ceiling from
 //!   the *estimated* pose, the least-recently-used candidate LED (§5.3).
 //! - [`filter`] — the SCAAT extended Kalman filter, one measurement at a time, with online LED
@@ -41,8 +41,15 @@
 //!   disambiguation, pose fit, verification by selective measurement (§5.5).
 //! - [`sim`] — the hardware stand-in: a lab with perturbed LEDs, a ball with true optics and a
 //!   motion path (§6.2.2). It sits beside the filter, never under it.
+//! - [`tracker`] — the tracking loop: selection → AGC → hardware → filter, one estimate per
+//!   measurement, the lock monitor and reacquisition (§5.3, §5.5).
+//! - [`cib`] — the Ceiling-HiBall Interface Board's framed, CRC-checked protocol, a simulated
+//!   board that speaks it over a byte stream and the host driver that implements
+//!   [`device::Hardware`] over it (§4.3).
+//! - [`record`] — MCAP recordings of measurements, estimates and LED snapshots, and bit-exact
+//!   replay through the filter.
 //! - [`server`] — publishing estimates to applications over VRPN, wire-compatible with stock
-//!   clients (§6.1).
+//!   clients, and to the live viewer over WebSocket (§6.1).
 
 pub mod acquire;
 pub mod ball;

@@ -361,6 +361,16 @@ fn stats_dict<'py>(py: Python<'py>, tracker: &Tracker) -> PyResult<Bound<'py, Py
     d.set_item("saturated", s.saturated)?;
     d.set_item("no_candidate", s.no_candidate)?;
     d.set_item("lost_lock", s.lost_lock)?;
+    let why = PyDict::new(py);
+    why.set_item("coasting", s.lost_lock_coasting)?;
+    why.set_item("uncertain", s.lost_lock_uncertain)?;
+    why.set_item("innovations", s.lost_lock_innovations)?;
+    why.set_item("misses", s.lost_lock_misses)?;
+    d.set_item("lost_lock_by_reason", why)?;
+    d.set_item("acquisitions", s.acquisitions)?;
+    d.set_item("acquisitions_locked", s.acquisitions_locked)?;
+    d.set_item("relocked_by_probation", s.relocked_by_probation)?;
+    d.set_item("tracker_time_unlocked_s", s.time_unlocked_s)?;
     let (mut up, mut inv, mut oor, mut beh, mut gate, mut num) = (0, 0, 0, 0, 0, 0);
     for b in 0..tracker.num_balls() {
         if let Some(f) = tracker.filter_stats(b) {
