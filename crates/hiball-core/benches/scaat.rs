@@ -58,7 +58,7 @@ impl UpdateStream {
             if led_m.z < 2.5 {
                 continue; // keep LEDs a ceiling could hold: above the ball
             }
-            leds.push(LedEstimate { position_m: led_m.coords, covariance_m2: Matrix3::identity() * 1e-8, updates: 0, last_used_s: 0.0 });
+            leds.push(LedEstimate { position_m: led_m.coords, covariance_m2: Matrix3::identity() * 1e-8, updates: 0, last_used_s: 0.0, gate_rejections: 0, relearn_readings: 0 });
             obs.push(Observation { t_s: 0.0, view, uv_measured_m: uv, var_uv_m2: [3e-12, 3e-12] });
         }
         let half_side_m = 0.5 * camera.active_side_m(ViewId(0));

@@ -230,7 +230,7 @@ fn update_case(seed: u64, use_autocal: bool) -> UpdateCase {
     let filter = ScaatFilter::new(&pose, 5.0, p0, params).unwrap();
     let l = point_seen_at(&camera, view, &q, &p, [2e-4, -5e-4], 2.3);
     let b = nalgebra::Matrix3::from_fn(|_, _| rng.gen_range(-1.0..1.0)) * 2e-3;
-    let led = LedEstimate { position_m: l, covariance_m2: b * b.transpose() + nalgebra::Matrix3::identity() * 1e-6, updates: 3, last_used_s: 4.0 };
+    let led = LedEstimate { position_m: l, covariance_m2: b * b.transpose() + nalgebra::Matrix3::identity() * 1e-6, updates: 3, last_used_s: 4.0, gate_rejections: 0, relearn_readings: 0 };
     let obs = Observation { t_s: 5.0, view, uv_measured_m: [2e-4 + 3e-6, -5e-4 - 2e-6], var_uv_m2: [4e-12, 9e-12] };
     UpdateCase { filter, camera, led, obs, p0 }
 }
@@ -577,7 +577,7 @@ fn filter_with_led(use_autocal: bool) -> (ScaatFilter, CameraModel, LedEstimate,
     let filter = ScaatFilter::new(&pose, 1.0, p0, params).unwrap();
     let uv = [1e-4, 2e-4];
     let l = point_seen_at(&camera, ViewId(0), &pose.rotation, &pose.translation.vector, uv, 1.2);
-    let led = LedEstimate { position_m: l, covariance_m2: nalgebra::Matrix3::identity() * 1e-6, updates: 0, last_used_s: 0.0 };
+    let led = LedEstimate { position_m: l, covariance_m2: nalgebra::Matrix3::identity() * 1e-6, updates: 0, last_used_s: 0.0, gate_rejections: 0, relearn_readings: 0 };
     let obs = Observation { t_s: 1.0 + 2.5e-4, view: ViewId(0), uv_measured_m: uv, var_uv_m2: [3e-12, 3e-12] };
     (filter, camera, led, obs)
 }

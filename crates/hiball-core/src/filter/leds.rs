@@ -26,6 +26,17 @@ pub struct LedEstimate {
     pub updates: u32,
     /// Time it was last used, seconds (for the LED random walk).
     pub last_used_s: f64,
+    /// Consecutive readings of this LED rejected by the innovation gate (reset by any accepted
+    /// reading). When it reaches [`crate::filter::FilterParams::led_reopen_after_rejections`]
+    /// while the filter's other readings agree with its pose, the LED itself is the suspect (a
+    /// bumped panel) and its covariance is re-opened (§5.4). Run-time state: not saved in the
+    /// file (a restarted tracker starts every count at 0).
+    pub gate_rejections: u32,
+    /// Readings left for which a re-opened LED is refined even when the caller would hold it
+    /// (the tracker's parallax rule, see [`crate::filter::ScaatFilter::update_with`]); set to
+    /// [`crate::filter::FilterParams::led_relearn_readings`] when the LED is re-opened. Run-time
+    /// state, not saved.
+    pub relearn_readings: u32,
 }
 
 /// Every LED's estimate, indexed like the ceiling's LEDs.
@@ -68,7 +79,7 @@ impl LedDatabase {
         }
         let cov = Matrix3::identity() * (sigma_m * sigma_m);
         Ok(LedDatabase {
-            leds: design_positions_m.iter().map(|p| LedEstimate { position_m: p.coords, covariance_m2: cov, updates: 0, last_used_s: 0.0 }).collect(),
+            leds: design_positions_m.iter().map(|p| LedEstimate { position_m: p.coords, covariance_m2: cov, updates: 0, last_used_s: 0.0, gate_rejections: 0, relearn_readings: 0 }).collect(),
         })
     }
 
@@ -143,7 +154,7 @@ impl LedDatabase {
             if cov.cholesky().is_none() {
                 return Err(Error::parse(source, 0, format!("LED {i}: covariance is not positive definite")));
             }
-            leds.push(LedEstimate { position_m: Vector3::from(r.position_m), covariance_m2: cov, updates: r.updates, last_used_s: 0.0 });
+            leds.push(LedEstimate { position_m: Vector3::from(r.position_m), covariance_m2: cov, updates: r.updates, last_used_s: 0.0, gate_rejections: 0, relearn_readings: 0 });
         }
         Ok(LedDatabase { leds })
     }

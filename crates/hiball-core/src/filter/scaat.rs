@@ -51,7 +51,44 @@ pub struct FilterParams {
     pub led_process_noise_m2_per_s: f64,
     /// Refine LED positions while tracking (§5.4).
     pub use_autocal: bool,
+    /// Re-open an LED after this many consecutive readings of it were rejected by the gate while
+    /// the filter's other readings agree with its pose (0: never). An LED that moved (a bumped
+    /// ceiling panel) by more than a few σ of its calibrated covariance is otherwise gated out
+    /// for ever, and autocalibration never sees it again; re-opening its covariance to
+    /// [`FilterParams::led_reopen_sigma_m`] lets the next reading in, and that reading moves
+    /// mostly the LED, not the pose (the gain splits by covariance). Default 3, chosen: a wild
+    /// reading (the spot anywhere on the LEPD) is rare and independent from one reading to the
+    /// next, so three in a row on one LED by chance has odds ≈ (1 %)³ at a 1 % wild rate, while
+    /// a moved LED is gated on every reading.
+    pub led_reopen_after_rejections: u32,
+    /// Per-axis standard deviation an LED's covariance is re-opened to, metres. Default 5 mm, the
+    /// tracker's installation prior (`TrackerConfig::led_sigma_m`, §6.2.2): a bumped panel is off
+    /// by about what an uninstalled one is, and at 5 mm a 1 cm shift is 2σ, inside the gate.
+    pub led_reopen_sigma_m: f64,
+    /// ... and only while the fraction of the filter's recent readings (an exponentially weighted
+    /// average over ≈[`GATE_RATE_WINDOW`] readings) that the gate rejected is at most this: when
+    /// many LEDs are gated at once it is the pose that is wrong, not the LEDs, and no LED is
+    /// re-opened. Default 0.5, chosen: the moved LEDs are at most the part of what the views see
+    /// that lies on one panel; a diverging pose gates nearly everything.
+    pub led_reopen_max_gate_rate: f64,
+    /// After re-opening, the LED is refined on this many accepted readings even when the caller
+    /// asks to hold it (`refine_led = false`: the tracker's parallax-baseline rule, which a ball
+    /// standing still never satisfies for LEDs it first saw from where it stands). From one
+    /// viewpoint the LED's position across the ray is observable — and a panel bumped sideways
+    /// moved it across the ray of a ball below — while along the ray the Jacobian is zero, so an
+    /// isotropic re-opened covariance is not moved along it to first order. Only while the ball's
+    /// position σ (largest axis) is at most half of [`FilterParams::led_reopen_sigma_m`], so that
+    /// the reading moves mostly the LED. Default 20, chosen: one reading already brings the
+    /// across-ray σ from 5 mm to ≈ 1 mm (the LEPD's ≈ 20 µm at 2-3 m), twenty to ≈ 0.3 mm, the
+    /// calibrated map's level.
+    pub led_relearn_readings: u32,
 }
+
+/// Number of readings the filter's recent gate-rejection rate averages over (the weight of one
+/// reading is its reciprocal), for [`FilterParams::led_reopen_max_gate_rate`]. Chosen: ≈ 30 ms of
+/// readings at the HiBall's ≈ 2 kHz, long enough to average over the ≈ 20 LEDs of a panel and
+/// short enough to follow a pose that starts to diverge.
+pub const GATE_RATE_WINDOW: f64 = 64.0;
 
 impl Default for FilterParams {
     fn default() -> Self {
@@ -62,6 +99,10 @@ impl Default for FilterParams {
             measurement_variance_floor_m2: 3.326e-10,
             led_process_noise_m2_per_s: 1e-12,
             use_autocal: true,
+            led_reopen_after_rejections: 3,
+            led_reopen_sigma_m: 5e-3,
+            led_reopen_max_gate_rate: 0.5,
+            led_relearn_readings: 20,
         }
     }
 }
@@ -79,6 +120,8 @@ impl FilterParams {
             ("gate_chi2", self.gate_chi2),
             ("measurement_variance_floor_m2", self.measurement_variance_floor_m2),
             ("led_process_noise_m2_per_s", self.led_process_noise_m2_per_s),
+            ("led_reopen_sigma_m", self.led_reopen_sigma_m),
+            ("led_reopen_max_gate_rate", self.led_reopen_max_gate_rate),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::invalid(name, format!("must be finite and >= 0, got {v}")));
@@ -143,6 +186,8 @@ pub struct UpdateStats {
     pub rejected_gate: u64,
     /// Rejected: numerical failure.
     pub rejected_numerical: u64,
+    /// LEDs re-opened after repeated gate rejections ([`FilterParams::led_reopen_after_rejections`]).
+    pub led_reopens: u64,
 }
 
 impl UpdateStats {
@@ -226,6 +271,7 @@ pub struct ScaatFilter {
     t_s: f64,
     params: FilterParams,
     stats: UpdateStats,
+    gate_rate: f64,
 }
 
 impl ScaatFilter {
@@ -238,7 +284,7 @@ impl ScaatFilter {
         }
         let mut x = State::zeros();
         x.fixed_rows_mut::<3>(P).copy_from(&world_from_ball.translation.vector);
-        Ok(ScaatFilter { x, p_cov: 0.5 * (p0 + p0.transpose()), q_ext: world_from_ball.rotation, t_s, params, stats: UpdateStats::default() })
+        Ok(ScaatFilter { x, p_cov: 0.5 * (p0 + p0.transpose()), q_ext: world_from_ball.rotation, t_s, params, stats: UpdateStats::default(), gate_rate: 0.0 })
     }
 
     /// A diagonal initial covariance from standard deviations of position (m), velocity (m/s),
@@ -265,6 +311,11 @@ impl ScaatFilter {
     /// Counters by outcome.
     pub fn stats(&self) -> &UpdateStats {
         &self.stats
+    }
+    /// Fraction of the recent readings that reached the gate and were rejected by it (an
+    /// exponentially weighted average over ≈ [`GATE_RATE_WINDOW`] readings).
+    pub fn recent_gate_rejection_rate(&self) -> f64 {
+        self.gate_rate
     }
     /// The current estimate of `world_from_ball` (the increment included).
     pub fn world_from_ball(&self) -> Isometry3<f64> {
@@ -393,7 +444,11 @@ impl ScaatFilter {
             return UpdateOutcome::Rejected(Rejection::InvalidInput);
         }
         let gate = self.params.gate_chi2;
-        let result = if self.params.use_autocal && refine_led {
+        let relearn = led.relearn_readings > 0 && {
+            let half = 0.5 * self.params.led_reopen_sigma_m;
+            (0..3).all(|i| self.p_cov[(P + i, P + i)] <= half * half)
+        };
+        let result = if self.params.use_autocal && (refine_led || relearn) {
             // §5.4: augment [x; l] and its covariance blkdiag(P, P_l), update, extract.
             let mut xa = SVector::<f64, AUG_DIM>::zeros();
             xa.fixed_rows_mut::<STATE_DIM>(0).copy_from(&self.x);
@@ -412,6 +467,9 @@ impl ScaatFilter {
                 led.position_m = xa.fixed_rows::<3>(L).into();
                 led.covariance_m2 = pa.fixed_view::<3, 3>(L, L).into();
                 led.updates += 1;
+                if !refine_led {
+                    led.relearn_readings -= 1;
+                }
             }
             res
         } else {
@@ -424,11 +482,46 @@ impl ScaatFilter {
         };
         match result {
             Ok(d2) => {
+                led.gate_rejections = 0;
+                self.note_gate(false);
                 self.fold_increment();
                 UpdateOutcome::Updated { mahalanobis2: d2 }
             }
+            Err(Rejection::Gate) => {
+                led.gate_rejections = led.gate_rejections.saturating_add(1);
+                self.suspect_led(led);
+                self.note_gate(true);
+                UpdateOutcome::Rejected(Rejection::Gate)
+            }
             Err(rej) => UpdateOutcome::Rejected(rej),
         }
+    }
+
+    /// Fold one gated reading (rejected or not) into the recent gate-rejection rate.
+    fn note_gate(&mut self, rejected: bool) {
+        let hit = if rejected { 1.0 } else { 0.0 };
+        self.gate_rate += (hit - self.gate_rate) / GATE_RATE_WINDOW;
+    }
+
+    /// An LED whose readings the gate has rejected [`FilterParams::led_reopen_after_rejections`]
+    /// times in a row, while the filter's other readings agree with its pose (the recent rate,
+    /// before this reading, at most [`FilterParams::led_reopen_max_gate_rate`]), is the suspect:
+    /// its covariance is re-opened to [`FilterParams::led_reopen_sigma_m`] per axis — the LED
+    /// random walk of §5.4 taking, at once, the step the evidence says it took. Its estimate is
+    /// kept; the next readings are gated against the re-opened covariance and autocalibration
+    /// re-learns the LED.
+    fn suspect_led(&mut self, led: &mut LedEstimate) {
+        let n = self.params.led_reopen_after_rejections;
+        if !self.params.use_autocal || n == 0 || led.gate_rejections < n || self.gate_rate > self.params.led_reopen_max_gate_rate {
+            return;
+        }
+        let var = self.params.led_reopen_sigma_m * self.params.led_reopen_sigma_m;
+        if led.covariance_m2.trace() < 3.0 * var {
+            led.covariance_m2 = Matrix3::identity() * var;
+            led.relearn_readings = self.params.led_relearn_readings;
+            self.stats.led_reopens += 1;
+        }
+        led.gate_rejections = 0;
     }
 
     /// `q ← q·exp(φ)`, `φ ← 0` (see the module docs for why `P` is left as it is).
