@@ -665,6 +665,136 @@ fn innovation_gate_rejects_a_gross_outlier() {
     }
 }
 
+/// The reading of `led` moved by `shift_m` (world), through view 0 from the filter's pose.
+fn reading_of_moved_led(filter: &ScaatFilter, camera: &CameraModel, led: &LedEstimate, shift_m: Vector3<f64>, t_s: f64) -> Observation {
+    let pose = filter.world_from_ball();
+    let uv = predict_uv(&camera.view_matrix(ViewId(0)), &pose.rotation, &pose.translation.vector, &Vector3::zeros(), &(led.position_m + shift_m)).unwrap();
+    Observation { t_s, view: ViewId(0), uv_measured_m: uv, var_uv_m2: [3e-12, 3e-12] }
+}
+
+/// 1 cm across the ray from the filter's position to `led`.
+fn across_the_ray(filter: &ScaatFilter, led: &LedEstimate) -> Vector3<f64> {
+    let ray = led.position_m - filter.world_from_ball().translation.vector;
+    ray.cross(&Vector3::x()).normalize() * 0.01
+}
+
+/// A panel bump (§5.4): an LED moved 1 cm across the ray, its estimate calibrated to σ 1 mm, is
+/// far outside the gate. With the pose confirmed (the filter's recent readings consistent,
+/// position σ 0.5 mm) its readings are explained by the LED re-opened to the installation prior:
+/// the first is rejected and counted (one reading cannot tell a moved LED from a wild one; the
+/// filter keeps only the time update), the second re-opens the LED and is fused — the LED moves
+/// most of the way to its new place and the pose barely moves (the gain splits by covariance),
+/// even when the caller holds the LED (`refine_led = false`). A neighbour of a re-opened LED needs
+/// one such reading. No re-opening when it is off, when the pose itself is uncertain, or when
+/// most recent readings were gated (then the pose is the suspect).
+#[test]
+fn a_moved_led_is_reopened_and_relearned_without_moving_the_pose() {
+    for refine_led in [true, false] {
+        let (mut filter, camera, mut led, good) = filter_with_led(true);
+        let half = 0.5 * camera.active_side_m(ViewId(0));
+        let shift = across_the_ray(&filter, &led);
+        let old = led.position_m;
+        let mut predicted = filter.clone();
+        predicted.predict(good.t_s);
+        let obs = reading_of_moved_led(&filter, &camera, &led, shift, good.t_s);
+        assert_eq!(filter.update_with(&obs, &camera, &mut led, half, refine_led), UpdateOutcome::Rejected(Rejection::Gate));
+        assert_eq!(filter_bits(&filter), filter_bits(&predicted), "the first reading only leaves the time update");
+        assert_eq!((led.position_m, led.gate_rejections), (old, 1));
+        let pose_before = filter.world_from_ball().translation.vector;
+        let obs = reading_of_moved_led(&filter, &camera, &led, shift, good.t_s + 2.5e-4);
+        let out = filter.update_with(&obs, &camera, &mut led, half, refine_led);
+        assert!(matches!(out, UpdateOutcome::Updated { mahalanobis2 } if mahalanobis2 <= 16.0), "{out:?}");
+        assert_eq!((filter.stats().led_reopens, filter.stats().rejected_gate, led.gate_rejections), (1, 1, 0));
+        let moved_by = (led.position_m - old).norm();
+        let to_new = (led.position_m - (old + shift)).norm();
+        let pose_moved = (filter.world_from_ball().translation.vector - pose_before).norm();
+        assert!(to_new < 0.3 * shift.norm(), "LED now {to_new:e} m from its new place, moved {moved_by:e} m");
+        assert!(pose_moved < 0.05 * moved_by, "pose moved {pose_moved:e} m, the LED {moved_by:e} m");
+        assert_eq!(led.relearn_readings, FilterParams::default().led_relearn_readings);
+        // the next reading of it is consistent and goes on refining it, even if held
+        let next = reading_of_moved_led(&filter, &camera, &LedEstimate { position_m: old, ..led }, shift, good.t_s + 5e-4);
+        let before = led.position_m;
+        assert!(matches!(filter.update_with(&next, &camera, &mut led, half, refine_led), UpdateOutcome::Updated { .. }));
+        assert_ne!(led.position_m, before, "refined");
+        let spent = u32::from(!refine_led); // only readings the caller held count against the budget
+        assert_eq!(led.relearn_readings + spent, FilterParams::default().led_relearn_readings);
+        assert_eq!(filter.stats().led_reopens, 1, "a re-opened LED is not re-opened again");
+        // a neighbour 3 cm away, moved with it: its first explained reading re-opens it
+        let mut mate = LedEstimate { position_m: old + Vector3::new(0.03, 0.0, 0.0), gate_rejections: 0, relearn_readings: 0, ..LedEstimate { covariance_m2: nalgebra::Matrix3::identity() * 1e-6, ..led } };
+        let obs = reading_of_moved_led(&filter, &camera, &mate, shift, good.t_s + 7.5e-4);
+        let out = filter.update_with(&obs, &camera, &mut mate, half, refine_led);
+        assert!(matches!(out, UpdateOutcome::Updated { .. }), "{out:?}");
+        assert_eq!(filter.stats().led_reopens, 2);
+    }
+
+    // re-opening off: the old behaviour, rejected for ever
+    let (mut filter, camera, mut led, good) = filter_with_led(true);
+    let half = 0.5 * camera.active_side_m(ViewId(0));
+    let shift = across_the_ray(&filter, &led);
+    let mut params = filter.params().clone();
+    params.led_reopen_after_rejections = 0;
+    let pose = filter.world_from_ball();
+    let mut off = ScaatFilter::new(&pose, filter.time_s(), *filter.covariance(), params).unwrap();
+    let led_before = led_bits(&led);
+    for k in 0..5 {
+        let obs = reading_of_moved_led(&off, &camera, &led, shift, good.t_s + k as f64 * 2.5e-4);
+        assert_eq!(off.update(&obs, &camera, &mut led, half), UpdateOutcome::Rejected(Rejection::Gate));
+    }
+    assert_eq!(led_bits(&led), led_before);
+    assert_eq!(off.stats().led_reopens, 0);
+
+    // the pose uncertain (position σ 5 mm > half the 5 mm prior): the pose may be what is wrong.
+    // 2.5 cm: outside the gate of the LED σ 1 mm + pose σ 5 mm, inside that of the re-opened LED,
+    // so only the pose check keeps it from being re-opened
+    let p0 = ScaatFilter::diagonal_covariance(5e-3, 0.01, 0.03f64.to_radians(), 0.01);
+    let mut unsure = ScaatFilter::new(&pose, filter.time_s(), p0, FilterParams::default()).unwrap();
+    for k in 0..5 {
+        let obs = reading_of_moved_led(&unsure, &camera, &led, shift * 2.5, good.t_s + k as f64 * 2.5e-4);
+        assert_eq!(unsure.update(&obs, &camera, &mut led, half), UpdateOutcome::Rejected(Rejection::Gate));
+    }
+    assert_eq!(unsure.stats().led_reopens, 0);
+    assert_eq!(led_bits(&led), led_before);
+
+    // most recent readings gated (gross outliers 2 mm off on the LEPD, which no move within
+    // the prior explains, so they never count against the LED; all at one time, so that the
+    // covariance does not grow): no re-open
+    let t = good.t_s;
+    for _ in 0..60 {
+        let outlier = Observation { t_s: t, uv_measured_m: [good.uv_measured_m[0] + 2e-3, good.uv_measured_m[1]], ..good };
+        assert_eq!(filter.update(&outlier, &camera, &mut led, half), UpdateOutcome::Rejected(Rejection::Gate));
+        assert_eq!(led.gate_rejections, 0, "a gross outlier is not explained by a moved LED");
+    }
+    assert!(filter.recent_gate_rejection_rate() > 0.5, "{}", filter.recent_gate_rejection_rate());
+    for _ in 0..3 {
+        let obs = reading_of_moved_led(&filter, &camera, &led, shift, t);
+        assert_eq!(filter.update(&obs, &camera, &mut led, half), UpdateOutcome::Rejected(Rejection::Gate));
+    }
+    assert_eq!(filter.stats().led_reopens, 0);
+    assert_eq!(led_bits(&led), led_before, "the LED is untouched");
+}
+
+/// Two 0.5 mm outliers in a row on one LED at 1.2 m (within its re-opened gate) are taken for a
+/// move; two separated by a good reading are not: the count is of consecutive readings.
+#[test]
+fn the_reopen_count_is_of_consecutive_readings() {
+    let (mut filter, camera, mut led, good) = filter_with_led(true);
+    let half = 0.5 * camera.active_side_m(ViewId(0));
+    let off = |t: f64| Observation { t_s: t, uv_measured_m: [good.uv_measured_m[0] + 0.5e-3, good.uv_measured_m[1]], ..good };
+    let mut t = good.t_s;
+    for _ in 0..5 {
+        assert_eq!(filter.update(&off(t), &camera, &mut led, half), UpdateOutcome::Rejected(Rejection::Gate));
+        assert_eq!(led.gate_rejections, 1);
+        let near = Observation { t_s: t + 2.5e-4, ..good };
+        assert!(matches!(filter.update(&near, &camera, &mut led, half), UpdateOutcome::Updated { .. }));
+        assert_eq!(led.gate_rejections, 0);
+        t += 5e-4;
+    }
+    assert_eq!(filter.stats().led_reopens, 0);
+    assert_eq!(filter.update(&off(t), &camera, &mut led, half), UpdateOutcome::Rejected(Rejection::Gate));
+    assert!(matches!(filter.update(&off(t + 2.5e-4), &camera, &mut led, half), UpdateOutcome::Updated { .. }));
+    assert_eq!(filter.stats().led_reopens, 1);
+}
+
 /// Hardware that moves every `every`-th sighting 1 mm across the LEPD (towards its centre, so
 /// it stays on the active area): a reflection or a stray source.
 struct Corrupting<'a> {

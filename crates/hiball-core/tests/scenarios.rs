@@ -69,12 +69,12 @@ fn dead_leds() {
     assert_passes(&r);
 }
 
-/// Measured: pose error recovers (RMSE over the last 3 s 0.53 mm, largest locked error 2.7
-/// mm), but none of the 22 moved LEDs seen after the bump is estimated nearer its new place: with
-/// a calibrated map (σ 0.5 mm) a 1 cm shift is far outside the gate, every reading of them is
-/// rejected, and autocalibration never re-opens them.
+/// Autocalibration absorbs the bump by re-opening the moved LEDs (`FilterParams::led_reopen_*`):
+/// seed 1, all 22 moved LEDs seen after the bump end nearer their new place (17-22 on seeds
+/// 1-5, all absorbed); largest locked error 2.4 mm (before the bump), position RMSE over the
+/// last 3 s 0.43 mm. Before that change none was absorbed: with a calibrated map (σ 0.5 mm) a
+/// 1 cm shift is far outside the gate and every reading of them was rejected.
 #[test]
-#[ignore = "needs filter/autocal work: LEDs whose readings are gated again and again must be re-opened; 0 of 22 moved LEDs absorbed"]
 fn panel_bump() {
     let r = run("panel-bump");
     assert_eq!(r.faults.panel_shifts.len(), 1);
@@ -112,14 +112,15 @@ fn blackout() {
 /// - crawl fails on seeds 1, 3, 4, 5 (5.4, 6.1, 6.0, 6.4 mm; seed 2: 4.9 mm);
 /// - blackout fails on seeds 1-4: 13.1, 4.1, 5.1, 11.4 mm while coasting into the blackout;
 ///   back in lock 0.18, 1.26, 0.54, 1.65 s after it (seed 5 passes: 3.5 mm, relock < 0.5 s);
-/// - table-edge fails on all (locked 0.5 % of the time), panel-bump on all (0 of 17-22 moved
-///   LEDs absorbed; pose error fine, 2.3-3.1 mm at most);
+/// - table-edge fails on all (locked 0.5 % of the time); panel-bump failed on all (0 of 17-22
+///   moved LEDs absorbed) until LEDs gated again and again were re-opened, and now passes on
+///   all five (every moved LED absorbed; 2.3-3.1 mm at most);
 /// - lean (3.3-3.8 mm), dead-leds (2.9-3.7 mm), outliers (2.7-3.7 mm) and cold-start (lock in
 ///   0.08-0.15 s, 2.1-3.9 mm) pass on all five.
 ///
 /// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --ignored --nocapture`
 #[test]
-#[ignore = "needs work-acq: occlusion seeds 2-5, crawl, blackout, table-edge (and panel-bump: autocal) fail; see the doc comment"]
+#[ignore = "needs work-acq: occlusion seeds 2-5, crawl, blackout, table-edge fail; see the doc comment"]
 fn every_scenario_on_every_seed() {
     let mut failed = Vec::new();
     for info in &SCENARIOS {

@@ -51,15 +51,17 @@ pub struct FilterParams {
     pub led_process_noise_m2_per_s: f64,
     /// Refine LED positions while tracking (§5.4).
     pub use_autocal: bool,
-    /// Re-open an LED after this many consecutive readings of it were rejected by the gate while
-    /// the filter's other readings agree with its pose (0: never). An LED that moved (a bumped
-    /// ceiling panel) by more than a few σ of its calibrated covariance is otherwise gated out
-    /// for ever, and autocalibration never sees it again; re-opening its covariance to
-    /// [`FilterParams::led_reopen_sigma_m`] lets the next reading in, and that reading moves
-    /// mostly the LED, not the pose (the gain splits by covariance). Default 3, chosen: a wild
-    /// reading (the spot anywhere on the LEPD) is rare and independent from one reading to the
-    /// next, so three in a row on one LED by chance has odds ≈ (1 %)³ at a 1 % wild rate, while
-    /// a moved LED is gated on every reading.
+    /// Re-open an LED after this many consecutive readings of it were rejected by the gate but
+    /// would pass it against the LED re-opened to [`FilterParams::led_reopen_sigma_m`] (readings
+    /// explained by the LED having moved), while the filter's other readings agree with its pose
+    /// (0: never re-open). An LED that moved (a bumped ceiling panel) by more than a few σ of its
+    /// calibrated covariance is otherwise gated out for ever, and autocalibration never sees it
+    /// again; re-opened, its reading is fused and moves mostly the LED, not the pose (the gain
+    /// splits by covariance). Default 2, chosen: one reading cannot tell a moved LED from a wild
+    /// reading that lands near the prediction (at 1.2 m range the re-opened gate spans ≈ ±1 mm
+    /// on the LEPD), but wild readings are independent from one reading to the next — two in a
+    /// row on one LED, both within its re-opened gate, has odds ≈ (1 % · 10 %)² at the `outliers`
+    /// scenario's rate — while a moved LED is gated on every reading.
     pub led_reopen_after_rejections: u32,
     /// Per-axis standard deviation an LED's covariance is re-opened to, metres. Default 5 mm, the
     /// tracker's installation prior (`TrackerConfig::led_sigma_m`, §6.2.2): a bumped panel is off
@@ -82,7 +84,23 @@ pub struct FilterParams {
     /// across-ray σ from 5 mm to ≈ 1 mm (the LEPD's ≈ 20 µm at 2-3 m), twenty to ≈ 0.3 mm, the
     /// calibrated map's level.
     pub led_relearn_readings: u32,
+    /// An LED within this distance, metres, of one this filter re-opened less than
+    /// [`FilterParams::led_reopen_neighbour_window_s`] ago needs only one reading explained by a
+    /// move (not [`FilterParams::led_reopen_after_rejections`]): the ceiling's LEDs sit on
+    /// panels and strips that move as a unit, so once a neighbour was found moved, "this LED
+    /// moved too" is the likely explanation of its gated reading, not a wild one. An LED that a
+    /// moving ball reads once at the edge of a view is otherwise never re-learned. Default
+    /// 0.3 m, chosen: half a 2-ft (0.61 m) ceiling tile, so from an LED near its middle it
+    /// reaches the tile's other LEDs and, from one at its edge, few of the next tile's.
+    pub led_reopen_neighbour_radius_m: f64,
+    /// ... re-opened less than this long ago, seconds. Default 5 s, chosen: a bumped panel's
+    /// LEDs are read within a few seconds of each other by a ball that looks around under it.
+    pub led_reopen_neighbour_window_s: f64,
 }
+
+/// Number of recent re-openings a filter remembers for [`FilterParams::led_reopen_neighbour_radius_m`].
+/// Chosen: a few more than the 1-2 re-openings per second a bumped panel causes.
+const RECENT_REOPENS: usize = 8;
 
 /// Number of readings the filter's recent gate-rejection rate averages over (the weight of one
 /// reading is its reciprocal), for [`FilterParams::led_reopen_max_gate_rate`]. Chosen: ≈ 30 ms of
@@ -99,10 +117,12 @@ impl Default for FilterParams {
             measurement_variance_floor_m2: 3.326e-10,
             led_process_noise_m2_per_s: 1e-12,
             use_autocal: true,
-            led_reopen_after_rejections: 3,
+            led_reopen_after_rejections: 2,
             led_reopen_sigma_m: 5e-3,
             led_reopen_max_gate_rate: 0.5,
             led_relearn_readings: 20,
+            led_reopen_neighbour_radius_m: 0.3,
+            led_reopen_neighbour_window_s: 5.0,
         }
     }
 }
@@ -122,6 +142,8 @@ impl FilterParams {
             ("led_process_noise_m2_per_s", self.led_process_noise_m2_per_s),
             ("led_reopen_sigma_m", self.led_reopen_sigma_m),
             ("led_reopen_max_gate_rate", self.led_reopen_max_gate_rate),
+            ("led_reopen_neighbour_radius_m", self.led_reopen_neighbour_radius_m),
+            ("led_reopen_neighbour_window_s", self.led_reopen_neighbour_window_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::invalid(name, format!("must be finite and >= 0, got {v}")));
@@ -272,6 +294,10 @@ pub struct ScaatFilter {
     params: FilterParams,
     stats: UpdateStats,
     gate_rate: f64,
+    /// The last [`RECENT_REOPENS`] LEDs re-opened: position (world, m) before re-opening and time
+    /// (s); a ring, `reopen_next` the slot to write next.
+    recent_reopens: [(Vector3<f64>, f64); RECENT_REOPENS],
+    reopen_next: usize,
 }
 
 impl ScaatFilter {
@@ -284,7 +310,12 @@ impl ScaatFilter {
         }
         let mut x = State::zeros();
         x.fixed_rows_mut::<3>(P).copy_from(&world_from_ball.translation.vector);
-        Ok(ScaatFilter { x, p_cov: 0.5 * (p0 + p0.transpose()), q_ext: world_from_ball.rotation, t_s, params, stats: UpdateStats::default(), gate_rate: 0.0 })
+        Ok(ScaatFilter { x, p_cov: 0.5 * (p0 + p0.transpose()), q_ext: world_from_ball.rotation, t_s, params,
+            stats: UpdateStats::default(),
+            gate_rate: 0.0,
+            recent_reopens: [(Vector3::zeros(), f64::NEG_INFINITY); RECENT_REOPENS],
+            reopen_next: 0,
+        })
     }
 
     /// A diagonal initial covariance from standard deviations of position (m), velocity (m/s),
@@ -444,34 +475,23 @@ impl ScaatFilter {
             return UpdateOutcome::Rejected(Rejection::InvalidInput);
         }
         let gate = self.params.gate_chi2;
-        let relearn = led.relearn_readings > 0 && {
+        let pose_ok_for_led = {
             let half = 0.5 * self.params.led_reopen_sigma_m;
             (0..3).all(|i| self.p_cov[(P + i, P + i)] <= half * half)
         };
+        let relearn = led.relearn_readings > 0 && pose_ok_for_led;
         let result = if self.params.use_autocal && (refine_led || relearn) {
             // §5.4: augment [x; l] and its covariance blkdiag(P, P_l), update, extract.
-            let mut xa = SVector::<f64, AUG_DIM>::zeros();
-            xa.fixed_rows_mut::<STATE_DIM>(0).copy_from(&self.x);
-            xa.fixed_rows_mut::<3>(L).copy_from(&led.position_m);
-            let mut pa = SMatrix::<f64, AUG_DIM, AUG_DIM>::zeros();
-            pa.fixed_view_mut::<STATE_DIM, STATE_DIM>(0, 0).copy_from(&self.p_cov);
-            pa.fixed_view_mut::<3, 3>(L, L).copy_from(&led.covariance_m2);
-            let mut h = SMatrix::<f64, 2, AUG_DIM>::zeros();
-            h.fixed_view_mut::<2, 3>(0, P).copy_from(&j_p);
-            h.fixed_view_mut::<2, 3>(0, PHI).copy_from(&j_phi);
-            h.fixed_view_mut::<2, 3>(0, L).copy_from(&j_l);
-            let res = kalman_update(&mut xa, &mut pa, &h, &r, &rm, gate);
-            if res.is_ok() {
-                self.x.copy_from(&xa.fixed_rows::<STATE_DIM>(0));
-                self.p_cov.copy_from(&pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0));
-                led.position_m = xa.fixed_rows::<3>(L).into();
-                led.covariance_m2 = pa.fixed_view::<3, 3>(L, L).into();
+            let res = self.augmented_update(&led.position_m, &led.covariance_m2, &j_p, &j_phi, &j_l, &r, &rm, gate);
+            res.map(|(d2, l, pl)| {
+                led.position_m = l;
+                led.covariance_m2 = pl;
                 led.updates += 1;
                 if !refine_led {
                     led.relearn_readings -= 1;
                 }
-            }
-            res
+                d2
+            })
         } else {
             // The LED's uncertainty still enters the innovation covariance: S = HPHᵀ + J_l P_l J_lᵀ + R.
             let rm_led = rm + j_l * led.covariance_m2 * j_l.transpose();
@@ -480,21 +500,57 @@ impl ScaatFilter {
             h.fixed_view_mut::<2, 3>(0, PHI).copy_from(&j_phi);
             kalman_update(&mut self.x, &mut self.p_cov, &h, &r, &rm_led, gate)
         };
-        match result {
+        let result = match result {
             Ok(d2) => {
                 led.gate_rejections = 0;
                 self.note_gate(false);
+                Ok(d2)
+            }
+            Err(Rejection::Gate) => {
+                let reopened = if pose_ok_for_led { self.suspect_led(led, &j_p, &j_phi, &j_l, &r, &rm) } else { None };
+                self.note_gate(true);
+                reopened.ok_or(Rejection::Gate)
+            }
+            Err(rej) => Err(rej),
+        };
+        match result {
+            Ok(d2) => {
                 self.fold_increment();
                 UpdateOutcome::Updated { mahalanobis2: d2 }
             }
-            Err(Rejection::Gate) => {
-                led.gate_rejections = led.gate_rejections.saturating_add(1);
-                self.suspect_led(led);
-                self.note_gate(true);
-                UpdateOutcome::Rejected(Rejection::Gate)
-            }
             Err(rej) => UpdateOutcome::Rejected(rej),
         }
+    }
+
+    /// The §5.4 update of the state augmented with one LED, `[x; l]` with covariance
+    /// `blkdiag(P, P_l)`: on success the pose part is stored and `(rᵀS⁻¹r, l, P_l)` after the
+    /// update are returned for the caller to store; on rejection nothing changes.
+    #[allow(clippy::too_many_arguments)]
+    fn augmented_update(
+        &mut self,
+        led_m: &Vector3<f64>,
+        led_cov_m2: &Matrix3<f64>,
+        j_p: &SMatrix<f64, 2, 3>,
+        j_phi: &SMatrix<f64, 2, 3>,
+        j_l: &SMatrix<f64, 2, 3>,
+        r: &Vector2<f64>,
+        rm: &Matrix2<f64>,
+        gate: f64,
+    ) -> std::result::Result<(f64, Vector3<f64>, Matrix3<f64>), Rejection> {
+        let mut xa = SVector::<f64, AUG_DIM>::zeros();
+        xa.fixed_rows_mut::<STATE_DIM>(0).copy_from(&self.x);
+        xa.fixed_rows_mut::<3>(L).copy_from(led_m);
+        let mut pa = SMatrix::<f64, AUG_DIM, AUG_DIM>::zeros();
+        pa.fixed_view_mut::<STATE_DIM, STATE_DIM>(0, 0).copy_from(&self.p_cov);
+        pa.fixed_view_mut::<3, 3>(L, L).copy_from(led_cov_m2);
+        let mut h = SMatrix::<f64, 2, AUG_DIM>::zeros();
+        h.fixed_view_mut::<2, 3>(0, P).copy_from(j_p);
+        h.fixed_view_mut::<2, 3>(0, PHI).copy_from(j_phi);
+        h.fixed_view_mut::<2, 3>(0, L).copy_from(j_l);
+        let d2 = kalman_update(&mut xa, &mut pa, &h, r, rm, gate)?;
+        self.x.copy_from(&xa.fixed_rows::<STATE_DIM>(0));
+        self.p_cov.copy_from(&pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0));
+        Ok((d2, xa.fixed_rows::<3>(L).into(), pa.fixed_view::<3, 3>(L, L).into()))
     }
 
     /// Fold one gated reading (rejected or not) into the recent gate-rejection rate.
@@ -503,25 +559,66 @@ impl ScaatFilter {
         self.gate_rate += (hit - self.gate_rate) / GATE_RATE_WINDOW;
     }
 
-    /// An LED whose readings the gate has rejected [`FilterParams::led_reopen_after_rejections`]
-    /// times in a row, while the filter's other readings agree with its pose (the recent rate,
-    /// before this reading, at most [`FilterParams::led_reopen_max_gate_rate`]), is the suspect:
-    /// its covariance is re-opened to [`FilterParams::led_reopen_sigma_m`] per axis — the LED
-    /// random walk of §5.4 taking, at once, the step the evidence says it took. Its estimate is
-    /// kept; the next readings are gated against the re-opened covariance and autocalibration
-    /// re-learns the LED.
-    fn suspect_led(&mut self, led: &mut LedEstimate) {
+    /// A reading the gate rejected, of an LED whose covariance is tighter than the re-open prior,
+    /// while the filter's other readings agree with its pose (the recent gate-rejection rate, before
+    /// this reading, at most [`FilterParams::led_reopen_max_gate_rate`]; the caller has checked the
+    /// ball's position σ): is it explained by the LED having moved? It is tested against the LED
+    /// re-opened to [`FilterParams::led_reopen_sigma_m`] per axis, through the same gate. A wild
+    /// reading (the spot anywhere on the LEPD) almost never passes — the re-opened LED widens the
+    /// gate to ≈ ±0.4 mm on the LEPD — and is left rejected, the count untouched. A reading that
+    /// passes counts in [`LedEstimate::gate_rejections`]; at the
+    /// [`FilterParams::led_reopen_after_rejections`]-th in a row (the first, near an LED re-opened
+    /// moments ago, [`FilterParams::led_reopen_neighbour_radius_m`]) the LED is re-opened — the LED random
+    /// walk of §5.4 taking at once the step the evidence says it took — and this reading is fused
+    /// against the re-opened covariance, moving mostly the LED (the gain splits by covariance:
+    /// the ball's position σ is at most half the prior); [`LedEstimate::relearn_readings`] lets the
+    /// next readings go on refining it. Returns the fused reading's `rᵀS⁻¹r`, or `None`.
+    fn suspect_led(
+        &mut self,
+        led: &mut LedEstimate,
+        j_p: &SMatrix<f64, 2, 3>,
+        j_phi: &SMatrix<f64, 2, 3>,
+        j_l: &SMatrix<f64, 2, 3>,
+        r: &Vector2<f64>,
+        rm: &Matrix2<f64>,
+    ) -> Option<f64> {
         let n = self.params.led_reopen_after_rejections;
-        if !self.params.use_autocal || n == 0 || led.gate_rejections < n || self.gate_rate > self.params.led_reopen_max_gate_rate {
-            return;
-        }
         let var = self.params.led_reopen_sigma_m * self.params.led_reopen_sigma_m;
-        if led.covariance_m2.trace() < 3.0 * var {
-            led.covariance_m2 = Matrix3::identity() * var;
-            led.relearn_readings = self.params.led_relearn_readings;
-            self.stats.led_reopens += 1;
+        let eligible = self.params.use_autocal
+            && n > 0
+            && self.gate_rate <= self.params.led_reopen_max_gate_rate
+            && led.covariance_m2.trace() < 3.0 * var;
+        if !eligible {
+            return None;
         }
+        let reopened = Matrix3::identity() * var;
+        // Would the reading pass the gate against the re-opened LED? S = HPHᵀ + J_l·σ²I·J_lᵀ + R.
+        let mut h = SMatrix::<f64, 2, STATE_DIM>::zeros();
+        h.fixed_view_mut::<2, 3>(0, P).copy_from(j_p);
+        h.fixed_view_mut::<2, 3>(0, PHI).copy_from(j_phi);
+        let s = h * self.p_cov * h.transpose() + j_l * reopened * j_l.transpose() + rm;
+        let (l00, l10, l11) = cholesky2(&s)?;
+        let (w0, w1) = solve2((1.0 / l00, l10, 1.0 / l11), r.x, r.y);
+        if !(r.x * w0 + r.y * w1 <= self.params.gate_chi2) {
+            return None;
+        }
+        led.gate_rejections = led.gate_rejections.saturating_add(1);
+        let (radius, window) = (self.params.led_reopen_neighbour_radius_m, self.params.led_reopen_neighbour_window_s);
+        let neighbour_moved = self.recent_reopens.iter().any(|(at, t)| self.t_s - t <= window && (at - led.position_m).norm() <= radius);
+        if led.gate_rejections < n && !neighbour_moved {
+            return None;
+        }
+        let at = led.position_m;
+        let (d2, l, pl) = self.augmented_update(&led.position_m, &reopened, j_p, j_phi, j_l, r, rm, self.params.gate_chi2).ok()?;
+        led.position_m = l;
+        led.covariance_m2 = pl;
+        led.updates += 1;
         led.gate_rejections = 0;
+        led.relearn_readings = self.params.led_relearn_readings;
+        self.stats.led_reopens += 1;
+        self.recent_reopens[self.reopen_next] = (at, self.t_s);
+        self.reopen_next = (self.reopen_next + 1) % RECENT_REOPENS;
+        Some(d2)
     }
 
     /// `q ← q·exp(φ)`, `φ ← 0` (see the module docs for why `P` is left as it is).
