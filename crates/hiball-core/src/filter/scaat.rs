@@ -68,7 +68,7 @@ pub struct FilterParams {
     /// by about what an uninstalled one is, and at 5 mm a 1 cm shift is 2σ, inside the gate.
     pub led_reopen_sigma_m: f64,
     /// ... and only while the fraction of the filter's recent readings (an exponentially weighted
-    /// average over ≈[`GATE_RATE_WINDOW`] readings) that the gate rejected is at most this: when
+    /// average over ≈`GATE_RATE_WINDOW` (64) readings) that the gate rejected is at most this: when
     /// many LEDs are gated at once it is the pose that is wrong, not the LEDs, and no LED is
     /// re-opened. Default 0.5, chosen: the moved LEDs are at most the part of what the views see
     /// that lies on one panel; a diverging pose gates nearly everything.
@@ -106,7 +106,7 @@ const RECENT_REOPENS: usize = 8;
 /// reading is its reciprocal), for [`FilterParams::led_reopen_max_gate_rate`]. Chosen: ≈ 30 ms of
 /// readings at the HiBall's ≈ 2 kHz, long enough to average over the ≈ 20 LEDs of a panel and
 /// short enough to follow a pose that starts to diverge.
-pub const GATE_RATE_WINDOW: f64 = 64.0;
+const GATE_RATE_WINDOW: f64 = 64.0;
 
 impl Default for FilterParams {
     fn default() -> Self {
@@ -344,7 +344,7 @@ impl ScaatFilter {
         &self.stats
     }
     /// Fraction of the recent readings that reached the gate and were rejected by it (an
-    /// exponentially weighted average over ≈ [`GATE_RATE_WINDOW`] readings).
+    /// exponentially weighted average over ≈ `GATE_RATE_WINDOW` (64) readings).
     pub fn recent_gate_rejection_rate(&self) -> f64 {
         self.gate_rate
     }
@@ -599,7 +599,8 @@ impl ScaatFilter {
         let s = h * self.p_cov * h.transpose() + j_l * reopened * j_l.transpose() + rm;
         let (l00, l10, l11) = cholesky2(&s)?;
         let (w0, w1) = solve2((1.0 / l00, l10, 1.0 / l11), r.x, r.y);
-        if !(r.x * w0 + r.y * w1 <= self.params.gate_chi2) {
+        let d2 = r.x * w0 + r.y * w1;
+        if !d2.is_finite() || d2 > self.params.gate_chi2 {
             return None;
         }
         led.gate_rejections = led.gate_rejections.saturating_add(1);
