@@ -89,12 +89,14 @@ pub struct Selector {
     params: SelectParams,
     /// Views tried that had no usable candidate, for statistics.
     pub empty_views: u64,
+    /// Views to pass over (bit `i` for view `i`), e.g. views the tracker found blocked.
+    skip_views: u32,
 }
 
 impl Selector {
     /// A selector for a ceiling of `n_leds` LEDs, its random view order seeded by `seed`.
     pub fn new(n_leds: usize, seed: u64, params: SelectParams) -> Self {
-        Selector { rng: ChaCha8Rng::seed_from_u64(seed), last_used_s: vec![f64::NEG_INFINITY; n_leds], scratch: Vec::with_capacity(256), params, empty_views: 0 }
+        Selector { rng: ChaCha8Rng::seed_from_u64(seed), last_used_s: vec![f64::NEG_INFINITY; n_leds], scratch: Vec::with_capacity(256), params, empty_views: 0, skip_views: 0 }
     }
 
     /// Record that `led` was flashed at `t_s`.
@@ -102,6 +104,11 @@ impl Selector {
         if let Some(t) = self.last_used_s.get_mut(led.0 as usize) {
             *t = t_s;
         }
+    }
+
+    /// Pass over the views whose bit is set in `mask` (bit `i` for view `i`) until it is changed.
+    pub fn set_skip_views(&mut self, mask: u32) {
+        self.skip_views = mask;
     }
 
     /// Choose the next view (uniformly at random among those not yet tried this cycle) and, in its
@@ -124,6 +131,9 @@ impl Selector {
             let k = self.rng.gen_range(tried..NUM_VIEWS);
             order.swap(tried, k);
             let view = ViewId(order[tried]);
+            if self.skip_views & (1 << view.0) != 0 {
+                continue;
+            }
             let Some(corners) = view_footprint_on_ceiling(camera, view, world_from_ball, ceiling.height_m()) else {
                 self.empty_views += 1;
                 continue;

@@ -10,7 +10,7 @@
 use nalgebra::{Isometry3, Point3, SMatrix, Translation3, UnitQuaternion};
 
 use crate::acquire::{self, AcquireContext, AcquireParams, AcquireSummary};
-use crate::ball::{CameraModel, ViewId};
+use crate::ball::{CameraModel, ViewId, NUM_VIEWS};
 use crate::ceiling::{Ceiling, LedId, PulseGuard};
 use crate::device::{Hardware, MeasureRequest, Measurement, Outcome};
 use crate::filter::{FilterParams, LedDatabase, Observation, Rejection, ScaatFilter, UpdateOutcome, UpdateStats, STATE_DIM};
@@ -59,7 +59,8 @@ pub struct LockParams {
     /// add 0.16; 6 means about a third of the readings disagree with the estimate.
     pub max_mean_nis: f64,
     /// Lock is lost after this many measurement cycles in a row without a successful update
-    /// (not seen, saturated, rejected, no candidate). Default 100 (≈ 50 ms at 2 kHz; normal
+    /// (not seen, saturated, rejected; a cycle with no candidate LED measures nothing and does
+    /// not count). Default 100 (≈ 50 ms at 2 kHz; normal
     /// tracking never misses more than 2 in a row). A backstop: the covariance growth usually
     /// trips first.
     pub max_failures_in_a_row: u32,
@@ -70,8 +71,8 @@ pub struct LockParams {
     /// ... from at least this many different LEPDs among the last `relock_min_updates`
     /// updates... Default 3.
     pub relock_min_lepds: usize,
-    /// ... with at most this fraction of failures among the last `relock_min_updates` cycles,
-    /// and every loss criterion clear. Default 0.3.
+    /// ... with at most this fraction of failures among the last `relock_min_updates` measured
+    /// cycles (no-candidate cycles do not count), and every loss criterion clear. Default 0.3.
     pub relock_max_failure_fraction: f64,
 }
 
@@ -173,9 +174,16 @@ impl LockMonitor {
         }
     }
 
-    /// Record one cycle: `lepd` of an accepted update, the innovation statistic of a measurement
-    /// that reached the gate, the position σ after the step.
-    fn record(&mut self, p: &LockParams, gate_chi2: f64, updated_lepd: Option<u8>, nis: Option<f64>, std_m: f64) {
+    /// Record one cycle: whether a measurement was `attempted` at all, `lepd` of an accepted
+    /// update, the innovation statistic of a measurement that reached the gate, the position σ
+    /// after the step. A cycle with no candidate (every visible LED held back by the pulse-duty
+    /// guard of §4.2, as with 3-4 LEDs in view) is no evidence about the estimate: it counts
+    /// neither as a failure nor as an update; the covariance growth while coasting
+    /// ([`LockParams::max_coast_std_m`]) still bounds how long the filter may go without one.
+    fn record(&mut self, p: &LockParams, gate_chi2: f64, attempted: bool, updated_lepd: Option<u8>, nis: Option<f64>, std_m: f64) {
+        if !attempted {
+            return;
+        }
         if let Some(d2) = nis {
             let d2 = d2.min(gate_chi2);
             if let Some(old) = Self::push_ring(&mut self.nis, &mut self.nis_next, p.nis_window, d2) {
@@ -360,7 +368,23 @@ struct BallTracker {
     relock_by_acquisition: bool,
     /// The pose of the last successful update while in lock: where the local search starts.
     last_good: Option<Isometry3<f64>>,
+    // --- blocked views (issue 4: hands waved in front of the sensors) ---
+    /// Readings in a row per view that saw nothing of an LED predicted well inside the LEPD.
+    view_misses: [u8; NUM_VIEWS],
+    /// Device time until which each view is passed over as blocked, seconds.
+    view_blocked_until_s: [f64; NUM_VIEWS],
 }
+
+/// A view whose last this many readings saw nothing, although selection predicted the LED well
+/// inside its LEPD, is taken as blocked (a hand over its lens). Chosen: with a calibrated map one
+/// miss in a row is rare (the selected LED lies within 90 % of the half side), three almost never
+/// happen by chance; three cost 1.5 ms.
+const BLOCKED_AFTER_MISSES: u8 = 3;
+
+/// ... and is passed over for this long, seconds, then tried again. Chosen: hands block lenses
+/// for 0.1-1 s (the `occlusion` scenario); one probe per blocked view every 50 ms costs under 1 %
+/// of the cycles and finds a view free again within 50 ms.
+const BLOCKED_VIEW_HOLD_S: f64 = 0.05;
 
 /// Counters over a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -440,7 +464,7 @@ impl Tracker {
             let filter = ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?;
             let selector = Selector::new(ceiling.len(), config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)), config.select.clone());
             let monitor = LockMonitor::new(&config.lock, Self::position_std(&filter));
-            balls.push(BallTracker { filter, camera, selector, monitor, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, last_good: None });
+            balls.push(BallTracker { filter, camera, selector, monitor, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, last_good: None, view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
         }
         let led_anchor_m = vec![None; ceiling.len()];
         Ok(Tracker { config, ceiling, sensor, leds, agc, guard, balls, led_anchor_m, turn: 0, stats: TrackerStats::default(), acquisitions: Vec::new() })
@@ -600,6 +624,8 @@ impl Tracker {
         let b = balls.get_mut(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} out of range ({n_balls} balls)")))?;
         let pose_now = Self::pose_at(b, now_s);
         let ball_pos = pose_now.translation.vector;
+        let mask = b.view_blocked_until_s.iter().enumerate().fold(0u32, |m, (i, &t)| if t > now_s { m | (1 << i) } else { m });
+        b.selector.set_skip_views(mask);
         let half_side = 0.5 * b.camera.active_side_m(ViewId(0));
         let led_pos = |id: LedId| Point3::from(leds.get(id.0 as usize).map(|l| l.position_m).unwrap_or_default());
         let drive_for = |id: LedId| -> LedDrive { agc.drive_for(id.0 as usize, (led_pos(id).coords - ball_pos).norm()) };
@@ -644,6 +670,7 @@ impl Tracker {
         let mut d2_gated = false;
         let kind = match m.outcome {
             Outcome::Seen { uv_m, var_uv_m2 } => {
+                b.view_misses[choice.view.index()] = 0;
                 let led = leds.get_mut(led_index).ok_or_else(|| Error::invalid("led", "out of range"))?;
                 b.filter.age_led(led, m.t_s - led.last_used_s);
                 led.last_used_s = m.t_s;
@@ -669,6 +696,12 @@ impl Tracker {
             }
             Outcome::NotSeen => {
                 stats.not_seen += 1;
+                let v = choice.view.index();
+                b.view_misses[v] = b.view_misses[v].saturating_add(1);
+                if b.view_misses[v] >= BLOCKED_AFTER_MISSES {
+                    b.view_misses[v] = 0;
+                    b.view_blocked_until_s[v] = m.t_s + BLOCKED_VIEW_HOLD_S;
+                }
                 b.filter.predict(m.t_s);
                 StepKind::NotSeen
             }
@@ -680,7 +713,7 @@ impl Tracker {
         };
         let lepd = (kind == StepKind::Updated).then(|| crate::ball::geometry::VIEW_TOPOLOGY[choice.view.index()].1 as u8);
         let nis = if d2_gated { Some(config.filter.gate_chi2) } else { d2 };
-        Self::track_lock(b, config, stats, lepd, nis, m.t_s);
+        Self::track_lock(b, config, stats, true, lepd, nis, m.t_s);
         if b.locked && kind == StepKind::Updated {
             b.last_good = Some(b.filter.world_from_ball());
         }
@@ -695,16 +728,18 @@ impl Tracker {
         let b = balls.get_mut(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} out of range ({n_balls} balls)")))?;
         stats.no_candidate += 1;
         b.filter.predict(t_s);
-        Self::track_lock(b, config, stats, None, None, t_s);
+        Self::track_lock(b, config, stats, false, None, None, t_s);
         Ok(Self::estimate(b, ball, t_s, StepKind::NoCandidate, None, None))
     }
 
-    /// The lock monitor after one cycle (see [`LockParams`]): `lepd` of an accepted update,
-    /// the innovation statistic of a measurement that reached the gate, the estimate's time.
-    fn track_lock(b: &mut BallTracker, config: &TrackerConfig, stats: &mut TrackerStats, lepd: Option<u8>, nis: Option<f64>, t_s: f64) {
+    /// The lock monitor after one cycle (see [`LockParams`]): whether a measurement was
+    /// `attempted`, `lepd` of an accepted update, the innovation statistic of a measurement that
+    /// reached the gate, the estimate's time.
+    #[allow(clippy::too_many_arguments)]
+    fn track_lock(b: &mut BallTracker, config: &TrackerConfig, stats: &mut TrackerStats, attempted: bool, lepd: Option<u8>, nis: Option<f64>, t_s: f64) {
         let std = Self::position_std(&b.filter);
         let lock = &config.lock;
-        b.monitor.record(lock, config.filter.gate_chi2, lepd, nis, std);
+        b.monitor.record(lock, config.filter.gate_chi2, attempted, lepd, nis, std);
         let loss = b.monitor.loss(lock, std);
         if !b.locked {
             stats.time_unlocked_s += (t_s - b.last_event_s).max(0.0);
