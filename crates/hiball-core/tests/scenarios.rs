@@ -22,7 +22,8 @@ fn assert_passes(r: &ScenarioReport) {
     assert!(r.passed && failed.is_empty(), "{} failed: {}", r.name, failed.join("; "));
 }
 
-/// Seed 1 passes (largest locked error 3.8 mm, never loses lock); seeds 2-5 do not yet, see
+/// Seed 1 passes (largest locked error 2.4 mm, never loses lock: views found blocked are passed
+/// over, so the others keep the lock); seeds 2, 3, 5 pass too, seed 4 not yet, see
 /// [`every_scenario_on_every_seed`].
 #[test]
 fn occlusion() {
@@ -40,8 +41,14 @@ fn occlusion() {
 /// with no candidate; the tracker counts each as a failure, its position std passes 2 cm within
 /// 0.25 s and lock is lost (largest locked error 6.8 mm), and acquisition cannot find the pose
 /// from 4 LEDs (20,000 cycles, no scan hit): locked 0.5 % of the time.
+/// Measured after work-acq2 (no-candidate cycles no longer count as misses): still locked only
+/// 0.04 %: after 2 updates in 3 ms (17 no-candidate cycles) the start velocity σ of 0.5 m/s
+/// grows the position σ by 1.5 mm (coasting). With the coasting and σ limits lifted the filter
+/// itself diverges (σ 50 mm after 0.1 s, error 0.3 m after 0.4 s, 2840 of 4487 readings not
+/// seen): with 4 LEDs at the 1:50 duty the process noise outruns the measurements. Needs filter
+/// work (a stationary process model or a smaller process noise when few LEDs are in view).
 #[test]
-#[ignore = "needs work-acq: keeps lock with 3-4 LEDs (no-candidate cycles count as failures), locked 0.5 %, locked error 6.8 mm"]
+#[ignore = "needs filter work: with 4 LEDs at the 1:50 duty the filter itself diverges (σ 50 mm in 0.1 s), locked 0.04 %"]
 fn table_edge() {
     let r = run("table-edge");
     assert_passes(&r);
@@ -49,8 +56,12 @@ fn table_edge() {
 
 /// Measured before work-acq: never loses lock, position RMSE 1.8 mm, but the filter's own
 /// position std is 2-3.6 mm at 0.3-0.5 m height, and estimates marked locked reach 5.43 mm.
+/// Measured in work-acq2: the error is lateral (x, y; z stays within 2 mm), in brief spikes
+/// of 4.5-5.5 mm at the bottom of the head bob (z ≈ 0.3 m), where σ is 2.5-2.8 mm: 2σ, so a
+/// σ threshold that would refuse those (σ ≤ 2.5 mm) refuses most of the run (σ 2-2.8 mm) and the
+/// locked fraction fails instead. Needs accuracy work (process noise / LED map at 2.5 m range).
 #[test]
-#[ignore = "needs work-acq: claims lock with a 5.4 mm error (filter std 2-3.6 mm far below the ceiling)"]
+#[ignore = "needs accuracy work: lateral error spikes 5.5 mm at 2σ (σ 2.5-2.8 mm) at 0.3 m height"]
 fn crawl() {
     let r = run("crawl");
     assert_passes(&r);
@@ -97,8 +108,8 @@ fn cold_start() {
 /// Measured before work-acq: lock is dropped 0.098 s into the blackout and regained 0.18 s
 /// after it (one full acquisition, 7,778 cycles), but while coasting into the blackout the
 /// estimates marked locked drift to 13.1 mm (position std threshold 2 cm).
+/// Seed 1: largest locked error 2.4 mm, back in lock 0.07 s after the LEDs return.
 #[test]
-#[ignore = "needs work-acq: detect the blackout before the coasting estimate drifts (13.1 mm while marked locked)"]
 fn blackout() {
     let r = run("blackout");
     assert!(r.metrics.acquisitions >= 1, "the blackout must cost lock and be reacquired");
@@ -117,9 +128,18 @@ fn blackout() {
 /// - lean (3.3-3.8 mm), dead-leds (2.9-3.7 mm), outliers (2.7-3.7 mm) and cold-start (lock in
 ///   0.08-0.15 s, 2.1-3.9 mm) pass on all five.
 ///
+///
+/// Measured after work-acq2 (blocked views passed over, no-candidate cycles not misses):
+/// - occlusion passes on seeds 1, 2, 3, 5 (locked 100, 93.3, 100, 100 %); seed 4 locked 89.5 %
+///   (one loss by coasting while 5 of 6 lenses were covered, back 0.39 s after they cleared);
+/// - blackout passes on seeds 1, 2, 3, 5 (back in 0.07-0.17 s, ≤ 3.1 mm); seed 4 back in 0.56 s;
+/// - crawl fails on seeds 1, 4, 5 (5.5, 5.5, 5.7 mm), passes on 2, 3 (4.3, 4.9 mm);
+/// - table-edge fails on all (locked 0.04-0.05 %), panel-bump on all (autocal, filter work);
+/// - lean, dead-leds, outliers, cold-start pass on all five.
+///
 /// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --ignored --nocapture`
 #[test]
-#[ignore = "needs work-acq: occlusion seeds 2-5, crawl, blackout, table-edge (and panel-bump: autocal) fail; see the doc comment"]
+#[ignore = "occlusion seed 4, blackout seed 4, crawl 1/4/5, table-edge and panel-bump fail; see the doc comment"]
 fn every_scenario_on_every_seed() {
     let mut failed = Vec::new();
     for info in &SCENARIOS {

@@ -789,3 +789,58 @@ impl Tracker {
         Estimate { t_s, ball: ball as u8, world_from_ball: b.filter.world_from_ball(), kind, choice, locked: b.locked, position_std_m: Self::position_std(&b.filter), lock_loss: b.loss, mahalanobis2 }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ball::HiBall;
+
+    /// A cycle with no candidate LED measures nothing: a long run of them is not a run of misses
+    /// (the coasting σ growth still bounds it); the same number of measured failures is.
+    #[test]
+    fn no_candidate_cycles_are_not_misses() {
+        let p = LockParams::default();
+        let gate = FilterParams::default().gate_chi2;
+        let mut m = LockMonitor::new(&p, 1e-3);
+        for _ in 0..(3 * p.max_failures_in_a_row) {
+            m.record(&p, gate, false, None, None, 1e-3);
+        }
+        assert_eq!(m.loss(&p, 1e-3), None);
+        for _ in 0..p.max_failures_in_a_row {
+            m.record(&p, gate, true, None, None, 1e-3);
+        }
+        assert_eq!(m.loss(&p, 1e-3), Some(LockLoss::Misses));
+        // Coasting still trips without any measured cycle.
+        let mut m = LockMonitor::new(&p, 1e-3);
+        m.record(&p, gate, false, None, None, 3e-3);
+        assert_eq!(m.loss(&p, 3e-3), Some(LockLoss::Coasting));
+    }
+
+    /// Views in the skip mask are never chosen; with every view masked there is no choice.
+    #[test]
+    fn skipped_views_are_passed_over() {
+        let ceiling = Ceiling::unc_default();
+        let camera = CameraModel::pinhole(&HiBall::design());
+        let (lo, hi) = ceiling.bounds_xy();
+        let pose = Isometry3::translation(0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 1.7);
+        let half = 0.5 * camera.active_side_m(ViewId(0));
+        let pos = |id: LedId| ceiling.led(id).position_m;
+        let mut sel = Selector::new(ceiling.len(), 7, SelectParams::default());
+        let mut seen = [false; NUM_VIEWS];
+        for _ in 0..500 {
+            if let Some(c) = sel.choose(&camera, &pose, &ceiling, half, pos, |_| true) {
+                seen[c.view.index()] = true;
+            }
+        }
+        let free: Vec<usize> = (0..NUM_VIEWS).filter(|&v| seen[v]).collect();
+        assert!(free.len() >= 3, "{free:?}");
+        let keep = free[1];
+        sel.set_skip_views(!(1u32 << keep));
+        for _ in 0..200 {
+            let c = sel.choose(&camera, &pose, &ceiling, half, pos, |_| true).expect("the unmasked view has candidates");
+            assert_eq!(c.view.index(), keep);
+        }
+        sel.set_skip_views(u32::MAX);
+        assert!(sel.choose(&camera, &pose, &ceiling, half, pos, |_| true).is_none());
+    }
+}
