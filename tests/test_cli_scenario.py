@@ -107,7 +107,10 @@ def test_faults_set_from_python_act_inside_the_lab():
     dark = lab.simulate(the_lab, duration_s=1.0)
     t = np.asarray(dark["t_s"])
     during = (t > 0.31) & (t < 0.59)
-    assert during.any() and np.all(np.asarray(dark["kind"])[during] == 2), "every reading in a blackout is 'not seen'"
+    kinds = np.asarray(dark["kind"])[during]
+    # Every reading in a blackout is 'not seen' (2); views found blocked are then passed over, so
+    # the other cycles have no candidate (4).
+    assert during.any() and np.any(kinds == 2) and np.all((kinds == 2) | (kinds == 4)), "every reading in a blackout is 'not seen'"
     assert np.all(np.asarray(healthy["kind"]) == 0)
     with pytest.raises(ValueError, match="lens 7"):
         lab.set_faults(the_lab, occlusions=[{"from_s": 0.0, "to_s": 1.0, "lenses": [7]}])
