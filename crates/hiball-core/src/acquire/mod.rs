@@ -730,9 +730,29 @@ pub fn acquire(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, params: &Acq
     acquire_from(ctx, hw, None, params)
 }
 
+/// Where a local search starts: the last good pose, its device time (s) and the filter's velocity
+/// then (m/s); each local search starts from the position extrapolated to its own time.
+#[derive(Debug, Clone, Copy)]
+struct Near<'a> {
+    pose: &'a Isometry3<f64>,
+    t_s: f64,
+    velocity_m_per_s: Vector3<f64>,
+}
+
+impl Near<'_> {
+    /// The last good pose moved on at its velocity to `now_s`, for at most `params.local_for_s`
+    /// (a longer extrapolation at constant velocity is not trusted).
+    fn at(&self, now_s: f64, params: &AcquireParams) -> Isometry3<f64> {
+        let dt = (now_s - self.t_s).clamp(0.0, params.local_for_s);
+        let mut pose = *self.pose;
+        pose.translation.vector += self.velocity_m_per_s * dt;
+        pose
+    }
+}
+
 /// [`acquire`], and, if `near` is given (the last good pose after a loss of lock), a local
 /// search from it first and again every `params.local_every` scan flashes.
-fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Option<&Isometry3<f64>>, params: &AcquireParams) -> Result<AcquireReport> {
+fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Option<Near<'_>>, params: &AcquireParams) -> Result<AcquireReport> {
     params.validate()?;
     let started_s = hw.now_s();
     let mut report = AcquireReport {
@@ -761,12 +781,13 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
             }
             // Every `local_every` scan flashes, look again near the last good pose (cheap when
             // nothing is seen: a verification gives up after 20 cycles).
-            if let Some(pose) = near {
+            if let Some(near) = near {
                 if since_local >= params.local_every && hw.now_s() - started_s <= params.local_for_s {
                     since_local = 0;
                     report.summary.hypotheses_verified += 1;
                     let before = count;
-                    let found = verify(ctx, hw, pose, params.local_position_sigma_m, params.local_orientation_sigma_rad, params, &mut count)?;
+                    let pose = near.at(hw.now_s(), params);
+                    let found = verify(ctx, hw, &pose, params.local_position_sigma_m, params.local_orientation_sigma_rad, params, &mut count)?;
                     report.summary.verify_measurements += count - before;
                     if let Some(f) = found {
                         report.filter = Some(f);
@@ -896,5 +917,18 @@ fn fit_and_verify(
 /// mid-scan is then recovered locally).
 pub fn reacquire_near(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, last_good: &Isometry3<f64>, params: &AcquireParams) -> Result<AcquireReport> {
     params.validate()?;
-    acquire_from(ctx, hw, Some(last_good), params)
+    let t_s = hw.now_s();
+    acquire_from(ctx, hw, Some(Near { pose: last_good, t_s, velocity_m_per_s: Vector3::zeros() }), params)
+}
+
+/// [`reacquire_near`] for a moving ball: each local search starts from the last good pose
+/// `last_good` (device time `last_good_t_s`) moved on at the filter's velocity then,
+/// `velocity_m_per_s` (m/s), to the search's time — where a ball that kept walking is now —
+/// for at most `params.local_for_s` (issue 4: back in lock within 0.5 s).
+pub fn reacquire_moving(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, last_good: &Isometry3<f64>, last_good_t_s: f64, velocity_m_per_s: Vector3<f64>, params: &AcquireParams) -> Result<AcquireReport> {
+    params.validate()?;
+    if !(last_good_t_s.is_finite() && velocity_m_per_s.iter().all(|v| v.is_finite())) {
+        return Err(Error::invalid("reacquire_moving", "last good time and velocity must be finite"));
+    }
+    acquire_from(ctx, hw, Some(Near { pose: last_good, t_s: last_good_t_s, velocity_m_per_s }), params)
 }

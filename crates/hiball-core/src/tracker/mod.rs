@@ -7,7 +7,7 @@
 //! signal strengths and timing, plus the ceiling's *design* LED positions. It runs unchanged
 //! against the simulator, a CIB driver or a replay.
 
-use nalgebra::{Isometry3, Point3, SMatrix, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, SMatrix, Translation3, UnitQuaternion, Vector3};
 
 use crate::acquire::{self, AcquireContext, AcquireParams, AcquireSummary};
 use crate::ball::{CameraModel, ViewId, NUM_VIEWS};
@@ -368,6 +368,9 @@ struct BallTracker {
     relock_by_acquisition: bool,
     /// The pose of the last successful update while in lock: where the local search starts.
     last_good: Option<Isometry3<f64>>,
+    /// ... its device time, s, and the filter's velocity then, m/s (the search extrapolates).
+    last_good_t_s: f64,
+    last_good_velocity_m_per_s: Vector3<f64>,
     // --- blocked views (issue 4: hands waved in front of the sensors) ---
     /// Readings in a row per view that saw nothing of an LED predicted well inside the LEPD.
     view_misses: [u8; NUM_VIEWS],
@@ -464,7 +467,7 @@ impl Tracker {
             let filter = ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?;
             let selector = Selector::new(ceiling.len(), config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)), config.select.clone());
             let monitor = LockMonitor::new(&config.lock, Self::position_std(&filter));
-            balls.push(BallTracker { filter, camera, selector, monitor, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, last_good: None, view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
+            balls.push(BallTracker { filter, camera, selector, monitor, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
         }
         let led_anchor_m = vec![None; ceiling.len()];
         Ok(Tracker { config, ceiling, sensor, leds, agc, guard, balls, led_anchor_m, turn: 0, stats: TrackerStats::default(), acquisitions: Vec::new() })
@@ -513,7 +516,7 @@ impl Tracker {
         let b = balls.get_mut(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} out of range ({n_balls} balls)")))?;
         let mut ctx = AcquireContext { ceiling, leds, sensor, agc, guard, camera: &b.camera, filter: &config.filter, ball: ball as u8 };
         let report = match b.last_good {
-            Some(pose) => acquire::reacquire_near(&mut ctx, hw, &pose, params)?,
+            Some(pose) => acquire::reacquire_moving(&mut ctx, hw, &pose, b.last_good_t_s, b.last_good_velocity_m_per_s, params)?,
             None => acquire::acquire(&mut ctx, hw, params)?,
         };
         let summary = report.summary;
@@ -529,6 +532,8 @@ impl Tracker {
             b.monitor.restart(Self::position_std(&b.filter));
             b.relock_by_acquisition = true;
             b.last_good = Some(b.filter.world_from_ball());
+            b.last_good_t_s = summary.ended_s;
+            b.last_good_velocity_m_per_s = b.filter.velocity_m_per_s();
             stats.acquisitions_locked += 1;
         }
         acquisitions.push(summary);
@@ -716,6 +721,8 @@ impl Tracker {
         Self::track_lock(b, config, stats, true, lepd, nis, m.t_s);
         if b.locked && kind == StepKind::Updated {
             b.last_good = Some(b.filter.world_from_ball());
+            b.last_good_t_s = m.t_s;
+            b.last_good_velocity_m_per_s = b.filter.velocity_m_per_s();
         }
         Ok(Self::estimate(b, ball, m.t_s, kind, Some(choice), d2))
     }
