@@ -23,8 +23,7 @@ fn assert_passes(r: &ScenarioReport) {
 }
 
 /// Seed 1 passes (largest locked error 2.4 mm, never loses lock: views found blocked are passed
-/// over, so the others keep the lock); seeds 2, 3, 5 pass too, seed 4 not yet, see
-/// [`every_scenario_on_every_seed`].
+/// over, so the others keep the lock); seeds 2-5 pass too, see [`every_scenario_on_every_seed`].
 #[test]
 fn occlusion() {
     let r = run("occlusion");
@@ -108,7 +107,7 @@ fn cold_start() {
 /// Measured before work-acq: lock is dropped 0.098 s into the blackout and regained 0.18 s
 /// after it (one full acquisition, 7,778 cycles), but while coasting into the blackout the
 /// estimates marked locked drift to 13.1 mm (position std threshold 2 cm).
-/// Seed 1: largest locked error 2.4 mm, back in lock 0.07 s after the LEDs return.
+/// Seed 1: largest locked error 2.4 mm, back in lock 0.06 s after the LEDs return.
 #[test]
 fn blackout() {
     let r = run("blackout");
@@ -129,17 +128,17 @@ fn blackout() {
 ///   0.08-0.15 s, 2.1-3.9 mm) pass on all five.
 ///
 ///
-/// Measured after work-acq2 (blocked views passed over, no-candidate cycles not misses):
-/// - occlusion passes on seeds 1, 2, 3, 5 (locked 100, 93.3, 100, 100 %); seed 4 locked 89.5 %
-///   (one loss by coasting while 5 of 6 lenses were covered, back 0.39 s after they cleared);
-/// - blackout passes on seeds 1, 2, 3, 5 (back in 0.07-0.17 s, ≤ 3.1 mm); seed 4 back in 0.56 s;
+/// Measured after work-acq2 (blocked views passed over, no-candidate cycles not misses, local
+/// search from the pose extrapolated at the last velocity):
+/// - occlusion passes on all five (locked 100, 95.6, 100, 90.5, 100 %; ≤ 3.4 mm);
+/// - blackout passes on all five (back in lock 0.06, 0.08, 0.13, 0.21, 0.17 s; ≤ 3.1 mm);
 /// - crawl fails on seeds 1, 4, 5 (5.5, 5.5, 5.7 mm), passes on 2, 3 (4.3, 4.9 mm);
 /// - table-edge fails on all (locked 0.04-0.05 %), panel-bump on all (autocal, filter work);
 /// - lean, dead-leds, outliers, cold-start pass on all five.
 ///
 /// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --ignored --nocapture`
 #[test]
-#[ignore = "occlusion seed 4, blackout seed 4, crawl 1/4/5, table-edge and panel-bump fail; see the doc comment"]
+#[ignore = "crawl seeds 1/4/5, table-edge and panel-bump fail; see the doc comment"]
 fn every_scenario_on_every_seed() {
     let mut failed = Vec::new();
     for info in &SCENARIOS {
