@@ -9,7 +9,7 @@ use numpy::{IntoPyArray, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use hiball::ball::{ViewId, NUM_VIEWS};
+use hiball::ball::ViewId;
 use hiball::ceiling::LedId;
 use hiball::cib::{CibDevice, CibHost, DeviceConfig, DeviceStats, FaultRates, HostConfig, HostStats, TcpConnector};
 use hiball::device::{Hardware, MeasureRequest, Measurement, Outcome};
@@ -19,7 +19,7 @@ use hiball::sim::{start_tracker, Lab};
 use crate::ceiling::PyCeiling;
 use crate::errors::{py_result, to_py};
 use crate::sensor::PySensorParams;
-use crate::sim::{configs, PyLab};
+use crate::sim::{configs, measurement_dict, outcome_code, requests_from_arrays, PyLab};
 
 fn invalid(what: &str, msg: impl Into<String>) -> PyErr {
     to_py(hiball::Error::invalid(what, msg))
@@ -129,37 +129,6 @@ pub struct PyCibHost {
     inner: CibHost<TcpConnector>,
 }
 
-fn outcome_code(o: &Outcome) -> i8 {
-    match o {
-        Outcome::Seen { .. } => 0,
-        Outcome::NotSeen => 1,
-        Outcome::Saturated => 2,
-    }
-}
-
-fn measurement_dict<'py>(py: Python<'py>, m: &Measurement) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("t_s", m.t_s)?;
-    d.set_item("duration_s", m.duration_s)?;
-    d.set_item("outcome", ["seen", "not_seen", "saturated"][outcome_code(&m.outcome) as usize])?;
-    match m.outcome {
-        Outcome::Seen { uv_m, var_uv_m2 } => {
-            d.set_item("uv_m", uv_m.to_vec())?;
-            d.set_item("var_uv_m2", var_uv_m2.to_vec())?;
-        }
-        _ => {
-            d.set_item("uv_m", py.None())?;
-            d.set_item("var_uv_m2", py.None())?;
-        }
-    }
-    d.set_item("strength", m.strength)?;
-    d.set_item("dark_before", m.raw.dark_before.to_vec())?;
-    d.set_item("light", m.raw.light.to_vec())?;
-    d.set_item("dark_after", m.raw.dark_after.to_vec())?;
-    d.set_item("integrations", m.raw.integrations)?;
-    Ok(d)
-}
-
 #[pymethods]
 impl PyCibHost {
     #[new]
@@ -197,18 +166,8 @@ impl PyCibHost {
         integrations: PyReadonlyArray1<'_, i64>,
         ball: u8,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let (v, l, c, n) = (views.as_array(), leds.as_array(), current_a.as_array(), integrations.as_array());
-        let len = v.len();
-        if l.len() != len || c.len() != len || n.len() != len {
-            return Err(invalid("arrays", format!("views, leds, current_a and integrations must have one length (got {}, {}, {}, {})", len, l.len(), c.len(), n.len())));
-        }
-        let mut reqs = Vec::with_capacity(len);
-        for k in 0..len {
-            if !(0..NUM_VIEWS as i64).contains(&v[k]) || l[k] < 0 || l[k] > u32::MAX as i64 || n[k] < 1 || n[k] > u32::MAX as i64 {
-                return Err(invalid("request", format!("row {k}: view {}, led {}, integrations {} out of range", v[k], l[k], n[k])));
-            }
-            reqs.push(MeasureRequest { ball, view: ViewId(v[k] as u8), led: LedId(l[k] as u32), drive: LedDrive { current_a: c[k], integrations: n[k] as u32 } });
-        }
+        let reqs = requests_from_arrays(&views, &leds, &current_a, &integrations, ball)?;
+        let len = reqs.len();
         let host = &mut self.inner;
         let t0 = std::time::Instant::now();
         let got: hiball::Result<Vec<Measurement>> = py.detach(|| {

@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 
 use hiball::ball::{ViewId, NUM_VIEWS};
 use hiball::ceiling::LedId;
-use hiball::device::{Hardware, MeasureRequest, Outcome};
+use hiball::device::{Hardware, MeasureRequest, Measurement, Outcome};
 use hiball::select::view_footprint_on_ceiling;
 use hiball::sensor::LedDrive;
 use hiball::sim::{self, CameraChoice, Coverage, CoverageOptions, Lab, LabConfig, RunLog, RunOptions};
@@ -60,6 +60,64 @@ fn outcome_name(o: &Outcome) -> &'static str {
         Outcome::NotSeen => "not_seen",
         Outcome::Saturated => "saturated",
     }
+}
+
+/// The outcome as the batch arrays carry it: 0 seen, 1 not seen, 2 saturated.
+pub(crate) fn outcome_code(o: &Outcome) -> i8 {
+    match o {
+        Outcome::Seen { .. } => 0,
+        Outcome::NotSeen => 1,
+        Outcome::Saturated => 2,
+    }
+}
+
+/// One measurement as the dict `Lab.measure` (and `CibHost.measure`) return.
+pub(crate) fn measurement_dict<'py>(py: Python<'py>, m: &Measurement) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("t_s", m.t_s)?;
+    d.set_item("duration_s", m.duration_s)?;
+    d.set_item("outcome", outcome_name(&m.outcome))?;
+    match m.outcome {
+        Outcome::Seen { uv_m, var_uv_m2 } => {
+            d.set_item("uv_m", uv_m.to_vec())?;
+            d.set_item("var_uv_m2", var_uv_m2.to_vec())?;
+        }
+        _ => {
+            d.set_item("uv_m", py.None())?;
+            d.set_item("var_uv_m2", py.None())?;
+        }
+    }
+    d.set_item("strength", m.strength)?;
+    d.set_item("dark_before", m.raw.dark_before.to_vec())?;
+    d.set_item("light", m.raw.light.to_vec())?;
+    d.set_item("dark_after", m.raw.dark_after.to_vec())?;
+    d.set_item("integrations", m.raw.integrations)?;
+    Ok(d)
+}
+
+/// The requests of a batch call (`measure_many`): equal-length arrays of views, LEDs, currents
+/// and integrations for ball `ball`, every row checked before anything is measured; an error
+/// names the row.
+pub(crate) fn requests_from_arrays(
+    views: &PyReadonlyArray1<'_, i64>,
+    leds: &PyReadonlyArray1<'_, i64>,
+    current_a: &PyReadonlyArray1<'_, f64>,
+    integrations: &PyReadonlyArray1<'_, i64>,
+    ball: u8,
+) -> PyResult<Vec<MeasureRequest>> {
+    let (v, l, c, n) = (views.as_array(), leds.as_array(), current_a.as_array(), integrations.as_array());
+    let len = v.len();
+    if l.len() != len || c.len() != len || n.len() != len {
+        return Err(invalid("arrays", format!("views, leds, current_a and integrations must have one length (got {}, {}, {}, {})", len, l.len(), c.len(), n.len())));
+    }
+    (0..len)
+        .map(|k| {
+            if !(0..NUM_VIEWS as i64).contains(&v[k]) || l[k] < 0 || l[k] > u32::MAX as i64 || n[k] < 1 || n[k] > u32::MAX as i64 {
+                return Err(invalid("request", format!("row {k}: view {}, led {}, integrations {} out of range", v[k], l[k], n[k])));
+            }
+            Ok(MeasureRequest { ball, view: ViewId(v[k] as u8), led: LedId(l[k] as u32), drive: LedDrive { current_a: c[k], integrations: n[k] as u32 } })
+        })
+        .collect()
 }
 
 /// The default lab configuration as JSON (the Python layer shows it as a dict).
@@ -169,26 +227,7 @@ impl PyLab {
     fn measure<'py>(&mut self, py: Python<'py>, view: u8, led: u32, current_a: f64, integrations: u32, ball: u8) -> PyResult<Bound<'py, PyDict>> {
         let req = MeasureRequest { ball, view: ViewId(view), led: LedId(led), drive: LedDrive { current_a, integrations } };
         let m = py_result(self.inner.measure(&req))?;
-        let d = PyDict::new(py);
-        d.set_item("t_s", m.t_s)?;
-        d.set_item("duration_s", m.duration_s)?;
-        d.set_item("outcome", outcome_name(&m.outcome))?;
-        match m.outcome {
-            Outcome::Seen { uv_m, var_uv_m2 } => {
-                d.set_item("uv_m", uv_m.to_vec())?;
-                d.set_item("var_uv_m2", var_uv_m2.to_vec())?;
-            }
-            _ => {
-                d.set_item("uv_m", py.None())?;
-                d.set_item("var_uv_m2", py.None())?;
-            }
-        }
-        d.set_item("strength", m.strength)?;
-        d.set_item("dark_before", m.raw.dark_before.to_vec())?;
-        d.set_item("light", m.raw.light.to_vec())?;
-        d.set_item("dark_after", m.raw.dark_after.to_vec())?;
-        d.set_item("integrations", m.raw.integrations)?;
-        Ok(d)
+        measurement_dict(py, &m)
     }
 
     /// Many measurements in sequence (one batch call): arrays `views`, `leds`, `current_a`,
@@ -204,22 +243,15 @@ impl PyLab {
         integrations: PyReadonlyArray1<'_, i64>,
         ball: u8,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let (v, l, c, n) = (views.as_array(), leds.as_array(), current_a.as_array(), integrations.as_array());
-        let len = v.len();
-        if l.len() != len || c.len() != len || n.len() != len {
-            return Err(invalid("arrays", format!("views, leds, current_a and integrations must have one length (got {}, {}, {}, {})", len, l.len(), c.len(), n.len())));
-        }
+        let reqs = requests_from_arrays(&views, &leds, &current_a, &integrations, ball)?;
+        let len = reqs.len();
         let mut t = Array1::<f64>::zeros(len);
         let mut outcome = Array1::<i8>::zeros(len);
         let mut uv = Array2::<f64>::from_elem((len, 2), f64::NAN);
         let mut var = Array2::<f64>::from_elem((len, 2), f64::NAN);
         let mut strength = Array1::<f64>::zeros(len);
-        for k in 0..len {
-            if !(0..NUM_VIEWS as i64).contains(&v[k]) || l[k] < 0 || l[k] > u32::MAX as i64 || n[k] < 1 || n[k] > u32::MAX as i64 {
-                return Err(invalid("request", format!("row {k}: view {}, led {}, integrations {} out of range", v[k], l[k], n[k])));
-            }
-            let req = MeasureRequest { ball, view: ViewId(v[k] as u8), led: LedId(l[k] as u32), drive: LedDrive { current_a: c[k], integrations: n[k] as u32 } };
-            let m = py_result(self.inner.measure(&req)).map_err(|e| invalid("request", format!("row {k}: {e}")))?;
+        for (k, req) in reqs.iter().enumerate() {
+            let m = py_result(self.inner.measure(req)).map_err(|e| invalid("request", format!("row {k}: {e}")))?;
             t[k] = m.t_s;
             strength[k] = m.strength;
             outcome[k] = match m.outcome {
