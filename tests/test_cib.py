@@ -69,6 +69,7 @@ def test_host_measurements_equal_the_lab_and_refusals_raise_the_same_error():
     for key in ("t_s", "outcome", "strength"):
         assert np.array_equal(got[key], want[key]), key
     assert np.array_equal(got["uv_m"], want["uv_m"], equal_nan=True)
+    assert np.array_equal(got["var_uv_m2"], want["var_uv_m2"], equal_nan=True)
     assert got["wall_seconds"] > 0
     assert host.ping() < 1.0
     stats = host.stats()

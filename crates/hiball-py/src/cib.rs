@@ -12,14 +12,14 @@ use pyo3::types::PyDict;
 use hiball::ball::ViewId;
 use hiball::ceiling::LedId;
 use hiball::cib::{CibDevice, CibHost, DeviceConfig, DeviceStats, FaultRates, HostConfig, HostStats, TcpConnector};
-use hiball::device::{Hardware, MeasureRequest, Measurement, Outcome};
+use hiball::device::{Hardware, MeasureRequest, Measurement};
 use hiball::sensor::LedDrive;
 use hiball::sim::{start_tracker, Lab};
 
 use crate::ceiling::PyCeiling;
 use crate::errors::{py_result, to_py};
 use crate::sensor::PySensorParams;
-use crate::sim::{configs, measurement_dict, outcome_code, requests_from_arrays, PyLab};
+use crate::sim::{batch_dict, configs, measurement_dict, requests_from_arrays, PyLab};
 
 fn invalid(what: &str, msg: impl Into<String>) -> PyErr {
     to_py(hiball::Error::invalid(what, msg))
@@ -154,8 +154,8 @@ impl PyCibHost {
 
     /// Many measurements, pipelined up to the window (one call): arrays ``views``, ``leds``,
     /// ``current_a``, ``integrations`` of equal length. Returns a dict of arrays: ``t_s``,
-    /// ``outcome`` (0 seen, 1 not seen, 2 saturated), ``uv_m`` (N, 2) with NaN unless seen,
-    /// ``strength``, ``wall_seconds`` (the whole batch's wall time).
+    /// ``outcome`` (0 seen, 1 not seen, 2 saturated), ``uv_m`` and ``var_uv_m2`` (N, 2) with NaN
+    /// unless seen, ``strength``, ``wall_seconds`` (the whole batch's wall time).
     #[pyo3(signature = (views, leds, current_a, integrations, ball=0))]
     fn measure_many<'py>(
         &mut self,
@@ -176,25 +176,7 @@ impl PyCibHost {
             Ok(out)
         });
         let wall = t0.elapsed().as_secs_f64();
-        let got = py_result(got)?;
-        let mut t = Array1::<f64>::zeros(len);
-        let mut outcome = Array1::<i8>::zeros(len);
-        let mut uv = Array2::<f64>::from_elem((len, 2), f64::NAN);
-        let mut strength = Array1::<f64>::zeros(len);
-        for (k, m) in got.iter().enumerate() {
-            t[k] = m.t_s;
-            strength[k] = m.strength;
-            outcome[k] = outcome_code(&m.outcome);
-            if let Outcome::Seen { uv_m, .. } = m.outcome {
-                uv[[k, 0]] = uv_m[0];
-                uv[[k, 1]] = uv_m[1];
-            }
-        }
-        let d = PyDict::new(py);
-        d.set_item("t_s", t.into_pyarray(py))?;
-        d.set_item("outcome", outcome.into_pyarray(py))?;
-        d.set_item("uv_m", uv.into_pyarray(py))?;
-        d.set_item("strength", strength.into_pyarray(py))?;
+        let d = batch_dict(py, &py_result(got)?)?;
         d.set_item("wall_seconds", wall)?;
         Ok(d)
     }

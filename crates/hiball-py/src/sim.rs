@@ -95,6 +95,35 @@ pub(crate) fn measurement_dict<'py>(py: Python<'py>, m: &Measurement) -> PyResul
     Ok(d)
 }
 
+/// The answers of a batch call as arrays: `t_s`, `outcome` (0 seen, 1 not seen, 2 saturated),
+/// `uv_m` (N, 2) and `var_uv_m2` (N, 2) with NaN unless seen, `strength`.
+pub(crate) fn batch_dict<'py>(py: Python<'py>, got: &[Measurement]) -> PyResult<Bound<'py, PyDict>> {
+    let len = got.len();
+    let mut t = Array1::<f64>::zeros(len);
+    let mut outcome = Array1::<i8>::zeros(len);
+    let mut uv = Array2::<f64>::from_elem((len, 2), f64::NAN);
+    let mut var = Array2::<f64>::from_elem((len, 2), f64::NAN);
+    let mut strength = Array1::<f64>::zeros(len);
+    for (k, m) in got.iter().enumerate() {
+        t[k] = m.t_s;
+        strength[k] = m.strength;
+        outcome[k] = outcome_code(&m.outcome);
+        if let Outcome::Seen { uv_m, var_uv_m2 } = m.outcome {
+            uv[[k, 0]] = uv_m[0];
+            uv[[k, 1]] = uv_m[1];
+            var[[k, 0]] = var_uv_m2[0];
+            var[[k, 1]] = var_uv_m2[1];
+        }
+    }
+    let d = PyDict::new(py);
+    d.set_item("t_s", t.into_pyarray(py))?;
+    d.set_item("outcome", outcome.into_pyarray(py))?;
+    d.set_item("uv_m", uv.into_pyarray(py))?;
+    d.set_item("var_uv_m2", var.into_pyarray(py))?;
+    d.set_item("strength", strength.into_pyarray(py))?;
+    Ok(d)
+}
+
 /// The requests of a batch call (`measure_many`): equal-length arrays of views, LEDs, currents
 /// and integrations for ball `ball`, every row checked before anything is measured; an error
 /// names the row.
@@ -244,35 +273,11 @@ impl PyLab {
         ball: u8,
     ) -> PyResult<Bound<'py, PyDict>> {
         let reqs = requests_from_arrays(&views, &leds, &current_a, &integrations, ball)?;
-        let len = reqs.len();
-        let mut t = Array1::<f64>::zeros(len);
-        let mut outcome = Array1::<i8>::zeros(len);
-        let mut uv = Array2::<f64>::from_elem((len, 2), f64::NAN);
-        let mut var = Array2::<f64>::from_elem((len, 2), f64::NAN);
-        let mut strength = Array1::<f64>::zeros(len);
+        let mut got = Vec::with_capacity(reqs.len());
         for (k, req) in reqs.iter().enumerate() {
-            let m = py_result(self.inner.measure(req)).map_err(|e| invalid("request", format!("row {k}: {e}")))?;
-            t[k] = m.t_s;
-            strength[k] = m.strength;
-            outcome[k] = match m.outcome {
-                Outcome::Seen { uv_m, var_uv_m2 } => {
-                    uv[[k, 0]] = uv_m[0];
-                    uv[[k, 1]] = uv_m[1];
-                    var[[k, 0]] = var_uv_m2[0];
-                    var[[k, 1]] = var_uv_m2[1];
-                    0
-                }
-                Outcome::NotSeen => 1,
-                Outcome::Saturated => 2,
-            };
+            got.push(py_result(self.inner.measure(req)).map_err(|e| invalid("request", format!("row {k}: {e}")))?);
         }
-        let d = PyDict::new(py);
-        d.set_item("t_s", t.into_pyarray(py))?;
-        d.set_item("outcome", outcome.into_pyarray(py))?;
-        d.set_item("uv_m", uv.into_pyarray(py))?;
-        d.set_item("var_uv_m2", var.into_pyarray(py))?;
-        d.set_item("strength", strength.into_pyarray(py))?;
-        Ok(d)
+        batch_dict(py, &got)
     }
 
     /// Truth (for scoring): `(position (3,), quat_xyzw (4,))` of ball `ball` at lab time `t_s`.
