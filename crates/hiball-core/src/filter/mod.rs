@@ -19,8 +19,11 @@
 //! an integrated random walk with spectral density `μ`, discretised exactly:
 //! `F = [[1, δt], [0, 1]]`, `Q = μ·[[δt³/3, δt²/2], [δt²/2, δt]]`.
 
+mod imm;
 mod leds;
 mod scaat;
+
+pub use imm::{MultipleModelFilter, MultipleModelParams, MAX_MODELS};
 
 pub use leds::{LedDatabase, LedEstimate};
 pub use scaat::{

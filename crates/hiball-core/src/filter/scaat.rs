@@ -217,7 +217,7 @@ impl UpdateStats {
     pub fn rejected(&self) -> u64 {
         self.rejected_invalid + self.rejected_out_of_range + self.rejected_behind + self.rejected_gate + self.rejected_numerical
     }
-    fn count(&mut self, r: Rejection) {
+    pub(crate) fn count(&mut self, r: Rejection) {
         match r {
             Rejection::InvalidInput => self.rejected_invalid += 1,
             Rejection::OutOfRange => self.rejected_out_of_range += 1,
@@ -298,6 +298,10 @@ pub struct ScaatFilter {
     /// (s); a ring, `reopen_next` the slot to write next.
     recent_reopens: [(Vector3<f64>, f64); RECENT_REOPENS],
     reopen_next: usize,
+    /// The last update's innovation `(rᵀS⁻¹r, ln det S)`, whether it passed the gate or not
+    /// (`None` when the update stopped before the innovation: invalid, off the LEPD, behind the
+    /// view, numerical). The multiple-model filter's likelihood of the reading under this model.
+    last_innovation: Option<(f64, f64)>,
 }
 
 impl ScaatFilter {
@@ -315,6 +319,7 @@ impl ScaatFilter {
             gate_rate: 0.0,
             recent_reopens: [(Vector3::zeros(), f64::NEG_INFINITY); RECENT_REOPENS],
             reopen_next: 0,
+            last_innovation: None,
         })
     }
 
@@ -369,6 +374,34 @@ impl ScaatFilter {
     /// The 12×12 state covariance.
     pub fn covariance(&self) -> &SMatrix<f64, STATE_DIM, STATE_DIM> {
         &self.p_cov
+    }
+    /// The external quaternion `q` (the orientation is `q·exp(φ)`).
+    pub fn external_quaternion(&self) -> &UnitQuaternion<f64> {
+        &self.q_ext
+    }
+    /// The last update's innovation `(rᵀS⁻¹r, ln det S)`, gated or not; `None` when that update
+    /// stopped before forming it (invalid input, off the LEPD, behind the view, numerical).
+    pub fn last_innovation(&self) -> Option<(f64, f64)> {
+        self.last_innovation
+    }
+    /// Replace the moments: external quaternion, state and covariance (the multiple-model
+    /// filter's mixing step). `p_cov` is symmetrised; it must be finite.
+    pub(crate) fn set_moments(&mut self, q_ext: UnitQuaternion<f64>, x: &SVector<f64, STATE_DIM>, p_cov: &SMatrix<f64, STATE_DIM, STATE_DIM>) {
+        if x.iter().chain(p_cov.iter()).all(|v| v.is_finite()) {
+            self.q_ext = q_ext;
+            self.x = *x;
+            self.p_cov = 0.5 * (p_cov + p_cov.transpose());
+        }
+    }
+    /// A copy of this filter whose process noise (position and orientation spectral densities)
+    /// is scaled by `scale` (a model of the multiple-model filter).
+    pub(crate) fn with_noise_scale(&self, scale: f64) -> ScaatFilter {
+        let mut f = self.clone();
+        for i in 0..3 {
+            f.params.position_noise_m2_per_s3[i] *= scale;
+            f.params.orientation_noise_rad2_per_s3[i] *= scale;
+        }
+        f
     }
 
     /// Time update to `t_s` (§5.3 eq. (2)): `x ← F·x`, `P ← F·P·Fᵀ + Q`, each pose element with its
@@ -452,6 +485,7 @@ impl ScaatFilter {
     }
 
     fn try_update(&mut self, obs: &Observation, camera: &CameraModel, led: &mut LedEstimate, lepd_half_side_m: f64, refine_led: bool) -> UpdateOutcome {
+        self.last_innovation = None;
         let finite = obs.t_s.is_finite() && obs.uv_measured_m.iter().chain(obs.var_uv_m2.iter()).all(|v| v.is_finite());
         if !finite || obs.var_uv_m2.iter().any(|&v| v < 0.0) || obs.view.0 as usize >= crate::ball::NUM_VIEWS {
             return UpdateOutcome::Rejected(Rejection::InvalidInput);
@@ -498,7 +532,7 @@ impl ScaatFilter {
             let mut h = SMatrix::<f64, 2, STATE_DIM>::zeros();
             h.fixed_view_mut::<2, 3>(0, P).copy_from(&j_p);
             h.fixed_view_mut::<2, 3>(0, PHI).copy_from(&j_phi);
-            kalman_update(&mut self.x, &mut self.p_cov, &h, &r, &rm_led, gate)
+            kalman_update(&mut self.x, &mut self.p_cov, &h, &r, &rm_led, gate, &mut self.last_innovation)
         };
         let result = match result {
             Ok(d2) => {
@@ -547,7 +581,7 @@ impl ScaatFilter {
         h.fixed_view_mut::<2, 3>(0, P).copy_from(j_p);
         h.fixed_view_mut::<2, 3>(0, PHI).copy_from(j_phi);
         h.fixed_view_mut::<2, 3>(0, L).copy_from(j_l);
-        let d2 = kalman_update(&mut xa, &mut pa, &h, r, rm, gate)?;
+        let d2 = kalman_update(&mut xa, &mut pa, &h, r, rm, gate, &mut self.last_innovation)?;
         self.x.copy_from(&xa.fixed_rows::<STATE_DIM>(0));
         self.p_cov.copy_from(&pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0));
         Ok((d2, xa.fixed_rows::<3>(L).into(), pa.fixed_view::<3, 3>(L, L).into()))
@@ -687,6 +721,7 @@ fn kalman_update<const D: usize>(
     r: &Vector2<f64>,
     rm: &Matrix2<f64>,
     gate_chi2: f64,
+    innovation: &mut Option<(f64, f64)>,
 ) -> std::result::Result<f64, Rejection> {
     // A = H·P, 2×D. P is symmetric, so row c of P is its (contiguous) column c; H's zero columns
     // (the velocity blocks, in the HiBall's H) are skipped.
@@ -715,6 +750,10 @@ fn kalman_update<const D: usize>(
     let d2 = r.x * w0 + r.y * w1;
     if !d2.is_finite() {
         return Err(Rejection::Numerical);
+    }
+    if innovation.is_none() {
+        // det S = (l00·l11)² from the Cholesky factor.
+        *innovation = Some((d2, 2.0 * (l00 * l11).ln()));
     }
     if d2 > gate_chi2 {
         return Err(Rejection::Gate);
@@ -781,7 +820,7 @@ mod tests {
         let (mut xs, mut ps) = (x0, p0);
         for (h, z) in hs.iter().zip(&zs) {
             let r = z - h * xs;
-            kalman_update(&mut xs, &mut ps, h, &r, &rm, f64::INFINITY).unwrap();
+            kalman_update(&mut xs, &mut ps, h, &r, &rm, f64::INFINITY, &mut None).unwrap();
         }
         // stacked 6-D update
         let mut hb = SMatrix::<f64, 6, 6>::zeros();
@@ -830,7 +869,7 @@ mod tests {
             let off = 0.02 * k as f64;
             let rm = Matrix2::new(0.1 + 0.05 * k as f64, off, off, 0.3);
             let r = z - h * xs;
-            kalman_update(&mut xs, &mut ps, &h, &r, &rm, 1e300).unwrap();
+            kalman_update(&mut xs, &mut ps, &h, &r, &rm, 1e300, &mut None).unwrap();
             let r_inv = rm.try_inverse().unwrap();
             info += h.transpose() * r_inv * h;
             info_x += h.transpose() * r_inv * z;

@@ -13,7 +13,7 @@ use crate::acquire::{self, AcquireContext, AcquireParams, AcquireSummary};
 use crate::ball::{CameraModel, ViewId, NUM_VIEWS};
 use crate::ceiling::{Ceiling, LedId, PulseGuard};
 use crate::device::{Hardware, MeasureRequest, Measurement, Outcome};
-use crate::filter::{FilterParams, LedDatabase, Observation, Rejection, ScaatFilter, UpdateOutcome, UpdateStats, STATE_DIM};
+use crate::filter::{FilterParams, LedDatabase, MultipleModelFilter, MultipleModelParams, Observation, Rejection, ScaatFilter, UpdateOutcome, UpdateStats, STATE_DIM};
 use crate::select::{Choice, SelectParams, Selector};
 use crate::sensor::{self, Agc, LedDrive, SensorParams};
 use crate::{Error, Result};
@@ -205,9 +205,10 @@ impl LockMonitor {
         }
     }
 
-    /// The first loss criterion that holds, if any.
-    fn loss(&self, p: &LockParams, std_m: f64) -> Option<LockLoss> {
-        let growth2 = std_m * std_m - self.std_at_update_m * self.std_at_update_m;
+    /// The first loss criterion that holds, if any: `std_m` is the estimate's position σ,
+    /// `coast_std_m` the one the coasting criterion watches (what [`LockMonitor::record`] was given).
+    fn loss(&self, p: &LockParams, std_m: f64, coast_std_m: f64) -> Option<LockLoss> {
+        let growth2 = coast_std_m * coast_std_m - self.std_at_update_m * self.std_at_update_m;
         if growth2 > p.max_coast_std_m * p.max_coast_std_m {
             Some(LockLoss::Coasting)
         } else if std_m > p.max_position_std_m || !std_m.is_finite() {
@@ -260,6 +261,9 @@ impl LockMonitor {
 pub struct TrackerConfig {
     /// The SCAAT filter's tunables.
     pub filter: FilterParams,
+    /// The multiple-model filter (§7's future work, [`MultipleModelFilter`]): the process-noise
+    /// scales of its models. `MultipleModelParams::single()` is the paper's single filter.
+    pub multiple_model: MultipleModelParams,
     /// Selection tunables.
     pub select: SelectParams,
     /// Lock-loss detection.
@@ -285,6 +289,7 @@ impl Default for TrackerConfig {
     fn default() -> Self {
         TrackerConfig {
             filter: FilterParams::default(),
+            multiple_model: MultipleModelParams::default(),
             select: SelectParams::default(),
             lock: LockParams::default(),
             led_sigma_m: 5e-3,
@@ -351,7 +356,7 @@ pub struct Estimate {
 /// Per-ball tracking state.
 #[derive(Debug, Clone)]
 struct BallTracker {
-    filter: ScaatFilter,
+    filter: MultipleModelFilter,
     camera: CameraModel,
     selector: Selector,
     monitor: LockMonitor,
@@ -464,9 +469,9 @@ impl Tracker {
         config.lock.validate()?;
         let mut balls = Vec::new();
         for (i, (camera, (pose, p0))) in cameras.into_iter().zip(initial).enumerate() {
-            let filter = ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?;
+            let filter = MultipleModelFilter::new(ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?, &config.multiple_model)?;
             let selector = Selector::new(ceiling.len(), config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)), config.select.clone());
-            let monitor = LockMonitor::new(&config.lock, Self::position_std(&filter));
+            let monitor = LockMonitor::new(&config.lock, Self::coasting_std(&filter));
             balls.push(BallTracker { filter, camera, selector, monitor, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
         }
         let led_anchor_m = vec![None; ceiling.len()];
@@ -526,10 +531,10 @@ impl Tracker {
         }
         b.last_event_s = summary.ended_s;
         if let Some(filter) = report.filter {
-            b.filter = filter;
+            b.filter = MultipleModelFilter::new(filter, &config.multiple_model)?;
             b.locked = true;
             b.loss = None;
-            b.monitor.restart(Self::position_std(&b.filter));
+            b.monitor.restart(Self::coasting_std(&b.filter));
             b.relock_by_acquisition = true;
             b.last_good = Some(b.filter.world_from_ball());
             b.last_good_t_s = summary.ended_s;
@@ -566,7 +571,7 @@ impl Tracker {
         self.balls.get(ball).map(|b| b.filter.stats())
     }
     /// The filter of ball `ball`.
-    pub fn filter(&self, ball: usize) -> Option<&ScaatFilter> {
+    pub fn filter(&self, ball: usize) -> Option<&MultipleModelFilter> {
         self.balls.get(ball).map(|b| &b.filter)
     }
     /// Number of balls tracked.
@@ -746,8 +751,9 @@ impl Tracker {
     fn track_lock(b: &mut BallTracker, config: &TrackerConfig, stats: &mut TrackerStats, attempted: bool, lepd: Option<u8>, nis: Option<f64>, t_s: f64) {
         let std = Self::position_std(&b.filter);
         let lock = &config.lock;
-        b.monitor.record(lock, config.filter.gate_chi2, attempted, lepd, nis, std);
-        let loss = b.monitor.loss(lock, std);
+        let coast = Self::coasting_std(&b.filter);
+        b.monitor.record(lock, config.filter.gate_chi2, attempted, lepd, nis, coast);
+        let loss = b.monitor.loss(lock, std, coast);
         if !b.locked {
             stats.time_unlocked_s += (t_s - b.last_event_s).max(0.0);
         }
@@ -787,9 +793,17 @@ impl Tracker {
         }
     }
 
-    fn position_std(filter: &ScaatFilter) -> f64 {
+    fn position_std(filter: &MultipleModelFilter) -> f64 {
         let p = filter.covariance();
         (0..3).map(|i| p[(i, i)]).fold(0.0f64, f64::max).sqrt()
+    }
+
+    /// The position σ the coasting criterion watches: the largest over the multiple-model
+    /// filter's models. While no reading arrives nothing tells the models apart, and a ball that
+    /// was still may have started to move: the honest bound on how far it went unobserved is
+    /// the most dynamic model's, not the mixture's (which keeps the weight the still models had).
+    fn coasting_std(filter: &MultipleModelFilter) -> f64 {
+        filter.models().iter().map(|m| (0..3).map(|i| m.covariance()[(i, i)]).fold(0.0f64, f64::max)).fold(0.0f64, f64::max).sqrt()
     }
 
     fn estimate(b: &BallTracker, ball: usize, t_s: f64, kind: StepKind, choice: Option<Choice>, mahalanobis2: Option<f64>) -> Estimate {
@@ -812,15 +826,15 @@ mod tests {
         for _ in 0..(3 * p.max_failures_in_a_row) {
             m.record(&p, gate, false, None, None, 1e-3);
         }
-        assert_eq!(m.loss(&p, 1e-3), None);
+        assert_eq!(m.loss(&p, 1e-3, 1e-3), None);
         for _ in 0..p.max_failures_in_a_row {
             m.record(&p, gate, true, None, None, 1e-3);
         }
-        assert_eq!(m.loss(&p, 1e-3), Some(LockLoss::Misses));
+        assert_eq!(m.loss(&p, 1e-3, 1e-3), Some(LockLoss::Misses));
         // Coasting still trips without any measured cycle.
         let mut m = LockMonitor::new(&p, 1e-3);
         m.record(&p, gate, false, None, None, 3e-3);
-        assert_eq!(m.loss(&p, 3e-3), Some(LockLoss::Coasting));
+        assert_eq!(m.loss(&p, 3e-3, 3e-3), Some(LockLoss::Coasting));
     }
 
     /// Views in the skip mask are never chosen; with every view masked there is no choice.

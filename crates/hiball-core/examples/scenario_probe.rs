@@ -1,0 +1,27 @@
+//! Development probe: run a scenario with overridden tunables, print figures.
+//! `cargo run --release --example scenario_probe -p hiball-core -- NAME SEEDS MU_P MU_O FLOOR_M2 [INIT_P_M INIT_PHI_RAD]`
+use hiball::sim::Scenario;
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let name = &a[1];
+    let seeds: Vec<u64> = a[2].split(',').map(|s| s.parse().unwrap()).collect();
+    let f = |i: usize| a.get(i).and_then(|s| s.parse::<f64>().ok());
+    for seed in seeds {
+        let mut s = Scenario::build(name, seed).unwrap();
+        if let Some(v) = f(3) { s.tracker.filter.position_noise_m2_per_s3 = [v; 3]; }
+        if let Some(v) = f(4) { s.tracker.filter.orientation_noise_rad2_per_s3 = [v; 3]; }
+        if let Some(v) = f(5) { s.tracker.filter.measurement_variance_floor_m2 = v; }
+        if let Some(v) = f(6) { s.run_options.initial_position_sigma_m = v; s.run_options.initial_velocity_sigma_m_per_s = 1e-4; s.run_options.initial_angular_velocity_sigma_rad_per_s = 1e-4; }
+        if let Some(v) = f(7) { s.run_options.initial_orientation_sigma_rad = v; }
+        let r = s.run().unwrap();
+        let log = &r.log;
+        let mut worst = (0.0, 0.0);
+        let mut e_all = Vec::new();
+        for i in 0..log.len() { let e = log.position_error_m(i) * 1e3; e_all.push(e); if e > worst.0 { worst = (e, log.t_s[i]); } }
+        e_all.sort_by(|x, y| x.total_cmp(y));
+        let med = e_all.get(e_all.len() / 2).copied().unwrap_or(f64::NAN);
+        println!("{name} seed {seed}: passed {} | max err {:.2} mm at {:.2} s, median {:.2} | {} estimates | locked {:.3} | {}", r.report.passed, worst.0, worst.1, med, log.len(), r.report.metrics.locked_fraction,
+            r.report.checks.iter().filter(|c| !c.passed).map(|c| format!("{}={:?}", c.what, c.value)).collect::<Vec<_>>().join("; "));
+        println!("   stats {:?}", r.tracker.stats());
+    }
+}

@@ -1,0 +1,305 @@
+//! The multiple-model SCAAT filter — the paper's future work (§7): "one Kalman filter tuned for
+//! high dynamics and another tuned for little or no motion", chosen "automatically,
+//! continuously, and smoothly". Implemented as an interacting multiple model (IMM) estimator
+//! (Bar-Shalom & Li 1993, §11.6; Blom & Bar-Shalom 1988): `n` SCAAT filters that differ only in
+//! their process noise (each a scale of [`FilterParams`]'s μ), a Markov chain over which model
+//! is in force, and per measurement:
+//!
+//! 1. **Mixing.** From the mode probabilities `μᵢ` and the switching probabilities `πᵢⱼ` over
+//!    the time since the last step (`πᵢᵢ = exp(−δt/τ)`, the rest shared equally), each model `j`
+//!    starts from the mixture `Σᵢ μᵢ|ⱼ (xᵢ, Pᵢ + spread)` of all models' estimates.
+//! 2. **Filtering.** Each model runs its own SCAAT cycle on the one measurement (§5.3); the
+//!    likelihood of the reading under model `j` is `N(r; 0, Sⱼ)`.
+//! 3. **Mode update.** `μⱼ ∝ cⱼ·N(rⱼ; 0, Sⱼ)`, `cⱼ = Σᵢ πᵢⱼ μᵢ`.
+//! 4. **Output.** The moment-matched combination of the models' estimates.
+//!
+//! Orientation: each model keeps its own external quaternion (`world_from_ball.rotation = q·exp(φ)`,
+//! see the module docs). Mixing and combining express every model's orientation as a
+//! body-frame increment from the target model's `q` (`δᵢ = log(q⁻¹ qᵢ exp(φᵢ))`), average in that
+//! tangent space, and leave the increment in the state (the next update folds it). The
+//! covariance is not transported between the models' tangent frames: the models differ by
+//! fractions of a milliradian, far below the filter's linearisation error.
+//!
+//! The LED map is shared (§5.4): only the model most probable before the reading (its
+//! *primary*) refines the LED; the others use a copy of it, so one reading refines the LED once.
+//! The outcome reported (and counted) is the primary's.
+//!
+//! With one model (`noise_scales = [1]`) this is exactly the paper's single SCAAT filter, bit for
+//! bit.
+
+use nalgebra::{Isometry3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
+
+use crate::ball::CameraModel;
+use crate::filter::{LedEstimate, Observation, ScaatFilter, UpdateOutcome, UpdateStats, STATE_DIM};
+use crate::{Error, Result};
+
+type State = SVector<f64, STATE_DIM>;
+type Cov = SMatrix<f64, STATE_DIM, STATE_DIM>;
+
+/// Most models a [`MultipleModelFilter`] runs.
+pub const MAX_MODELS: usize = 4;
+
+/// The multiple-model filter's tunables.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MultipleModelParams {
+    /// Process-noise scale of each model, relative to [`FilterParams`]'s μ (position and
+    /// orientation alike); 1 to [`MAX_MODELS`] models. `[1]` is the paper's single filter.
+    /// Default `[1, 0.03, 1e-4]`, chosen: the tuned "high dynamics" model, one for slow motion
+    /// (crawling, a hand held still: μ_p ≈ 0.1 m²/s³) and one for a ball at rest (a probe
+    /// laid on a table: μ_p ≈ 3·10⁻⁴ m²/s³, a drift of ≈ 0.1 mm in 1 s unobserved).
+    pub noise_scales: Vec<f64>,
+    /// Mean time a model stays in force, seconds: the probability of switching away within `δt`
+    /// is `1 − exp(−δt/τ)`. Default 1.0, chosen: people change between moving and holding still
+    /// on the scale of a second.
+    pub mean_sojourn_s: f64,
+    /// No mode probability falls below this (so a model can always win back). Default 1e-4.
+    pub min_probability: f64,
+}
+
+impl Default for MultipleModelParams {
+    fn default() -> Self {
+        MultipleModelParams { noise_scales: vec![1.0, 0.03, 1e-4], mean_sojourn_s: 1.0, min_probability: 1e-4 }
+    }
+}
+
+impl MultipleModelParams {
+    /// The single-model (paper) filter.
+    pub fn single() -> Self {
+        MultipleModelParams { noise_scales: vec![1.0], ..Self::default() }
+    }
+    /// Check every field; the error names it.
+    pub fn validate(&self) -> Result<()> {
+        let n = self.noise_scales.len();
+        if n == 0 || n > MAX_MODELS {
+            return Err(Error::invalid("multiple_model.noise_scales", format!("needs 1 to {MAX_MODELS} models, got {n}")));
+        }
+        if let Some(s) = self.noise_scales.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
+            return Err(Error::invalid("multiple_model.noise_scales", format!("every scale must be finite and > 0, got {s}")));
+        }
+        if !(self.mean_sojourn_s.is_finite() && self.mean_sojourn_s > 0.0) {
+            return Err(Error::invalid("multiple_model.mean_sojourn_s", format!("must be finite and > 0, got {}", self.mean_sojourn_s)));
+        }
+        if !(self.min_probability >= 0.0 && self.min_probability * (n as f64) < 1.0) {
+            return Err(Error::invalid("multiple_model.min_probability", format!("must be in [0, 1/models), got {}", self.min_probability)));
+        }
+        Ok(())
+    }
+}
+
+/// The interacting-multiple-model SCAAT filter (see the module docs).
+#[derive(Debug, Clone)]
+pub struct MultipleModelFilter {
+    models: Vec<ScaatFilter>,
+    probabilities: Vec<f64>,
+    params: MultipleModelParams,
+    stats: UpdateStats,
+    /// The combined estimate: reference quaternion, state (with the increment), covariance.
+    combined: (UnitQuaternion<f64>, State, Cov),
+    last_mahalanobis2: Option<f64>,
+}
+
+/// Model `i`'s estimate expressed from reference quaternion `q_ref`: the state with its
+/// increment replaced by `log(q_ref⁻¹ · qᵢ · exp(φᵢ))`.
+fn relative_state(model: &ScaatFilter, q_ref: &UnitQuaternion<f64>) -> State {
+    let mut x = *model.state();
+    let phi: Vector3<f64> = x.fixed_rows::<3>(6).into();
+    let r = model.external_quaternion() * UnitQuaternion::from_scaled_axis(phi);
+    let delta = (q_ref.inverse() * r).scaled_axis();
+    x.fixed_rows_mut::<3>(6).copy_from(&delta);
+    x
+}
+
+/// The weighted mixture (mean, covariance with spread) of `models` from `q_ref`.
+fn mixture<'a>(models: impl Iterator<Item = (&'a ScaatFilter, f64)> + Clone, q_ref: &UnitQuaternion<f64>) -> (State, Cov) {
+    let xs: Vec<(State, f64, &ScaatFilter)> = models.map(|(m, w)| (relative_state(m, q_ref), w, m)).collect();
+    let mean: State = xs.iter().fold(State::zeros(), |acc, (x, w, _)| acc + x * *w);
+    let cov: Cov = xs.iter().fold(Cov::zeros(), |acc, (x, w, m)| {
+        let d = x - mean;
+        acc + (m.covariance() + d * d.transpose()) * *w
+    });
+    (mean, cov)
+}
+
+impl MultipleModelFilter {
+    /// The filter whose models all start from `filter`'s estimate, with its process noise
+    /// scaled by each of `params.noise_scales`, equally probable.
+    pub fn new(filter: ScaatFilter, params: &MultipleModelParams) -> Result<Self> {
+        params.validate()?;
+        let models: Vec<ScaatFilter> = params.noise_scales.iter().map(|&s| if s == 1.0 { filter.clone() } else { filter.with_noise_scale(s) }).collect();
+        let n = models.len();
+        let combined = (*filter.external_quaternion(), *filter.state(), *filter.covariance());
+        let mut f = MultipleModelFilter { models, probabilities: vec![1.0 / n as f64; n], params: params.clone(), stats: UpdateStats::default(), combined, last_mahalanobis2: None };
+        f.combine();
+        Ok(f)
+    }
+
+    /// The models' probabilities (in the order of [`MultipleModelParams::noise_scales`]).
+    pub fn mode_probabilities(&self) -> &[f64] {
+        &self.probabilities
+    }
+    /// The models.
+    pub fn models(&self) -> &[ScaatFilter] {
+        &self.models
+    }
+    /// The multiple-model parameters in force.
+    pub fn multiple_model_params(&self) -> &MultipleModelParams {
+        &self.params
+    }
+    /// The (first model's) filter parameters.
+    pub fn params(&self) -> &crate::filter::FilterParams {
+        self.models[0].params()
+    }
+    /// Time of the last step, seconds.
+    pub fn time_s(&self) -> f64 {
+        self.models[0].time_s()
+    }
+    /// Counters by outcome (the primary model's outcome of each reading).
+    pub fn stats(&self) -> &UpdateStats {
+        &self.stats
+    }
+    /// The most probable model's recent gate-rejection rate.
+    pub fn recent_gate_rejection_rate(&self) -> f64 {
+        self.models[self.most_probable()].recent_gate_rejection_rate()
+    }
+    /// The combined estimate of `world_from_ball`.
+    pub fn world_from_ball(&self) -> Isometry3<f64> {
+        let (q, x, _) = &self.combined;
+        let phi: Vector3<f64> = x.fixed_rows::<3>(6).into();
+        Isometry3::from_parts(Translation3::from(Vector3::new(x[0], x[1], x[2])), q * UnitQuaternion::from_scaled_axis(phi))
+    }
+    /// Combined velocity, world frame, m/s.
+    pub fn velocity_m_per_s(&self) -> Vector3<f64> {
+        self.combined.1.fixed_rows::<3>(3).into()
+    }
+    /// Combined angular velocity, ball frame, rad/s.
+    pub fn angular_velocity_rad_per_s(&self) -> Vector3<f64> {
+        self.combined.1.fixed_rows::<3>(9).into()
+    }
+    /// The combined 12×12 covariance (the models' covariances plus their spread).
+    pub fn covariance(&self) -> &SMatrix<f64, STATE_DIM, STATE_DIM> {
+        &self.combined.2
+    }
+    /// The squared Mahalanobis distance of the last reading under the primary model (`None`
+    /// when it was not updated).
+    pub fn last_mahalanobis2(&self) -> Option<f64> {
+        self.last_mahalanobis2
+    }
+
+    fn most_probable(&self) -> usize {
+        (0..self.models.len()).max_by(|&a, &b| self.probabilities[a].total_cmp(&self.probabilities[b])).unwrap_or(0)
+    }
+
+    /// Moment-matched combination from the most probable model's quaternion.
+    fn combine(&mut self) {
+        let k = self.most_probable();
+        let q = *self.models[k].external_quaternion();
+        if self.models.len() == 1 {
+            self.combined = (q, *self.models[0].state(), *self.models[0].covariance());
+            return;
+        }
+        let (x, p) = mixture(self.models.iter().zip(self.probabilities.iter().copied()), &q);
+        self.combined = (q, x, 0.5 * (p + p.transpose()));
+    }
+
+    /// Time update of every model to `t_s`.
+    pub fn predict(&mut self, t_s: f64) {
+        for m in &mut self.models {
+            m.predict(t_s);
+        }
+        self.combine();
+    }
+
+    /// Let an LED estimate's covariance grow by the LED random walk over `dt_s` (§5.4).
+    pub fn age_led(&self, led: &mut LedEstimate, dt_s: f64) {
+        self.models[0].age_led(led, dt_s);
+    }
+
+    /// One IMM cycle for one measurement (see the module docs); `refine_led` as in
+    /// [`ScaatFilter::update_with`], applied by the primary model only.
+    pub fn update_with(&mut self, obs: &Observation, camera: &CameraModel, led: &mut LedEstimate, lepd_half_side_m: f64, refine_led: bool) -> UpdateOutcome {
+        let n = self.models.len();
+        if n == 1 {
+            let before = self.models[0].stats().led_reopens;
+            let out = self.models[0].update_with(obs, camera, led, lepd_half_side_m, refine_led);
+            self.note(out, self.models[0].stats().led_reopens - before);
+            self.combine();
+            return out;
+        }
+        // 1. Mixing over the time since the last step.
+        let dt = (obs.t_s - self.time_s()).max(0.0);
+        let stay = if dt.is_finite() { (-dt / self.params.mean_sojourn_s).exp() } else { 0.0 };
+        let leave = (1.0 - stay) / (n - 1) as f64;
+        let pi = |i: usize, j: usize| if i == j { stay } else { leave };
+        let c: Vec<f64> = (0..n).map(|j| (0..n).map(|i| pi(i, j) * self.probabilities[i]).sum()).collect();
+        if leave > 0.0 {
+            let mixed: Vec<(UnitQuaternion<f64>, State, Cov)> = (0..n)
+                .map(|j| {
+                    let q = *self.models[j].external_quaternion();
+                    let w = (0..n).map(|i| pi(i, j) * self.probabilities[i] / c[j]);
+                    let (x, p) = mixture(self.models.iter().zip(w), &q);
+                    (q, x, p)
+                })
+                .collect();
+            for (m, (q, x, p)) in self.models.iter_mut().zip(mixed) {
+                m.set_moments(q, &x, &p);
+            }
+        }
+        // 2. Each model's SCAAT cycle; the primary (most probable a priori) refines the LED.
+        let primary = (0..n).max_by(|&a, &b| c[a].total_cmp(&c[b])).unwrap_or(0);
+        let mut outcome = None;
+        let mut reopens = 0;
+        for j in (0..n).filter(|&j| j != primary).chain(std::iter::once(primary)) {
+            if j == primary {
+                let before = self.models[j].stats().led_reopens;
+                outcome = Some(self.models[j].update_with(obs, camera, led, lepd_half_side_m, refine_led));
+                reopens = self.models[j].stats().led_reopens - before;
+            } else {
+                let mut copy = *led;
+                self.models[j].update_with(obs, camera, &mut copy, lepd_half_side_m, false);
+            }
+        }
+        let outcome = outcome.unwrap_or(UpdateOutcome::Rejected(crate::filter::Rejection::InvalidInput));
+        // 3. Mode probabilities from the likelihoods (each d² capped at the gate, so that one
+        // wild reading cannot swing the modes).
+        let gate = self.models[primary].params().gate_chi2;
+        let innov: Option<Vec<(f64, f64)>> = self.models.iter().map(|m| m.last_innovation()).collect();
+        let mut post: Vec<f64> = c.clone();
+        if let Some(innov) = innov {
+            let ll: Vec<f64> = innov.iter().map(|&(d2, ln_det)| -0.5 * d2.min(gate) - 0.5 * ln_det).collect();
+            let top = ll.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            if top.is_finite() {
+                for j in 0..n {
+                    post[j] = c[j] * (ll[j] - top).exp();
+                }
+            }
+        }
+        let floor = self.params.min_probability;
+        let total: f64 = post.iter().sum();
+        if total.is_finite() && total > 0.0 {
+            for p in &mut post {
+                *p = (*p / total).max(floor);
+            }
+            let total: f64 = post.iter().sum();
+            for p in &mut post {
+                *p /= total;
+            }
+            self.probabilities = post;
+        }
+        self.note(outcome, reopens);
+        self.combine();
+        outcome
+    }
+
+    fn note(&mut self, outcome: UpdateOutcome, reopens: u64) {
+        self.last_mahalanobis2 = None;
+        match outcome {
+            UpdateOutcome::Updated { mahalanobis2 } => {
+                self.stats.updates += 1;
+                self.last_mahalanobis2 = Some(mahalanobis2);
+            }
+            UpdateOutcome::Rejected(r) => self.stats.count(r),
+        }
+        self.stats.led_reopens += reopens;
+    }
+}
