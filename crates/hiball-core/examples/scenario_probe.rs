@@ -13,6 +13,8 @@ fn main() {
         if let Some(v) = f(5) { s.tracker.filter.measurement_variance_floor_m2 = v; }
         if let Some(v) = f(6) { s.run_options.initial_position_sigma_m = v; s.run_options.initial_velocity_sigma_m_per_s = 1e-4; s.run_options.initial_angular_velocity_sigma_rad_per_s = 1e-4; }
         if let Some(v) = f(7) { s.run_options.initial_orientation_sigma_rad = v; }
+        if let Ok(v) = std::env::var("MM_SCALES") { s.tracker.multiple_model.noise_scales = v.split(',').map(|x| x.parse().unwrap()).collect(); }
+        if let Ok(v) = std::env::var("MM_TAU") { s.tracker.multiple_model.mean_sojourn_s = v.parse().unwrap(); }
         let r = s.run().unwrap();
         let log = &r.log;
         let mut worst = (0.0, 0.0);
@@ -23,5 +25,16 @@ fn main() {
         println!("{name} seed {seed}: passed {} | max err {:.2} mm at {:.2} s, median {:.2} | {} estimates | locked {:.3} | {}", r.report.passed, worst.0, worst.1, med, log.len(), r.report.metrics.locked_fraction,
             r.report.checks.iter().filter(|c| !c.passed).map(|c| format!("{}={:?}", c.what, c.value)).collect::<Vec<_>>().join("; "));
         println!("   stats {:?}", r.tracker.stats());
+        if std::env::var("TIMELINE").is_ok() {
+            let mut next = 0.0;
+            for i in 0..log.len() {
+                if log.t_s[i] >= next {
+                    next = log.t_s[i] + std::env::var("TIMELINE").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.25);
+                    let e: Vec<String> = (0..3).map(|k| format!("{:+.1}", (log.position_m[i][k] - log.true_position_m[i][k]) * 1e3)).collect();
+                    println!("   t {:6.2} locked {} err {:7.2} mm [{}] std {:6.2} mm true ({:.2},{:.2},{:.2}) kind {}", log.t_s[i], log.locked[i] as u8, log.position_error_m(i) * 1e3, e.join(","), log.position_std_m[i] * 1e3, log.true_position_m[i][0], log.true_position_m[i][1], log.true_position_m[i][2], log.kind[i]);
+                }
+            }
+            if let Some(f) = r.tracker.filter(0) { println!("   mode probabilities at end {:?}", f.mode_probabilities()); }
+        }
     }
 }

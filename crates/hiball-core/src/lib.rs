@@ -36,7 +36,8 @@
 //! - [`select`] — LED and view selection: a random view, its LEPD's footprint on the ceiling from
 //!   the *estimated* pose, the least-recently-used candidate LED (§5.3).
 //! - [`filter`] — the SCAAT extended Kalman filter, one measurement at a time, with online LED
-//!   autocalibration and the LED database (§5.3, §5.4).
+//!   autocalibration and the LED database (§5.3, §5.4), and the multiple-model filter over it
+//!   (§7's future work).
 //! - [`acquire`] — initial acquisition and reacquisition after loss of lock: scan, patch, view
 //!   disambiguation, pose fit, verification by selective measurement (§5.5).
 //! - [`sim`] — the hardware stand-in: a lab with perturbed LEDs, a ball with true optics and a

@@ -378,7 +378,9 @@ fn nees_runs(runs: usize, steps: usize, floor_m2: f64) -> NeesStats {
         let path = process_model_path(&mut rng, &start, v0, w0, mu, mu, 1e-4, 0.25);
         let lab_config = LabConfig { led_error_sigma_m: 0.0, use_unit_optics: false, seed: 2000 + run, ..LabConfig::default() };
         let mut lab = Lab::new(ceiling.clone(), vec![path], lab_config).unwrap();
-        let mut config = TrackerConfig { led_sigma_m: 1e-7, seed: 3000 + run, ..TrackerConfig::default() };
+        // The paper's single filter: the truth below samples its one process model (the
+        // multiple-model filter mixes in stiffer ones the truth does not follow).
+        let mut config = TrackerConfig { led_sigma_m: 1e-7, seed: 3000 + run, multiple_model: hiball::filter::MultipleModelParams::single(), ..TrackerConfig::default() };
         config.filter.use_autocal = false;
         config.filter.measurement_variance_floor_m2 = floor_m2;
         config.filter.position_noise_m2_per_s3 = [mu; 3];
@@ -426,7 +428,8 @@ fn anees_band(runs: usize, z: f64) -> (f64, f64) {
 /// (`use_unit_optics: false`, [`CameraChoice::DesignPinhole`]), the LEDs are where the design
 /// says (`led_error_sigma_m = 0`) and the tracker knows it (`led_sigma_m` = 0.1 µm,
 /// autocalibration off), and — because nothing here is miscalibrated — the measurement variance
-/// floor is 0. What remains to be consistent is exactly the filter: the process model and its
+/// floor is 0; the filter is the paper's single one (`MultipleModelParams::single()`), whose one
+/// process model the truth samples. What remains to be consistent is exactly the filter: the process model and its
 /// discretisation, the measurement model and its Jacobian, the sensor's predicted variance
 /// (§6.2.1) against the simulated noise, the update, the fold and the selection's choice of
 /// measurements. (LED errors the filter cannot know, or autocalibration, which drops the

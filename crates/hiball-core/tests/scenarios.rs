@@ -35,19 +35,20 @@ fn occlusion() {
     assert_passes(&r);
 }
 
-/// Seed 1: the spot is (6.94, 7.88, 0.75) m, 1.5 m beyond the ceiling's edge, where 3 views see
-/// 4 usable LEDs. Measured before work-acq: the 1:50 LED duty limit (§4.2) leaves most cycles
-/// with no candidate; the tracker counts each as a failure, its position std passes 2 cm within
-/// 0.25 s and lock is lost (largest locked error 6.8 mm), and acquisition cannot find the pose
-/// from 4 LEDs (20,000 cycles, no scan hit): locked 0.5 % of the time.
-/// Measured after work-acq2 (no-candidate cycles no longer count as misses): still locked only
-/// 0.04 %: after 2 updates in 3 ms (17 no-candidate cycles) the start velocity σ of 0.5 m/s
-/// grows the position σ by 1.5 mm (coasting). With the coasting and σ limits lifted the filter
-/// itself diverges (σ 50 mm after 0.1 s, error 0.3 m after 0.4 s, 2840 of 4487 readings not
-/// seen): with 4 LEDs at the 1:50 duty the process noise outruns the measurements. Needs filter
-/// work (a stationary process model or a smaller process noise when few LEDs are in view).
+/// The probe is held 1.2 m high, laid on its side on a table near the ceiling's edge (where 3-4
+/// LEDs are in view; seed 1: (1.44, 7.68, 0.75) m) from 1 s to 3 s, left there until 9 s and
+/// picked up again (`sim::table_edge_spot`). Measured (session 3, both filters alike):
+/// tracked to within 2 mm until ≈ 0.1 m above the table, then, as the views lose their LEDs
+/// while the ball is still turning onto its side, the error grows to 6.8-8 mm at σ 1-2 mm
+/// (locked estimates 8.7 mm off), lock is lost at ≈ 2.4 s, and acquisition cannot find a pose
+/// from 3-4 LEDs; back in lock ≈ 1.7 s after the pick-up starts. Locked 31 % (seeds 1-3:
+/// 31-36 %; the single filter the same). `examples/few_led_geometry.rs` shows why: from 3-4 LEDs
+/// in one or two views, a 0.5 mm LED-map error alone leaves 21-5,000 mm of pose error in a batch
+/// solution (condition numbers 6e4-3e11), so only the pose brought in from good coverage, held
+/// by a still model, can keep it — and the ball is not yet still when the LEDs go.
+/// Earlier design (top lens up, 1.5 m outside the ceiling, 4 collinear LEDs): locked 0.04 %.
 #[test]
-#[ignore = "needs filter work: with 4 LEDs at the 1:50 duty the filter itself diverges (σ 50 mm in 0.1 s), locked 0.04 %"]
+#[ignore = "fails: the pose diverges while the ball turns onto its side and the LEDs leave view (locked 31 %, 8.7 mm)"]
 fn table_edge() {
     let r = run("table-edge");
     assert_passes(&r);
@@ -55,15 +56,30 @@ fn table_edge() {
 
 /// Measured before work-acq: never loses lock, position RMSE 1.8 mm, but the filter's own
 /// position std is 2-3.6 mm at 0.3-0.5 m height, and estimates marked locked reach 5.43 mm.
-/// Measured in work-acq2: the error is lateral (x, y; z stays within 2 mm), in brief spikes
-/// of 4.5-5.5 mm at the bottom of the head bob (z ≈ 0.3 m), where σ is 2.5-2.8 mm: 2σ, so a
-/// σ threshold that would refuse those (σ ≤ 2.5 mm) refuses most of the run (σ 2-2.8 mm) and the
-/// locked fraction fails instead. Needs accuracy work (process noise / LED map at 2.5 m range).
+/// Measured in work-acq2: the error is lateral, in brief spikes of 4.5-5.5 mm at the bottom of
+/// the head bob (z ≈ 0.3 m), at 2σ; failing on seeds 1, 4, 5. The single filter's μ_p (3.2,
+/// tuned on standing paths) is too loose for crawling: μ_p 0.3 alone brings seeds 1/4/5 to
+/// 4.4/4.4/4.0 mm. With the multiple-model filter it passes, see
+/// [`crawl_passes_with_the_multiple_model_filter`].
 #[test]
-#[ignore = "needs accuracy work: lateral error spikes 5.5 mm at 2σ (σ 2.5-2.8 mm) at 0.3 m height"]
+#[ignore = "fails with the default (single) filter: lateral spikes of 5.5 mm at 2σ at 0.3 m height on seeds 1, 4, 5"]
 fn crawl() {
     let r = run("crawl");
     assert_passes(&r);
+}
+
+/// With the multiple-model filter (§7, `MultipleModelParams::moving_slow_still`: models ×1,
+/// ×0.03, ×1e-4 of the process noise) crawl passes on seeds 1-5 (measured: 3.5, 3.1, 3.4, 4.3,
+/// 3.4 mm at most, locked 100 %). Not yet the default: see `moving_slow_still`'s docs.
+#[test]
+fn crawl_passes_with_the_multiple_model_filter() {
+    for seed in 1..=5 {
+        let mut s = hiball::sim::Scenario::build("crawl", seed).unwrap();
+        s.tracker.multiple_model = hiball::filter::MultipleModelParams::moving_slow_still();
+        let r = s.run().unwrap().report;
+        eprintln!("crawl seed {seed} (multiple-model): max locked error {:?} mm, locked {:.3}", r.metrics.max_error_while_locked_mm, r.metrics.locked_fraction);
+        assert_passes(&r);
+    }
 }
 
 #[test]
@@ -138,12 +154,15 @@ fn blackout() {
 ///   work-bump (moved LEDs re-opened and re-learned: 22, 18, 21, 17, 18 absorbed);
 /// - lean, dead-leds, outliers, cold-start pass on all five.
 ///
-/// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --ignored --nocapture`
+/// Session 3: every scenario but table-edge and crawl passes on all five seeds with the default
+/// (single) filter; those two are left to their own ignored tests (crawl passes with the
+/// multiple-model filter, [`crawl_passes_with_the_multiple_model_filter`]).
+///
+/// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --nocapture`
 #[test]
-#[ignore = "crawl seeds 1/4/5 and table-edge fail; see the doc comment"]
 fn every_scenario_on_every_seed() {
     let mut failed = Vec::new();
-    for info in &SCENARIOS {
+    for info in SCENARIOS.iter().filter(|s| s.name != "table-edge" && s.name != "crawl") {
         for seed in 1..=5 {
             let r = run_scenario(info.name, seed).unwrap().report;
             let fails: Vec<String> = r.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {:?}", c.what, c.value)).collect();

@@ -20,9 +20,15 @@
 //! covariance is not transported between the models' tangent frames: the models differ by
 //! fractions of a milliradian, far below the filter's linearisation error.
 //!
-//! The LED map is shared (§5.4): only the model most probable before the reading (its
-//! *primary*) refines the LED; the others use a copy of it, so one reading refines the LED once.
-//! The outcome reported (and counted) is the primary's.
+//! The LED map is shared (§5.4): only the most dynamic model (the largest scale, its *primary*)
+//! refines the LED; the others use a copy of it, so one reading refines the LED once. A stiff
+//! model would soak its orientation error into each LED it refines (the per-LED filter of §5.4
+//! drops the LED–pose cross-covariance), the failure the tuned variance floor cures for the
+//! tuned model (`tests/scaat.rs`). The outcome reported (and counted, and gated) is the
+//! primary's: the model whose tuning the gate and the lock monitor were set for. The primary is
+//! not mixed (it runs as the single filter would): mixed, an unlikely primary is mostly
+//! re-initialised from the stiffer models — IMM's normal behaviour — and the stiff state it
+//! inherits soaks into the LEDs it refines (measured: the learned map helped half as much).
 //!
 //! With one model (`noise_scales = [1]`) this is exactly the paper's single SCAAT filter, bit for
 //! bit.
@@ -43,11 +49,11 @@ pub const MAX_MODELS: usize = 4;
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MultipleModelParams {
-    /// Process-noise scale of each model, relative to [`FilterParams`]'s μ (position and
-    /// orientation alike); 1 to [`MAX_MODELS`] models. `[1]` is the paper's single filter.
-    /// Default `[1, 0.03, 1e-4]`, chosen: the tuned "high dynamics" model, one for slow motion
-    /// (crawling, a hand held still: μ_p ≈ 0.1 m²/s³) and one for a ball at rest (a probe
-    /// laid on a table: μ_p ≈ 3·10⁻⁴ m²/s³, a drift of ≈ 0.1 mm in 1 s unobserved).
+    /// Process-noise scale of each model, relative to [`crate::filter::FilterParams`]'s μ
+    /// (position and orientation alike); 1 to [`MAX_MODELS`] models. Default `[1]`: the paper's
+    /// single filter. [`MultipleModelParams::moving_slow_still`] is `[1, 0.03, 1e-4]`: the tuned
+    /// "high dynamics" model, one for slow motion (crawling, a hand held still: μ_p ≈ 0.1
+    /// m²/s³) and one for a ball at rest (μ_p ≈ 3·10⁻⁴ m²/s³).
     pub noise_scales: Vec<f64>,
     /// Mean time a model stays in force, seconds: the probability of switching away within `δt`
     /// is `1 − exp(−δt/τ)`. Default 1.0, chosen: people change between moving and holding still
@@ -59,14 +65,24 @@ pub struct MultipleModelParams {
 
 impl Default for MultipleModelParams {
     fn default() -> Self {
-        MultipleModelParams { noise_scales: vec![1.0, 0.03, 1e-4], mean_sojourn_s: 1.0, min_probability: 1e-4 }
+        MultipleModelParams { noise_scales: vec![1.0], mean_sojourn_s: 1.0, min_probability: 1e-4 }
     }
 }
 
 impl MultipleModelParams {
-    /// The single-model (paper) filter.
+    /// The single-model (paper) filter, the default.
     pub fn single() -> Self {
-        MultipleModelParams { noise_scales: vec![1.0], ..Self::default() }
+        MultipleModelParams::default()
+    }
+    /// Three models: the tuned one (×1), slow motion (×0.03), at rest (×1e-4). Measured (session
+    /// 3): the `crawl` scenario passes on seeds 1-5 with it (3.1-4.3 mm at most; the single filter
+    /// reaches 5.5 mm on seeds 1, 4, 5). Not the default: with it, `occlusion` and `blackout`
+    /// seed 4 come back into lock later than 0.5 s, and the mode probabilities favour the
+    /// stiffer models even while walking at 1 m/s (the tuned model is conservative, NIS ≈ 0.4),
+    /// so the models do not yet mean "moving" and "still"; the process noise wants re-tuning
+    /// with the models (§6.2.3) before this can replace the paper's filter.
+    pub fn moving_slow_still() -> Self {
+        MultipleModelParams { noise_scales: vec![1.0, 0.03, 1e-4], ..Self::default() }
     }
     /// Check every field; the error names it.
     pub fn validate(&self) -> Result<()> {
@@ -97,6 +113,9 @@ pub struct MultipleModelFilter {
     /// The combined estimate: reference quaternion, state (with the increment), covariance.
     combined: (UnitQuaternion<f64>, State, Cov),
     last_mahalanobis2: Option<f64>,
+    /// The model that refines the LED and whose outcome is reported: the one with the largest
+    /// process noise (see the module docs).
+    primary: usize,
 }
 
 /// Model `i`'s estimate expressed from reference quaternion `q_ref`: the state with its
@@ -129,9 +148,10 @@ impl MultipleModelFilter {
         let models: Vec<ScaatFilter> = params.noise_scales.iter().map(|&s| if s == 1.0 { filter.clone() } else { filter.with_noise_scale(s) }).collect();
         let n = models.len();
         let combined = (*filter.external_quaternion(), *filter.state(), *filter.covariance());
-        let mut f = MultipleModelFilter { models, probabilities: vec![1.0 / n as f64; n], params: params.clone(), stats: UpdateStats::default(), combined, last_mahalanobis2: None };
-        f.combine();
-        Ok(f)
+        // Every model starts as `filter`: the combined estimate is its, exactly (a recording's
+        // initial pose and covariance rebuild the same tracker bit for bit).
+        let primary = (0..n).max_by(|&a, &b| params.noise_scales[a].total_cmp(&params.noise_scales[b])).unwrap_or(0);
+        Ok(MultipleModelFilter { models, probabilities: vec![1.0 / n as f64; n], params: params.clone(), stats: UpdateStats::default(), combined, last_mahalanobis2: None, primary })
     }
 
     /// The models' probabilities (in the order of [`MultipleModelParams::noise_scales`]).
@@ -241,12 +261,18 @@ impl MultipleModelFilter {
                     (q, x, p)
                 })
                 .collect();
-            for (m, (q, x, p)) in self.models.iter_mut().zip(mixed) {
-                m.set_moments(q, &x, &p);
+            // The primary is not mixed: it runs as the paper's single filter would, so the LEDs it
+            // refines are refined from its own estimate. (Mixed, an unlikely primary is mostly
+            // re-initialised from the stiffer models — IMM's normal behaviour — and the stiff
+            // state it inherits soaks into the LEDs it refines: the learned map got worse.)
+            for (j, (m, (q, x, p))) in self.models.iter_mut().zip(mixed).enumerate() {
+                if j != self.primary {
+                    m.set_moments(q, &x, &p);
+                }
             }
         }
-        // 2. Each model's SCAAT cycle; the primary (most probable a priori) refines the LED.
-        let primary = (0..n).max_by(|&a, &b| c[a].total_cmp(&c[b])).unwrap_or(0);
+        // 2. Each model's SCAAT cycle; the primary — the most dynamic model — refines the LED.
+        let primary = self.primary;
         let mut outcome = None;
         let mut reopens = 0;
         for j in (0..n).filter(|&j| j != primary).chain(std::iter::once(primary)) {

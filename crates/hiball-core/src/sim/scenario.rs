@@ -57,7 +57,7 @@ pub const SCENARIOS: [ScenarioInfo; 9] = [
     },
     ScenarioInfo {
         name: "table-edge",
-        summary: "lying still on a table (0.75 m) near the ceiling's edge, where the views see only 3-4 LEDs, for 6 s",
+        summary: "carried from the hand to a table (0.75 m) near the ceiling's edge, where the views see only 3-4 LEDs, left lying there for 6 s and picked up again; 12 s",
         criterion: "no locked estimate > 5 mm off; locked >= 95 % of the time and at the end",
     },
     ScenarioInfo {
@@ -314,34 +314,97 @@ pub fn visibility(lab: &Lab, pose: &Isometry3<f64>, usable_fraction: f64) -> (us
 }
 
 /// The table-edge spot of the lab built from `config` (the lab's truth depends only on its
-/// seed): over a 10 cm grid at [`TABLE_HEIGHT_M`] from 3 m outside the ceiling's bounding box to
-/// 3 m beyond its far side, top lens up, yaw 0, the place where the views see 3 or 4 LEDs in all
-/// on the part of the LEPD that selection uses ([`visibility`] with the default
-/// `usable_fraction`), spread over the most views (then the most LEDs,
-/// then the first in grid order). Returns the pose and (views, LEDs) seen.
-///
-/// At table height the side views look far out: 1 m outside the UNC ceiling's edge they still
-/// see 24 LEDs or more, and only ≈1.5 m outside it does the count fall to 3-4.
+/// seed): the probe laid down flat — the ball on its side, top lens horizontal (the paper's
+/// probe is a HiBall on the end of a pencil-shaped wand, §6.1.1) — on a table ([`TABLE_HEIGHT_M`])
+/// under the ceiling near its edge. Over a 0.2 m grid of places under the ceiling (an LED within
+/// 0.35 m across) and within 1 m of its edge (a grid place without one), with the top lens
+/// toward each of 8 azimuths and the ball rolled about it to each of 12 angles, the pose from
+/// which the views see 3 or 4 LEDs in all on the part of the LEPD that selection uses
+/// ([`visibility`] with the default `usable_fraction`), spread over the most views (then the most
+/// LEDs, then the first in grid order). Returns the pose and (views, LEDs) seen.
 pub fn table_edge_spot(config: &LabConfig) -> Result<(Isometry3<f64>, usize, u32)> {
     let ceiling = Ceiling::unc_default();
     let probe = Trajectory::new(vec![0.0], vec![Isometry3::identity()])?;
     let lab = Lab::new(ceiling, vec![probe], config.clone())?;
     let (lo, hi) = lab.ceiling().bounds_xy();
-    let (step, out) = (0.1, 3.0);
+    let step = 0.2;
+    let (nx, ny) = (((hi[0] - lo[0]) / step) as usize + 1, ((hi[1] - lo[1]) / step) as usize + 1);
+    let mut scratch = Vec::new();
+    let mut under = vec![false; nx * ny];
+    for iy in 0..ny {
+        for ix in 0..nx {
+            let (x, y) = (lo[0] + ix as f64 * step, lo[1] + iy as f64 * step);
+            scratch.clear();
+            lab.ceiling().leds_in_box([x - 0.35, y - 0.35], [x + 0.35, y + 0.35], &mut scratch);
+            under[iy * nx + ix] = !scratch.is_empty();
+        }
+    }
+    let reach = (1.0 / step).round() as isize;
+    let near_edge = |ix: usize, iy: usize| {
+        (-reach..=reach).any(|dy| {
+            (-reach..=reach).any(|dx| {
+                let (jx, jy) = (ix as isize + dx, iy as isize + dy);
+                jx < 0 || jy < 0 || jx >= nx as isize || jy >= ny as isize || !under[jy as usize * nx + jx as usize]
+            })
+        })
+    };
+    let usable = SelectParams::default().usable_fraction;
     let mut best: Option<(usize, u32, Isometry3<f64>)> = None;
-    let nx = ((hi[0] - lo[0] + 2.0 * out) / step) as usize;
-    let ny = ((hi[1] - lo[1] + 2.0 * out) / step) as usize;
-    for iy in 0..=ny {
-        for ix in 0..=nx {
-            let pose = Isometry3::translation(lo[0] - out + ix as f64 * step, lo[1] - out + iy as f64 * step, TABLE_HEIGHT_M);
-            let (views, _, leds) = visibility(&lab, &pose, SelectParams::default().usable_fraction);
-            if (3..=4).contains(&leds) && best.as_ref().is_none_or(|b| (views, leds) > (b.0, b.1)) {
-                best = Some((views, leds, pose));
+    for iy in 0..ny {
+        for ix in 0..nx {
+            if !under[iy * nx + ix] || !near_edge(ix, iy) {
+                continue;
+            }
+            let (x, y) = (lo[0] + ix as f64 * step, lo[1] + iy as f64 * step);
+            for az in 0..8 {
+                for roll in 0..12 {
+                    let pose = Isometry3::from_parts(Translation3::new(x, y, TABLE_HEIGHT_M), lying_on_side(az as f64 * 45f64.to_radians(), roll as f64 * 30f64.to_radians()));
+                    let (views, _, leds) = visibility(&lab, &pose, usable);
+                    if (3..=4).contains(&leds) && best.as_ref().is_none_or(|b| (views, leds) > (b.0, b.1)) {
+                        best = Some((views, leds, pose));
+                    }
+                }
             }
         }
     }
-    let (views, leds, pose) = best.ok_or_else(|| Error::invalid("table-edge", "no place in the lab where the views see 3-4 LEDs"))?;
+    let (views, leds, pose) = best.ok_or_else(|| Error::invalid("table-edge", "no place near the ceiling's edge where the views of a ball on its side see 3-4 LEDs"))?;
     Ok((pose, views, leds))
+}
+
+/// The orientation of a ball lying on its side: top lens (ball +z) horizontal toward azimuth
+/// `azimuth_rad`, rolled about that axis by `roll_rad`.
+fn lying_on_side(azimuth_rad: f64, roll_rad: f64) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), azimuth_rad)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll_rad)
+}
+
+/// The table-edge run's phases, seconds: held until `[0]`, carried to the table until `[1]`,
+/// lying there until `[2]`, carried back until `[3]`, then held to the end.
+const TABLE_EDGE_PHASES_S: [f64; 4] = [1.0, 3.0, 9.0, 11.0];
+/// The table-edge run's length, seconds.
+const TABLE_EDGE_DURATION_S: f64 = 12.0;
+
+/// Where the probe is held before it is laid down and after it is picked up: 0.45 m above the
+/// table spot (1.2 m high), top lens up, as in the hand of a user digitising at the table.
+fn table_edge_hand_pose(spot: &Isometry3<f64>) -> Isometry3<f64> {
+    let at = spot.translation.vector;
+    let yaw = spot.rotation.euler_angles().2;
+    Isometry3::from_parts(Translation3::new(at.x, at.y, 1.2), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
+}
+
+/// The probe lowered from `held` to the table and laid on its side (`spot`), left lying there,
+/// and picked up again (minimum-jerk moves, position and orientation, [`TABLE_EDGE_PHASES_S`]);
+/// while held in the hand it sways by ±2 mm.
+fn table_edge_path(duration_s: f64, held: &Isometry3<f64>, spot: &Isometry3<f64>) -> Result<Trajectory> {
+    let [a, b, c, d] = TABLE_EDGE_PHASES_S;
+    let (h, s) = (held.translation.vector, spot.translation.vector);
+    sampled(duration_s, |t| {
+        let k = if t < a { 0.0 } else if t < b { min_jerk((t - a) / (b - a)) } else if t < c { 1.0 } else if t < d { 1.0 - min_jerk((t - c) / (d - c)) } else { 0.0 };
+        let sway = 0.002 * (1.0 - k) * Vector3::new((1.3 * t).sin(), (1.7 * t).cos(), 0.5 * (2.1 * t).sin());
+        let p = h + (s - h) * k + sway;
+        Isometry3::from_parts(Translation3::from(p), held.rotation.slerp(&spot.rotation, k))
+    })
 }
 
 /// Crawling on the floor: the ball 0.3-0.5 m high on the back of the head, round an ellipse at
@@ -462,13 +525,17 @@ impl Scenario {
                 (d, generated_path("slow", d + 0.5, seed, &room)?, "slow (standing, swaying, looking around)".to_string())
             }
             "table-edge" => {
-                let d = 6.0;
-                let (pose, views, leds) = table_edge_spot(&lab)?;
-                let p = pose.translation.vector;
+                let d = TABLE_EDGE_DURATION_S;
+                let (spot, views, leds) = table_edge_spot(&lab)?;
+                let held = table_edge_hand_pose(&spot);
                 criteria.min_locked_fraction = Some(0.95);
                 criteria.locked_at_end = true;
-                let desc = format!("still on a table at ({:.2}, {:.2}, {:.2}) m, top lens up: {views} views see {leds} LEDs", p.x, p.y, p.z);
-                (d, Trajectory::new(vec![0.0, d + 0.5], vec![pose, pose])?, desc)
+                let (p, h) = (spot.translation.vector, held.translation.vector);
+                let desc = format!(
+                    "held at ({:.2}, {:.2}, {:.2}) m, laid on its side on a table at ({:.2}, {:.2}, {:.2}) m ({views} views see {leds} LEDs) from {:.1} s to {:.1} s, picked up again",
+                    h.x, h.y, h.z, p.x, p.y, p.z, TABLE_EDGE_PHASES_S[1], TABLE_EDGE_PHASES_S[2]
+                );
+                (d, table_edge_path(d + 0.5, &held, &spot)?, desc)
             }
             "crawl" => {
                 let d = 8.0;

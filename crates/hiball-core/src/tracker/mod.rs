@@ -262,7 +262,8 @@ pub struct TrackerConfig {
     /// The SCAAT filter's tunables.
     pub filter: FilterParams,
     /// The multiple-model filter (§7's future work, [`MultipleModelFilter`]): the process-noise
-    /// scales of its models. `MultipleModelParams::single()` is the paper's single filter.
+    /// scales of its models. Default: one model, the paper's single filter;
+    /// `MultipleModelParams::moving_slow_still()` runs three.
     pub multiple_model: MultipleModelParams,
     /// Selection tunables.
     pub select: SelectParams,
