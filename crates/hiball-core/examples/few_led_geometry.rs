@@ -131,6 +131,11 @@ fn main() {
     let (spot, v, l) = hiball::sim::table_edge_spot(&LabConfig { seed, ..LabConfig::default() }).unwrap();
     println!("ceiling bounds {:?}", lab.ceiling().bounds_xy());
     report(&format!("current table-edge spot {:?} ({v} views {l} LEDs)", spot.translation.vector.as_slice()), &lab, &camera, &spot);
+    if let Ok(sc) = hiball::sim::Scenario::build("table-edge", seed) {
+        for t in [1.0, 1.5, 2.0, 2.2, 2.3, 2.4, 2.5, 2.6, 2.8, 3.0] {
+            report(&format!("table-edge path at {t} s"), &lab, &camera, &sc.path.pose_at(t));
+        }
+    }
     report("standing 1.7 m room centre", &lab, &camera, &Isometry3::translation(2.79, 1.88, 1.7));
     report("crawl 0.3 m room centre", &lab, &camera, &Isometry3::translation(2.79, 1.88, 0.3));
     // Lying on its side on a table near and beyond the edges: top lens horizontal toward each

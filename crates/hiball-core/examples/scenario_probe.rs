@@ -14,6 +14,7 @@ fn main() {
         if let Some(v) = f(6) { s.run_options.initial_position_sigma_m = v; s.run_options.initial_velocity_sigma_m_per_s = 1e-4; s.run_options.initial_angular_velocity_sigma_rad_per_s = 1e-4; }
         if let Some(v) = f(7) { s.run_options.initial_orientation_sigma_rad = v; }
         if let Ok(v) = std::env::var("MM_SCALES") { s.tracker.multiple_model.noise_scales = v.split(',').map(|x| x.parse().unwrap()).collect(); }
+        if std::env::var("NO_LOSS").is_ok() { s.tracker.lock.max_position_std_m = 10.0; s.tracker.lock.max_coast_std_m = 10.0; }
         if let Ok(v) = std::env::var("MM_TAU") { s.tracker.multiple_model.mean_sojourn_s = v.parse().unwrap(); }
         let r = s.run().unwrap();
         let log = &r.log;
@@ -25,6 +26,9 @@ fn main() {
         println!("{name} seed {seed}: passed {} | max err {:.2} mm at {:.2} s, median {:.2} | {} estimates | locked {:.3} | {}", r.report.passed, worst.0, worst.1, med, log.len(), r.report.metrics.locked_fraction,
             r.report.checks.iter().filter(|c| !c.passed).map(|c| format!("{}={:?}", c.what, c.value)).collect::<Vec<_>>().join("; "));
         println!("   stats {:?}", r.tracker.stats());
+        if let Some(i) = (0..log.len()).filter(|&i| log.locked[i]).max_by(|&a, &b| log.position_error_m(a).total_cmp(&log.position_error_m(b))) {
+            println!("   worst locked: t {:.3} err {:.2} mm std {:.2} mm (ratio {:.2})", log.t_s[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3, log.position_error_m(i) / log.position_std_m[i]);
+        }
         if std::env::var("TIMELINE").is_ok() {
             let mut next = 0.0;
             for i in 0..log.len() {
@@ -35,6 +39,23 @@ fn main() {
                 }
             }
             if let Some(f) = r.tracker.filter(0) { println!("   mode probabilities at end {:?}", f.mode_probabilities()); }
+        }
+        if let Ok(w) = std::env::var("WINDOWS") {
+            let parts: Vec<f64> = w.split(',').map(|x| x.parse().unwrap()).collect();
+            let (from, to, step) = (parts[0], parts[1], parts[2]);
+            let mut t0 = from;
+            while t0 < to {
+                let idx: Vec<usize> = (0..log.len()).filter(|&i| log.t_s[i] >= t0 && log.t_s[i] < t0 + step).collect();
+                let mut kinds = [0usize; 5];
+                let mut leds: Vec<u32> = Vec::new();
+                let mut views: Vec<u8> = Vec::new();
+                for &i in &idx { kinds[log.kind[i] as usize] += 1; if log.kind[i] == 0 { leds.push(log.led[i]); views.push(log.view[i]); } }
+                leds.sort_unstable(); leds.dedup(); views.sort_unstable(); views.dedup();
+                if let Some(&i) = idx.last() {
+                    println!("   [{t0:.2}) kinds {kinds:?} leds {} views {:?} | err {:.2} mm std {:.2} mm locked {}", leds.len(), views, log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3, log.locked[i] as u8);
+                }
+                t0 += step;
+            }
         }
     }
 }

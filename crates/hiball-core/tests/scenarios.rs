@@ -37,18 +37,22 @@ fn occlusion() {
 
 /// The probe is held 1.2 m high, laid on its side on a table near the ceiling's edge (where 3-4
 /// LEDs are in view; seed 1: (1.44, 7.68, 0.75) m) from 1 s to 3 s, left there until 9 s and
-/// picked up again (`sim::table_edge_spot`). Measured (session 3, both filters alike):
-/// tracked to within 2 mm until ≈ 0.1 m above the table, then, as the views lose their LEDs
-/// while the ball is still turning onto its side, the error grows to 6.8-8 mm at σ 1-2 mm
-/// (locked estimates 8.7 mm off), lock is lost at ≈ 2.4 s, and acquisition cannot find a pose
-/// from 3-4 LEDs; back in lock ≈ 1.7 s after the pick-up starts. Locked 31 % (seeds 1-3:
-/// 31-36 %; the single filter the same). `examples/few_led_geometry.rs` shows why: from 3-4 LEDs
-/// in one or two views, a 0.5 mm LED-map error alone leaves 21-5,000 mm of pose error in a batch
-/// solution (condition numbers 6e4-3e11), so only the pose brought in from good coverage, held
-/// by a still model, can keep it — and the ball is not yet still when the LEDs go.
-/// Earlier design (top lens up, 1.5 m outside the ceiling, 4 collinear LEDs): locked 0.04 %.
+/// picked up again (`sim::table_edge_spot`). `examples/few_led_geometry.rs` shows what is
+/// knowable there: from 3-4 LEDs in one or two views a 0.5 mm LED-map error alone leaves
+/// 21 mm to metres of pose error in a batch solution (condition numbers 6e4-3e11), and along
+/// the way down the geometry fails from ≈ 0.6 s before the ball comes to rest (8 LEDs, 15 mm).
+/// So the tracker cannot claim lock there; it must keep the ball and say how well it knows it
+/// (`LockLoss::Degraded`), see [`table_edge_keeps_the_ball_and_says_how_well_it_knows_it`].
+/// What fails (session 3, seeds 1-5, single filter): on seeds 1-3 the estimate is 5.3, 6.9 and
+/// 14.5 mm off at σ 2.9, 4.1 and 4.2 mm just before lock is dropped, ≈ 2.0-2.3 s, as the LEDs
+/// leave view while the ball still turns; seeds 4 and 5 pass whole. With the multiple-model
+/// filter seeds 1 and 2 pass, seed 3 relocks 7 mm off at σ 1.8 mm after the pick-up, and on 4
+/// and 5 the still model is over-confident while lying (error 4.4-4.9 √3σ): repeated readings of
+/// the same few LEDs are fused as if their map errors were independent.
+/// Earlier designs: top lens up 1.5 m outside the ceiling (4 collinear LEDs), locked 0.04 %;
+/// laid down without the degraded state, lost at ≈ 2.4 s and never re-acquired while lying.
 #[test]
-#[ignore = "fails: the pose diverges while the ball turns onto its side and the LEDs leave view (locked 31 %, 8.7 mm)"]
+#[ignore = "fails on seeds 1-3: estimates marked locked 5.3-14.5 mm off while the LEDs leave view"]
 fn table_edge() {
     let r = run("table-edge");
     assert_passes(&r);
@@ -79,6 +83,22 @@ fn crawl_passes_with_the_multiple_model_filter() {
         let r = s.run().unwrap().report;
         eprintln!("crawl seed {seed} (multiple-model): max locked error {:?} mm, locked {:.3}", r.metrics.max_error_while_locked_mm, r.metrics.locked_fraction);
         assert_passes(&r);
+    }
+}
+
+/// What holds for table-edge on seeds 1-5 (see [`table_edge`] for what does not): the tracker
+/// keeps the ball — it never has to re-acquire; while it does not claim lock every estimate is
+/// within 3·√3 of its own σ of the truth (measured ≤ 1 at σ ≈ 2 cm while lying); and after the
+/// pick-up it is back in lock within 0.5 s of the views seeing plenty again, and at the end.
+#[test]
+fn table_edge_keeps_the_ball_and_says_how_well_it_knows_it() {
+    for seed in 1..=5 {
+        let r = run_scenario("table-edge", seed).unwrap().report;
+        let failed: Vec<String> = r.checks.iter().filter(|c| !c.passed && !c.what.starts_with("largest error of a locked estimate")).map(|c| format!("{}: {:?}", c.what, c.value)).collect();
+        eprintln!("table-edge seed {seed}: {:?}", r.checks.iter().map(|c| (c.what.as_str(), c.value)).collect::<Vec<_>>());
+        assert!(failed.is_empty(), "seed {seed}: {}", failed.join("; "));
+        assert_eq!(r.metrics.acquisitions, 0);
+        assert!(r.checks.iter().any(|c| c.what.starts_with("back in lock after")), "the pick-up's relock is checked");
     }
 }
 

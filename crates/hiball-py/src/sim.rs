@@ -533,6 +533,20 @@ fn run_scenario<'py>(py: Python<'py>, name: &str, seed: u64) -> PyResult<Bound<'
     Ok(d)
 }
 
+/// The Python name of why a ball is not in lock.
+fn lock_loss_name(l: hiball::tracker::LockLoss) -> &'static str {
+    use hiball::tracker::LockLoss;
+    match l {
+        LockLoss::NotAcquired => "not_acquired",
+        LockLoss::Coasting => "coasting",
+        LockLoss::Uncertain => "uncertain",
+        LockLoss::Innovations => "innovations",
+        LockLoss::Misses => "misses",
+        LockLoss::Recovering => "recovering",
+        LockLoss::Degraded => "degraded",
+    }
+}
+
 /// The tracker, driven one measurement at a time (for notebooks): ``Tracker(lab,
 /// tracker_config_json=None, run_options_json=None)`` starts every ball of `lab` from its true
 /// pose plus the run options' initial error (until acquisition exists); `step(lab)` runs one
@@ -553,7 +567,10 @@ impl PyTracker {
 
     /// One measurement cycle against `lab`. Returns a dict: `t_s`, `ball`, `position_m`,
     /// `quat_xyzw`, `kind` ('updated', 'rejected:<reason>', 'not_seen', 'saturated',
-    /// 'no_candidate'), `view`, `led` (None when no candidate), `locked`, `position_std_m`, `innovation_mahalanobis2` (NaN unless updated).
+    /// 'no_candidate'), `view`, `led` (None when no candidate), `locked`, `lock_loss` (why not
+    /// in lock: 'not_acquired', 'coasting', 'uncertain', 'innovations', 'misses', 'recovering' or
+    /// 'degraded' — still tracking, too uncertain to claim lock; None while locked),
+    /// `position_std_m`, `innovation_mahalanobis2` (NaN unless updated).
     fn step<'py>(&mut self, py: Python<'py>, lab: &mut PyLab) -> PyResult<Bound<'py, PyDict>> {
         let e = py_result(self.inner.step(&mut lab.inner))?;
         let d = PyDict::new(py);
@@ -568,6 +585,7 @@ impl PyTracker {
         d.set_item("view", e.choice.map(|c| c.view.0))?;
         d.set_item("led", e.choice.map(|c| c.led.0))?;
         d.set_item("locked", e.locked)?;
+        d.set_item("lock_loss", e.lock_loss.map(lock_loss_name))?;
         d.set_item("position_std_m", e.position_std_m)?;
         d.set_item("innovation_mahalanobis2", e.mahalanobis2.unwrap_or(f64::NAN))?;
         Ok(d)

@@ -354,6 +354,9 @@ pub fn run_closed_loop_with_cameras(
     if let Some(db) = leds {
         tracker.set_led_database(db)?;
     }
+    if opts.use_acquisition {
+        tracker.set_relock_by_acquisition();
+    }
     let mut log = RunLog { start_s: lab.now_s_internal(), ..RunLog::default() };
     log.started_locked = (0..tracker.num_balls()).map(|b| tracker.is_locked(b)).collect();
     let end = lab.now_s_internal() + duration;
@@ -361,7 +364,7 @@ pub fn run_closed_loop_with_cameras(
         // --- acquisition (issue 4): a ball without lock is (re)acquired before it is tracked.
         if opts.use_acquisition {
             for b in 0..tracker.num_balls() {
-                if !tracker.is_locked(b) && crate::device::Hardware::now_s(lab) < end {
+                if tracker.needs_acquisition(b) && crate::device::Hardware::now_s(lab) < end {
                     tracker.acquire(lab, b, &opts.acquire)?;
                 }
             }

@@ -57,8 +57,8 @@ pub const SCENARIOS: [ScenarioInfo; 9] = [
     },
     ScenarioInfo {
         name: "table-edge",
-        summary: "carried from the hand to a table (0.75 m) near the ceiling's edge, where the views see only 3-4 LEDs, left lying there for 6 s and picked up again; 12 s",
-        criterion: "no locked estimate > 5 mm off; locked >= 95 % of the time and at the end",
+        summary: "laid down from the hand onto its side on a table (0.75 m) near the ceiling's edge, where the views see only 3-4 LEDs, left lying there for 6 s and picked up again; 12 s",
+        criterion: "no locked estimate > 5 mm off; kept tracking: no reacquisition, every estimate not marked locked within 3 sqrt(3) sigma of the truth; back in lock within 0.5 s of the views seeing plenty again (8 views) after the pick-up, and at the end",
     },
     ScenarioInfo {
         name: "crawl",
@@ -144,6 +144,12 @@ pub struct Criteria {
     /// The moved panel's LEDs that were measured after the shift must be estimated closer to
     /// their new true positions than to their old ones (autocalibration absorbed the shift).
     pub panel_absorbed: bool,
+    /// At most this many acquisitions (the tracker kept the ball: it never had to search).
+    pub max_acquisitions: Option<usize>,
+    /// Every estimate *not* marked locked is within this many of its own σ of the truth:
+    /// `|error| ≤ k·√3·σ` with `σ` the largest per-axis position standard deviation (the
+    /// tracker says honestly how well it knows a pose it does not claim).
+    pub max_unlocked_error_sigmas: Option<f64>,
 }
 
 impl Default for Criteria {
@@ -157,6 +163,8 @@ impl Default for Criteria {
             detect_within_s: None,
             final_rmse: None,
             panel_absorbed: false,
+            max_acquisitions: None,
+            max_unlocked_error_sigmas: None,
         }
     }
 }
@@ -516,6 +524,7 @@ impl Scenario {
         let mut faults = Faults { seed: seed ^ 0xFA17, ..Faults::default() };
         let mut criteria = Criteria::default();
         let mut light_lost_s = Vec::new();
+        let mut table_edge_back_s: Vec<f64> = Vec::new();
         let mut run = base_run;
         let (duration_s, path, path_description) = match info.name {
             "occlusion" => {
@@ -528,14 +537,25 @@ impl Scenario {
                 let d = TABLE_EDGE_DURATION_S;
                 let (spot, views, leds) = table_edge_spot(&lab)?;
                 let held = table_edge_hand_pose(&spot);
-                criteria.min_locked_fraction = Some(0.95);
+                let path = table_edge_path(d + 0.5, &held, &spot)?;
+                // The views see plenty again once, on the way up, they pass the cold-start
+                // eligibility (8 views, 2 of the central LEPD's).
+                let probe = Lab::new(ceiling.clone(), vec![Trajectory::new(vec![0.0], vec![Isometry3::identity()])?], lab.clone())?;
+                let [_, _, up_s, _] = TABLE_EDGE_PHASES_S;
+                let back = (0..=300).map(|k| up_s + k as f64 * 0.01).find(|&t| {
+                    let (v, c, _) = visibility(&probe, &path.pose_at(t), 1.0);
+                    v >= 8 && c >= 2
+                });
+                table_edge_back_s = back.into_iter().collect();
                 criteria.locked_at_end = true;
+                criteria.max_acquisitions = Some(0);
+                criteria.max_unlocked_error_sigmas = Some(3.0);
                 let (p, h) = (spot.translation.vector, held.translation.vector);
                 let desc = format!(
                     "held at ({:.2}, {:.2}, {:.2}) m, laid on its side on a table at ({:.2}, {:.2}, {:.2}) m ({views} views see {leds} LEDs) from {:.1} s to {:.1} s, picked up again",
                     h.x, h.y, h.z, p.x, p.y, p.z, TABLE_EDGE_PHASES_S[1], TABLE_EDGE_PHASES_S[2]
                 );
-                (d, table_edge_path(d + 0.5, &held, &spot)?, desc)
+                (d, path, desc)
             }
             "crawl" => {
                 let d = 8.0;
@@ -602,7 +622,7 @@ impl Scenario {
             other => return Err(Error::invalid("scenario", format!("{other:?} has no definition"))),
         };
         run.duration_s = duration_s;
-        let light_back_s = faults.occlusions.iter().map(|o| o.to_s).collect();
+        let light_back_s = faults.occlusions.iter().map(|o| o.to_s).chain(table_edge_back_s).collect();
         Ok(Scenario { name: info.name.to_string(), summary: info.summary.to_string(), criterion: info.criterion.to_string(), seed, duration_s, path_description, path, lab, faults, tracker, run_options: run, light_back_s, light_lost_s, criteria })
     }
 
@@ -691,6 +711,16 @@ impl Scenario {
                 let frac = if moved.is_empty() { None } else { Some(closer as f64 / moved.len() as f64) };
                 checks.push(Check::at_least(format!("fraction of the {} moved LEDs seen after the bump now estimated nearer their new place (>= 1)", moved.len()), frac, 1.0));
             }
+        }
+        if let Some(limit) = c.max_acquisitions {
+            checks.push(Check::at_most(format!("acquisitions (<= {limit}: the tracker kept the ball)"), Some(metrics.acquisitions as f64), limit as f64));
+        }
+        if let Some(limit) = c.max_unlocked_error_sigmas {
+            let worst = (0..log.len())
+                .filter(|&i| !log.locked[i])
+                .map(|i| log.position_error_m(i) / (3f64.sqrt() * log.position_std_m[i]))
+                .fold(0.0f64, |a, b| if b.is_nan() { f64::INFINITY } else { a.max(b) });
+            checks.push(Check::at_most(format!("largest error of an estimate not marked locked, in its own sqrt(3)·σ (<= {limit})"), Some(worst), limit));
         }
         let passed = checks.iter().all(|c| c.passed);
         ScenarioReport {

@@ -74,6 +74,21 @@ pub struct LockParams {
     /// ... with at most this fraction of failures among the last `relock_min_updates` measured
     /// cycles (no-candidate cycles do not count), and every loss criterion clear. Default 0.3.
     pub relock_max_failure_fraction: f64,
+    /// A ball that lost lock only because its pose became *uncertain*
+    /// (the coasting or the absolute σ criterion — its innovations still consistent) is
+    /// *degraded* ([`LockLoss::Degraded`]): its filter is followed, not replaced by a
+    /// reacquisition, while its position σ (largest axis) stays under this, metres, the
+    /// innovations stay consistent and the misses do not run on. Estimates say so, with their σ.
+    /// Default 0.1 m, chosen: with 3-4 LEDs in view (a probe laid near the ceiling's edge,
+    /// §6.1.1) the filter's σ settles at ≈ 2 cm and covers its error (measured, `table-edge`),
+    /// while acquisition cannot find a pose from so few LEDs at all. 0: never degraded.
+    pub degraded_max_position_std_m: f64,
+    /// With acquisition in use, a degraded ball regains lock after the probation above once its
+    /// position σ (largest axis) is at most this, metres (without acquisition, after the
+    /// probation alone, as any ball). Default 2 mm, chosen: a third of
+    /// [`LockParams::max_position_std_m`], so that an estimate marked locked again is well
+    /// within the 5 mm issue 4 promises (errors of 2-3 σ are seen as the LEDs leave view).
+    pub relock_max_position_std_m: f64,
 }
 
 impl Default for LockParams {
@@ -87,6 +102,8 @@ impl Default for LockParams {
             relock_min_updates: 40,
             relock_min_lepds: 3,
             relock_max_failure_fraction: 0.3,
+            degraded_max_position_std_m: 0.1,
+            relock_max_position_std_m: 2e-3,
         }
     }
 }
@@ -104,6 +121,12 @@ impl LockParams {
         }
         if self.relock_min_updates == 0 || self.relock_min_updates > 4096 {
             return Err(Error::invalid("relock_min_updates", format!("must be 1..=4096, got {}", self.relock_min_updates)));
+        }
+        if !(self.degraded_max_position_std_m.is_finite() && self.degraded_max_position_std_m >= 0.0) {
+            return Err(Error::invalid("degraded_max_position_std_m", format!("must be finite and >= 0, got {}", self.degraded_max_position_std_m)));
+        }
+        if !(self.relock_max_position_std_m.is_finite() && self.relock_max_position_std_m > 0.0) {
+            return Err(Error::invalid("relock_max_position_std_m", format!("must be finite and > 0, got {}", self.relock_max_position_std_m)));
         }
         if !(0.0..=1.0).contains(&self.relock_max_failure_fraction) {
             return Err(Error::invalid("relock_max_failure_fraction", format!("must be in [0, 1], got {}", self.relock_max_failure_fraction)));
@@ -128,6 +151,12 @@ pub enum LockLoss {
     /// Still recovering: the loss criteria are clear, the probation is not yet passed (or
     /// acquisition has not yet run).
     Recovering,
+    /// Tracking on, but too uncertain to claim lock: lock was lost to covariance growth (few LEDs
+    /// in view), the innovations stay consistent, and the filter is followed rather than
+    /// re-acquired ([`LockParams::degraded_max_position_std_m`]); the estimate's σ says how
+    /// well it is known. Lock returns after the probation, at σ ≤
+    /// [`LockParams::relock_max_position_std_m`].
+    Degraded,
 }
 
 /// The lock monitor of one ball: the recent history the loss criteria look at. Fixed-size
@@ -372,6 +401,8 @@ struct BallTracker {
     /// alone, so a diverged pose is never reported as tracked. Set by [`Tracker::new_unlocked`]
     /// and by every successful acquisition.
     relock_by_acquisition: bool,
+    /// Not locked, but the filter is followed instead of re-acquired ([`LockLoss::Degraded`]).
+    degraded: bool,
     /// The pose of the last successful update while in lock: where the local search starts.
     last_good: Option<Isometry3<f64>>,
     /// ... its device time, s, and the filter's velocity then, m/s (the search extrapolates).
@@ -421,8 +452,8 @@ pub struct TrackerStats {
     pub acquisitions: u64,
     /// ... of which ended in lock.
     pub acquisitions_locked: u64,
-    /// Times a ball regained lock by itself, after the probation of [`LockParams`] (trackers
-    /// made with [`Tracker::new`] only).
+    /// Times a ball regained lock by itself, after the probation of [`LockParams`]: trackers
+    /// made with [`Tracker::new`], and degraded balls ([`LockLoss::Degraded`]).
     pub relocked_by_probation: u64,
     /// Device time the balls spent not in lock, summed over balls, seconds: from the start (or
     /// the loss of lock) to the next lock, acquisitions included.
@@ -473,7 +504,7 @@ impl Tracker {
             let filter = MultipleModelFilter::new(ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?, &config.multiple_model)?;
             let selector = Selector::new(ceiling.len(), config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)), config.select.clone());
             let monitor = LockMonitor::new(&config.lock, Self::coasting_std(&filter));
-            balls.push(BallTracker { filter, camera, selector, monitor, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
+            balls.push(BallTracker { filter, camera, selector, monitor, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, degraded: false, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
         }
         let led_anchor_m = vec![None; ceiling.len()];
         Ok(Tracker { config, ceiling, sensor, leds, agc, guard, balls, led_anchor_m, turn: 0, stats: TrackerStats::default(), acquisitions: Vec::new() })
@@ -504,6 +535,23 @@ impl Tracker {
     /// Whether ball `ball` is in lock (`false` for an unknown ball).
     pub fn is_locked(&self, ball: usize) -> bool {
         self.balls.get(ball).is_some_and(|b| b.locked)
+    }
+
+    /// Declare that the caller (re)acquires every ball that [`Tracker::needs_acquisition`] (as
+    /// `sim::run_closed_loop` does with `use_acquisition`): from then on lock, once lost, comes
+    /// back only through acquisition or, for a degraded ball, after the probation at σ ≤
+    /// [`LockParams::relock_max_position_std_m`] — never by the probation alone. (Trackers made
+    /// with [`Tracker::new_unlocked`] start so.)
+    pub fn set_relock_by_acquisition(&mut self) {
+        for b in &mut self.balls {
+            b.relock_by_acquisition = true;
+        }
+    }
+
+    /// Whether ball `ball` needs (re)acquisition: not locked and not [`LockLoss::Degraded`] (a
+    /// degraded ball's filter is still followed). `false` for an unknown ball.
+    pub fn needs_acquisition(&self, ball: usize) -> bool {
+        self.balls.get(ball).is_some_and(|b| !b.locked && !b.degraded)
     }
 
     /// Every acquisition run so far, in order.
@@ -537,6 +585,7 @@ impl Tracker {
             b.loss = None;
             b.monitor.restart(Self::coasting_std(&b.filter));
             b.relock_by_acquisition = true;
+            b.degraded = false;
             b.last_good = Some(b.filter.world_from_ball());
             b.last_good_t_s = summary.ended_s;
             b.last_good_velocity_m_per_s = b.filter.velocity_m_per_s();
@@ -772,8 +821,33 @@ impl Tracker {
                     _ => stats.lost_lock_misses += 1,
                 }
                 b.monitor.reset_probation();
+                // Lost to uncertainty alone: follow the filter (degraded) instead of re-acquiring.
+                if matches!(l, LockLoss::Coasting | LockLoss::Uncertain) && std <= lock.degraded_max_position_std_m {
+                    b.degraded = true;
+                    b.loss = Some(LockLoss::Degraded);
+                }
             }
             (true, None) => {}
+            (false, loss) if b.degraded => {
+                // Degraded: given up (to acquisition) when the filter is lost for real; locked
+                // again after the probation once it is certain enough.
+                let diverged = matches!(loss, Some(LockLoss::Innovations | LockLoss::Misses)) || std > lock.degraded_max_position_std_m || !std.is_finite();
+                if diverged {
+                    b.degraded = false;
+                    b.loss = loss.or(Some(LockLoss::Uncertain));
+                    b.monitor.reset_probation();
+                } else if loss.is_none() && (!b.relock_by_acquisition || std <= lock.relock_max_position_std_m) && b.monitor.probation_passed(lock) {
+                    b.degraded = false;
+                    b.locked = true;
+                    b.loss = None;
+                    stats.relocked_by_probation += 1;
+                } else {
+                    if loss.is_some() {
+                        b.monitor.reset_probation();
+                    }
+                    b.loss = Some(LockLoss::Degraded);
+                }
+            }
             (false, Some(l)) => {
                 if b.loss != Some(LockLoss::NotAcquired) {
                     b.loss = Some(l);
@@ -781,8 +855,8 @@ impl Tracker {
                 b.monitor.reset_probation();
             }
             (false, None) => {
-                // With acquisition in use, lock once lost comes back only through acquisition;
-                // without it, only after the probation.
+                // With acquisition in use, lock once lost comes back only through acquisition
+                // (or, degraded, after the probation above); without it, only after the probation.
                 if !b.relock_by_acquisition && b.monitor.probation_passed(lock) {
                     b.locked = true;
                     b.loss = None;
