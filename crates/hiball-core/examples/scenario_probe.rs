@@ -14,7 +14,9 @@ fn main() {
         if let Some(v) = f(6) { s.run_options.initial_position_sigma_m = v; s.run_options.initial_velocity_sigma_m_per_s = 1e-4; s.run_options.initial_angular_velocity_sigma_rad_per_s = 1e-4; }
         if let Some(v) = f(7) { s.run_options.initial_orientation_sigma_rad = v; }
         if let Ok(v) = std::env::var("MM_SCALES") { s.tracker.multiple_model.noise_scales = v.split(',').map(|x| x.parse().unwrap()).collect(); }
+        if let Ok(v) = std::env::var("MAX_STD") { s.tracker.lock.max_position_std_m = v.parse().unwrap(); }
         if std::env::var("NO_LOSS").is_ok() { s.tracker.lock.max_position_std_m = 10.0; s.tracker.lock.max_coast_std_m = 10.0; }
+        if let Ok(v) = std::env::var("CORR") { s.tracker.filter.correlated_leds = v.parse().unwrap(); }
         if let Ok(v) = std::env::var("MM_TAU") { s.tracker.multiple_model.mean_sojourn_s = v.parse().unwrap(); }
         let r = s.run().unwrap();
         let log = &r.log;
@@ -39,6 +41,14 @@ fn main() {
                 }
             }
             if let Some(f) = r.tracker.filter(0) { println!("   mode probabilities at end {:?}", f.mode_probabilities()); }
+        }
+        if let Ok(w) = std::env::var("READINGS") {
+            let parts: Vec<f64> = w.split(',').map(|x| x.parse().unwrap()).collect();
+            for i in 0..log.len() {
+                if log.t_s[i] >= parts[0] && log.t_s[i] < parts[1] {
+                    println!("   t {:.5} kind {} view {:2} led {:4} d2 {:6.2} err {:.2} mm std {:.2} mm", log.t_s[i], log.kind[i], log.view[i], log.led[i], log.innovation_mahalanobis2[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3);
+                }
+            }
         }
         if let Ok(w) = std::env::var("WINDOWS") {
             let parts: Vec<f64> = w.split(',').map(|x| x.parse().unwrap()).collect();

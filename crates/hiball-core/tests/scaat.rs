@@ -887,9 +887,13 @@ fn autocal_walk(orientation_mu: Option<f64>, use_autocal: bool) -> (Lab, Tracker
 
 /// [`autocal_walk`], and, when given, the measurement variance floor (m²).
 fn autocal_walk_with(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool) -> (Lab, Tracker, RunLog) {
+    autocal_walk_config(orientation_mu, floor_m2, use_autocal, TrackerConfig::default())
+}
+
+/// [`autocal_walk_with`] from a given tracker configuration.
+fn autocal_walk_config(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, mut config: TrackerConfig) -> (Lab, Tracker, RunLog) {
     let duration = 60.0;
     let mut lab = lab_on_path("walk", duration, 1, LabConfig { led_error_sigma_m: 5e-3, seed: 1, ..LabConfig::default() });
-    let mut config = TrackerConfig::default();
     config.filter.use_autocal = use_autocal;
     if let Some(mu) = orientation_mu {
         config.filter.orientation_noise_rad2_per_s3 = [mu; 3];
@@ -915,6 +919,24 @@ fn autocalibration_reaches_five_fold_with_the_default_tuning() {
     assert!(n > 1000, "{n} LEDs measured >= 50 times");
     assert!(d / e >= 5.0, "LED RMS error {:.2} -> {:.2} mm is only {:.2}x", d * 1e3, e * 1e3, d / e);
     assert!(on < 0.5 * off, "pose error with autocal {:.2} mm, without {:.2} mm", on * 1e3, off * 1e3);
+}
+
+/// Keeping the pose–LED cross-covariance of the recently read LEDs
+/// ([`FilterParams::correlated_leds`], default 64) instead of dropping it after each reading
+/// (0, the paper's §5.4): the same 60 s walk from LEDs 5 mm off learns the map to 0.41 mm RMS
+/// instead of 0.73 mm (21× instead of 11.9×) and tracks better (pose RMSE 0.71 vs 0.87 mm).
+#[test]
+fn keeping_pose_led_correlations_learns_a_better_map() {
+    let (lab, tracker, log) = autocal_walk(None, true);
+    let (d, e, _) = led_rms(&lab, tracker.led_database(), 50);
+    let mut dropped = TrackerConfig::default();
+    dropped.filter.correlated_leds = 0;
+    let (lab0, tracker0, log0) = autocal_walk_config(None, None, true, dropped);
+    let (d0, e0, _) = led_rms(&lab0, tracker0.led_database(), 50);
+    let (p, p0) = (position_rmse(&log), position_rmse(&log0));
+    println!("LED map {:.2} -> {:.2} mm kept, {:.2} -> {:.2} mm dropped; pose RMSE {:.2} vs {:.2} mm", d * 1e3, e * 1e3, d0 * 1e3, e0 * 1e3, p * 1e3, p0 * 1e3);
+    assert!(e < 0.75 * e0, "kept {:.3} mm vs dropped {:.3} mm", e * 1e3, e0 * 1e3);
+    assert!(p < p0, "pose RMSE kept {:.3} mm vs dropped {:.3} mm", p * 1e3, p0 * 1e3);
 }
 
 /// What makes it converge: a filter that does not over-trust single measurements. With the

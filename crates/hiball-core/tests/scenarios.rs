@@ -43,16 +43,19 @@ fn occlusion() {
 /// the way down the geometry fails from ≈ 0.6 s before the ball comes to rest (8 LEDs, 15 mm).
 /// So the tracker cannot claim lock there; it must keep the ball and say how well it knows it
 /// (`LockLoss::Degraded`), see [`table_edge_keeps_the_ball_and_says_how_well_it_knows_it`].
-/// What fails (session 3, seeds 1-5, single filter): on seeds 1-3 the estimate is 5.3, 6.9 and
-/// 14.5 mm off at σ 2.9, 4.1 and 4.2 mm just before lock is dropped, ≈ 2.0-2.3 s, as the LEDs
-/// leave view while the ball still turns; seeds 4 and 5 pass whole. With the multiple-model
-/// filter seeds 1 and 2 pass, seed 3 relocks 7 mm off at σ 1.8 mm after the pick-up, and on 4
-/// and 5 the still model is over-confident while lying (error 4.4-4.9 √3σ): repeated readings of
-/// the same few LEDs are fused as if their map errors were independent.
+/// What fails (session 3, seeds 1-5): with the pose–LED cross-covariances kept
+/// (`FilterParams::correlated_leds`, default) seeds 1, 4 and 5 pass whole; on seeds 2 and 3
+/// estimates are 7.4 and 8.2 mm off at σ 5.4 and 4.8 mm just before lock is dropped (≈ 2.1-2.2 s,
+/// as the LEDs leave view while the ball still turns): the lock monitor's σ bound (6 mm) is a
+/// divergence backstop, not the 5 mm promise. Seed 3 also drifts 1 → 8 mm in 30 ms at σ 2.7 mm
+/// around 1.95 s, every innovation small (d² < 2), reading the same 8 LEDs over and over: a
+/// direction the readings hardly see. Without the cross-covariances, seeds 1-3 failed (5.3, 6.9
+/// and 14.5 mm at σ 2.9, 4.1 and 4.2 mm). With the multiple-model filter the still model is
+/// over-confident while lying (error 4.4-4.9 √3σ on seeds 4 and 5).
 /// Earlier designs: top lens up 1.5 m outside the ceiling (4 collinear LEDs), locked 0.04 %;
 /// laid down without the degraded state, lost at ≈ 2.4 s and never re-acquired while lying.
 #[test]
-#[ignore = "fails on seeds 1-3: estimates marked locked 5.3-14.5 mm off while the LEDs leave view"]
+#[ignore = "fails on seeds 2 and 3: estimates marked locked 7.4 and 8.2 mm off while the LEDs leave view"]
 fn table_edge() {
     let r = run("table-edge");
     assert_passes(&r);
@@ -63,10 +66,11 @@ fn table_edge() {
 /// Measured in work-acq2: the error is lateral, in brief spikes of 4.5-5.5 mm at the bottom of
 /// the head bob (z ≈ 0.3 m), at 2σ; failing on seeds 1, 4, 5. The single filter's μ_p (3.2,
 /// tuned on standing paths) is too loose for crawling: μ_p 0.3 alone brings seeds 1/4/5 to
-/// 4.4/4.4/4.0 mm. With the multiple-model filter it passes, see
-/// [`crawl_passes_with_the_multiple_model_filter`].
+/// 4.4/4.4/4.0 mm. Session 3, with the pose–LED cross-covariances kept: seeds 1 and 4 still
+/// fail (5.52, 5.43 mm), 2, 3, 5 pass (4.30, 4.83, 4.67 mm). With the multiple-model filter it
+/// passes, see [`crawl_passes_with_the_multiple_model_filter`].
 #[test]
-#[ignore = "fails with the default (single) filter: lateral spikes of 5.5 mm at 2σ at 0.3 m height on seeds 1, 4, 5"]
+#[ignore = "fails with the default (single) filter: lateral spikes of 5.4-5.5 mm at 2σ at 0.3 m height on seeds 1 and 4"]
 fn crawl() {
     let r = run("crawl");
     assert_passes(&r);

@@ -235,13 +235,34 @@ impl MultipleModelFilter {
         self.models[0].age_led(led, dt_s);
     }
 
+    /// Forget every model's kept pose–LED cross-covariances (the LED map was replaced).
+    pub fn forget_led_correlations(&mut self) {
+        for m in &mut self.models {
+            m.forget_led_correlations();
+        }
+    }
+
     /// One IMM cycle for one measurement (see the module docs); `refine_led` as in
     /// [`ScaatFilter::update_with`], applied by the primary model only.
     pub fn update_with(&mut self, obs: &Observation, camera: &CameraModel, led: &mut LedEstimate, lepd_half_side_m: f64, refine_led: bool) -> UpdateOutcome {
+        self.update_impl(obs, camera, None, led, lepd_half_side_m, refine_led)
+    }
+
+    /// [`MultipleModelFilter::update_with`] for a reading of LED number `led_id`
+    /// ([`ScaatFilter::update_led`]: each model keeps its own pose–LED cross-covariances).
+    pub fn update_led(&mut self, obs: &Observation, camera: &CameraModel, led_id: u32, led: &mut LedEstimate, lepd_half_side_m: f64, refine_led: bool) -> UpdateOutcome {
+        self.update_impl(obs, camera, Some(led_id), led, lepd_half_side_m, refine_led)
+    }
+
+    fn update_impl(&mut self, obs: &Observation, camera: &CameraModel, led_id: Option<u32>, led: &mut LedEstimate, lepd_half_side_m: f64, refine_led: bool) -> UpdateOutcome {
+        let step = |m: &mut ScaatFilter, led: &mut LedEstimate, refine: bool| match led_id {
+            Some(id) => m.update_led(obs, camera, id, led, lepd_half_side_m, refine),
+            None => m.update_with(obs, camera, led, lepd_half_side_m, refine),
+        };
         let n = self.models.len();
         if n == 1 {
             let before = self.models[0].stats().led_reopens;
-            let out = self.models[0].update_with(obs, camera, led, lepd_half_side_m, refine_led);
+            let out = step(&mut self.models[0], led, refine_led);
             self.note(out, self.models[0].stats().led_reopens - before);
             self.combine();
             return out;
@@ -278,11 +299,11 @@ impl MultipleModelFilter {
         for j in (0..n).filter(|&j| j != primary).chain(std::iter::once(primary)) {
             if j == primary {
                 let before = self.models[j].stats().led_reopens;
-                outcome = Some(self.models[j].update_with(obs, camera, led, lepd_half_side_m, refine_led));
+                outcome = Some(step(&mut self.models[j], led, refine_led));
                 reopens = self.models[j].stats().led_reopens - before;
             } else {
                 let mut copy = *led;
-                self.models[j].update_with(obs, camera, &mut copy, lepd_half_side_m, false);
+                step(&mut self.models[j], &mut copy, false);
             }
         }
         let outcome = outcome.unwrap_or(UpdateOutcome::Rejected(crate::filter::Rejection::InvalidInput));

@@ -96,6 +96,23 @@ pub struct FilterParams {
     /// ... re-opened less than this long ago, seconds. Default 5 s, chosen: a bumped panel's
     /// LEDs are read within a few seconds of each other by a ball that looks around under it.
     pub led_reopen_neighbour_window_s: f64,
+    /// Keep the pose–LED cross-covariance `Cov(x, l)` of this many recently read LEDs (0: none,
+    /// the paper's per-LED filter of §5.4, which drops it after every reading). With it, a
+    /// reading of LED `l` is fused against the joint covariance `[[P, C_l], [C_lᵀ, P_l]]` — as
+    /// a Schmidt ("consider") update when the LED is not refined, as the §5.4 augmented update
+    /// when it is — and every kept `C_m` follows the pose (`C_m ← F·C_m`, `C_m ← C_m − K·H·C_m`).
+    /// Repeated readings of the same few LEDs then no longer count their map error as fresh
+    /// noise each time, which made the filter over-confident where few LEDs are in view (the
+    /// `table-edge` scenario: estimates 2-3.5 σ off as the LEDs left view). LED–LED
+    /// correlations are still dropped, and the least recently read LED's is the one forgotten.
+    /// Default 64, chosen: more than the LEDs a ball reads in the ≈ 30 ms its covariance takes to
+    /// forget (≈ 60 readings at 2 kHz), at ≈ 1.6 µs more per update (4.0 → 5.6 µs per estimate,
+    /// measured). Measured against 0: autocalibration over 60 s of `walk` from LEDs 5 mm off
+    /// (`tests/scaat.rs`) brings them to 0.41 mm RMS instead of 0.73 mm (21× instead of 11.9×),
+    /// pose RMSE 0.71 instead of 0.87 mm; on the built-in paths from the design map
+    /// (`examples/path_compare.rs`, seeds 1-3, 20 s) position RMSE 2.16 vs 2.24 mm still, 0.75
+    /// vs 0.75 mm walking; the scenarios' median errors 0.40-0.54 mm instead of 0.42-0.86 mm.
+    pub correlated_leds: usize,
 }
 
 /// Number of recent re-openings a filter remembers for [`FilterParams::led_reopen_neighbour_radius_m`].
@@ -123,6 +140,7 @@ impl Default for FilterParams {
             led_relearn_readings: 20,
             led_reopen_neighbour_radius_m: 0.3,
             led_reopen_neighbour_window_s: 5.0,
+            correlated_leds: 64,
         }
     }
 }
@@ -135,6 +153,9 @@ impl FilterParams {
             if !(q.is_finite() && q >= 0.0) {
                 return Err(Error::invalid("filter noise", format!("element {i} must be finite and >= 0, got {q}")));
             }
+        }
+        if self.correlated_leds > 4096 {
+            return Err(Error::invalid("correlated_leds", format!("must be at most 4096, got {}", self.correlated_leds)));
         }
         for (name, v) in [
             ("gate_chi2", self.gate_chi2),
@@ -302,6 +323,11 @@ pub struct ScaatFilter {
     /// (`None` when the update stopped before the innovation: invalid, off the LEPD, behind the
     /// view, numerical). The multiple-model filter's likelihood of the reading under this model.
     last_innovation: Option<(f64, f64)>,
+    /// Kept pose–LED cross-covariances ([`FilterParams::correlated_leds`]): LED id, `Cov(x, l)`,
+    /// time of its last reading.
+    cross: Vec<(u32, SMatrix<f64, STATE_DIM, 3>, f64)>,
+    /// The LED id of the reading being fused ([`ScaatFilter::update_led`]).
+    reading_led: Option<u32>,
 }
 
 impl ScaatFilter {
@@ -320,6 +346,8 @@ impl ScaatFilter {
             recent_reopens: [(Vector3::zeros(), f64::NEG_INFINITY); RECENT_REOPENS],
             reopen_next: 0,
             last_innovation: None,
+            cross: Vec::new(),
+            reading_led: None,
         })
     }
 
@@ -448,6 +476,17 @@ impl ScaatFilter {
                 pc[(b, a)] = v;
             }
         }
+        for (_, c, _) in &mut self.cross {
+            for (pose, rate) in [(P, V), (PHI, W)] {
+                for i in 0..3 {
+                    for k in 0..3 {
+                        let add = dt * c[(rate + i, k)];
+                        c[(pose + i, k)] += add;
+                    }
+                }
+            }
+        }
+        let pc = &mut self.p_cov;
         let (dt2, dt3) = (dt * dt, dt * dt * dt);
         for i in 0..3 {
             for (pose, rate, mu) in [(P, V, self.params.position_noise_m2_per_s3[i]), (PHI, W, self.params.orientation_noise_rad2_per_s3[i])] {
@@ -470,6 +509,41 @@ impl ScaatFilter {
     /// still made, as time has passed).
     pub fn update(&mut self, obs: &Observation, camera: &CameraModel, led: &mut LedEstimate, lepd_half_side_m: f64) -> UpdateOutcome {
         self.update_with(obs, camera, led, lepd_half_side_m, true)
+    }
+
+    /// [`ScaatFilter::update_with`] for a reading of LED number `led_id` (its index in the LED
+    /// database): with [`FilterParams::correlated_leds`] > 0 the pose–LED cross-covariance of
+    /// that LED is kept and used (see there); with 0 this is `update_with`.
+    pub fn update_led(&mut self, obs: &Observation, camera: &CameraModel, led_id: u32, led: &mut LedEstimate, lepd_half_side_m: f64, refine_led: bool) -> UpdateOutcome {
+        self.reading_led = Some(led_id);
+        let out = self.update_with(obs, camera, led, lepd_half_side_m, refine_led);
+        self.reading_led = None;
+        out
+    }
+
+    /// Forget every kept pose–LED cross-covariance (the LED map was replaced).
+    pub fn forget_led_correlations(&mut self) {
+        self.cross.clear();
+    }
+
+    /// The slot of LED `id` among the kept cross-covariances, made (zero: no correlation known)
+    /// when missing, forgetting the least recently read when full. `None` when none are kept.
+    fn cross_slot(&mut self, id: u32, t_s: f64) -> Option<usize> {
+        let cap = self.params.correlated_leds;
+        if cap == 0 {
+            return None;
+        }
+        if let Some(k) = self.cross.iter().position(|e| e.0 == id) {
+            self.cross[k].2 = t_s;
+            return Some(k);
+        }
+        if self.cross.len() < cap {
+            self.cross.push((id, SMatrix::zeros(), t_s));
+            return Some(self.cross.len() - 1);
+        }
+        let k = (0..self.cross.len()).min_by(|&a, &b| self.cross[a].2.total_cmp(&self.cross[b].2))?;
+        self.cross[k] = (id, SMatrix::zeros(), t_s);
+        Some(k)
     }
 
     /// [`ScaatFilter::update`], with the LED refined only when `refine_led` is true (and
@@ -514,7 +588,24 @@ impl ScaatFilter {
             (0..3).all(|i| self.p_cov[(P + i, P + i)] <= half * half)
         };
         let relearn = led.relearn_readings > 0 && pose_ok_for_led;
-        let result = if self.params.use_autocal && (refine_led || relearn) {
+        let refine_now = self.params.use_autocal && (refine_led || relearn);
+        let slot = match self.reading_led {
+            Some(id) => self.cross_slot(id, obs.t_s),
+            None => None,
+        };
+        let result = if let Some(k) = slot {
+            // The joint update against [[P, C_l], [C_lᵀ, P_l]] (FilterParams::correlated_leds).
+            let res = self.correlated_update(k, led, &j_p, &j_phi, &j_l, &r, &rm, gate, refine_now);
+            res.map(|d2| {
+                if refine_now {
+                    led.updates += 1;
+                    if !refine_led {
+                        led.relearn_readings -= 1;
+                    }
+                }
+                d2
+            })
+        } else if refine_now {
             // §5.4: augment [x; l] and its covariance blkdiag(P, P_l), update, extract.
             let res = self.augmented_update(&led.position_m, &led.covariance_m2, &j_p, &j_phi, &j_l, &r, &rm, gate);
             res.map(|(d2, l, pl)| {
@@ -582,9 +673,75 @@ impl ScaatFilter {
         h.fixed_view_mut::<2, 3>(0, PHI).copy_from(j_phi);
         h.fixed_view_mut::<2, 3>(0, L).copy_from(j_l);
         let d2 = kalman_update(&mut xa, &mut pa, &h, r, rm, gate, &mut self.last_innovation)?;
+        if !(xa.iter().chain(pa.iter()).all(|v| v.is_finite()) && (0..AUG_DIM).all(|i| pa[(i, i)] > 0.0)) {
+            return Err(Rejection::Numerical);
+        }
         self.x.copy_from(&xa.fixed_rows::<STATE_DIM>(0));
         self.p_cov.copy_from(&pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0));
         Ok((d2, xa.fixed_rows::<3>(L).into(), pa.fixed_view::<3, 3>(L, L).into()))
+    }
+
+    /// The update of [`FilterParams::correlated_leds`] for the LED in cross-covariance slot `k`:
+    /// `[x; l]` with covariance `[[P, C_l], [C_lᵀ, P_l]]`, gated; on success the pose part and
+    /// `C_l` are stored, the LED's position and covariance too when `refine` (§5.4) — otherwise
+    /// the LED is a considered parameter (Schmidt) and stays as it was — and every other kept
+    /// `C_m` is corrected by the pose's gain, `C_m ← C_m − K_x·H·C_m` (LED–LED correlation taken
+    /// as zero). On rejection nothing changes.
+    #[allow(clippy::too_many_arguments)]
+    fn correlated_update(
+        &mut self,
+        k: usize,
+        led: &mut LedEstimate,
+        j_p: &SMatrix<f64, 2, 3>,
+        j_phi: &SMatrix<f64, 2, 3>,
+        j_l: &SMatrix<f64, 2, 3>,
+        r: &Vector2<f64>,
+        rm: &Matrix2<f64>,
+        gate: f64,
+        refine: bool,
+    ) -> std::result::Result<f64, Rejection> {
+        let c_l = self.cross[k].1;
+        let mut xa = SVector::<f64, AUG_DIM>::zeros();
+        xa.fixed_rows_mut::<STATE_DIM>(0).copy_from(&self.x);
+        xa.fixed_rows_mut::<3>(L).copy_from(&led.position_m);
+        let mut pa = SMatrix::<f64, AUG_DIM, AUG_DIM>::zeros();
+        pa.fixed_view_mut::<STATE_DIM, STATE_DIM>(0, 0).copy_from(&self.p_cov);
+        pa.fixed_view_mut::<STATE_DIM, 3>(0, L).copy_from(&c_l);
+        pa.fixed_view_mut::<3, STATE_DIM>(L, 0).copy_from(&c_l.transpose());
+        pa.fixed_view_mut::<3, 3>(L, L).copy_from(&led.covariance_m2);
+        // The kept C_l is an approximation (LED–LED correlations dropped): if the joint
+        // covariance it makes is not positive definite, forget it (the classic §5.4 update).
+        if pa.cholesky().is_none() {
+            self.cross[k].1 = SMatrix::zeros();
+            pa.fixed_view_mut::<STATE_DIM, 3>(0, L).fill(0.0);
+            pa.fixed_view_mut::<3, STATE_DIM>(L, 0).fill(0.0);
+        }
+        let mut h = SMatrix::<f64, 2, AUG_DIM>::zeros();
+        h.fixed_view_mut::<2, 3>(0, P).copy_from(j_p);
+        h.fixed_view_mut::<2, 3>(0, PHI).copy_from(j_phi);
+        h.fixed_view_mut::<2, 3>(0, L).copy_from(j_l);
+        // The pose's gain K_x = (P_a Hᵀ S⁻¹)[x], for the other LEDs' cross-covariances.
+        let pht = pa * h.transpose();
+        let s = h * pht + rm;
+        let k_x: SMatrix<f64, STATE_DIM, 2> = match s.try_inverse() {
+            Some(si) => (pht * si).fixed_rows::<STATE_DIM>(0).into(),
+            None => return Err(Rejection::Numerical),
+        };
+        let d2 = kalman_update(&mut xa, &mut pa, &h, r, rm, gate, &mut self.last_innovation)?;
+        self.x.copy_from(&xa.fixed_rows::<STATE_DIM>(0));
+        self.p_cov.copy_from(&pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0));
+        self.cross[k].1 = pa.fixed_view::<STATE_DIM, 3>(0, L).into();
+        if refine {
+            led.position_m = xa.fixed_rows::<3>(L).into();
+            led.covariance_m2 = pa.fixed_view::<3, 3>(L, L).into();
+        }
+        for (m, (_, c, _)) in self.cross.iter_mut().enumerate() {
+            if m != k {
+                let hc = j_p * c.fixed_rows::<3>(P) + j_phi * c.fixed_rows::<3>(PHI);
+                *c -= k_x * hc;
+            }
+        }
+        Ok(d2)
     }
 
     /// Fold one gated reading (rejected or not) into the recent gate-rejection rate.
@@ -645,6 +802,10 @@ impl ScaatFilter {
         }
         let at = led.position_m;
         let (d2, l, pl) = self.augmented_update(&led.position_m, &reopened, j_p, j_phi, j_l, r, rm, self.params.gate_chi2).ok()?;
+        // Re-opened, the LED's error is new: whatever correlation with the pose was kept is gone.
+        if let Some(id) = self.reading_led {
+            self.cross.retain(|e| e.0 != id);
+        }
         led.position_m = l;
         led.covariance_m2 = pl;
         led.updates += 1;

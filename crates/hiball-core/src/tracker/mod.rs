@@ -602,6 +602,9 @@ impl Tracker {
             return Err(Error::invalid("LED database", format!("holds {} LEDs but the ceiling has {}", leds.len(), self.ceiling.len())));
         }
         self.leds = leds;
+        for b in &mut self.balls {
+            b.filter.forget_led_correlations();
+        }
         Ok(())
     }
     /// The LED database (autocalibration's estimates).
@@ -741,7 +744,7 @@ impl Tracker {
                 let refine = b.locked
                     && (ball_pos - *anchor).norm() >= config.autocal_min_baseline_m
                     && Self::position_std(&b.filter) <= config.autocal_max_position_std_m;
-                match b.filter.update_with(&obs, &b.camera, led, half_side, refine) {
+                match b.filter.update_led(&obs, &b.camera, led_index as u32, led, half_side, refine) {
                     UpdateOutcome::Updated { mahalanobis2 } => {
                         d2 = Some(mahalanobis2);
                         StepKind::Updated
