@@ -585,6 +585,76 @@ fn filter_with_led(use_autocal: bool) -> (ScaatFilter, CameraModel, LedEstimate,
     (filter, camera, led, obs)
 }
 
+/// The opt-outs are exact: with `correlated_leds = 0`, [`ScaatFilter::update_led`] is
+/// `update_with` bit for bit; and a multiple-model filter of one model (the default) is the
+/// single filter bit for bit — state, covariance, pose and the LED, over a run of readings, with
+/// and without autocalibration.
+#[test]
+fn the_opt_outs_are_the_paper_filter_bit_for_bit() {
+    use hiball::filter::{MultipleModelFilter, MultipleModelParams};
+    for use_autocal in [true, false] {
+        let (mut plain, camera, led0, obs0) = filter_with_led(use_autocal);
+        let half = 0.5 * camera.active_side_m(ViewId(0));
+        let mut params = plain.params().clone();
+        params.correlated_leds = 0;
+        plain = ScaatFilter::new(&plain.world_from_ball(), plain.time_s(), *plain.covariance(), params).unwrap();
+        let mut by_id = plain.clone();
+        let mut imm = MultipleModelFilter::new(plain.clone(), &MultipleModelParams::single()).unwrap();
+        let (mut l1, mut l2, mut l3) = (led0, led0, led0);
+        for k in 0..50 {
+            let obs = Observation { t_s: obs0.t_s + k as f64 * 4e-4, uv_measured_m: [obs0.uv_measured_m[0] + 1e-7 * (k % 7) as f64, obs0.uv_measured_m[1] - 1e-7 * (k % 5) as f64], ..obs0 };
+            let a = plain.update_with(&obs, &camera, &mut l1, half, true);
+            let b = by_id.update_led(&obs, &camera, 7, &mut l2, half, true);
+            let c = imm.update_with(&obs, &camera, &mut l3, half, true);
+            assert_eq!(a, b);
+            assert_eq!(a, c);
+        }
+        assert_eq!(filter_bits(&plain), filter_bits(&by_id));
+        assert_eq!(led_bits(&l1), led_bits(&l2));
+        assert_eq!(led_bits(&l1), led_bits(&l3));
+        let (w, wi) = (plain.world_from_ball(), imm.world_from_ball());
+        assert_eq!(w.translation.vector, wi.translation.vector);
+        assert_eq!(w.rotation.coords, wi.rotation.coords);
+        assert_eq!(plain.covariance(), imm.covariance());
+    }
+}
+
+/// With `correlated_leds > 0` repeated readings of one LED do not count its map error as fresh
+/// noise: fused as independent (0), twenty readings of an LED known to 1 mm keep shrinking the
+/// position σ across the ray (measured 0.466 mm after 1, 0.410 mm after 20); kept (64),
+/// the σ after twenty is that after one (0.466 → 0.471 mm; the sensor's own noise is ≈ 1.7 µm, so the LED's
+/// 1 mm is all the first reading could not tell, and repeating it tells nothing new).
+#[test]
+fn kept_correlations_stop_repeated_readings_of_one_led_from_overconfiding() {
+    let (filter, camera, mut led, obs0) = filter_with_led(false);
+    led.covariance_m2 = nalgebra::Matrix3::identity() * 1e-6; // 1 mm per axis
+    let half = 0.5 * camera.active_side_m(ViewId(0));
+    let sigma_along_x = |f: &ScaatFilter| {
+        let r = f.world_from_ball().rotation.to_rotation_matrix();
+        let ax = r * nalgebra::Vector3::x();
+        let p = f.covariance().fixed_view::<3, 3>(0, 0).into_owned();
+        (ax.transpose() * p * ax)[(0, 0)].sqrt()
+    };
+    let run = |corr: usize, n: usize| {
+        let mut params = filter.params().clone();
+        params.correlated_leds = corr;
+        params.position_noise_m2_per_s3 = [0.0; 3];
+        params.orientation_noise_rad2_per_s3 = [0.0; 3];
+        let mut f = ScaatFilter::new(&filter.world_from_ball(), filter.time_s(), *filter.covariance(), params).unwrap();
+        let mut l = led;
+        for k in 0..n {
+            let obs = Observation { t_s: obs0.t_s + k as f64 * 4e-4, ..obs0 };
+            assert!(matches!(f.update_led(&obs, &camera, 3, &mut l, half, false), UpdateOutcome::Updated { .. }));
+        }
+        sigma_along_x(&f)
+    };
+    let (dropped1, dropped20, kept1, kept20) = (run(0, 1), run(0, 20), run(64, 1), run(64, 20));
+    println!("position σ across the ray, readings of one LED known to 1 mm: dropped {:.3} -> {:.3} mm (1 -> 20), kept {:.3} -> {:.3} mm", dropped1 * 1e3, dropped20 * 1e3, kept1 * 1e3, kept20 * 1e3);
+    assert!((dropped1 - kept1).abs() <= 1e-9 * dropped1, "one reading: the same update either way ({dropped1} vs {kept1})");
+    assert!(dropped20 < 0.9 * dropped1, "dropped: {dropped1} -> {dropped20}");
+    assert!(kept20 > 0.99 * kept1, "kept: {kept1} -> {kept20}");
+}
+
 /// NaN or infinite coordinates, time or variance, negative variance, a view that does not exist,
 /// and coordinates off the LEPD are rejected with their counted reason, and touch nothing: the
 /// state, the covariance, the quaternion and the filter's time are bit-identical afterwards (not
