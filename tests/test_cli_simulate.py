@@ -88,14 +88,14 @@ def test_no_autocal_leaves_the_leds_alone(capsys):
     assert off["config"]["led_error_mm"] == pytest.approx(5.0)
 
 
-def test_multiple_model_flag_reaches_the_tracker(capsys):
-    single = run_json(capsys, "--path", "slow", "--duration", "2")
-    multi = run_json(capsys, "--path", "slow", "--duration", "2", "--multiple-model")
+def test_single_model_flag_reaches_the_tracker(capsys):
+    multi = run_json(capsys, "--path", "slow", "--duration", "2")
+    single = run_json(capsys, "--path", "slow", "--duration", "2", "--single-model")
+    assert multi["config"]["filter_models"] == [1.0, 0.1]
     assert single["config"]["filter_models"] == [1.0]
-    assert multi["config"]["filter_models"] == [1.0, 0.03, 1e-4]
     # Same lab, same seed, another filter: the estimates differ (and stay sane).
     assert multi["position_rmse_mm"] != pytest.approx(single["position_rmse_mm"], rel=1e-6)
-    assert multi["position_rmse_mm"] < 5.0
+    assert single["position_rmse_mm"] < 5.0
 
 
 def test_camera_choice_reaches_the_tracker(capsys):

@@ -79,8 +79,9 @@ def lab_config(**overrides: Any) -> dict[str, Any]:
 
 def tracker_config(**overrides: Any) -> dict[str, Any]:
     """The tracker configuration (``filter``, ``multiple_model``, ``select``, ``lock``,
-    ``led_sigma_m``, ``seed``, ...). The default is the paper's single SCAAT filter;
-    ``multiple_model={"noise_scales": [1.0, 0.03, 1e-4]}`` runs the multiple-model filter of §7."""
+    ``led_sigma_m``, ``seed``, ...). The default filter is the multiple-model filter of §7 (models
+    x1 and x0.1 of the process noise); ``multiple_model={"noise_scales": [1.0]}`` is the paper's
+    single SCAAT filter."""
     return _merge(json.loads(tracker_config_default_json()), overrides, "tracker config")
 
 

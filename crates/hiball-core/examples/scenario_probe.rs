@@ -28,6 +28,7 @@ fn main() {
         println!("{name} seed {seed}: passed {} | max err {:.2} mm at {:.2} s, median {:.2} | {} estimates | locked {:.3} | {}", r.report.passed, worst.0, worst.1, med, log.len(), r.report.metrics.locked_fraction,
             r.report.checks.iter().filter(|c| !c.passed).map(|c| format!("{}={:?}", c.what, c.value)).collect::<Vec<_>>().join("; "));
         println!("   stats {:?}", r.tracker.stats());
+        println!("   relock after {:?}", r.report.relock_after_s);
         if let Some(i) = (0..log.len()).filter(|&i| log.locked[i]).max_by(|&a, &b| log.position_error_m(a).total_cmp(&log.position_error_m(b))) {
             println!("   worst locked: t {:.3} err {:.2} mm std {:.2} mm (ratio {:.2})", log.t_s[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3, log.position_error_m(i) / log.position_std_m[i]);
         }

@@ -593,6 +593,7 @@ fn without_acquisition_lock_returns_only_after_probation() {
     assert!(lost_at > from_s && lost_at < from_s + 0.02, "lock lost at {lost_at} s");
     assert_eq!(s.lost_lock_coasting, 1);
     assert!(back_at > to_s && s.relocked_by_probation == 1, "back at {back_at} s; {s:?}");
-    assert!(updates_unlocked >= 40, "relocked after only {updates_unlocked} updates");
+    // The 40th update of the probation is the one reported locked again.
+    assert!(updates_unlocked + 1 >= 40, "relocked after only {updates_unlocked} updates");
     assert!(max_err < 5e-3, "max locked error {:.2} mm", max_err * 1e3);
 }

@@ -993,13 +993,17 @@ fn autocalibration_reaches_five_fold_with_the_default_tuning() {
 
 /// Keeping the pose–LED cross-covariance of the recently read LEDs
 /// ([`FilterParams::correlated_leds`], default 64) instead of dropping it after each reading
-/// (0, the paper's §5.4): the same 60 s walk from LEDs 5 mm off learns the map to 0.41 mm RMS
-/// instead of 0.73 mm (21× instead of 11.9×) and tracks better (pose RMSE 0.71 vs 0.87 mm).
+/// (0, the paper's §5.4), in the paper's single filter: the same 60 s walk from LEDs 5 mm off
+/// learns the map to 0.41 mm RMS instead of 0.73 mm (21× instead of 11.9×) and tracks better
+/// (pose RMSE 0.71 vs 0.87 mm). (With the default multiple-model filter the map reaches 0.56 mm
+/// kept vs 0.48 mm dropped, pose RMSE 0.73 vs 0.72 mm: there the gain is in consistency where
+/// few LEDs are in view, not in this long walk — see `table-edge`.)
 #[test]
 fn keeping_pose_led_correlations_learns_a_better_map() {
-    let (lab, tracker, log) = autocal_walk(None, true);
+    let single = TrackerConfig { multiple_model: hiball::filter::MultipleModelParams::single(), ..TrackerConfig::default() };
+    let (lab, tracker, log) = autocal_walk_config(None, None, true, single.clone());
     let (d, e, _) = led_rms(&lab, tracker.led_database(), 50);
-    let mut dropped = TrackerConfig::default();
+    let mut dropped = single;
     dropped.filter.correlated_leds = 0;
     let (lab0, tracker0, log0) = autocal_walk_config(None, None, true, dropped);
     let (d0, e0, _) = led_rms(&lab0, tracker0.led_database(), 50);

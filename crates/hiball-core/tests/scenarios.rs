@@ -66,19 +66,19 @@ fn table_edge() {
 /// Measured in work-acq2: the error is lateral, in brief spikes of 4.5-5.5 mm at the bottom of
 /// the head bob (z ≈ 0.3 m), at 2σ; failing on seeds 1, 4, 5. The single filter's μ_p (3.2,
 /// tuned on standing paths) is too loose for crawling: μ_p 0.3 alone brings seeds 1/4/5 to
-/// 4.4/4.4/4.0 mm. Session 3, with the pose–LED cross-covariances kept: seeds 1 and 4 still
-/// fail (5.52, 5.43 mm), 2, 3, 5 pass (4.30, 4.83, 4.67 mm). With the multiple-model filter it
-/// passes, see [`crawl_passes_with_the_multiple_model_filter`].
+/// 4.4/4.4/4.0 mm. Session 3, with the pose–LED cross-covariances kept, the single filter still
+/// fails on seeds 1 and 4 (5.52, 5.43 mm). With the multiple-model filter, now the default
+/// (×1, ×0.1), it passes on seeds 1-5 (see [`every_scenario_on_every_seed`]); the three-model
+/// variant too ([`crawl_passes_with_the_multiple_model_filter`]).
 #[test]
-#[ignore = "fails with the default (single) filter: lateral spikes of 5.4-5.5 mm at 2σ at 0.3 m height on seeds 1 and 4"]
 fn crawl() {
     let r = run("crawl");
     assert_passes(&r);
 }
 
-/// With the multiple-model filter (§7, `MultipleModelParams::moving_slow_still`: models ×1,
-/// ×0.03, ×1e-4 of the process noise) crawl passes on seeds 1-5 (measured: 3.5, 3.1, 3.4, 4.3,
-/// 3.4 mm at most, locked 100 %). Not yet the default: see `moving_slow_still`'s docs.
+/// With the three-model variant (`MultipleModelParams::moving_slow_still`: models ×1, ×0.03,
+/// ×1e-4 of the process noise) crawl passes on seeds 1-5 too (measured: 3.5, 3.1, 3.4, 4.3,
+/// 3.4 mm at most, locked 100 %).
 #[test]
 fn crawl_passes_with_the_multiple_model_filter() {
     for seed in 1..=5 {
@@ -178,15 +178,15 @@ fn blackout() {
 ///   work-bump (moved LEDs re-opened and re-learned: 22, 18, 21, 17, 18 absorbed);
 /// - lean, dead-leds, outliers, cold-start pass on all five.
 ///
-/// Session 3: every scenario but table-edge and crawl passes on all five seeds with the default
-/// (single) filter; those two are left to their own ignored tests (crawl passes with the
-/// multiple-model filter, [`crawl_passes_with_the_multiple_model_filter`]).
+/// Session 3, with the multiple-model filter (×1, ×0.1), the pose–LED cross-covariances, the
+/// degraded state and local searches kept up for 5 s after the last good pose: every scenario
+/// but table-edge passes on all five seeds (table-edge is left to its own tests).
 ///
 /// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --nocapture`
 #[test]
 fn every_scenario_on_every_seed() {
     let mut failed = Vec::new();
-    for info in SCENARIOS.iter().filter(|s| s.name != "table-edge" && s.name != "crawl") {
+    for info in SCENARIOS.iter().filter(|s| s.name != "table-edge") {
         for seed in 1..=5 {
             let r = run_scenario(info.name, seed).unwrap().report;
             let fails: Vec<String> = r.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {:?}", c.what, c.value)).collect();

@@ -105,7 +105,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab, the path and the tracker (default: 1)")
     p.add_argument("--led-error-mm", type=nonnegative_float, default=None, metavar="X", help="true LED installation error per axis, mm (default: the lab's, 3 mm)")
     p.add_argument("--no-autocal", dest="use_autocal", action="store_false", help="do not refine the LED positions while tracking (§5.4)")
-    p.add_argument("--multiple-model", action="store_true", help="track with the multiple-model filter (§7's future work: models x1, x0.03, x1e-4 of the process noise) instead of the paper's single SCAAT filter")
+    p.add_argument("--single-model", action="store_true", help="track with the paper's single SCAAT filter instead of the default multiple-model filter (§7's future work: models x1 and x0.1 of the process noise)")
     p.add_argument("--camera", choices=CAMERAS, default="calibrated", help="the tracker's camera model (default: calibrated)")
     p.add_argument("--camera-file", default=None, metavar="FILE", help="the tracker's camera model from a calibration file (hiball calibrate --out FILE; same --seed), instead of --camera")
     p.add_argument("--tuning", default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE)")
@@ -136,15 +136,15 @@ def run_path(
     led_database: str | None = None,
     camera_file: str | None = None,
     tuning: dict[str, Any] | str | None = None,
-    multiple_model: bool = False,
+    single_model: bool = False,
 ) -> tuple[dict[str, Any], dict[str, Any], Any]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
     ``led_database`` (a ``leds.json`` saved by an earlier run on the same lab and seed) starts the
     tracker from what that run learned instead of the design positions. ``camera_file`` is a
     camera model file (:mod:`hiball.calibrate`) used instead of ``camera``; ``tuning`` a tuning
-    file (:mod:`hiball.tune`) or dict of tracker-configuration overrides. ``multiple_model`` tracks
-    with the multiple-model filter (models x1, x0.03, x1e-4) instead of the paper's single one."""
+    file (:mod:`hiball.tune`) or dict of tracker-configuration overrides. ``single_model`` tracks
+    with the paper's single SCAAT filter instead of the default multiple-model filter."""
     the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, led_error_mm=led_error_mm)
     sim_s = min(float(duration_s), float(the_lab.duration_s))
     tracker: dict[str, Any] = {}
@@ -153,8 +153,8 @@ def run_path(
 
         tracker = load_tuning(tuning) if isinstance(tuning, str) else dict(tuning)
     tracker = lab_mod._merge(lab_mod.tracker_config(**tracker), {"filter": {"use_autocal": bool(use_autocal)}, "seed": int(seed)}, "tracker config")
-    if multiple_model:
-        tracker = lab_mod._merge(tracker, {"multiple_model": {"noise_scales": [1.0, 0.03, 1e-4]}}, "tracker config")
+    if single_model:
+        tracker = lab_mod._merge(tracker, {"multiple_model": {"noise_scales": [1.0]}}, "tracker config")
     model = None
     if camera_file is not None:
         from ..ball import CameraModel
@@ -340,7 +340,7 @@ def run(args: argparse.Namespace) -> int:
         return run_scenario_command(args)
     summary, result, _ = run_path(
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, args.camera, args.metric_distance_m, args.leds,
-        camera_file=args.camera_file, tuning=args.tuning, multiple_model=args.multiple_model,
+        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model,
     )
     summary.pop("series", None)
     if args.out:

@@ -36,8 +36,8 @@
 //!    tracker switches to tracking with that filter.
 //!
 //! Reacquisition after loss of lock ([`reacquire_near`]) first runs step 4 from the last good
-//! pose with a wide covariance, then the full scan, repeating the local search during the first
-//! [`AcquireParams::local_for_s`].
+//! pose with a wide covariance, then the full scan, repeating the local search until
+//! [`AcquireParams::local_search_for_s`] after the last good pose.
 //!
 //! Automatic gain control learns only from readings that saw their LED: a search's many
 //! not-seen flashes say nothing about an LED's strength.
@@ -152,9 +152,19 @@ pub struct AcquireParams {
     /// During reacquisition, repeat the local search every this many scan flashes. Default 100
     /// (≈ 15 ms of scanning; a local search that sees nothing costs 20 cycles).
     pub local_every: u32,
-    /// ... but only during the first this many seconds after the loss of lock: later the last
-    /// good pose says little about where a moving ball is. Default 1 s.
+    /// The local search starts from the last good pose moved on at its velocity for at most
+    /// this many seconds (a longer extrapolation at constant velocity is not trusted; the pose
+    /// then stays where it got to). Default 1 s.
     pub local_for_s: f64,
+    /// ... and goes on for this long after the last good pose's time, seconds: a ball that was
+    /// blocked — hands over the lenses, a blackout (issue 4: up to 2 s) — is most likely still
+    /// near it when the LEDs come back, and its local search finds it in a few ms where the
+    /// full scan needs up to ≈ 0.5 s. Costs ≈ 1/6 of the scan's cycles while it lasts (20 cycles
+    /// per `local_every` flashes when nothing is seen). Default 5 s, chosen: longer than any
+    /// blackout the scenarios promise to recover from within 0.5 s. (Session 2 stopped local
+    /// searches 1 s after each acquisition call began; after a 2 s blackout only the full scan
+    /// was left, and relock took 0.06-0.56 s by the luck of where the scan stood.)
+    pub local_search_for_s: f64,
     /// Give a hypothesis up after this many verification cycles. Default 400 (≈ 0.1 s).
     pub max_verify_measurements: u32,
     /// Give the whole acquisition up after this many measurement cycles. Default 20,000 (a few
@@ -190,6 +200,7 @@ impl Default for AcquireParams {
             refit_every: 3,
             local_every: 100,
             local_for_s: 1.0,
+            local_search_for_s: 5.0,
             max_verify_measurements: 400,
             max_measurements: 20_000,
         }
@@ -218,6 +229,7 @@ impl AcquireParams {
             ("retry_after_s", self.retry_after_s),
             ("max_sighting_age_s", self.max_sighting_age_s),
             ("local_for_s", self.local_for_s),
+            ("local_search_for_s", self.local_search_for_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::invalid(name, format!("must be finite and > 0, got {v}")));
@@ -770,6 +782,7 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
     let scan_sequence = |n: usize, stride: usize| (0..stride).flat_map(move |offset| (offset..n).step_by(stride));
     let mut scan_order = scan_sequence(n, stride);
     let mut since_local = params.local_every;
+    let mut local_tries = 0u32;
     let mut count = 0u32;
     // Hypotheses already verified (and failed): a later patch need not try them again.
     let mut verified: Vec<Isometry3<f64>> = Vec::new();
@@ -782,11 +795,14 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
             // Every `local_every` scan flashes, look again near the last good pose (cheap when
             // nothing is seen: a verification gives up after 20 cycles).
             if let Some(near) = near {
-                if since_local >= params.local_every && hw.now_s() - started_s <= params.local_for_s {
+                if since_local >= params.local_every && hw.now_s() - near.t_s <= params.local_search_for_s {
                     since_local = 0;
                     report.summary.hypotheses_verified += 1;
                     let before = count;
-                    let pose = near.at(hw.now_s(), params);
+                    // Past the extrapolation's horizon, every other search starts from the last
+                    // good pose itself (a ball that was standing or swaying is still near it).
+                    local_tries += 1;
+                    let pose = if hw.now_s() - near.t_s > params.local_for_s && local_tries % 2 == 0 { *near.pose } else { near.at(hw.now_s(), params) };
                     let found = verify(ctx, hw, &pose, params.local_position_sigma_m, params.local_orientation_sigma_rad, params, &mut count)?;
                     report.summary.verify_measurements += count - before;
                     if let Some(f) = found {

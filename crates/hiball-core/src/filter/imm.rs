@@ -50,10 +50,14 @@ pub const MAX_MODELS: usize = 4;
 #[serde(default, deny_unknown_fields)]
 pub struct MultipleModelParams {
     /// Process-noise scale of each model, relative to [`crate::filter::FilterParams`]'s μ
-    /// (position and orientation alike); 1 to [`MAX_MODELS`] models. Default `[1]`: the paper's
-    /// single filter. [`MultipleModelParams::moving_slow_still`] is `[1, 0.03, 1e-4]`: the tuned
-    /// "high dynamics" model, one for slow motion (crawling, a hand held still: μ_p ≈ 0.1
-    /// m²/s³) and one for a ball at rest (μ_p ≈ 3·10⁻⁴ m²/s³).
+    /// (position and orientation alike); 1 to [`MAX_MODELS`] models; `[1]` is the paper's single
+    /// filter ([`MultipleModelParams::single`]). Default `[1, 0.1]`: the tuned model and one ten
+    /// times stiffer, for slow motion and stillness. Measured against `[1]` (session 3,
+    /// `examples/path_compare.rs`, seeds 1-3, 20 s, design map, pose–LED correlations kept):
+    /// position RMSE still 1.83 vs 2.16 mm, slow 0.69 vs 0.81, walk 0.76 vs 0.75, vigorous 0.76
+    /// vs 0.77 mm; `crawl` passes on seeds 1-5 (the single filter reaches 5.4-5.5 mm on seeds 1
+    /// and 4). `[1, 0.03, 1e-4]` ([`MultipleModelParams::moving_slow_still`])
+    /// is better still but worse on `slow` (1.08 mm): its stiffest model lags a swaying head.
     pub noise_scales: Vec<f64>,
     /// Mean time a model stays in force, seconds: the probability of switching away within `δt`
     /// is `1 − exp(−δt/τ)`. Default 1.0, chosen: people change between moving and holding still
@@ -65,22 +69,21 @@ pub struct MultipleModelParams {
 
 impl Default for MultipleModelParams {
     fn default() -> Self {
-        MultipleModelParams { noise_scales: vec![1.0], mean_sojourn_s: 1.0, min_probability: 1e-4 }
+        MultipleModelParams { noise_scales: vec![1.0, 0.1], mean_sojourn_s: 1.0, min_probability: 1e-4 }
     }
 }
 
 impl MultipleModelParams {
-    /// The single-model (paper) filter, the default.
+    /// The single-model filter: the paper's SCAAT filter, bit for bit.
     pub fn single() -> Self {
-        MultipleModelParams::default()
+        MultipleModelParams { noise_scales: vec![1.0], ..Self::default() }
     }
-    /// Three models: the tuned one (×1), slow motion (×0.03), at rest (×1e-4). Measured (session
-    /// 3): the `crawl` scenario passes on seeds 1-5 with it (3.1-4.3 mm at most; the single filter
-    /// reaches 5.5 mm on seeds 1, 4, 5). Not the default: with it, `occlusion` and `blackout`
-    /// seed 4 come back into lock later than 0.5 s, and the mode probabilities favour the
-    /// stiffer models even while walking at 1 m/s (the tuned model is conservative, NIS ≈ 0.4),
-    /// so the models do not yet mean "moving" and "still"; the process noise wants re-tuning
-    /// with the models (§6.2.3) before this can replace the paper's filter.
+    /// Three models: the tuned one (×1), slow motion (×0.03), at rest (×1e-4). Not the default:
+    /// on the built-in `slow` path its position RMSE is 1.08 mm against the default's 0.68 mm,
+    /// and while a probe lies with 3-4 LEDs in view its still model is over-confident
+    /// (`table-edge`: errors 4.4-4.9 √3σ). Its mode probabilities favour the stiffer models even
+    /// while walking at 1 m/s (`examples/mode_probe.rs`): the tuned measurement-variance floor
+    /// blunts the likelihoods.
     pub fn moving_slow_still() -> Self {
         MultipleModelParams { noise_scales: vec![1.0, 0.03, 1e-4], ..Self::default() }
     }
@@ -294,6 +297,7 @@ impl MultipleModelFilter {
         }
         // 2. Each model's SCAAT cycle; the primary — the most dynamic model — refines the LED.
         let primary = self.primary;
+        let led_before = *led;
         let mut outcome = None;
         let mut reopens = 0;
         for j in (0..n).filter(|&j| j != primary).chain(std::iter::once(primary)) {
@@ -307,6 +311,17 @@ impl MultipleModelFilter {
             }
         }
         let outcome = outcome.unwrap_or(UpdateOutcome::Rejected(crate::filter::Rejection::InvalidInput));
+        // The primary refined the LED: what the other models kept of its correlation with their
+        // pose refers to an estimate that is gone.
+        if let Some(id) = led_id {
+            if led.updates != led_before.updates || led.position_m != led_before.position_m {
+                for (j, m) in self.models.iter_mut().enumerate() {
+                    if j != primary {
+                        m.forget_led_correlation(id);
+                    }
+                }
+            }
+        }
         // 3. Mode probabilities from the likelihoods (each d² capped at the gate, so that one
         // wild reading cannot swing the modes).
         let gate = self.models[primary].params().gate_chi2;

@@ -107,11 +107,13 @@ pub struct FilterParams {
     /// correlations are still dropped, and the least recently read LED's is the one forgotten.
     /// Default 64, chosen: more than the LEDs a ball reads in the ≈ 30 ms its covariance takes to
     /// forget (≈ 60 readings at 2 kHz), at ≈ 1.6 µs more per update (4.0 → 5.6 µs per estimate,
-    /// measured). Measured against 0: autocalibration over 60 s of `walk` from LEDs 5 mm off
-    /// (`tests/scaat.rs`) brings them to 0.41 mm RMS instead of 0.73 mm (21× instead of 11.9×),
-    /// pose RMSE 0.71 instead of 0.87 mm; on the built-in paths from the design map
-    /// (`examples/path_compare.rs`, seeds 1-3, 20 s) position RMSE 2.16 vs 2.24 mm still, 0.75
-    /// vs 0.75 mm walking; the scenarios' median errors 0.40-0.54 mm instead of 0.42-0.86 mm.
+    /// measured). Measured against 0 in the paper's single filter: autocalibration over 60 s of
+    /// `walk` from LEDs 5 mm off (`tests/scaat.rs`) brings them to 0.41 mm RMS instead of
+    /// 0.73 mm (21× instead of 11.9×), pose RMSE 0.71 instead of 0.87 mm; on the built-in paths
+    /// from the design map (`examples/path_compare.rs`, seeds 1-3, 20 s) position RMSE 2.16 vs
+    /// 2.24 mm still, 0.75 vs 0.75 mm walking; the scenarios' median errors 0.40-0.54 mm instead
+    /// of 0.42-0.86 mm. In the (default) multiple-model filter the long walk's map is 0.56 vs
+    /// 0.48 mm — there the gain is consistency where few LEDs are in view.
     pub correlated_leds: usize,
 }
 
@@ -524,6 +526,12 @@ impl ScaatFilter {
     /// Forget every kept pose–LED cross-covariance (the LED map was replaced).
     pub fn forget_led_correlations(&mut self) {
         self.cross.clear();
+    }
+
+    /// Forget the kept pose–LED cross-covariance of LED `led_id` (its estimate was changed by
+    /// someone else: the multiple-model filter's primary refined it).
+    pub fn forget_led_correlation(&mut self, led_id: u32) {
+        self.cross.retain(|e| e.0 != led_id);
     }
 
     /// The slot of LED `id` among the kept cross-covariances, made (zero: no correlation known)

@@ -251,6 +251,12 @@ impl LockMonitor {
         }
     }
 
+    /// Whether the estimate is lost for real, whatever its covariance says: the windowed
+    /// innovations are inconsistent or the misses have run on (criteria 3 and 4).
+    fn lost_for_real(&self, p: &LockParams) -> bool {
+        (self.nis.len() >= p.nis_window && self.nis_sum > p.max_mean_nis * p.nis_window as f64) || self.failures_in_a_row >= p.max_failures_in_a_row
+    }
+
     /// Whether the probation after a loss is passed (the loss criteria being clear).
     fn probation_passed(&self, p: &LockParams) -> bool {
         if self.updates_since_loss < p.relock_min_updates || self.recent.len() < p.relock_min_updates as usize {
@@ -291,8 +297,8 @@ pub struct TrackerConfig {
     /// The SCAAT filter's tunables.
     pub filter: FilterParams,
     /// The multiple-model filter (§7's future work, [`MultipleModelFilter`]): the process-noise
-    /// scales of its models. Default: one model, the paper's single filter;
-    /// `MultipleModelParams::moving_slow_still()` runs three.
+    /// scales of its models. Default two, ×1 and ×0.1 (see `MultipleModelParams::noise_scales`);
+    /// `MultipleModelParams::single()` is the paper's single filter.
     pub multiple_model: MultipleModelParams,
     /// Selection tunables.
     pub select: SelectParams,
@@ -834,7 +840,7 @@ impl Tracker {
             (false, loss) if b.degraded => {
                 // Degraded: given up (to acquisition) when the filter is lost for real; locked
                 // again after the probation once it is certain enough.
-                let diverged = matches!(loss, Some(LockLoss::Innovations | LockLoss::Misses)) || std > lock.degraded_max_position_std_m || !std.is_finite();
+                let diverged = b.monitor.lost_for_real(lock) || std > lock.degraded_max_position_std_m || !std.is_finite();
                 if diverged {
                     b.degraded = false;
                     b.loss = loss.or(Some(LockLoss::Uncertain));
