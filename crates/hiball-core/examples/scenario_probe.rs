@@ -1,5 +1,9 @@
-//! Development probe: run a scenario with overridden tunables, print figures.
-//! `cargo run --release --example scenario_probe -p hiball-core -- NAME SEEDS MU_P MU_O FLOOR_M2 [INIT_P_M INIT_PHI_RAD]`
+//! Development probe: run a scenario with overridden tunables, print figures (issue 4).
+//! `cargo run --release --example scenario_probe -p hiball-core -- NAME SEEDS [MU_P MU_O FLOOR_M2 [INIT_P_M INIT_PHI_RAD]]`
+//! (SEEDS comma-separated). Environment: `MM_SCALES=1,0.1` multiple-model scales, `MM_TAU`
+//! sojourn s, `CORR=N` correlated LEDs, `MAX_STD=m` lock σ bound, `NO_LOSS` never drop lock,
+//! `NO_AUTOCAL`; output: `TIMELINE=dt` samples, `WINDOWS=from,to,step` per-window counts,
+//! `READINGS=from,to` every reading.
 use hiball::sim::Scenario;
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -16,6 +20,7 @@ fn main() {
         if let Ok(v) = std::env::var("MM_SCALES") { s.tracker.multiple_model.noise_scales = v.split(',').map(|x| x.parse().unwrap()).collect(); }
         if let Ok(v) = std::env::var("MAX_STD") { s.tracker.lock.max_position_std_m = v.parse().unwrap(); }
         if std::env::var("NO_LOSS").is_ok() { s.tracker.lock.max_position_std_m = 10.0; s.tracker.lock.max_coast_std_m = 10.0; }
+        if std::env::var("NO_AUTOCAL").is_ok() { s.tracker.filter.use_autocal = false; }
         if let Ok(v) = std::env::var("CORR") { s.tracker.filter.correlated_leds = v.parse().unwrap(); }
         if let Ok(v) = std::env::var("MM_TAU") { s.tracker.multiple_model.mean_sojourn_s = v.parse().unwrap(); }
         let r = s.run().unwrap();
