@@ -43,19 +43,20 @@ fn occlusion() {
 /// the way down the geometry fails from ≈ 0.6 s before the ball comes to rest (8 LEDs, 15 mm).
 /// So the tracker cannot claim lock there; it must keep the ball and say how well it knows it
 /// (`LockLoss::Degraded`), see [`table_edge_keeps_the_ball_and_says_how_well_it_knows_it`].
-/// What fails (session 3, seeds 1-5): with the pose–LED cross-covariances kept
-/// (`FilterParams::correlated_leds`, default) seeds 1, 4 and 5 pass whole; on seeds 2 and 3
-/// estimates are 7.4 and 8.2 mm off at σ 5.4 and 4.8 mm just before lock is dropped (≈ 2.1-2.2 s,
-/// as the LEDs leave view while the ball still turns): the lock monitor's σ bound (6 mm) is a
-/// divergence backstop, not the 5 mm promise. Seed 3 also drifts 1 → 8 mm in 30 ms at σ 2.7 mm
-/// around 1.95 s, every innovation small (d² < 2), reading the same 8 LEDs over and over: a
-/// direction the readings hardly see. Without the cross-covariances, seeds 1-3 failed (5.3, 6.9
-/// and 14.5 mm at σ 2.9, 4.1 and 4.2 mm). With the multiple-model filter the still model is
-/// over-confident while lying (error 4.4-4.9 √3σ on seeds 4 and 5).
+/// What fails (session 3, seeds 1-5, default tracker: multiple-model filter ×1/×0.1, pose–LED
+/// cross-covariances kept): seeds 1, 4 and 5 pass whole; on seeds 2 and 3 estimates are 7.0 and
+/// 7.7 mm off at σ 3.7 and 3.5 mm just before lock is dropped (≈ 2.2-2.3 s, as the LEDs leave
+/// view while the ball still turns): the lock monitor's σ bound (6 mm) is a divergence
+/// backstop, not the 5 mm promise. With that bound at 3 mm seed 2 passes, but seed 3 drifts
+/// 1 → 8 mm in 30 ms at σ 2.4-2.7 mm around 1.95 s, every innovation small (d² < 2), reading the
+/// same 8 LEDs over and over — also without autocalibration and with the single filter, and
+/// with no kept correlation dropped; with a perfect LED map seeds 1-3 pass. Not yet explained.
+/// Without the cross-covariances (single filter) seeds 1-3 failed (5.3, 6.9, 14.5 mm at σ 2.9,
+/// 4.1, 4.2 mm); the three-model filter is over-confident while lying (4.4-4.9 √3σ).
 /// Earlier designs: top lens up 1.5 m outside the ceiling (4 collinear LEDs), locked 0.04 %;
 /// laid down without the degraded state, lost at ≈ 2.4 s and never re-acquired while lying.
 #[test]
-#[ignore = "fails on seeds 2 and 3: estimates marked locked 7.4 and 8.2 mm off while the LEDs leave view"]
+#[ignore = "fails on seeds 2 and 3: estimates marked locked 7.0 and 7.7 mm off while the LEDs leave view"]
 fn table_edge() {
     let r = run("table-edge");
     assert_passes(&r);
@@ -92,7 +93,7 @@ fn crawl_passes_with_the_multiple_model_filter() {
 
 /// What holds for table-edge on seeds 1-5 (see [`table_edge`] for what does not): the tracker
 /// keeps the ball — it never has to re-acquire; while it does not claim lock every estimate is
-/// within 3·√3 of its own σ of the truth (measured ≤ 1 at σ ≈ 2 cm while lying); and after the
+/// within 3·√3 of its own σ of the truth (measured 1.1-2.2 on seeds 1-5, at σ ≈ 2 cm while lying); and after the
 /// pick-up it is back in lock within 0.5 s of the views seeing plenty again, and at the end.
 #[test]
 fn table_edge_keeps_the_ball_and_says_how_well_it_knows_it() {
