@@ -58,6 +58,12 @@ pub struct MultipleModelParams {
     /// vs 0.77 mm; `crawl` passes on seeds 1-5 (the single filter reaches 5.4-5.5 mm on seeds 1
     /// and 4). `[1, 0.03, 1e-4]` ([`MultipleModelParams::moving_slow_still`])
     /// is better still but worse on `slow` (1.08 mm): its stiffest model lags a swaying head.
+    /// What the models do, measured (`examples/mode_probe.rs`, `walk` at ≈ 1 m/s; the
+    /// `table-edge` probe turning at ≈ 80°/s): the ×0.1 model holds over 99 % of the
+    /// probability throughout — the tuned μ (§6.2.3) is looser than the readings' likelihood
+    /// asks for; the tuning bought autocalibration's convergence with it. So in effect the
+    /// estimate comes from the stiffer model while the unmixed ×1 model learns the LEDs; the
+    /// switching machinery has not been seen to hand over on these paths.
     pub noise_scales: Vec<f64>,
     /// Mean time a model stays in force, seconds: the probability of switching away within `δt`
     /// is `1 − exp(−δt/τ)`. Default 1.0, chosen: people change between moving and holding still
