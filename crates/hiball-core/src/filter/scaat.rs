@@ -655,6 +655,47 @@ impl ScaatFilter {
         }
     }
 
+    /// The state augmented with one LED (§5.4): `[x; l]`, its covariance `[[P, C], [Cᵀ, P_l]]`
+    /// (`C` the pose–LED cross-covariance, zero when none is kept) and the measurement Jacobian.
+    #[allow(clippy::type_complexity)]
+    fn augmented(
+        &self,
+        led_m: &Vector3<f64>,
+        led_cov_m2: &Matrix3<f64>,
+        cross: &SMatrix<f64, STATE_DIM, 3>,
+        j_p: &SMatrix<f64, 2, 3>,
+        j_phi: &SMatrix<f64, 2, 3>,
+        j_l: &SMatrix<f64, 2, 3>,
+    ) -> (SVector<f64, AUG_DIM>, SMatrix<f64, AUG_DIM, AUG_DIM>, SMatrix<f64, 2, AUG_DIM>) {
+        let mut xa = SVector::<f64, AUG_DIM>::zeros();
+        xa.fixed_rows_mut::<STATE_DIM>(0).copy_from(&self.x);
+        xa.fixed_rows_mut::<3>(L).copy_from(led_m);
+        let mut pa = SMatrix::<f64, AUG_DIM, AUG_DIM>::zeros();
+        pa.fixed_view_mut::<STATE_DIM, STATE_DIM>(0, 0).copy_from(&self.p_cov);
+        pa.fixed_view_mut::<STATE_DIM, 3>(0, L).copy_from(cross);
+        pa.fixed_view_mut::<3, STATE_DIM>(L, 0).copy_from(&cross.transpose());
+        pa.fixed_view_mut::<3, 3>(L, L).copy_from(led_cov_m2);
+        let mut h = SMatrix::<f64, 2, AUG_DIM>::zeros();
+        h.fixed_view_mut::<2, 3>(0, P).copy_from(j_p);
+        h.fixed_view_mut::<2, 3>(0, PHI).copy_from(j_phi);
+        h.fixed_view_mut::<2, 3>(0, L).copy_from(j_l);
+        (xa, pa, h)
+    }
+
+    /// The gated update of an augmented state ([`ScaatFilter::augmented`]): on success the pose
+    /// part of `xa`, `pa` is stored and `rᵀS⁻¹r` returned (the LED part is left in `xa`, `pa` for
+    /// the caller); on rejection, or a result that is not finite with a positive diagonal,
+    /// nothing changes.
+    fn augmented_step(&mut self, xa: &mut SVector<f64, AUG_DIM>, pa: &mut SMatrix<f64, AUG_DIM, AUG_DIM>, h: &SMatrix<f64, 2, AUG_DIM>, r: &Vector2<f64>, rm: &Matrix2<f64>, gate: f64) -> std::result::Result<f64, Rejection> {
+        let d2 = kalman_update(xa, pa, h, r, rm, gate, &mut self.last_innovation)?;
+        if !(xa.iter().chain(pa.iter()).all(|v| v.is_finite()) && (0..AUG_DIM).all(|i| pa[(i, i)] > 0.0)) {
+            return Err(Rejection::Numerical);
+        }
+        self.x.copy_from(&xa.fixed_rows::<STATE_DIM>(0));
+        self.p_cov.copy_from(&pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0));
+        Ok(d2)
+    }
+
     /// The §5.4 update of the state augmented with one LED, `[x; l]` with covariance
     /// `blkdiag(P, P_l)`: on success the pose part is stored and `(rᵀS⁻¹r, l, P_l)` after the
     /// update are returned for the caller to store; on rejection nothing changes.
@@ -670,22 +711,8 @@ impl ScaatFilter {
         rm: &Matrix2<f64>,
         gate: f64,
     ) -> std::result::Result<(f64, Vector3<f64>, Matrix3<f64>), Rejection> {
-        let mut xa = SVector::<f64, AUG_DIM>::zeros();
-        xa.fixed_rows_mut::<STATE_DIM>(0).copy_from(&self.x);
-        xa.fixed_rows_mut::<3>(L).copy_from(led_m);
-        let mut pa = SMatrix::<f64, AUG_DIM, AUG_DIM>::zeros();
-        pa.fixed_view_mut::<STATE_DIM, STATE_DIM>(0, 0).copy_from(&self.p_cov);
-        pa.fixed_view_mut::<3, 3>(L, L).copy_from(led_cov_m2);
-        let mut h = SMatrix::<f64, 2, AUG_DIM>::zeros();
-        h.fixed_view_mut::<2, 3>(0, P).copy_from(j_p);
-        h.fixed_view_mut::<2, 3>(0, PHI).copy_from(j_phi);
-        h.fixed_view_mut::<2, 3>(0, L).copy_from(j_l);
-        let d2 = kalman_update(&mut xa, &mut pa, &h, r, rm, gate, &mut self.last_innovation)?;
-        if !(xa.iter().chain(pa.iter()).all(|v| v.is_finite()) && (0..AUG_DIM).all(|i| pa[(i, i)] > 0.0)) {
-            return Err(Rejection::Numerical);
-        }
-        self.x.copy_from(&xa.fixed_rows::<STATE_DIM>(0));
-        self.p_cov.copy_from(&pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0));
+        let (mut xa, mut pa, h) = self.augmented(led_m, led_cov_m2, &SMatrix::zeros(), j_p, j_phi, j_l);
+        let d2 = self.augmented_step(&mut xa, &mut pa, &h, r, rm, gate)?;
         Ok((d2, xa.fixed_rows::<3>(L).into(), pa.fixed_view::<3, 3>(L, L).into()))
     }
 
@@ -708,15 +735,7 @@ impl ScaatFilter {
         gate: f64,
         refine: bool,
     ) -> std::result::Result<f64, Rejection> {
-        let c_l = self.cross[k].1;
-        let mut xa = SVector::<f64, AUG_DIM>::zeros();
-        xa.fixed_rows_mut::<STATE_DIM>(0).copy_from(&self.x);
-        xa.fixed_rows_mut::<3>(L).copy_from(&led.position_m);
-        let mut pa = SMatrix::<f64, AUG_DIM, AUG_DIM>::zeros();
-        pa.fixed_view_mut::<STATE_DIM, STATE_DIM>(0, 0).copy_from(&self.p_cov);
-        pa.fixed_view_mut::<STATE_DIM, 3>(0, L).copy_from(&c_l);
-        pa.fixed_view_mut::<3, STATE_DIM>(L, 0).copy_from(&c_l.transpose());
-        pa.fixed_view_mut::<3, 3>(L, L).copy_from(&led.covariance_m2);
+        let (mut xa, mut pa, h) = self.augmented(&led.position_m, &led.covariance_m2, &self.cross[k].1, j_p, j_phi, j_l);
         // The kept C_l is an approximation (LED–LED correlations dropped): if the joint
         // covariance it makes is not positive definite, forget it (the classic §5.4 update).
         if pa.cholesky().is_none() {
@@ -724,10 +743,6 @@ impl ScaatFilter {
             pa.fixed_view_mut::<STATE_DIM, 3>(0, L).fill(0.0);
             pa.fixed_view_mut::<3, STATE_DIM>(L, 0).fill(0.0);
         }
-        let mut h = SMatrix::<f64, 2, AUG_DIM>::zeros();
-        h.fixed_view_mut::<2, 3>(0, P).copy_from(j_p);
-        h.fixed_view_mut::<2, 3>(0, PHI).copy_from(j_phi);
-        h.fixed_view_mut::<2, 3>(0, L).copy_from(j_l);
         // The pose's gain K_x = (P_a Hᵀ S⁻¹)[x], for the other LEDs' cross-covariances.
         let pht = pa * h.transpose();
         let s = h * pht + rm;
@@ -735,9 +750,7 @@ impl ScaatFilter {
             Some(si) => (pht * si).fixed_rows::<STATE_DIM>(0).into(),
             None => return Err(Rejection::Numerical),
         };
-        let d2 = kalman_update(&mut xa, &mut pa, &h, r, rm, gate, &mut self.last_innovation)?;
-        self.x.copy_from(&xa.fixed_rows::<STATE_DIM>(0));
-        self.p_cov.copy_from(&pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0));
+        let d2 = self.augmented_step(&mut xa, &mut pa, &h, r, rm, gate)?;
         self.cross[k].1 = pa.fixed_view::<STATE_DIM, 3>(0, L).into();
         if refine {
             led.position_m = xa.fixed_rows::<3>(L).into();
