@@ -2,7 +2,7 @@
 //! high dynamics and another tuned for little or no motion", chosen "automatically,
 //! continuously, and smoothly". Implemented as an interacting multiple model (IMM) estimator
 //! (Bar-Shalom & Li 1993, §11.6; Blom & Bar-Shalom 1988): `n` SCAAT filters that differ only in
-//! their process noise (each a scale of [`FilterParams`]'s μ), a Markov chain over which model
+//! their process noise (each a scale of [`crate::filter::FilterParams`]'s μ), a Markov chain over which model
 //! is in force, and per measurement:
 //!
 //! 1. **Mixing.** From the mode probabilities `μᵢ` and the switching probabilities `πᵢⱼ` over
@@ -187,9 +187,9 @@ impl MultipleModelFilter {
     pub fn stats(&self) -> &UpdateStats {
         &self.stats
     }
-    /// The most probable model's recent gate-rejection rate.
+    /// The primary model's recent gate-rejection rate (its gate is the one reported).
     pub fn recent_gate_rejection_rate(&self) -> f64 {
-        self.models[self.most_probable()].recent_gate_rejection_rate()
+        self.models[self.primary].recent_gate_rejection_rate()
     }
     /// The combined estimate of `world_from_ball`.
     pub fn world_from_ball(&self) -> Isometry3<f64> {
