@@ -2,7 +2,8 @@
 //! `cargo run --release --example scenario_probe -p hiball-core -- NAME SEEDS [MU_P MU_O FLOOR_M2 [INIT_P_M INIT_PHI_RAD]]`
 //! (SEEDS comma-separated). Environment: `MM_SCALES=1,0.1` multiple-model scales, `MM_TAU`
 //! sojourn s, `CORR=N` correlated LEDs, `MAX_STD=m` lock σ bound, `NO_LOSS` never drop lock,
-//! `NO_AUTOCAL`; output: `TIMELINE=dt` samples, `WINDOWS=from,to,step` per-window counts,
+//! `NO_AUTOCAL`, `GEOM_MAX=m` / `GEOM_WIN=s` the geometry criterion (1e9: computed, never
+//! trips), `UNIT_OPTICS` ideal optics; output: `TIMELINE=dt` samples, `WINDOWS=from,to,step` per-window counts,
 //! `READINGS=from,to` every reading.
 use hiball::sim::Scenario;
 fn main() {
@@ -23,8 +24,20 @@ fn main() {
         if std::env::var("NO_AUTOCAL").is_ok() { s.tracker.filter.use_autocal = false; }
         if let Ok(v) = std::env::var("CORR") { s.tracker.filter.correlated_leds = v.parse().unwrap(); }
         if let Ok(v) = std::env::var("MM_TAU") { s.tracker.multiple_model.mean_sojourn_s = v.parse().unwrap(); }
+        if let Ok(v) = std::env::var("GEOM_MAX") { s.tracker.lock.max_geometry_position_std_m = v.parse().unwrap(); }
+        if let Ok(v) = std::env::var("GEOM_WIN") { s.tracker.lock.geometry_window_s = v.parse().unwrap(); }
+        if std::env::var("UNIT_OPTICS").is_ok() { s.lab.use_unit_optics = false; }
         let r = s.run().unwrap();
         let log = &r.log;
+        {
+            // Geometry σ while locked: quantiles (GEOM_MAX must be set for it to be computed).
+            let mut g: Vec<f64> = (0..log.len()).filter(|&i| log.locked[i]).map(|i| log.geometry_std_m[i] * 1e3).collect();
+            g.sort_by(|x, y| x.total_cmp(y));
+            if !g.is_empty() {
+                let q = |f: f64| g[((g.len() - 1) as f64 * f) as usize];
+                println!("   geometry sigma while locked, mm: p50 {:.2} p99 {:.2} p99.9 {:.2} max {:.2}", q(0.5), q(0.99), q(0.999), q(1.0));
+            }
+        }
         let mut worst = (0.0, 0.0);
         let mut e_all = Vec::new();
         for i in 0..log.len() { let e = log.position_error_m(i) * 1e3; e_all.push(e); if e > worst.0 { worst = (e, log.t_s[i]); } }
@@ -35,7 +48,7 @@ fn main() {
         println!("   stats {:?}", r.tracker.stats());
         println!("   relock after {:?}", r.report.relock_after_s);
         if let Some(i) = (0..log.len()).filter(|&i| log.locked[i]).max_by(|&a, &b| log.position_error_m(a).total_cmp(&log.position_error_m(b))) {
-            println!("   worst locked: t {:.3} err {:.2} mm std {:.2} mm (ratio {:.2})", log.t_s[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3, log.position_error_m(i) / log.position_std_m[i]);
+            println!("   worst locked: t {:.3} err {:.2} mm std {:.2} mm geom {:.2} mm (ratio {:.2})", log.t_s[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3, log.geometry_std_m[i] * 1e3, log.position_error_m(i) / log.position_std_m[i]);
         }
         if std::env::var("TIMELINE").is_ok() {
             let mut next = 0.0;
@@ -43,7 +56,7 @@ fn main() {
                 if log.t_s[i] >= next {
                     next = log.t_s[i] + std::env::var("TIMELINE").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.25);
                     let e: Vec<String> = (0..3).map(|k| format!("{:+.1}", (log.position_m[i][k] - log.true_position_m[i][k]) * 1e3)).collect();
-                    println!("   t {:6.2} locked {} err {:7.2} mm [{}] std {:6.2} mm true ({:.2},{:.2},{:.2}) kind {}", log.t_s[i], log.locked[i] as u8, log.position_error_m(i) * 1e3, e.join(","), log.position_std_m[i] * 1e3, log.true_position_m[i][0], log.true_position_m[i][1], log.true_position_m[i][2], log.kind[i]);
+                    println!("   t {:6.2} locked {} err {:7.2} mm [{}] std {:6.2} mm geom {:8.2} mm true ({:.2},{:.2},{:.2}) kind {}", log.t_s[i], log.locked[i] as u8, log.position_error_m(i) * 1e3, e.join(","), log.position_std_m[i] * 1e3, log.geometry_std_m[i] * 1e3, log.true_position_m[i][0], log.true_position_m[i][1], log.true_position_m[i][2], log.kind[i]);
                 }
             }
             if let Some(f) = r.tracker.filter(0) { println!("   mode probabilities at end {:?}", f.mode_probabilities()); }
@@ -52,7 +65,7 @@ fn main() {
             let parts: Vec<f64> = w.split(',').map(|x| x.parse().unwrap()).collect();
             for i in 0..log.len() {
                 if log.t_s[i] >= parts[0] && log.t_s[i] < parts[1] {
-                    println!("   t {:.5} kind {} view {:2} led {:4} d2 {:6.2} err {:.2} mm std {:.2} mm", log.t_s[i], log.kind[i], log.view[i], log.led[i], log.innovation_mahalanobis2[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3);
+                    println!("   t {:.5} kind {} view {:2} led {:4} d2 {:6.2} err {:.2} mm std {:.2} mm geom {:.2} mm", log.t_s[i], log.kind[i], log.view[i], log.led[i], log.innovation_mahalanobis2[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3, log.geometry_std_m[i] * 1e3);
                 }
             }
         }

@@ -43,20 +43,27 @@ fn occlusion() {
 /// the way down the geometry fails from ≈ 0.6 s before the ball comes to rest (8 LEDs, 15 mm).
 /// So the tracker cannot claim lock there; it must keep the ball and say how well it knows it
 /// (`LockLoss::Degraded`), see [`table_edge_keeps_the_ball_and_says_how_well_it_knows_it`].
-/// What fails (session 3, seeds 1-5, default tracker: multiple-model filter ×1/×0.1, pose–LED
-/// cross-covariances kept): seeds 1, 4 and 5 pass whole; on seeds 2 and 3 estimates are 7.0 and
-/// 7.7 mm off at σ 3.7 and 3.5 mm just before lock is dropped (≈ 2.2-2.3 s, as the LEDs leave
-/// view while the ball still turns): the lock monitor's σ bound (6 mm) is a divergence
-/// backstop, not the 5 mm promise. With that bound at 3 mm seed 2 passes, but seed 3 drifts
-/// 1 → 8 mm in 30 ms at σ 2.4-2.7 mm around 1.95 s, every innovation small (d² < 2), reading the
-/// same 8 LEDs over and over — also without autocalibration and with the single filter, and
-/// with no kept correlation dropped; with a perfect LED map seeds 1-3 pass. Not yet explained.
-/// Without the cross-covariances (single filter) seeds 1-3 failed (5.3, 6.9, 14.5 mm at σ 2.9,
-/// 4.1, 4.2 mm); the three-model filter is over-confident while lying (4.4-4.9 √3σ).
+/// The lock monitor's geometry criterion (`LockParams::max_geometry_position_std_m`, session 4)
+/// is what makes it pass: lock is dropped once the (view, LED) pairs read in the last 20 ms would
+/// pin the position only to worse than 3 mm by themselves, which happens on the way down, before
+/// the estimate goes wrong. Measured, seeds 1-5 (all pass, in [`every_scenario_on_every_seed`]):
+/// largest locked error 3.69, 3.53, 4.76, 3.15, 2.52 mm; seeds 6-10, never used to choose
+/// anything: 3.00, 3.64, 4.86, 4.60, 2.56 mm, all pass (the last three at t = 0, the pose the run
+/// starts from). Without the criterion seeds 2 and 3 fail: 7.0 and 7.7 mm off at σ 3.7 and
+/// 3.5 mm. Seed 3 was the puzzle: it drifts 1 → 8 mm in 30 ms around 1.95 s at σ 2.4-2.7 mm,
+/// every innovation small (d² < 2), with 8 views in use — also without autocalibration, with the
+/// single filter, with 3× the process noise, and with ideal optics; with a perfect LED map it
+/// passes. Partly explained: the readings of the last 100 ms determine the position to 1.4 mm
+/// as a batch, but the ball turns at ≈ 80°/s, and those of the last 20 ms pin it only to
+/// 1.5 mm at 1.90 s, rising to 3.3 mm at 1.98 s. So the filter leans on its velocity, which is
+/// 0.15 m/s off at a σ of 0.09 m/s. The criterion drops lock at 1.964 s, at 4.76 mm. That is the
+/// thinnest margin of all the runs. The error still reaches 2.2 times that 20 ms σ, and 3 times
+/// the filter's own.
+/// Earlier, without the cross-covariances (single filter) seeds 1-3 failed (5.3, 6.9, 14.5 mm at
+/// σ 2.9, 4.1, 4.2 mm); the three-model filter is over-confident while lying (4.4-4.9 √3σ).
 /// Earlier designs: top lens up 1.5 m outside the ceiling (4 collinear LEDs), locked 0.04 %;
 /// laid down without the degraded state, lost at ≈ 2.4 s and never re-acquired while lying.
 #[test]
-#[ignore = "fails on seeds 2 and 3: estimates marked locked 7.0 and 7.7 mm off while the LEDs leave view"]
 fn table_edge() {
     let r = run("table-edge");
     assert_passes(&r);
@@ -91,19 +98,23 @@ fn crawl_passes_with_the_multiple_model_filter() {
     }
 }
 
-/// What holds for table-edge on seeds 1-5 (see [`table_edge`] for what does not): the tracker
-/// keeps the ball — it never has to re-acquire; while it does not claim lock every estimate is
-/// within 3·√3 of its own σ of the truth (measured 1.1-2.2 on seeds 1-5, at σ ≈ 2 cm while lying); and after the
-/// pick-up it is back in lock within 0.5 s of the views seeing plenty again, and at the end.
+/// How table-edge passes, seeds 1-5: the tracker keeps the ball — it never has to re-acquire;
+/// lock is dropped on the way down by the geometry criterion (before the estimate goes wrong);
+/// while it does not claim lock every estimate is within 3·√3 of its own σ of the truth
+/// (measured 1.05-1.97 on seeds 1-5, at σ ≈ 2 cm while lying); after the pick-up it is back in
+/// lock within 0.5 s of the views seeing plenty again.
 #[test]
 fn table_edge_keeps_the_ball_and_says_how_well_it_knows_it() {
     for seed in 1..=5 {
-        let r = run_scenario("table-edge", seed).unwrap().report;
-        let failed: Vec<String> = r.checks.iter().filter(|c| !c.passed && !c.what.starts_with("largest error of a locked estimate")).map(|c| format!("{}: {:?}", c.what, c.value)).collect();
+        let run = run_scenario("table-edge", seed).unwrap();
+        let r = run.report;
         eprintln!("table-edge seed {seed}: {:?}", r.checks.iter().map(|c| (c.what.as_str(), c.value)).collect::<Vec<_>>());
+        let failed: Vec<String> = r.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {:?}", c.what, c.value)).collect();
         assert!(failed.is_empty(), "seed {seed}: {}", failed.join("; "));
         assert_eq!(r.metrics.acquisitions, 0);
         assert!(r.checks.iter().any(|c| c.what.starts_with("back in lock after")), "the pick-up's relock is checked");
+        let stats = run.tracker.stats();
+        assert!(stats.lost_lock_geometry >= 1, "seed {seed}: lock was not dropped for the geometry: {stats:?}");
     }
 }
 
@@ -181,13 +192,14 @@ fn blackout() {
 ///
 /// Session 3, with the multiple-model filter (×1, ×0.1), the pose–LED cross-covariances, the
 /// degraded state and local searches kept up for 5 s after the last good pose: every scenario
-/// but table-edge passes on all five seeds (table-edge is left to its own tests).
+/// but table-edge passed on all five seeds. Session 4, with the geometry criterion of the lock
+/// monitor, table-edge too (see [`table_edge`]).
 ///
 /// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --nocapture`
 #[test]
 fn every_scenario_on_every_seed() {
     let mut failed = Vec::new();
-    for info in SCENARIOS.iter().filter(|s| s.name != "table-edge") {
+    for info in SCENARIOS.iter() {
         for seed in 1..=5 {
             let r = run_scenario(info.name, seed).unwrap().report;
             let fails: Vec<String> = r.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {:?}", c.what, c.value)).collect();
@@ -344,6 +356,7 @@ fn run_metrics_come_from_the_locked_flags() {
         kind: vec![0; n],
         locked: locked.to_vec(),
         position_std_m: vec![1e-3; n],
+        geometry_std_m: vec![1e-3; n],
         view: vec![0; n],
         led: vec![0; n],
         innovation_mahalanobis2: vec![f64::NAN; n],

@@ -401,6 +401,7 @@ fn stats_dict<'py>(py: Python<'py>, tracker: &Tracker) -> PyResult<Bound<'py, Py
     let why = PyDict::new(py);
     why.set_item("coasting", s.lost_lock_coasting)?;
     why.set_item("uncertain", s.lost_lock_uncertain)?;
+    why.set_item("geometry", s.lost_lock_geometry)?;
     why.set_item("innovations", s.lost_lock_innovations)?;
     why.set_item("misses", s.lost_lock_misses)?;
     d.set_item("lost_lock_by_reason", why)?;
@@ -452,6 +453,7 @@ fn log_dict<'py>(py: Python<'py>, log: RunLog) -> PyResult<Bound<'py, PyDict>> {
     d.set_item("kind", Array1::from(log.kind).into_pyarray(py))?;
     d.set_item("locked", Array1::from(log.locked).into_pyarray(py))?;
     d.set_item("position_std_m", Array1::from(log.position_std_m).into_pyarray(py))?;
+    d.set_item("geometry_std_m", Array1::from(log.geometry_std_m).into_pyarray(py))?;
     d.set_item("view", Array1::from(log.view).into_pyarray(py))?;
     d.set_item("led", Array1::from(log.led).into_pyarray(py))?;
     d.set_item("innovation_mahalanobis2", Array1::from(log.innovation_mahalanobis2).into_pyarray(py))?;
@@ -461,7 +463,7 @@ fn log_dict<'py>(py: Python<'py>, log: RunLog) -> PyResult<Bound<'py, PyDict>> {
 /// Run a whole closed-loop simulation in Rust (paper §6.2.2): the tracker drives `lab` for
 /// `run_options.duration_s` simulated seconds. Returns a dict: the log arrays (`t_s`, `ball`,
 /// `position_m`, `quat_xyzw`, `true_position_m`, `true_quat_xyzw`, `kind`, `locked`,
-/// `position_std_m`, `view`, `led`, `innovation_mahalanobis2`), `stats`, the final LED database (`led_positions_m`,
+/// `position_std_m`, `geometry_std_m`, `view`, `led`, `innovation_mahalanobis2`), `stats`, the final LED database (`led_positions_m`,
 /// `led_updates`, `led_database_json`) and `wall_seconds`.
 ///
 /// `led_database_json`, when given, is an LED database saved by an earlier run (what a restarted
@@ -544,6 +546,7 @@ fn lock_loss_name(l: hiball::tracker::LockLoss) -> &'static str {
         LockLoss::Misses => "misses",
         LockLoss::Recovering => "recovering",
         LockLoss::Degraded => "degraded",
+        LockLoss::Geometry => "geometry",
     }
 }
 
@@ -568,9 +571,11 @@ impl PyTracker {
     /// One measurement cycle against `lab`. Returns a dict: `t_s`, `ball`, `position_m`,
     /// `quat_xyzw`, `kind` ('updated', 'rejected:<reason>', 'not_seen', 'saturated',
     /// 'no_candidate'), `view`, `led` (None when no candidate), `locked`, `lock_loss` (why not
-    /// in lock: 'not_acquired', 'coasting', 'uncertain', 'innovations', 'misses', 'recovering' or
-    /// 'degraded' — still tracking, too uncertain to claim lock; None while locked),
-    /// `position_std_m`, `innovation_mahalanobis2` (NaN unless updated).
+    /// in lock: 'not_acquired', 'coasting', 'uncertain', 'geometry', 'innovations', 'misses',
+    /// 'recovering' or 'degraded' — still tracking, too uncertain to claim lock; None while
+    /// locked), `position_std_m`, `geometry_position_std_m` (what the LEDs read in the last
+    /// 20 ms pin by themselves; infinite when they do not), `innovation_mahalanobis2` (NaN
+    /// unless updated).
     fn step<'py>(&mut self, py: Python<'py>, lab: &mut PyLab) -> PyResult<Bound<'py, PyDict>> {
         let e = py_result(self.inner.step(&mut lab.inner))?;
         let d = PyDict::new(py);
@@ -587,6 +592,7 @@ impl PyTracker {
         d.set_item("locked", e.locked)?;
         d.set_item("lock_loss", e.lock_loss.map(lock_loss_name))?;
         d.set_item("position_std_m", e.position_std_m)?;
+        d.set_item("geometry_position_std_m", e.geometry_position_std_m)?;
         d.set_item("innovation_mahalanobis2", e.mahalanobis2.unwrap_or(f64::NAN))?;
         Ok(d)
     }

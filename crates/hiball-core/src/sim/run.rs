@@ -97,6 +97,9 @@ pub struct RunLog {
     pub locked: Vec<bool>,
     /// Filter position standard deviation (largest axis), metres.
     pub position_std_m: Vec<f64>,
+    /// The recent readings' own position standard deviation (largest axis), metres
+    /// ([`crate::tracker::Estimate::geometry_position_std_m`]).
+    pub geometry_std_m: Vec<f64>,
     /// View measured (255 when none).
     pub view: Vec<u8>,
     /// LED measured (u32::MAX when none).
@@ -190,6 +193,7 @@ impl RunLog {
         self.kind.push(e.kind.code());
         self.locked.push(e.locked);
         self.position_std_m.push(e.position_std_m);
+        self.geometry_std_m.push(e.geometry_position_std_m);
         self.view.push(e.choice.map(|c| c.view.0).unwrap_or(u8::MAX));
         self.led.push(e.choice.map(|c| c.led.0).unwrap_or(u32::MAX));
         self.innovation_mahalanobis2.push(e.mahalanobis2.unwrap_or(f64::NAN));

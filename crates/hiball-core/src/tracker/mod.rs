@@ -18,11 +18,14 @@ use crate::select::{Choice, SelectParams, Selector};
 use crate::sensor::{self, Agc, LedDrive, SensorParams};
 use crate::{Error, Result};
 
+mod geometry;
+pub use geometry::{GeometryWindow, GEOMETRY_PAIRS};
+
 /// When a ball is considered to have lost lock, and when the tracker may regain it by itself
 /// (§5.5: "the filter diverges and 'loses lock' as a result of blocked sensor views, for
 /// example"). Lock is lost as soon as the estimate can no longer be trusted to a few
 /// millimetres — before it is wrong (issue 4: never claim lock with a pose error over 5 mm) —
-/// by any of four signs, each in the filter's own terms:
+/// by any of five signs:
 /// 1. *covariance growth while coasting*: the position standard deviation has grown by more than
 ///    [`LockParams::max_coast_std_m`] (in quadrature) since the last accepted update;
 /// 2. *absolute covariance*: the position standard deviation exceeds
@@ -30,13 +33,17 @@ use crate::{Error, Result};
 /// 3. *innovation statistics*: the mean squared Mahalanobis distance over the last
 ///    [`LockParams::nis_window`] measurements that reached the gate (a gated one counts as the
 ///    gate's value) exceeds [`LockParams::max_mean_nis`];
-/// 4. *a run of misses*: [`LockParams::max_failures_in_a_row`] cycles in a row without an update.
+/// 4. *a run of misses*: [`LockParams::max_failures_in_a_row`] cycles in a row without an update;
+/// 5. *weak geometry*: the LEDs read in the last [`LockParams::geometry_window_s`] would pin the
+///    position only to worse than [`LockParams::max_geometry_position_std_m`] by themselves
+///    ([`GeometryWindow`]). Criteria 1-4 are in the filter's own terms, so they inherit its
+///    motion model. This one does not.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LockParams {
     /// Lock is lost when the filter's position standard deviation (largest axis) exceeds this, m.
-    /// Default 6 mm: a gross-divergence backstop (the covariance growth below is the fine
-    /// criterion). With one ball it stays under 1.7 mm with a calibrated ceiling and under
+    /// Default 6 mm: a gross-divergence backstop (the covariance growth below and the
+    /// geometry criterion, [`LockParams::max_geometry_position_std_m`], are the fine criteria). With one ball it stays under 1.7 mm with a calibrated ceiling and under
     /// 2.7 mm with the design positions (LEDs off by 3 mm) on the built-in paths; three balls
     /// sharing the cycles on the design positions reach 4.6 mm (measured; that σ is the LED
     /// map's uncertainty, not divergence). Acquisition hands over at under 4 mm
@@ -89,6 +96,33 @@ pub struct LockParams {
     /// [`LockParams::max_position_std_m`], so that an estimate marked locked again is well
     /// within the 5 mm issue 4 promises (errors of 2-3 σ are seen as the LEDs leave view).
     pub relock_max_position_std_m: f64,
+    /// Lock is lost when the distinct (view, LED) pairs read in the last
+    /// [`LockParams::geometry_window_s`] would, by themselves, determine the position only to
+    /// worse than this, metres (largest axis of a batch solution, each LED's map error
+    /// [`LockParams::geometry_led_sigma_m`]; [`GeometryWindow`]). The filter's covariance also
+    /// leans on its motion model, which carries the pose alone when few LEDs are in view.
+    /// Default 3 mm, chosen from measurements on the scenarios, seeds 1-5, with the criterion off:
+    /// - while locked, the 99.9th percentile of this σ is at most 2.64 mm (cold-start; crawl
+    ///   2.25 mm, lean 2.54 mm, the others under 2.1 mm);
+    /// - on `table-edge`, where estimates marked locked were 7-8 mm off as the probe was laid
+    ///   down, it reaches 3.3-9 mm.
+    ///
+    /// With it, every scenario passes on seeds 1-10 of table-edge and 1-5 of the others. The
+    /// thinnest margin is table-edge seed 3, at 4.76 mm. 0 or infinity: off.
+    pub max_geometry_position_std_m: f64,
+    /// The window of [`LockParams::max_geometry_position_std_m`], seconds. Default 20 ms,
+    /// chosen: short enough that the pairs are the views and LEDs in use now (a ball turning at
+    /// 80°/s turns 1.6° in it). It is long enough for each of 3-4 LEDs near the ceiling's edge to be
+    /// read about twice, under the pulse-duty limit of §4.2. A batch over 100 ms looked 1.4 mm
+    /// good on table-edge seed 3 while the estimate drifted 7 mm off.
+    pub geometry_window_s: f64,
+    /// The LED map error, per axis, metres, that [`LockParams::max_geometry_position_std_m`]
+    /// assumes for every LED, whatever the database's own covariance says: the criterion judges
+    /// the *geometry* (how many LEDs, through how many views, how spread), like a dilution of
+    /// precision, in units of a calibrated map. (An uncalibrated map's larger uncertainty is the
+    /// filter's to carry, criterion 2; the filter averages it over far more LEDs than the window
+    /// holds.) Default 0.5 mm, the calibrated map of the scenarios.
+    pub geometry_led_sigma_m: f64,
 }
 
 impl Default for LockParams {
@@ -104,6 +138,9 @@ impl Default for LockParams {
             relock_max_failure_fraction: 0.3,
             degraded_max_position_std_m: 0.1,
             relock_max_position_std_m: 2e-3,
+            max_geometry_position_std_m: 3e-3,
+            geometry_led_sigma_m: 0.5e-3,
+            geometry_window_s: 0.02,
         }
     }
 }
@@ -128,6 +165,15 @@ impl LockParams {
         if !(self.relock_max_position_std_m.is_finite() && self.relock_max_position_std_m > 0.0) {
             return Err(Error::invalid("relock_max_position_std_m", format!("must be finite and > 0, got {}", self.relock_max_position_std_m)));
         }
+        if self.max_geometry_position_std_m.is_nan() || self.max_geometry_position_std_m < 0.0 {
+            return Err(Error::invalid("max_geometry_position_std_m", format!("must be >= 0 (0 or infinity: off), got {}", self.max_geometry_position_std_m)));
+        }
+        if !(self.geometry_led_sigma_m.is_finite() && self.geometry_led_sigma_m >= 0.0) {
+            return Err(Error::invalid("geometry_led_sigma_m", format!("must be finite and >= 0, got {}", self.geometry_led_sigma_m)));
+        }
+        if !(self.geometry_window_s.is_finite() && self.geometry_window_s > 0.0) {
+            return Err(Error::invalid("geometry_window_s", format!("must be finite and > 0, got {}", self.geometry_window_s)));
+        }
         if !(0.0..=1.0).contains(&self.relock_max_failure_fraction) {
             return Err(Error::invalid("relock_max_failure_fraction", format!("must be in [0, 1], got {}", self.relock_max_failure_fraction)));
         }
@@ -146,6 +192,9 @@ pub enum LockLoss {
     Uncertain,
     /// Innovations inconsistent with the estimate ([`LockParams::max_mean_nis`]).
     Innovations,
+    /// The LEDs read of late do not pin the pose by themselves
+    /// ([`LockParams::max_geometry_position_std_m`]).
+    Geometry,
     /// Too many cycles in a row without an update ([`LockParams::max_failures_in_a_row`]).
     Misses,
     /// Still recovering: the loss criteria are clear, the probation is not yet passed (or
@@ -235,13 +284,16 @@ impl LockMonitor {
     }
 
     /// The first loss criterion that holds, if any: `std_m` is the estimate's position σ,
-    /// `coast_std_m` the one the coasting criterion watches (what [`LockMonitor::record`] was given).
-    fn loss(&self, p: &LockParams, std_m: f64, coast_std_m: f64) -> Option<LockLoss> {
+    /// `coast_std_m` the one the coasting criterion watches (what [`LockMonitor::record`] was given),
+    /// `geometry_std_m` the recent readings' own ([`GeometryWindow::position_std_m`]).
+    fn loss(&self, p: &LockParams, std_m: f64, coast_std_m: f64, geometry_std_m: f64) -> Option<LockLoss> {
         let growth2 = coast_std_m * coast_std_m - self.std_at_update_m * self.std_at_update_m;
         if growth2 > p.max_coast_std_m * p.max_coast_std_m {
             Some(LockLoss::Coasting)
         } else if std_m > p.max_position_std_m || !std_m.is_finite() {
             Some(LockLoss::Uncertain)
+        } else if p.max_geometry_position_std_m > 0.0 && (geometry_std_m.is_nan() || geometry_std_m > p.max_geometry_position_std_m) {
+            Some(LockLoss::Geometry)
         } else if self.nis.len() >= p.nis_window && self.nis_sum > p.max_mean_nis * p.nis_window as f64 {
             Some(LockLoss::Innovations)
         } else if self.failures_in_a_row >= p.max_failures_in_a_row {
@@ -384,6 +436,10 @@ pub struct Estimate {
     pub position_std_m: f64,
     /// Why the ball is not in lock (`None` exactly when `locked`).
     pub lock_loss: Option<LockLoss>,
+    /// Largest per-axis position standard deviation, metres, that the distinct (view, LED) pairs
+    /// read in the last [`LockParams::geometry_window_s`] give by themselves ([`GeometryWindow`];
+    /// infinite when they do not determine the pose, 0 when the criterion is off).
+    pub geometry_position_std_m: f64,
     /// For an accepted update, the squared Mahalanobis distance of its innovation `rᵀS⁻¹r`
     /// (χ² with 2 degrees of freedom when the filter is consistent); `None` otherwise.
     pub mahalanobis2: Option<f64>,
@@ -396,6 +452,13 @@ struct BallTracker {
     camera: CameraModel,
     selector: Selector,
     monitor: LockMonitor,
+    /// The recent readings' own geometry ([`LockParams::max_geometry_position_std_m`]).
+    geometry: GeometryWindow,
+    /// ... its position σ after the last step, m.
+    geometry_std_m: f64,
+    /// ... judged only from this device time on, s: one window after the filter started (a
+    /// fresh filter has read nothing yet).
+    geometry_from_s: f64,
     locked: bool,
     /// Why not locked (`None` while locked).
     loss: Option<LockLoss>,
@@ -450,6 +513,8 @@ pub struct TrackerStats {
     pub lost_lock_coasting: u64,
     /// See `lost_lock_coasting`.
     pub lost_lock_uncertain: u64,
+    /// ... by the geometry of the LEDs read of late ([`LockParams::max_geometry_position_std_m`]).
+    pub lost_lock_geometry: u64,
     /// See `lost_lock_coasting`.
     pub lost_lock_innovations: u64,
     /// See `lost_lock_coasting`.
@@ -510,7 +575,7 @@ impl Tracker {
             let filter = MultipleModelFilter::new(ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?, &config.multiple_model)?;
             let selector = Selector::new(ceiling.len(), config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)), config.select.clone());
             let monitor = LockMonitor::new(&config.lock, Self::coasting_std(&filter));
-            balls.push(BallTracker { filter, camera, selector, monitor, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, degraded: false, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
+            balls.push(BallTracker { filter, camera, selector, monitor, geometry: GeometryWindow::default(), geometry_std_m: 0.0, geometry_from_s: t0_s + config.lock.geometry_window_s, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, degraded: false, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
         }
         let led_anchor_m = vec![None; ceiling.len()];
         Ok(Tracker { config, ceiling, sensor, leds, agc, guard, balls, led_anchor_m, turn: 0, stats: TrackerStats::default(), acquisitions: Vec::new() })
@@ -590,6 +655,8 @@ impl Tracker {
             b.locked = true;
             b.loss = None;
             b.monitor.restart(Self::coasting_std(&b.filter));
+            b.geometry.clear();
+            b.geometry_from_s = summary.ended_s + config.lock.geometry_window_s;
             b.relock_by_acquisition = true;
             b.degraded = false;
             b.last_good = Some(b.filter.world_from_ball());
@@ -753,6 +820,13 @@ impl Tracker {
                 match b.filter.update_led(&obs, &b.camera, led_index as u32, led, half_side, refine) {
                     UpdateOutcome::Updated { mahalanobis2 } => {
                         d2 = Some(mahalanobis2);
+                        if config.lock.max_geometry_position_std_m > 0.0 && config.lock.max_geometry_position_std_m.is_finite() {
+                            let pose = b.filter.world_from_ball();
+                            let floor = config.filter.measurement_variance_floor_m2;
+                            let r_m2 = nalgebra::Matrix2::new(var_uv_m2[0] + floor, 0.0, 0.0, var_uv_m2[1] + floor);
+                            let led_cov_m2 = nalgebra::Matrix3::identity() * config.lock.geometry_led_sigma_m.powi(2);
+                            b.geometry.record(m.t_s, choice.view.0, led_index as u32, &b.camera.view_matrix(choice.view), &pose.rotation, &pose.translation.vector, &led.position_m, &led_cov_m2, &r_m2);
+                        }
                         StepKind::Updated
                     }
                     UpdateOutcome::Rejected(r) => {
@@ -812,7 +886,16 @@ impl Tracker {
         let lock = &config.lock;
         let coast = Self::coasting_std(&b.filter);
         b.monitor.record(lock, config.filter.gate_chi2, attempted, lepd, nis, coast);
-        let loss = b.monitor.loss(lock, std, coast);
+        let geometry = if lock.max_geometry_position_std_m > 0.0 && lock.max_geometry_position_std_m.is_finite() {
+            b.geometry.expire_before(t_s - lock.geometry_window_s);
+            b.geometry.position_std_m()
+        } else {
+            0.0
+        };
+        b.geometry_std_m = geometry;
+        // A fresh filter has read nothing yet: the criterion starts one window after it.
+        let judged = if t_s >= b.geometry_from_s { geometry } else { 0.0 };
+        let loss = b.monitor.loss(lock, std, coast, judged);
         if !b.locked {
             stats.time_unlocked_s += (t_s - b.last_event_s).max(0.0);
         }
@@ -826,12 +909,13 @@ impl Tracker {
                 match l {
                     LockLoss::Coasting => stats.lost_lock_coasting += 1,
                     LockLoss::Uncertain => stats.lost_lock_uncertain += 1,
+                    LockLoss::Geometry => stats.lost_lock_geometry += 1,
                     LockLoss::Innovations => stats.lost_lock_innovations += 1,
                     _ => stats.lost_lock_misses += 1,
                 }
                 b.monitor.reset_probation();
                 // Lost to uncertainty alone: follow the filter (degraded) instead of re-acquiring.
-                if matches!(l, LockLoss::Coasting | LockLoss::Uncertain) && std <= lock.degraded_max_position_std_m {
+                if matches!(l, LockLoss::Coasting | LockLoss::Uncertain | LockLoss::Geometry) && std <= lock.degraded_max_position_std_m {
                     b.degraded = true;
                     b.loss = Some(LockLoss::Degraded);
                 }
@@ -891,7 +975,7 @@ impl Tracker {
     }
 
     fn estimate(b: &BallTracker, ball: usize, t_s: f64, kind: StepKind, choice: Option<Choice>, mahalanobis2: Option<f64>) -> Estimate {
-        Estimate { t_s, ball: ball as u8, world_from_ball: b.filter.world_from_ball(), kind, choice, locked: b.locked, position_std_m: Self::position_std(&b.filter), lock_loss: b.loss, mahalanobis2 }
+        Estimate { t_s, ball: ball as u8, world_from_ball: b.filter.world_from_ball(), kind, choice, locked: b.locked, position_std_m: Self::position_std(&b.filter), lock_loss: b.loss, geometry_position_std_m: b.geometry_std_m, mahalanobis2 }
     }
 }
 
@@ -910,15 +994,22 @@ mod tests {
         for _ in 0..(3 * p.max_failures_in_a_row) {
             m.record(&p, gate, false, None, None, 1e-3);
         }
-        assert_eq!(m.loss(&p, 1e-3, 1e-3), None);
+        assert_eq!(m.loss(&p, 1e-3, 1e-3, 0.0), None);
         for _ in 0..p.max_failures_in_a_row {
             m.record(&p, gate, true, None, None, 1e-3);
         }
-        assert_eq!(m.loss(&p, 1e-3, 1e-3), Some(LockLoss::Misses));
+        assert_eq!(m.loss(&p, 1e-3, 1e-3, 0.0), Some(LockLoss::Misses));
+        // Weak geometry trips on its own, and an infinite (undetermined) one too; off at 0.
+        let m = LockMonitor::new(&p, 1e-3);
+        assert_eq!(m.loss(&p, 1e-3, 1e-3, 0.5 * p.max_geometry_position_std_m), None);
+        assert_eq!(m.loss(&p, 1e-3, 1e-3, 2.0 * p.max_geometry_position_std_m), Some(LockLoss::Geometry));
+        assert_eq!(m.loss(&p, 1e-3, 1e-3, f64::INFINITY), Some(LockLoss::Geometry));
+        let off = LockParams { max_geometry_position_std_m: 0.0, ..p.clone() };
+        assert_eq!(m.loss(&off, 1e-3, 1e-3, f64::INFINITY), None);
         // Coasting still trips without any measured cycle.
         let mut m = LockMonitor::new(&p, 1e-3);
         m.record(&p, gate, false, None, None, 3e-3);
-        assert_eq!(m.loss(&p, 3e-3, 3e-3), Some(LockLoss::Coasting));
+        assert_eq!(m.loss(&p, 3e-3, 3e-3, 0.0), Some(LockLoss::Coasting));
     }
 
     /// Views in the skip mask are never chosen; with every view masked there is no choice.
