@@ -93,8 +93,10 @@ def test_normal_runs_carry_the_lock_figures(capsys):
     s = json.loads(capsys.readouterr().out)
     assert rc == 0
     assert s["acquisitions"] == 0  # started from the (perturbed) true pose
-    assert s["time_to_lock_s"] == {"mean": None, "max": None}
-    assert s["time_unlocked_s"] == 0.0
+    # ... which is reported locked once its readings confirm it (the probation and one
+    # geometry window, about 20-30 ms), and never lost after that
+    assert 0.0 < s["time_to_lock_s"]["max"] < 0.05
+    assert s["time_unlocked_s"] == pytest.approx(s["time_to_lock_s"]["max"])
     assert 0 < s["max_error_while_locked_mm"] < 5.0
 
 

@@ -47,6 +47,19 @@ fn main() {
             r.report.checks.iter().filter(|c| !c.passed).map(|c| format!("{}={:?}", c.what, c.value)).collect::<Vec<_>>().join("; "));
         println!("   stats {:?}", r.tracker.stats());
         println!("   relock after {:?}", r.report.relock_after_s);
+        if std::env::var("LED_NEES").is_ok() {
+            // Autocalibration's honesty: NEES of the refined LEDs against the lab's truth (3 when consistent).
+            let db = r.tracker.led_database();
+            let truth = r.lab.truth().led_positions_m();
+            let (mut n, mut nees, mut e2, mut tr) = (0usize, 0.0, 0.0, 0.0);
+            for i in 0..db.len() {
+                let l = db.get(i).unwrap();
+                if l.updates == 0 { continue; }
+                let d = l.position_m - truth[i].coords;
+                if let Some(inv) = l.covariance_m2.try_inverse() { nees += (d.transpose() * inv * d)[(0, 0)]; n += 1; e2 += d.norm_squared(); tr += l.covariance_m2.trace(); }
+            }
+            println!("   refined LEDs {n}: mean NEES {:.2} (3 if consistent), RMS error {:.3} mm vs claimed {:.3} mm", nees / n as f64, (e2 / n as f64).sqrt() * 1e3, (tr / n as f64).sqrt() * 1e3);
+        }
         if let Some(i) = (0..log.len()).filter(|&i| log.locked[i]).max_by(|&a, &b| log.position_error_m(a).total_cmp(&log.position_error_m(b))) {
             println!("   worst locked: t {:.3} err {:.2} mm std {:.2} mm geom {:.2} mm (ratio {:.2})", log.t_s[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3, log.geometry_std_m[i] * 1e3, log.position_error_m(i) / log.position_std_m[i]);
         }
@@ -56,6 +69,10 @@ fn main() {
                 if log.t_s[i] >= next {
                     next = log.t_s[i] + std::env::var("TIMELINE").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.25);
                     let e: Vec<String> = (0..3).map(|k| format!("{:+.1}", (log.position_m[i][k] - log.true_position_m[i][k]) * 1e3)).collect();
+                    let tq = log.true_quat_xyzw[i];
+                    let truth = nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(log.true_position_m[i][0], log.true_position_m[i][1], log.true_position_m[i][2]), nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(tq[3], tq[0], tq[1], tq[2])));
+                    let (vv, _, vl) = hiball::sim::visibility(&r.lab, &truth, hiball::select::SelectParams::default().usable_fraction);
+                    print!("   [truth sees {vv} views {vl} LEDs]");
                     println!("   t {:6.2} locked {} err {:7.2} mm [{}] std {:6.2} mm geom {:8.2} mm true ({:.2},{:.2},{:.2}) kind {}", log.t_s[i], log.locked[i] as u8, log.position_error_m(i) * 1e3, e.join(","), log.position_std_m[i] * 1e3, log.geometry_std_m[i] * 1e3, log.true_position_m[i][0], log.true_position_m[i][1], log.true_position_m[i][2], log.kind[i]);
                 }
             }

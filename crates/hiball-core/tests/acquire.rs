@@ -319,7 +319,7 @@ fn blackout_run_with(path_name: &str, from_s: f64, to_s: f64, duration_s: f64, s
             break;
         }
         let mut hw = Blackout { lab: &mut lab, from_s, to_s };
-        if !tracker.is_locked(0) {
+        if tracker.needs_acquisition(0) {
             tracker.acquire(&mut hw, 0, params).unwrap();
         }
         let e = tracker.step(&mut hw).unwrap();
@@ -567,10 +567,20 @@ fn without_acquisition_lock_returns_only_after_probation() {
     let (from_s, to_s) = (1.0, 1.05);
     let (mut lost_at, mut back_at, mut max_err) = (f64::NAN, f64::NAN, 0.0f64);
     let mut updates_unlocked = 0;
+    // The start pose is confirmed first: locked within ≈ 30 ms, never before its readings say so.
+    let mut first_locked_s = f64::NAN;
     while lab.now_s() < 2.0 {
         let mut hw = Blackout { lab: &mut lab, from_s, to_s };
         let e = tracker.step(&mut hw).unwrap();
         assert_eq!(e.locked, e.lock_loss.is_none());
+        if first_locked_s.is_nan() {
+            if e.locked {
+                first_locked_s = e.t_s;
+            } else {
+                assert_eq!(e.lock_loss, Some(hiball::tracker::LockLoss::Recovering), "at {} s", e.t_s);
+                continue;
+            }
+        }
         if e.locked {
             // (the first half second is the stand-in start's convergence from 2 mm off)
             if e.t_s > 0.5 {
@@ -590,10 +600,46 @@ fn without_acquisition_lock_returns_only_after_probation() {
     }
     let s = *tracker.stats();
     eprintln!("lost at {lost_at:.4} s, back at {back_at:.4} s after {updates_unlocked} updates; max locked error {:.2} mm; {s:?}", max_err * 1e3);
+    assert!(first_locked_s > 0.0 && first_locked_s < 0.05, "first locked at {first_locked_s} s");
     assert!(lost_at > from_s && lost_at < from_s + 0.02, "lock lost at {lost_at} s");
     assert_eq!(s.lost_lock_coasting, 1);
     assert!(back_at > to_s && s.relocked_by_probation == 1, "back at {back_at} s; {s:?}");
     // The 40th update of the probation is the one reported locked again.
     assert!(updates_unlocked + 1 >= 40, "relocked after only {updates_unlocked} updates");
     assert!(max_err < 5e-3, "max locked error {:.2} mm", max_err * 1e3);
+}
+
+/// A start pose given to [`Tracker::new`] is not reported as tracked until the readings confirm
+/// it (issue 4: never report a wrong pose as tracked): started 8 mm off with a claimed σ of
+/// 3 mm, every estimate says `Recovering` until the probation and the geometry window have
+/// passed, and the first one marked locked is within 5 mm.
+#[test]
+fn a_start_pose_is_confirmed_before_it_is_reported_locked() {
+    use hiball::filter::ScaatFilter;
+    use hiball::tracker::LockLoss;
+    let pose = Isometry3::from_parts(Translation3::new(2.7, 1.9, 1.7), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3));
+    let mut lab = Lab::new(Ceiling::unc_default(), vec![stationary(pose, 1.0)], LabConfig { seed: 6, ..LabConfig::default() }).unwrap();
+    let camera = camera_for(&lab, 0, CameraChoice::Calibrated).unwrap();
+    let wrong = Isometry3::from_parts(Translation3::from(pose.translation.vector + Vector3::new(0.008, 0.0, 0.0)), pose.rotation);
+    let p0 = ScaatFilter::diagonal_covariance(3e-3, 1e-3, 1e-3, 1e-3);
+    let mut tracker = Tracker::new(lab.ceiling().clone(), lab.config().sensor.clone(), vec![camera], vec![(wrong, p0)], 0.0, TrackerConfig::default()).unwrap();
+    tracker.set_led_database(hiball::filter::LedDatabase::from_design(lab.truth().led_positions_m(), 0.5e-3).unwrap()).unwrap();
+    let mut first_locked = None;
+    let mut steps = 0;
+    while lab.now_s() < 0.5 && first_locked.is_none() {
+        let e = tracker.step(&mut lab).unwrap();
+        steps += 1;
+        if e.locked {
+            first_locked = Some(e);
+        } else {
+            assert_eq!(e.lock_loss, Some(LockLoss::Recovering), "at {} s", e.t_s);
+        }
+    }
+    let e = first_locked.expect("locked within 0.5 s");
+    let err = position_error_m(&e.world_from_ball, &pose);
+    eprintln!("first locked after {steps} steps at {:.4} s, {:.2} mm off, σ {:.2} mm, geometry σ {:.2} mm", e.t_s, err * 1e3, e.position_std_m * 1e3, e.geometry_position_std_m * 1e3);
+    assert!(steps > 40, "locked after only {steps} steps");
+    assert!(e.t_s >= TrackerConfig::default().lock.geometry_window_s, "locked at {} s, before a whole geometry window", e.t_s);
+    assert!(err < 5e-3, "first locked estimate {:.2} mm off", err * 1e3);
+    assert_eq!(tracker.stats().lost_lock, 0, "a start that is not yet confirmed is not a loss of lock");
 }

@@ -995,7 +995,10 @@ fn simulation_served_in_real_time_reaches_a_client_near_the_truth() {
     // Paced by the simulated clock: it cannot finish before the simulated time has passed.
     assert!(started.elapsed().as_secs_f64() >= 0.9 * summary.sim_duration_s, "{summary:?}");
     assert!(summary.sim_duration_s > 0.25, "{summary:?}");
-    assert_eq!(summary.published, summary.steps);
+    // Every estimate in lock is published; the ones before the start pose is confirmed (the
+    // tracker's probation and geometry window, ≈ 20-30 ms of the 0.3 s) are not.
+    assert_eq!(summary.published + summary.unlocked, summary.steps, "{summary:?}");
+    assert!(summary.unlocked > 0 && summary.unlocked * 5 < summary.steps, "{summary:?}");
     let published = summary.published as usize;
     client.poll_until("every estimate", |c| c.reports.len() >= published);
     assert_eq!(client.reports.len(), published, "one Pos_Quat per estimate");

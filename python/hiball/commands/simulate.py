@@ -15,7 +15,9 @@ each atomically.
 ``--scenario NAME`` runs one of the fault scenarios of issue 4 instead (:func:`hiball.lab.run_scenario`:
 its own path, faults, duration and pass criterion; ``--seed`` picks the variant) and exits 1 when
 it fails its criterion. Every run's JSON carries the lock figures ``acquisitions``,
-``time_to_lock_s`` (``{"mean", "max"}``, seconds; ``null`` when lock was never lost),
+``time_to_lock_s`` (``{"mean", "max"}``, seconds, over every unlocked interval that ended in
+lock: a cold start's acquisition, a start pose being confirmed (≈ 20-30 ms), a loss and its
+recovery; ``null`` when the run was never out of lock),
 ``time_unlocked_s`` and ``max_error_while_locked_mm``, computed from the per-estimate
 ``locked`` flags.
 """
@@ -279,7 +281,7 @@ def table(s: dict[str, Any]) -> str:
 def lock_row(s: dict[str, Any]) -> str:
     """The lock figures in one line."""
     ttl = s["time_to_lock_s"]
-    ttl_text = "n/a (lock never lost)" if ttl["max"] is None else f"mean {_fmt(ttl['mean'])} s, max {_fmt(ttl['max'])} s"
+    ttl_text = "n/a (never out of lock)" if ttl["max"] is None else f"mean {_fmt(ttl['mean'])} s, max {_fmt(ttl['max'])} s"
     return (
         f"{s['acquisitions']} acquisitions; time to lock {ttl_text}; unlocked {_fmt(s['time_unlocked_s'])} s; "
         f"largest error while locked {_fmt(s['max_error_while_locked_mm'])} mm"

@@ -106,6 +106,12 @@ impl GeometryWindow {
         }
     }
 
+    /// Drop the pairs read through `view` (it has just failed to see an LED: a hand over its
+    /// lens, §6.1.1's occlusions; what it read before no longer describes the geometry in use).
+    pub fn forget_view(&mut self, view: u8) {
+        self.pairs.retain(|p| p.view != view);
+    }
+
     /// Drop the pairs read before `t_s`.
     pub fn expire_before(&mut self, t_s: f64) {
         self.pairs.retain(|p| p.t_s >= t_s);
@@ -196,6 +202,12 @@ mod tests {
         };
         let again = three.position_std_m();
         assert!((once - again).abs() <= 1e-9 * once.max(1e-9) || (once.is_infinite() && again.is_infinite()), "{once} vs {again}");
+        // A view that fails to see drops out of the geometry.
+        let before = w.len();
+        let view0 = readings[0].0 .0;
+        let of_view0 = readings.iter().step_by(step).take(40).filter(|(v, _)| v.0 == view0).count();
+        w.forget_view(view0);
+        assert_eq!(w.len(), before - of_view0);
         // Expiry drops old pairs.
         w.expire_before(1e9);
         assert!(w.is_empty() && w.position_std_m().is_infinite());

@@ -197,8 +197,9 @@ pub enum LockLoss {
     Geometry,
     /// Too many cycles in a row without an update ([`LockParams::max_failures_in_a_row`]).
     Misses,
-    /// Still recovering: the loss criteria are clear, the probation is not yet passed (or
-    /// acquisition has not yet run).
+    /// Starting or recovering: a fresh filter (the initial pose of [`Tracker::new`], or an
+    /// acquisition's hand-over) or one whose loss criteria are clear has not yet passed the
+    /// probation (or acquisition has not yet run).
     Recovering,
     /// Tracking on, but too uncertain to claim lock: lock was lost to covariance growth (few LEDs
     /// in view), the innovations stay consistent, and the filter is followed rather than
@@ -472,6 +473,11 @@ struct BallTracker {
     relock_by_acquisition: bool,
     /// Not locked, but the filter is followed instead of re-acquired ([`LockLoss::Degraded`]).
     degraded: bool,
+    /// A fresh filter (from [`Tracker::new`]'s initial pose or acquisition's hand-over), not yet
+    /// locked: it is followed, and locked once it has passed the probation with every loss
+    /// criterion clear and its geometry judged over a whole window ([`LockLoss::Recovering`]
+    /// until then).
+    fresh: bool,
     /// The pose of the last successful update while in lock: where the local search starts.
     last_good: Option<Isometry3<f64>>,
     /// ... its device time, s, and the filter's velocity then, m/s (the search extrapolates).
@@ -553,7 +559,10 @@ pub struct Tracker {
 impl Tracker {
     /// A tracker for `ceiling` (design positions), whose HiBalls have runtime camera models
     /// `cameras` and start at `initial` poses with covariances, at time `t0_s`. `sensor` is the
-    /// host's knowledge of its sensor electronics (for AGC and timing).
+    /// host's knowledge of its sensor electronics (for AGC and timing). A ball is not reported in
+    /// lock from its initial pose alone: it is tracked from it at once, and locked once its
+    /// readings have confirmed it (the probation of [`LockParams`] with every loss criterion
+    /// clear, its geometry judged over a whole window; ≈ 20-30 ms).
     pub fn new(
         ceiling: Ceiling,
         sensor: SensorParams,
@@ -575,7 +584,7 @@ impl Tracker {
             let filter = MultipleModelFilter::new(ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?, &config.multiple_model)?;
             let selector = Selector::new(ceiling.len(), config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)), config.select.clone());
             let monitor = LockMonitor::new(&config.lock, Self::coasting_std(&filter));
-            balls.push(BallTracker { filter, camera, selector, monitor, geometry: GeometryWindow::default(), geometry_std_m: 0.0, geometry_from_s: t0_s + config.lock.geometry_window_s, locked: true, loss: None, lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, degraded: false, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
+            balls.push(BallTracker { filter, camera, selector, monitor, geometry: GeometryWindow::default(), geometry_std_m: 0.0, geometry_from_s: t0_s + config.lock.geometry_window_s, locked: false, loss: Some(LockLoss::Recovering), lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, degraded: false, fresh: true, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
         }
         let led_anchor_m = vec![None; ceiling.len()];
         Ok(Tracker { config, ceiling, sensor, leds, agc, guard, balls, led_anchor_m, turn: 0, stats: TrackerStats::default(), acquisitions: Vec::new() })
@@ -597,6 +606,7 @@ impl Tracker {
         let mut t = Tracker::new(ceiling, sensor, cameras, initial, t0_s, config)?;
         for b in &mut t.balls {
             b.locked = false;
+            b.fresh = false;
             b.loss = Some(LockLoss::NotAcquired);
             b.relock_by_acquisition = true;
         }
@@ -622,7 +632,7 @@ impl Tracker {
     /// Whether ball `ball` needs (re)acquisition: not locked and not [`LockLoss::Degraded`] (a
     /// degraded ball's filter is still followed). `false` for an unknown ball.
     pub fn needs_acquisition(&self, ball: usize) -> bool {
-        self.balls.get(ball).is_some_and(|b| !b.locked && !b.degraded)
+        self.balls.get(ball).is_some_and(|b| !b.locked && !b.degraded && !b.fresh)
     }
 
     /// Every acquisition run so far, in order.
@@ -652,8 +662,10 @@ impl Tracker {
         b.last_event_s = summary.ended_s;
         if let Some(filter) = report.filter {
             b.filter = MultipleModelFilter::new(filter, &config.multiple_model)?;
-            b.locked = true;
-            b.loss = None;
+            // Locked once the fresh filter has passed the probation (see `BallTracker::fresh`).
+            b.locked = false;
+            b.fresh = true;
+            b.loss = Some(LockLoss::Recovering);
             b.monitor.restart(Self::coasting_std(&b.filter));
             b.geometry.clear();
             b.geometry_from_s = summary.ended_s + config.lock.geometry_window_s;
@@ -839,6 +851,7 @@ impl Tracker {
             }
             Outcome::NotSeen => {
                 stats.not_seen += 1;
+                b.geometry.forget_view(choice.view.0);
                 let v = choice.view.index();
                 b.view_misses[v] = b.view_misses[v].saturating_add(1);
                 if b.view_misses[v] >= BLOCKED_AFTER_MISSES {
@@ -921,6 +934,25 @@ impl Tracker {
                 }
             }
             (true, None) => {}
+            (false, loss) if b.fresh => {
+                // A fresh filter: given up when it is lost for real (to acquisition, or to the
+                // probation below without it); locked once it has passed the probation with
+                // every criterion clear, the geometry judged over a whole window.
+                if b.monitor.lost_for_real(lock) || !std.is_finite() {
+                    b.fresh = false;
+                    b.loss = loss.or(Some(LockLoss::Uncertain));
+                    b.monitor.reset_probation();
+                } else if loss.is_none() && t_s >= b.geometry_from_s && b.monitor.probation_passed(lock) {
+                    b.fresh = false;
+                    b.locked = true;
+                    b.loss = None;
+                } else {
+                    if loss.is_some() {
+                        b.monitor.reset_probation();
+                    }
+                    b.loss = Some(LockLoss::Recovering);
+                }
+            }
             (false, loss) if b.degraded => {
                 // Degraded: given up (to acquisition) when the filter is lost for real; locked
                 // again after the probation once it is certain enough.
