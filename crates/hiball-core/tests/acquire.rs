@@ -55,16 +55,28 @@ fn views_seeing(lab: &Lab, camera: &hiball::ball::CameraModel, pose: &Isometry3<
     (counts.iter().filter(|&&c| c > 0).count(), central, central_leds)
 }
 
-/// One cold start at `pose`: acquire, then track for `track_s`; returns the acquisition, the
-/// position error at lock, the largest error of any estimate marked locked, and the number of
-/// views that see LEDs.
+/// One cold start at `pose`: acquire, then track for `track_s`; returns the acquisition, the time
+/// from its start to the first estimate marked locked (after the hand-over's confirmation) and
+/// that estimate's position error, the largest error of any estimate marked locked, and the
+/// number of views that see LEDs.
 struct ColdStart {
     summary: AcquireSummary,
+    time_to_lock_s: Option<f64>,
     error_at_lock_m: f64,
     max_locked_error_m: f64,
     views: usize,
     central_views: usize,
     central_leds: u32,
+}
+
+impl ColdStart {
+    /// Whether an estimate was marked locked.
+    fn locked(&self) -> bool {
+        self.time_to_lock_s.is_some()
+    }
+    fn time_to_lock(&self) -> f64 {
+        self.time_to_lock_s.unwrap_or(f64::NAN)
+    }
 }
 
 /// Which LED map the tracker starts with.
@@ -126,19 +138,22 @@ fn cold_start(pose: Isometry3<f64>, seed: u64, track_s: f64, map: LedMap) -> Col
     let summary = tracker.acquire(&mut lab, 0, &AcquireParams::default()).unwrap();
     let mut error_at_lock_m = f64::NAN;
     let mut max_locked_error_m = 0.0f64;
+    let mut time_to_lock_s = None;
     if summary.locked {
-        let est = tracker.filter(0).unwrap().world_from_ball();
-        error_at_lock_m = position_error_m(&est, &pose);
-        max_locked_error_m = error_at_lock_m;
         let end = hiball::device::Hardware::now_s(&lab) + track_s;
         while hiball::device::Hardware::now_s(&lab) < end {
             let e = tracker.step(&mut lab).unwrap();
             if e.locked {
-                max_locked_error_m = max_locked_error_m.max(position_error_m(&e.world_from_ball, &pose));
+                let err = position_error_m(&e.world_from_ball, &pose);
+                if time_to_lock_s.is_none() {
+                    time_to_lock_s = Some(e.t_s - summary.started_s);
+                    error_at_lock_m = err;
+                }
+                max_locked_error_m = max_locked_error_m.max(err);
             }
         }
     }
-    ColdStart { summary, error_at_lock_m, max_locked_error_m, views, central_views, central_leds }
+    ColdStart { summary, time_to_lock_s, error_at_lock_m, max_locked_error_m, views, central_views, central_leds }
 }
 
 #[test]
@@ -172,7 +187,7 @@ fn cold_start_upright_in_the_middle() {
     let pose = Isometry3::from_parts(Translation3::new(2.7, 1.9, 1.7), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.7));
     let r = cold_start(pose, 11, 0.5, LedMap::Calibrated);
     eprintln!("{:?} err {:.2} mm max {:.2} mm views {}", r.summary, r.error_at_lock_m * 1e3, r.max_locked_error_m * 1e3, r.views);
-    assert!(r.summary.locked, "{:?}", r.summary);
+    assert!(r.locked(), "{:?}", r.summary);
     assert!(r.error_at_lock_m < 5e-3);
     assert!(r.max_locked_error_m < 5e-3);
 }
@@ -209,15 +224,15 @@ fn eligible(r: &ColdStart) -> bool {
 fn print_figure(results: &[(Isometry3<f64>, ColdStart)]) {
     let n = results.len();
     let eligible: Vec<_> = results.iter().filter(|(_, r)| eligible(r)).collect();
-    let locked: Vec<_> = eligible.iter().filter(|(_, r)| r.summary.locked).collect();
-    let times: Vec<f64> = locked.iter().map(|(_, r)| r.summary.duration_s()).collect();
+    let locked: Vec<_> = eligible.iter().filter(|(_, r)| r.locked()).collect();
+    let times: Vec<f64> = locked.iter().map(|(_, r)| r.time_to_lock()).collect();
     let mean = times.iter().sum::<f64>() / times.len().max(1) as f64;
     let max = times.iter().cloned().fold(0.0, f64::max);
     let mut sorted = times.clone();
     sorted.sort_by(f64::total_cmp);
     let q = |f: f64| sorted.get(((sorted.len() as f64 - 1.0) * f).round() as usize).copied().unwrap_or(f64::NAN);
-    let max_err = results.iter().filter(|(_, r)| r.summary.locked).map(|(_, r)| r.max_locked_error_m).fold(0.0, f64::max);
-    let locked_all = results.iter().filter(|(_, r)| r.summary.locked).count();
+    let max_err = results.iter().filter(|(_, r)| r.locked()).map(|(_, r)| r.max_locked_error_m).fold(0.0, f64::max);
+    let locked_all = results.iter().filter(|(_, r)| r.locked()).count();
     println!("cold start: {n} poses (standing 1.7 m / crouching 1.0 m, random yaw, tilt ≤ 30°)");
     println!("  eligible (≥ {MIN_VIEWS_SEEING} views see LEDs, ≥ {MIN_CENTRAL_VIEWS_SEEING} of them of the central LEPD, seeing ≥ {MIN_CENTRAL_LEDS_SEEN} LEDs): {} ({:.1} % excluded)", eligible.len(), 100.0 * (n - eligible.len()) as f64 / n as f64);
     println!("  locked: {} of {} eligible; {} of {} overall", locked.len(), eligible.len(), locked_all, n);
@@ -228,13 +243,13 @@ fn print_figure(results: &[(Isometry3<f64>, ColdStart)]) {
         hist[((t / 0.125) as usize).min(7)] += 1;
     }
     println!("  time-to-lock histogram (0.125 s bins, last ≥ 0.875 s): {hist:?}");
-    let errs: Vec<f64> = results.iter().filter(|(_, r)| r.summary.locked).map(|(_, r)| r.error_at_lock_m).collect();
+    let errs: Vec<f64> = results.iter().filter(|(_, r)| r.locked()).map(|(_, r)| r.error_at_lock_m).collect();
     println!("  position error at lock: mean {:.2} mm, max {:.2} mm", errs.iter().sum::<f64>() / errs.len().max(1) as f64 * 1e3, errs.iter().cloned().fold(0.0, f64::max) * 1e3);
-    for (pose, r) in results.iter().filter(|(_, r)| r.summary.locked && r.max_locked_error_m > 5e-3).take(10) {
+    for (pose, r) in results.iter().filter(|(_, r)| r.locked() && r.max_locked_error_m > 5e-3).take(10) {
         let v = pose.translation.vector;
         println!("  large error: ({:.2}, {:.2}, {:.1}) views {} at lock {:.2} mm, max {:.2} mm {:?}", v.x, v.y, v.z, r.views, r.error_at_lock_m * 1e3, r.max_locked_error_m * 1e3, r.summary);
     }
-    for (pose, r) in results.iter().filter(|(_, r)| !r.summary.locked) {
+    for (pose, r) in results.iter().filter(|(_, r)| !r.locked()) {
         let v = pose.translation.vector;
         println!("  not locked: ({:.2}, {:.2}, {:.1}) tilt {:.0}° views {} central {} ({} LEDs) {:?}", v.x, v.y, v.z, pose.rotation.angle_to(&UnitQuaternion::from_axis_angle(&Vector3::z_axis(), pose.rotation.euler_angles().2)).to_degrees(), r.views, r.central_views, r.central_leds, r.summary);
     }
@@ -446,12 +461,12 @@ fn cold_start_from_200_random_poses() {
     let results = cold_start_experiment(200, 0.2, LedMap::Calibrated);
     print_figure(&results);
     let el: Vec<_> = results.iter().filter(|(_, r)| eligible(r)).collect();
-    let locked: Vec<_> = el.iter().filter(|(_, r)| r.summary.locked).collect();
+    let locked: Vec<_> = el.iter().filter(|(_, r)| r.locked()).collect();
     assert!(el.len() >= 180, "only {} of 200 poses eligible", el.len());
     assert_eq!(locked.len(), el.len(), "{} of {} eligible poses locked", locked.len(), el.len());
-    let mean = locked.iter().map(|(_, r)| r.summary.duration_s()).sum::<f64>() / locked.len() as f64;
+    let mean = locked.iter().map(|(_, r)| r.time_to_lock()).sum::<f64>() / locked.len() as f64;
     assert!(mean < 1.0, "mean time to lock {mean:.3} s");
-    for (pose, r) in results.iter().filter(|(_, r)| r.summary.locked) {
+    for (pose, r) in results.iter().filter(|(_, r)| r.locked()) {
         assert!(r.max_locked_error_m < 5e-3, "at {:?}: locked with a {:.2} mm error", pose.translation.vector, r.max_locked_error_m * 1e3);
     }
 }

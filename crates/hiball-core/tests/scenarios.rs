@@ -47,17 +47,20 @@ fn occlusion() {
 /// is what makes it pass: lock is dropped once the (view, LED) pairs read in the last 20 ms would
 /// pin the position only to worse than 3 mm by themselves, which happens on the way down, before
 /// the estimate goes wrong. Measured, seeds 1-5 (all pass, in [`every_scenario_on_every_seed`]):
-/// largest locked error 3.69, 3.53, 4.76, 3.15, 2.52 mm; seeds 6-10, never used to choose
-/// anything: 3.00, 3.64, 4.86, 4.60, 2.56 mm, all pass (the last three at t = 0, the pose the run
-/// starts from). Without the criterion seeds 2 and 3 fail: 7.0 and 7.7 mm off at σ 3.7 and
-/// 3.5 mm. Seed 3 was the puzzle: it drifts 1 → 8 mm in 30 ms around 1.95 s at σ 2.4-2.7 mm,
+/// largest locked error 3.68, 2.74, 4.75, 2.32, 2.26 mm. Seeds 6-20 were never used to choose
+/// anything. All of them but seed 12 pass, at most 4.76 mm. On seed 12 the views see nothing
+/// for ≈ 0.5 s on the way down and the filter's σ passes 0.1 m. Acquisition then cannot find the
+/// ball from the 4 LEDs in 2 views it sees lying there: 3 acquisitions, back in lock 0.4 s after
+/// the pick-up. (Before fresh filters were confirmed, seeds 7-9, 15, 24 and 28 were also up to
+/// 5.2 mm off at t = 0, the start pose given to the run.) Without the criterion seeds 2 and 3
+/// fail: 7.0 and 7.7 mm off at σ 3.7 and 3.5 mm. Seed 3 was the puzzle: it drifts 1 → 8 mm in 30 ms around 1.95 s at σ 2.4-2.7 mm,
 /// every innovation small (d² < 2), with 8 views in use — also without autocalibration, with the
 /// single filter, with 3× the process noise, and with ideal optics; with a perfect LED map it
 /// passes. Partly explained: the readings of the last 100 ms determine the position to 1.4 mm
 /// as a batch, but the ball turns at ≈ 80°/s, and those of the last 20 ms pin it only to
 /// 1.5 mm at 1.90 s, rising to 3.3 mm at 1.98 s. So the filter leans on its velocity, which is
-/// 0.15 m/s off at a σ of 0.09 m/s. The criterion drops lock at 1.964 s, at 4.76 mm. That is the
-/// thinnest margin of all the runs. The error still reaches 2.2 times that 20 ms σ, and 3 times
+/// 0.15 m/s off at a σ of 0.09 m/s. The criterion drops lock at 1.964 s, at 4.75 mm. That is the
+/// thinnest margin on seeds 1-5. The error still reaches 2.2 times that 20 ms σ, and 3 times
 /// the filter's own.
 /// Earlier, without the cross-covariances (single filter) seeds 1-3 failed (5.3, 6.9, 14.5 mm at
 /// σ 2.9, 4.1, 4.2 mm); the three-model filter is over-confident while lying (4.4-4.9 √3σ).

@@ -107,8 +107,14 @@ pub struct LockParams {
     /// - on `table-edge`, where estimates marked locked were 7-8 mm off as the probe was laid
     ///   down, it reaches 3.3-9 mm.
     ///
-    /// With it, every scenario passes on seeds 1-10 of table-edge and 1-5 of the others. The
-    /// thinnest margin is table-edge seed 3, at 4.76 mm. 0 or infinity: off.
+    /// With it, and with fresh filters confirmed before they are reported locked, all nine
+    /// scenarios pass on seeds 1-5; the thinnest margin is table-edge seed 3, at 4.75 mm. On
+    /// seeds 1-20, 178 of 180 runs pass. The two that fail:
+    /// - occlusion seed 14: 6.19 mm at σ 2.1 mm, when the hands leave three views;
+    /// - table-edge seed 12: its views see nothing for ≈ 0.5 s on the way down, and acquisition
+    ///   cannot find the ball from 4 LEDs in 2 views.
+    ///
+    /// 0 or infinity: off.
     pub max_geometry_position_std_m: f64,
     /// The window of [`LockParams::max_geometry_position_std_m`], seconds. Default 20 ms,
     /// chosen: short enough that the pairs are the views and LEDs in use now (a ball turning at
