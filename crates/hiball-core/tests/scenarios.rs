@@ -47,7 +47,7 @@ fn occlusion() {
 /// is what makes it pass: lock is dropped once the (view, LED) pairs read in the last 20 ms would
 /// pin the position only to worse than 3 mm by themselves, which happens on the way down, before
 /// the estimate goes wrong. Measured, seeds 1-5 (all pass, in [`every_scenario_on_every_seed`]):
-/// largest locked error 3.68, 2.74, 4.75, 2.32, 2.26 mm. Seeds 6-20 were never used to choose
+/// largest locked error 3.69, 2.75, 4.76, 2.32, 2.26 mm. Seeds 6-20 were never used to choose
 /// anything. All of them but seed 12 pass, at most 4.76 mm. On seed 12 the views see nothing
 /// for ≈ 0.5 s on the way down and the filter's σ passes 0.1 m. Acquisition then cannot find the
 /// ball from the 4 LEDs in 2 views it sees lying there: 3 acquisitions, back in lock 0.4 s after
@@ -59,7 +59,7 @@ fn occlusion() {
 /// passes. Partly explained: the readings of the last 100 ms determine the position to 1.4 mm
 /// as a batch, but the ball turns at ≈ 80°/s, and those of the last 20 ms pin it only to
 /// 1.5 mm at 1.90 s, rising to 3.3 mm at 1.98 s. So the filter leans on its velocity, which is
-/// 0.15 m/s off at a σ of 0.09 m/s. The criterion drops lock at 1.964 s, at 4.75 mm. That is the
+/// 0.15 m/s off at a σ of 0.09 m/s. The criterion drops lock at 1.964 s, at 4.76 mm. That is the
 /// thinnest margin on seeds 1-5. The error still reaches 2.2 times that 20 ms σ, and 3 times
 /// the filter's own.
 /// Earlier, without the cross-covariances (single filter) seeds 1-3 failed (5.3, 6.9, 14.5 mm at

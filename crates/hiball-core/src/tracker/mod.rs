@@ -108,7 +108,7 @@ pub struct LockParams {
     ///   down, it reaches 3.3-9 mm.
     ///
     /// With it, and with fresh filters confirmed before they are reported locked, all nine
-    /// scenarios pass on seeds 1-5; the thinnest margin is table-edge seed 3, at 4.75 mm. On
+    /// scenarios pass on seeds 1-5; the thinnest margin is table-edge seed 3, at 4.76 mm. On
     /// seeds 1-20, 178 of 180 runs pass. The two that fail:
     /// - occlusion seed 14: 6.19 mm at σ 2.1 mm, when the hands leave three views;
     /// - table-edge seed 12: its views see nothing for ≈ 0.5 s on the way down, and acquisition
