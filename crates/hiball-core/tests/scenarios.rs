@@ -48,7 +48,7 @@ fn occlusion() {
 /// pin the position only to worse than 3 mm by themselves, which happens on the way down, before
 /// the estimate goes wrong. Measured, seeds 1-5 (all pass, in [`every_scenario_on_every_seed`]):
 /// largest locked error 3.69, 2.75, 4.76, 2.32, 2.26 mm. Seeds 6-20 were never used to choose
-/// anything. All of them but seed 12 pass, at most 4.76 mm. On seed 12 the views see nothing
+/// anything. All of them but seed 12 pass, at most 3.52 mm. On seed 12 the views see nothing
 /// for ≈ 0.5 s on the way down and the filter's σ passes 0.1 m. Acquisition then cannot find the
 /// ball from the 4 LEDs in 2 views it sees lying there: 3 acquisitions, back in lock 0.4 s after
 /// the pick-up. (Before fresh filters were confirmed, seeds 7-9, 15, 24 and 28 were also up to
