@@ -43,7 +43,8 @@ pub use geometry::{GeometryWindow, GEOMETRY_PAIRS};
 pub struct LockParams {
     /// Lock is lost when the filter's position standard deviation (largest axis) exceeds this, m.
     /// Default 6 mm: a gross-divergence backstop (the covariance growth below and the
-    /// geometry criterion, [`LockParams::max_geometry_position_std_m`], are the fine criteria). With one ball it stays under 1.7 mm with a calibrated ceiling and under
+    /// geometry criterion, [`LockParams::max_geometry_position_std_m`], are the fine
+    /// criteria). With one ball it stays under 1.7 mm with a calibrated ceiling and under
     /// 2.7 mm with the design positions (LEDs off by 3 mm) on the built-in paths; three balls
     /// sharing the cycles on the design positions reach 4.6 mm (measured; that σ is the LED
     /// map's uncertainty, not divergence). Acquisition hands over at under 4 mm
