@@ -3,8 +3,11 @@
 //! (SEEDS comma-separated). Environment: `MM_SCALES=1,0.1` multiple-model scales, `MM_TAU`
 //! sojourn s, `CORR=N` correlated LEDs, `MAX_STD=m` lock σ bound, `NO_LOSS` never drop lock,
 //! `NO_AUTOCAL`, `GEOM_MAX=m` / `GEOM_WIN=s` the geometry criterion (1e9: computed, never
-//! trips), `UNIT_OPTICS` ideal optics; output: `TIMELINE=dt` samples, `WINDOWS=from,to,step` per-window counts,
-//! `READINGS=from,to` every reading.
+//! trips), `RELOCK_RISE=f` the levelled-off relock tolerance, `UNIT_OPTICS` ideal optics,
+//! `STOP_AT=s` run only that long; output: `TIMELINE=dt` samples, `WINDOWS=from,to,step`
+//! per-window counts, `READINGS=from,to` every reading, `LED_NEES` the refined map's honesty,
+//! `LEDS=i,j,..` those LEDs' map errors at the end. Always: the geometry and filter σ while
+//! locked, and how often a locked estimate is more than 2/3/4 σ off.
 use hiball::sim::Scenario;
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -26,8 +29,22 @@ fn main() {
         if let Ok(v) = std::env::var("MM_TAU") { s.tracker.multiple_model.mean_sojourn_s = v.parse().unwrap(); }
         if let Ok(v) = std::env::var("GEOM_MAX") { s.tracker.lock.max_geometry_position_std_m = v.parse().unwrap(); }
         if let Ok(v) = std::env::var("GEOM_WIN") { s.tracker.lock.geometry_window_s = v.parse().unwrap(); }
+        if let Ok(v) = std::env::var("RELOCK_RISE") { s.tracker.lock.relock_max_std_rise = v.parse().unwrap(); }
         if std::env::var("UNIT_OPTICS").is_ok() { s.lab.use_unit_optics = false; }
+        if let Ok(v) = std::env::var("STOP_AT") { s.run_options.duration_s = v.parse().unwrap(); }
         let r = s.run().unwrap();
+        if let Ok(v) = std::env::var("LEDS") {
+            // The named LEDs' map error against the truth, and their claimed sigma.
+            let db = r.tracker.led_database();
+            let truth = r.lab.truth().led_positions_m();
+            for id in v.split(',').map(|x| x.parse::<usize>().unwrap()) {
+                let l = db.get(id).unwrap();
+                let d = (l.position_m - truth[id].coords) * 1e3;
+                let sd: Vec<String> = (0..3).map(|k| format!("{:.2}", l.covariance_m2[(k, k)].sqrt() * 1e3)).collect();
+                let nees = l.covariance_m2.try_inverse().map(|inv| (d.transpose() * 1e-6 * inv * d)[(0, 0)] ).unwrap_or(f64::NAN);
+                println!("   LED {id}: updates {} err [{:+.2},{:+.2},{:+.2}] mm sd [{}] mm nees {:.1}", l.updates, d.x, d.y, d.z, sd.join(","), nees);
+            }
+        }
         let log = &r.log;
         {
             // Geometry σ while locked: quantiles (GEOM_MAX must be set for it to be computed).
@@ -36,6 +53,18 @@ fn main() {
             if !g.is_empty() {
                 let q = |f: f64| g[((g.len() - 1) as f64 * f) as usize];
                 println!("   geometry sigma while locked, mm: p50 {:.2} p99 {:.2} p99.9 {:.2} max {:.2}", q(0.5), q(0.99), q(0.999), q(1.0));
+            }
+        }
+        {
+            let mut g: Vec<f64> = (0..log.len()).filter(|&i| log.locked[i]).map(|i| log.position_std_m[i] * 1e3).collect();
+            g.sort_by(|x, y| x.total_cmp(y));
+            if !g.is_empty() {
+                let q = |f: f64| g[((g.len() - 1) as f64 * f) as usize];
+                let over = |x: f64| g.iter().filter(|&&v| v > x).count() as f64 / log.len() as f64;
+                let lk: Vec<usize> = (0..log.len()).filter(|&i| log.locked[i]).collect();
+                let fr = |k: f64| lk.iter().filter(|&&i| log.position_error_m(i) > k * log.position_std_m[i]).count() as f64 / lk.len() as f64;
+                println!("   consistency while locked: share with err > 2/3/4 sigma_max {:.4}/{:.4}/{:.5} (isotropic Gaussian: 0.26/0.029/0.0011)", fr(2.0), fr(3.0), fr(4.0));
+                println!("   filter sigma while locked, mm: p50 {:.2} p90 {:.2} p99 {:.2} max {:.2}; share of all estimates locked with sigma > 1.0/1.25/1.5 mm: {:.3}/{:.3}/{:.3}", q(0.5), q(0.9), q(0.99), q(1.0), over(1.0), over(1.25), over(1.5));
             }
         }
         let mut worst = (0.0, 0.0);
@@ -82,7 +111,7 @@ fn main() {
             let parts: Vec<f64> = w.split(',').map(|x| x.parse().unwrap()).collect();
             for i in 0..log.len() {
                 if log.t_s[i] >= parts[0] && log.t_s[i] < parts[1] {
-                    println!("   t {:.5} kind {} view {:2} led {:4} d2 {:6.2} err {:.2} mm std {:.2} mm geom {:.2} mm", log.t_s[i], log.kind[i], log.view[i], log.led[i], log.innovation_mahalanobis2[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3, log.geometry_std_m[i] * 1e3);
+                    println!("   t {:.5} L{} kind {} view {:2} led {:4} d2 {:6.2} err {:.2} mm std {:.2} mm geom {:.2} mm", log.t_s[i], log.locked[i] as u8, log.kind[i], log.view[i], log.led[i], log.innovation_mahalanobis2[i], log.position_error_m(i) * 1e3, log.position_std_m[i] * 1e3, log.geometry_std_m[i] * 1e3);
                 }
             }
         }

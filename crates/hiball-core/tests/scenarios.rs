@@ -36,7 +36,7 @@ fn occlusion() {
 }
 
 /// The probe is held 1.2 m high, laid on its side on a table near the ceiling's edge (where 3-4
-/// LEDs are in view; seed 1: (1.44, 7.68, 0.75) m) from 1 s to 3 s, left there until 9 s and
+/// LEDs are in view; seed 1: (2.04, 7.48, 0.75) m) from 1 s to 3 s, left there until 9 s and
 /// picked up again (`sim::table_edge_spot`). `examples/few_led_geometry.rs` shows what is
 /// knowable there: from 3-4 LEDs in one or two views a 0.5 mm LED-map error alone leaves
 /// 21 mm to metres of pose error in a batch solution (condition numbers 6e4-3e11), and along
@@ -45,23 +45,30 @@ fn occlusion() {
 /// (`LockLoss::Degraded`), see [`table_edge_keeps_the_ball_and_says_how_well_it_knows_it`].
 /// The lock monitor's geometry criterion (`LockParams::max_geometry_position_std_m`, session 4)
 /// is what makes it pass: lock is dropped once the (view, LED) pairs read in the last 20 ms would
-/// pin the position only to worse than 3 mm by themselves, which happens on the way down, before
-/// the estimate goes wrong. Measured, seeds 1-5 (all pass, in [`every_scenario_on_every_seed`]):
-/// largest locked error 3.69, 2.75, 4.76, 2.32, 2.26 mm. Seeds 6-20 were never used to choose
-/// anything. All of them but seed 12 pass, at most 3.52 mm. On seed 12 the views see nothing
-/// for ≈ 0.5 s on the way down and the filter's σ passes 0.1 m. Acquisition then cannot find the
-/// ball from the 4 LEDs in 2 views it sees lying there: 3 acquisitions, back in lock 0.4 s after
-/// the pick-up. (Before fresh filters were confirmed, seeds 7-9, 15, 24 and 28 were also up to
-/// 5.2 mm off at t = 0, the start pose given to the run.) Without the criterion seeds 2 and 3
-/// fail: 7.0 and 7.7 mm off at σ 3.7 and 3.5 mm. Seed 3 was the puzzle: it drifts 1 → 8 mm in 30 ms around 1.95 s at σ 2.4-2.7 mm,
-/// every innovation small (d² < 2), with 8 views in use — also without autocalibration, with the
-/// single filter, with 3× the process noise, and with ideal optics; with a perfect LED map it
-/// passes. Partly explained: the readings of the last 100 ms determine the position to 1.4 mm
-/// as a batch, but the ball turns at ≈ 80°/s, and those of the last 20 ms pin it only to
-/// 1.5 mm at 1.90 s, rising to 3.3 mm at 1.98 s. So the filter leans on its velocity, which is
-/// 0.15 m/s off at a σ of 0.09 m/s. The criterion drops lock at 1.964 s, at 4.76 mm. That is the
-/// thinnest margin on seeds 1-5. The error still reaches 2.2 times that 20 ms σ, and 3 times
-/// the filter's own.
+/// pin the position only to worse than 2.5 mm by themselves, which happens on the way down,
+/// before the estimate goes wrong.
+///
+/// Session 5 changed the spot. It used to be the pose whose 3-4 LEDs spread over the most views.
+/// On seed 12 its views then saw nothing for ≈ 0.5 s on the way down, and the filter's σ passed
+/// 0.1 m; acquisition could not find the ball from the 4 LEDs in 2 views it saw lying there (3
+/// acquisitions, back in lock 0.4 s after the pick-up). On seed 14 its 4 LEDs fixed the position
+/// only to ≈ 0.23 m, and the filter's σ settled at 85-90 mm, just under the degraded state's
+/// 0.1 m. Neither is the paper's anecdote, where the probe "was still tracking" and was picked up
+/// "without it ever losing lock". The spot is now the one whose LEDs fix the position best,
+/// among those whose lay-down keeps 3 LEDs in view all the way
+/// ([`the_table_edge_probe_sees_leds_all_the_way_down`]).
+///
+/// Measured on the final code (`scenario_probe table-edge N`): seeds 1-5 (in
+/// [`every_scenario_on_every_seed`]) largest locked error 2.98, 3.78, 2.79, 2.59, 4.46 mm;
+/// seeds 1-40 all pass, at most 4.46 mm.
+///
+/// Session 4's puzzle, seed 3 on the old spot: it drifted 1 → 8 mm in 30 ms around 1.95 s at
+/// σ 2.4-2.7 mm, every innovation small (d² < 2), with 8 views in use. It did so also without
+/// autocalibration, with the single filter, with 3× the process noise, and with ideal optics;
+/// with a perfect LED map it passed. Partly explained: the readings of the last 100 ms
+/// determined the position to 1.4 mm as a batch, but the ball turned at ≈ 80°/s, and those of
+/// the last 20 ms pinned it only to 1.5 mm at 1.90 s, rising to 3.3 mm at 1.98 s. So the filter
+/// leaned on its velocity, which was 0.15 m/s off at a σ of 0.09 m/s.
 /// Earlier, without the cross-covariances (single filter) seeds 1-3 failed (5.3, 6.9, 14.5 mm at
 /// σ 2.9, 4.1, 4.2 mm); the three-model filter is over-confident while lying (4.4-4.9 √3σ).
 /// Earlier designs: top lens up 1.5 m outside the ceiling (4 collinear LEDs), locked 0.04 %;
@@ -103,9 +110,8 @@ fn crawl_passes_with_the_multiple_model_filter() {
 
 /// How table-edge passes, seeds 1-5: the tracker keeps the ball — it never has to re-acquire;
 /// lock is dropped on the way down by the geometry criterion (before the estimate goes wrong);
-/// while it does not claim lock every estimate is within 3·√3 of its own σ of the truth
-/// (measured 1.05-1.97 on seeds 1-5, at σ ≈ 2 cm while lying); after the pick-up it is back in
-/// lock within 0.5 s of the views seeing plenty again.
+/// while it does not claim lock every estimate is within 3·√3 of its own σ of the truth; after
+/// the pick-up it is back in lock within 0.5 s of the views seeing plenty again.
 #[test]
 fn table_edge_keeps_the_ball_and_says_how_well_it_knows_it() {
     for seed in 1..=5 {
@@ -118,6 +124,24 @@ fn table_edge_keeps_the_ball_and_says_how_well_it_knows_it() {
         assert!(r.checks.iter().any(|c| c.what.starts_with("back in lock after")), "the pick-up's relock is checked");
         let stats = run.tracker.stats();
         assert!(stats.lost_lock_geometry >= 1, "seed {seed}: lock was not dropped for the geometry: {stats:?}");
+    }
+}
+
+/// The table-edge spot keeps the anecdote's promise (`sim::table_edge_spot`): lying there the
+/// views see 3-4 LEDs on the part of the LEPDs selection uses, and on the way down from the hand
+/// they never see fewer than 3 (seeds 1-3; at every 20 ms of the path, which is what the spot
+/// was chosen by, and at every 5 ms in between, which it was not).
+#[test]
+fn the_table_edge_probe_sees_leds_all_the_way_down() {
+    let usable = hiball::select::SelectParams::default().usable_fraction;
+    for seed in 1..=3 {
+        let s = hiball::sim::Scenario::build("table-edge", seed).unwrap();
+        let lab = Lab::new(hiball::ceiling::Ceiling::unc_default(), vec![s.path.clone()], s.lab.clone()).unwrap();
+        let lying = hiball::sim::visibility(&lab, &s.path.pose_at(6.0), usable).2;
+        assert!((3..=4).contains(&lying), "seed {seed}: {lying} LEDs in view lying on the table");
+        let fewest = (0..=400).map(|k| hiball::sim::visibility(&lab, &s.path.pose_at(1.0 + k as f64 * 0.005), usable).2).min().unwrap();
+        eprintln!("table-edge seed {seed}: {} — {lying} LEDs lying, at least {fewest} on the way down", s.path_description);
+        assert!(fewest >= 3, "seed {seed}: only {fewest} LEDs in view on the way down");
     }
 }
 
@@ -196,7 +220,9 @@ fn blackout() {
 /// Session 3, with the multiple-model filter (×1, ×0.1), the pose–LED cross-covariances, the
 /// degraded state and local searches kept up for 5 s after the last good pose: every scenario
 /// but table-edge passed on all five seeds. Session 4, with the geometry criterion of the lock
-/// monitor, table-edge too (see [`table_edge`]).
+/// monitor, table-edge too (see [`table_edge`]). Session 5 (levelled-off relock, geometry bound
+/// 2.5 mm, the table-edge spot): seeds 1-40 of every scenario, 359 of 360 runs pass (crawl seed
+/// 24: 5.66 mm, see `LockParams::max_geometry_position_std_m`).
 ///
 /// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --nocapture`
 #[test]

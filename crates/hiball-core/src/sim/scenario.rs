@@ -57,7 +57,7 @@ pub const SCENARIOS: [ScenarioInfo; 9] = [
     },
     ScenarioInfo {
         name: "table-edge",
-        summary: "laid down from the hand onto its side on a table (0.75 m) near the ceiling's edge, where the views see only 3-4 LEDs, left lying there for 6 s and picked up again; 12 s",
+        summary: "laid down from the hand onto its side on a table (0.75 m) near the ceiling's edge, where the views see only 3-4 LEDs (at least 3 all the way down), left lying there for 6 s and picked up again; 12 s",
         criterion: "no locked estimate > 5 mm off; kept tracking: no reacquisition, every estimate not marked locked within 3 sqrt(3) sigma of the truth; back in lock within 0.5 s of the views seeing plenty again (8 views) after the pick-up, and at the end",
     },
     ScenarioInfo {
@@ -301,24 +301,53 @@ pub fn visibility(lab: &Lab, pose: &Isometry3<f64>, usable_fraction: f64) -> (us
     if usable_fraction >= 1.0 {
         views_seeing_leds(lab.ceiling(), lab.truth().led_positions_m(), &camera, lab.truth().optics(0), pose, 0.05, &mut counts, &mut scratch);
     } else {
-        let leds = lab.truth().led_positions_m();
-        for view in ViewId::all() {
-            let Some(corners) = view_footprint_on_ceiling(&camera, view, pose, lab.ceiling().height_m()) else { continue };
-            let (lo, hi) = footprint_box(&corners, 0.05);
-            let limit = usable_fraction * 0.5 * camera.active_side_m(view);
-            scratch.clear();
-            lab.ceiling().leds_in_box(lo, hi, &mut scratch);
-            for led in &scratch {
-                let led_in_ball = pose.inverse_transform_point(&leds[led.0 as usize]);
-                let usable = camera.project(view, &led_in_ball).is_some_and(|uv| uv[0].abs() <= limit && uv[1].abs() <= limit);
-                if usable && lab.truth().optics(0).image(view, &led_in_ball).is_some() {
-                    counts[view.index()] += 1;
-                }
-            }
+        for (view, _) in usable_pairs(lab, &camera, pose, usable_fraction) {
+            counts[view.index()] += 1;
         }
     }
     let central = central_views().iter().filter(|v| counts[v.index()] > 0).count();
     (counts.iter().filter(|&&c| c > 0).count(), central, counts.iter().sum())
+}
+
+/// The (view, LED index) pairs [`visibility`] counts with `usable_fraction < 1`: the LED's image
+/// through the lab's true optics exists and, through the design pinhole `camera`, lies within
+/// that fraction of the LEPD's half-side.
+fn usable_pairs(lab: &Lab, camera: &CameraModel, pose: &Isometry3<f64>, usable_fraction: f64) -> Vec<(ViewId, usize)> {
+    let leds = lab.truth().led_positions_m();
+    let mut out = Vec::new();
+    let mut scratch = Vec::new();
+    for view in ViewId::all() {
+        let Some(corners) = view_footprint_on_ceiling(camera, view, pose, lab.ceiling().height_m()) else { continue };
+        let (lo, hi) = footprint_box(&corners, 0.05);
+        let limit = usable_fraction * 0.5 * camera.active_side_m(view);
+        scratch.clear();
+        lab.ceiling().leds_in_box(lo, hi, &mut scratch);
+        for led in &scratch {
+            let led_in_ball = pose.inverse_transform_point(&leds[led.0 as usize]);
+            let usable = camera.project(view, &led_in_ball).is_some_and(|uv| uv[0].abs() <= limit && uv[1].abs() <= limit);
+            if usable && lab.truth().optics(0).image(view, &led_in_ball).is_some() {
+                out.push((view, led.0 as usize));
+            }
+        }
+    }
+    out
+}
+
+/// How well the (view, LED) `pairs` seen from `pose` fix the ball's position by themselves,
+/// metres: the largest per-axis standard deviation of a batch solution with each LED's map off
+/// by [`CALIBRATED_MAP_SIGMA_M`] per axis (each LED counted once: a map error does not average
+/// away) and each reading's noise at the filter's floor (18 µm); infinite when the pairs do
+/// not fix the pose. The dilution of precision of [`crate::tracker::GeometryWindow`].
+fn pose_geometry_std_m(lab: &Lab, camera: &CameraModel, pose: &Isometry3<f64>, pairs: &[(ViewId, usize)]) -> f64 {
+    let leds = lab.truth().led_positions_m();
+    let led_cov = nalgebra::Matrix3::identity() * CALIBRATED_MAP_SIGMA_M * CALIBRATED_MAP_SIGMA_M;
+    let floor = crate::filter::FilterParams::default().measurement_variance_floor_m2;
+    let r = nalgebra::Matrix2::identity() * floor;
+    let mut window = crate::tracker::GeometryWindow::default();
+    for &(view, led) in pairs {
+        window.record(0.0, view.0, led as u32, &camera.view_matrix(view), &pose.rotation, &pose.translation.vector, &leds[led].coords, &led_cov, &r);
+    }
+    window.position_std_m()
 }
 
 /// The table-edge spot of the lab built from `config` (the lab's truth depends only on its
@@ -326,10 +355,18 @@ pub fn visibility(lab: &Lab, pose: &Isometry3<f64>, usable_fraction: f64) -> (us
 /// probe is a HiBall on the end of a pencil-shaped wand, §6.1.1) — on a table ([`TABLE_HEIGHT_M`])
 /// under the ceiling near its edge. Over a 0.2 m grid of places under the ceiling (an LED within
 /// 0.35 m across) and within 1 m of its edge (a grid place without one), with the top lens
-/// toward each of 8 azimuths and the ball rolled about it to each of 12 angles, the pose from
+/// toward each of 8 azimuths and the ball rolled about it to each of 12 angles, the poses from
 /// which the views see 3 or 4 LEDs in all on the part of the LEPD that selection uses
-/// ([`visibility`] with the default `usable_fraction`), spread over the most views (then the most
-/// LEDs, then the first in grid order). Returns the pose and (views, LEDs) seen.
+/// ([`visibility`] with the default `usable_fraction`). Of those, the one whose LEDs fix the
+/// position best (the smallest batch σ with the calibrated map's error,
+/// [`CALIBRATED_MAP_SIGMA_M`]; then the first in grid order) among those whose lay-down from the
+/// hand (`table_edge_hand_pose`, `TABLE_EDGE_PHASES_S`) keeps at least 3 LEDs in view at
+/// every 20 ms of the way: the paper's probe "was still tracking" on 3-4 LEDs, "without it ever
+/// losing lock" — a spot whose LEDs barely fix the pose, or a way down on which the views see
+/// nothing, is another scenario (a blackout, a degenerate geometry), not this one. (Until
+/// session 5 the spot was the one spread over the most views: on seed 12 its views saw nothing
+/// for ≈ 0.5 s on the way down; on seed 14 its 4 LEDs fixed the position only to ≈ 0.23 m.)
+/// Returns the pose and (views, LEDs) seen.
 pub fn table_edge_spot(config: &LabConfig) -> Result<(Isometry3<f64>, usize, u32)> {
     let ceiling = Ceiling::unc_default();
     let probe = Trajectory::new(vec![0.0], vec![Isometry3::identity()])?;
@@ -357,7 +394,9 @@ pub fn table_edge_spot(config: &LabConfig) -> Result<(Isometry3<f64>, usize, u32
         })
     };
     let usable = SelectParams::default().usable_fraction;
-    let mut best: Option<(usize, u32, Isometry3<f64>)> = None;
+    let camera = CameraModel::pinhole(lab.design(0));
+    // (geometry σ, grid order, pose, views, LEDs) of every candidate seeing 3-4 LEDs.
+    let mut candidates: Vec<(f64, usize, Isometry3<f64>, usize, u32)> = Vec::new();
     for iy in 0..ny {
         for ix in 0..nx {
             if !under[iy * nx + ix] || !near_edge(ix, iy) {
@@ -367,15 +406,32 @@ pub fn table_edge_spot(config: &LabConfig) -> Result<(Isometry3<f64>, usize, u32
             for az in 0..8 {
                 for roll in 0..12 {
                     let pose = Isometry3::from_parts(Translation3::new(x, y, TABLE_HEIGHT_M), lying_on_side(az as f64 * 45f64.to_radians(), roll as f64 * 30f64.to_radians()));
-                    let (views, _, leds) = visibility(&lab, &pose, usable);
-                    if (3..=4).contains(&leds) && best.as_ref().is_none_or(|b| (views, leds) > (b.0, b.1)) {
-                        best = Some((views, leds, pose));
+                    let pairs = usable_pairs(&lab, &camera, &pose, usable);
+                    if !(3..=4).contains(&pairs.len()) {
+                        continue;
+                    }
+                    let mut views: Vec<ViewId> = pairs.iter().map(|p| p.0).collect();
+                    views.sort_unstable_by_key(|v| v.0);
+                    views.dedup();
+                    let sigma = pose_geometry_std_m(&lab, &camera, &pose, &pairs);
+                    if sigma.is_finite() {
+                        candidates.push((sigma, candidates.len(), pose, views.len(), pairs.len() as u32));
                     }
                 }
             }
         }
     }
-    let (views, leds, pose) = best.ok_or_else(|| Error::invalid("table-edge", "no place near the ceiling's edge where the views of a ball on its side see 3-4 LEDs"))?;
+    candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let [held_until_s, on_table_s, _, _] = TABLE_EDGE_PHASES_S;
+    let lit_all_the_way = |spot: &Isometry3<f64>| {
+        let held = table_edge_hand_pose(spot);
+        let n = ((on_table_s - held_until_s) / 0.02).round() as usize;
+        (0..=n).all(|k| visibility(&lab, &table_edge_pose(held_until_s + k as f64 * 0.02, &held, spot), usable).2 >= 3)
+    };
+    let (_, _, pose, views, leds) = candidates
+        .into_iter()
+        .find(|c| lit_all_the_way(&c.2))
+        .ok_or_else(|| Error::invalid("table-edge", "no place near the ceiling's edge where the views of a ball on its side see 3-4 LEDs that fix its pose, with LEDs in view all the way down"))?;
     Ok((pose, views, leds))
 }
 
@@ -405,14 +461,17 @@ fn table_edge_hand_pose(spot: &Isometry3<f64>) -> Isometry3<f64> {
 /// and picked up again (minimum-jerk moves, position and orientation, [`TABLE_EDGE_PHASES_S`]);
 /// while held in the hand it sways by ±2 mm.
 fn table_edge_path(duration_s: f64, held: &Isometry3<f64>, spot: &Isometry3<f64>) -> Result<Trajectory> {
+    sampled(duration_s, |t| table_edge_pose(t, held, spot))
+}
+
+/// The pose of [`table_edge_path`] at time `t` (seconds).
+fn table_edge_pose(t: f64, held: &Isometry3<f64>, spot: &Isometry3<f64>) -> Isometry3<f64> {
     let [a, b, c, d] = TABLE_EDGE_PHASES_S;
     let (h, s) = (held.translation.vector, spot.translation.vector);
-    sampled(duration_s, |t| {
-        let k = if t < a { 0.0 } else if t < b { min_jerk((t - a) / (b - a)) } else if t < c { 1.0 } else if t < d { 1.0 - min_jerk((t - c) / (d - c)) } else { 0.0 };
-        let sway = 0.002 * (1.0 - k) * Vector3::new((1.3 * t).sin(), (1.7 * t).cos(), 0.5 * (2.1 * t).sin());
-        let p = h + (s - h) * k + sway;
-        Isometry3::from_parts(Translation3::from(p), held.rotation.slerp(&spot.rotation, k))
-    })
+    let k = if t < a { 0.0 } else if t < b { min_jerk((t - a) / (b - a)) } else if t < c { 1.0 } else if t < d { 1.0 - min_jerk((t - c) / (d - c)) } else { 0.0 };
+    let sway = 0.002 * (1.0 - k) * Vector3::new((1.3 * t).sin(), (1.7 * t).cos(), 0.5 * (2.1 * t).sin());
+    let p = h + (s - h) * k + sway;
+    Isometry3::from_parts(Translation3::from(p), held.rotation.slerp(&spot.rotation, k))
 }
 
 /// Crawling on the floor: the ball 0.3-0.5 m high on the back of the head, round an ellipse at

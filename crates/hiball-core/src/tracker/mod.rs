@@ -102,18 +102,22 @@ pub struct LockParams {
     /// worse than this, metres (largest axis of a batch solution, each LED's map error
     /// [`LockParams::geometry_led_sigma_m`]; [`GeometryWindow`]). The filter's covariance also
     /// leans on its motion model, which carries the pose alone when few LEDs are in view.
-    /// Default 3 mm, chosen from measurements on the scenarios, seeds 1-5, with the criterion off:
-    /// - while locked, the 99.9th percentile of this σ is at most 2.64 mm (cold-start; crawl
-    ///   2.25 mm, lean 2.54 mm, the others under 2.1 mm);
-    /// - on `table-edge`, where estimates marked locked were 7-8 mm off as the probe was laid
-    ///   down, it reaches 3.3-9 mm.
-    ///
-    /// With it, and with fresh filters confirmed before they are reported locked, all nine
-    /// scenarios pass on seeds 1-5; the thinnest margin is table-edge seed 3, at 4.76 mm. On
-    /// seeds 1-20, 178 of 180 runs pass. The two that fail:
-    /// - occlusion seed 14: 6.19 mm at σ 2.1 mm, when the hands leave three views;
-    /// - table-edge seed 12: its views see nothing for ≈ 0.5 s on the way down, and acquisition
-    ///   cannot find the ball from 4 LEDs in 2 views.
+    /// Default 2.5 mm, chosen from the scenarios:
+    /// - session 4 chose 3 mm from seeds 1-5 with the criterion off. While locked, the 99.9th
+    ///   percentile of this σ is at most 2.64 mm (cold-start; lean 2.54 mm, crawl 2.25 mm, the
+    ///   others under 2.1 mm). On `table-edge`, where estimates marked locked were 7-8 mm off as
+    ///   the probe was laid down, it reaches 3.3-9 mm.
+    /// - session 5 lowered it to 2.5 mm from seeds 1-20 (with [`LockParams::relock_max_std_rise`]
+    ///   and the table-edge spot of `sim::table_edge_spot`). At 3 mm, 179 of 180 runs passed; the
+    ///   one that failed was table-edge seed 5, 5.02 mm off while locked on the way down, at a
+    ///   geometry σ of 2.85 mm and a filter σ of 2.2 mm. At 2.5 mm all 180 pass; the largest
+    ///   locked error is 4.60 mm. The cost is lock time: occlusion is locked 97.1 % of the time
+    ///   instead of 97.4 % (mean over the 20 seeds), lean 99.73 % instead of 99.78 %, the others
+    ///   unchanged.
+    /// - Seeds 21-40 were not used to choose it: 179 of 180 pass. Crawl seed 24 fails at 5.66 mm,
+    ///   in a 40 ms spike with 10 views and ≈ 50 LEDs in use, at a geometry σ of 1.7 mm and a
+    ///   filter σ of 1.9 mm. That is 3 σ of a ball 2.6 m below the LEDs; no criterion on the
+    ///   geometry catches it.
     ///
     /// 0 or infinity: off.
     pub max_geometry_position_std_m: f64,
@@ -130,6 +134,21 @@ pub struct LockParams {
     /// filter's to carry, criterion 2; the filter averages it over far more LEDs than the window
     /// holds.) Default 0.5 mm, the calibrated map of the scenarios.
     pub geometry_led_sigma_m: f64,
+    /// A ball is (re)locked — after a loss, and a fresh filter the first time — only once its
+    /// position σ has levelled off: the σ after the last of the probation's
+    /// [`LockParams::relock_min_updates`] accepted updates is at most `1 +` this times the σ
+    /// after the first. A σ that still rises with every reading says the readings in use do not
+    /// hold the pose; the motion model does. Default 0.05, the 5 % of acquisition's own
+    /// levelled-off rule ([`crate::acquire::AcquireParams::accept_position_std_m`]). Measured
+    /// (`scenario_probe occlusion 14`): without it, with the hands leaving one lens in view, the
+    /// ball relocked at σ 1.45 mm after its σ had risen 28 % over the probation, and went on to
+    /// 6.19 mm off at σ 2.06 mm while marked locked; with it the largest locked error on that
+    /// run is 3.96 mm (4.60 mm with [`LockParams::max_geometry_position_std_m`] at 2.5 mm). 0.2
+    /// did not catch it; 0 and 0.05 gave the same results on occlusion seeds 1-20. Seeds 1-20,
+    /// every scenario, with the geometry bound at 3 mm and session 4's table-edge
+    /// spot: 178 of 180 runs passed without it, 179 with it.
+    /// Infinity: off.
+    pub relock_max_std_rise: f64,
 }
 
 impl Default for LockParams {
@@ -145,9 +164,10 @@ impl Default for LockParams {
             relock_max_failure_fraction: 0.3,
             degraded_max_position_std_m: 0.1,
             relock_max_position_std_m: 2e-3,
-            max_geometry_position_std_m: 3e-3,
+            max_geometry_position_std_m: 2.5e-3,
             geometry_led_sigma_m: 0.5e-3,
             geometry_window_s: 0.02,
+            relock_max_std_rise: 0.05,
         }
     }
 }
@@ -180,6 +200,9 @@ impl LockParams {
         }
         if !(self.geometry_window_s.is_finite() && self.geometry_window_s > 0.0) {
             return Err(Error::invalid("geometry_window_s", format!("must be finite and > 0, got {}", self.geometry_window_s)));
+        }
+        if self.relock_max_std_rise.is_nan() || self.relock_max_std_rise < 0.0 {
+            return Err(Error::invalid("relock_max_std_rise", format!("must be >= 0 (infinity: off), got {}", self.relock_max_std_rise)));
         }
         if !(0.0..=1.0).contains(&self.relock_max_failure_fraction) {
             return Err(Error::invalid("relock_max_failure_fraction", format!("must be in [0, 1], got {}", self.relock_max_failure_fraction)));
@@ -233,6 +256,9 @@ struct LockMonitor {
     /// Accepted updates since lock was lost.
     updates_since_loss: u32,
     failures_in_a_row: u32,
+    /// The position σ after each of the last `relock_min_updates` accepted updates (ring), m.
+    std_at_updates_m: Vec<f64>,
+    std_next: usize,
 }
 
 impl LockMonitor {
@@ -246,6 +272,8 @@ impl LockMonitor {
             recent_next: 0,
             updates_since_loss: 0,
             failures_in_a_row: 0,
+            std_at_updates_m: Vec::with_capacity(p.relock_min_updates as usize),
+            std_next: 0,
         }
     }
 
@@ -262,11 +290,12 @@ impl LockMonitor {
 
     /// Record one cycle: whether a measurement was `attempted` at all, `lepd` of an accepted
     /// update, the innovation statistic of a measurement that reached the gate, the position σ
-    /// after the step. A cycle with no candidate (every visible LED held back by the pulse-duty
+    /// the coasting criterion watches after the step and the estimate's own. A cycle with no candidate (every visible LED held back by the pulse-duty
     /// guard of §4.2, as with 3-4 LEDs in view) is no evidence about the estimate: it counts
     /// neither as a failure nor as an update; the covariance growth while coasting
     /// ([`LockParams::max_coast_std_m`]) still bounds how long the filter may go without one.
-    fn record(&mut self, p: &LockParams, gate_chi2: f64, attempted: bool, updated_lepd: Option<u8>, nis: Option<f64>, std_m: f64) {
+    #[allow(clippy::too_many_arguments)]
+    fn record(&mut self, p: &LockParams, gate_chi2: f64, attempted: bool, updated_lepd: Option<u8>, nis: Option<f64>, std_m: f64, estimate_std_m: f64) {
         if !attempted {
             return;
         }
@@ -283,6 +312,7 @@ impl LockMonitor {
         }
         Self::push_ring(&mut self.recent, &mut self.recent_next, p.relock_min_updates as usize, updated_lepd);
         if updated_lepd.is_some() {
+            Self::push_ring(&mut self.std_at_updates_m, &mut self.std_next, p.relock_min_updates as usize, estimate_std_m);
             self.std_at_update_m = std_m;
             self.failures_in_a_row = 0;
             self.updates_since_loss = self.updates_since_loss.saturating_add(1);
@@ -332,8 +362,23 @@ impl LockMonitor {
         failures as f64 <= p.relock_max_failure_fraction * self.recent.len() as f64 && lepds.iter().filter(|&&s| s).count() >= p.relock_min_lepds
     }
 
+    /// Whether the estimate's position σ has levelled off over the probation's updates
+    /// ([`LockParams::relock_max_std_rise`]).
+    fn std_levelled(&self, p: &LockParams) -> bool {
+        let ring = &self.std_at_updates_m;
+        let n = ring.len();
+        if n == 0 {
+            return false;
+        }
+        let cap = p.relock_min_updates as usize;
+        let (first, last) = if n < cap { (ring[0], ring[n - 1]) } else { (ring[self.std_next], ring[(self.std_next + n - 1) % n]) };
+        last <= first * (1.0 + p.relock_max_std_rise)
+    }
+
     /// Start a probation (after a loss or a fresh filter): forget the updates so far.
     fn reset_probation(&mut self) {
+        self.std_at_updates_m.clear();
+        self.std_next = 0;
         self.updates_since_loss = 0;
         self.recent.clear();
         self.recent_next = 0;
@@ -905,7 +950,7 @@ impl Tracker {
         let std = Self::position_std(&b.filter);
         let lock = &config.lock;
         let coast = Self::coasting_std(&b.filter);
-        b.monitor.record(lock, config.filter.gate_chi2, attempted, lepd, nis, coast);
+        b.monitor.record(lock, config.filter.gate_chi2, attempted, lepd, nis, coast, std);
         let geometry = if lock.max_geometry_position_std_m > 0.0 && lock.max_geometry_position_std_m.is_finite() {
             b.geometry.expire_before(t_s - lock.geometry_window_s);
             b.geometry.position_std_m()
@@ -916,6 +961,8 @@ impl Tracker {
         // A fresh filter has read nothing yet: the criterion starts one window after it.
         let judged = if t_s >= b.geometry_from_s { geometry } else { 0.0 };
         let loss = b.monitor.loss(lock, std, coast, judged);
+        // Every way back into lock also needs the σ levelled off (LockParams::relock_max_std_rise).
+        let levelled = b.monitor.std_levelled(lock);
         if !b.locked {
             stats.time_unlocked_s += (t_s - b.last_event_s).max(0.0);
         }
@@ -949,7 +996,7 @@ impl Tracker {
                     b.fresh = false;
                     b.loss = loss.or(Some(LockLoss::Uncertain));
                     b.monitor.reset_probation();
-                } else if loss.is_none() && t_s >= b.geometry_from_s && b.monitor.probation_passed(lock) {
+                } else if loss.is_none() && t_s >= b.geometry_from_s && levelled && b.monitor.probation_passed(lock) {
                     b.fresh = false;
                     b.locked = true;
                     b.loss = None;
@@ -968,7 +1015,7 @@ impl Tracker {
                     b.degraded = false;
                     b.loss = loss.or(Some(LockLoss::Uncertain));
                     b.monitor.reset_probation();
-                } else if loss.is_none() && (!b.relock_by_acquisition || std <= lock.relock_max_position_std_m) && b.monitor.probation_passed(lock) {
+                } else if loss.is_none() && levelled && (!b.relock_by_acquisition || std <= lock.relock_max_position_std_m) && b.monitor.probation_passed(lock) {
                     b.degraded = false;
                     b.locked = true;
                     b.loss = None;
@@ -989,7 +1036,7 @@ impl Tracker {
             (false, None) => {
                 // With acquisition in use, lock once lost comes back only through acquisition
                 // (or, degraded, after the probation above); without it, only after the probation.
-                if !b.relock_by_acquisition && b.monitor.probation_passed(lock) {
+                if !b.relock_by_acquisition && levelled && b.monitor.probation_passed(lock) {
                     b.locked = true;
                     b.loss = None;
                     stats.relocked_by_probation += 1;
@@ -1031,11 +1078,11 @@ mod tests {
         let gate = FilterParams::default().gate_chi2;
         let mut m = LockMonitor::new(&p, 1e-3);
         for _ in 0..(3 * p.max_failures_in_a_row) {
-            m.record(&p, gate, false, None, None, 1e-3);
+            m.record(&p, gate, false, None, None, 1e-3, 1e-3);
         }
         assert_eq!(m.loss(&p, 1e-3, 1e-3, 0.0), None);
         for _ in 0..p.max_failures_in_a_row {
-            m.record(&p, gate, true, None, None, 1e-3);
+            m.record(&p, gate, true, None, None, 1e-3, 1e-3);
         }
         assert_eq!(m.loss(&p, 1e-3, 1e-3, 0.0), Some(LockLoss::Misses));
         // Weak geometry trips on its own, and an infinite (undetermined) one too; off at 0.
@@ -1047,8 +1094,54 @@ mod tests {
         assert_eq!(m.loss(&off, 1e-3, 1e-3, f64::INFINITY), None);
         // Coasting still trips without any measured cycle.
         let mut m = LockMonitor::new(&p, 1e-3);
-        m.record(&p, gate, false, None, None, 3e-3);
+        m.record(&p, gate, false, None, None, 3e-3, 3e-3);
         assert_eq!(m.loss(&p, 3e-3, 3e-3, 0.0), Some(LockLoss::Coasting));
+    }
+
+    /// The levelled-off rule of [`LockParams::relock_max_std_rise`]: a probation over which σ rose
+    /// more than the tolerance is not levelled, a flat or falling one is, judged from the first
+    /// to the last of the last `relock_min_updates` updates (the ring wraps), and a reset
+    /// forgets them.
+    #[test]
+    fn a_rising_sigma_is_not_levelled_off() {
+        let p = LockParams::default();
+        let gate = FilterParams::default().gate_chi2;
+        let n = p.relock_min_updates as usize;
+        let run = |stds: &[f64]| {
+            let mut m = LockMonitor::new(&p, stds[0]);
+            for &s in stds {
+                m.record(&p, gate, true, Some(0), Some(1.0), s, s);
+            }
+            m
+        };
+        let rising: Vec<f64> = (0..n).map(|k| 1e-3 * (1.0 + 0.3 * k as f64 / n as f64)).collect();
+        let falling: Vec<f64> = rising.iter().rev().copied().collect();
+        assert!(!run(&rising).std_levelled(&p));
+        assert!(run(&falling).std_levelled(&p));
+        assert!(run(&vec![1e-3; n]).std_levelled(&p));
+        // Within the tolerance: levelled.
+        let slight: Vec<f64> = (0..n).map(|k| 1e-3 * (1.0 + 0.5 * p.relock_max_std_rise * k as f64 / n as f64)).collect();
+        assert!(run(&slight).std_levelled(&p));
+        // Wrapped: a rise long ago, then 2 n flat updates.
+        let mut m = run(&rising);
+        for _ in 0..2 * n {
+            m.record(&p, gate, true, Some(0), Some(1.0), 1.3e-3, 1.3e-3);
+        }
+        assert!(m.std_levelled(&p));
+        // ... and a rise within the last n after a wrap.
+        for k in 0..n {
+            let s = 1.3e-3 * (1.0 + 0.3 * k as f64 / n as f64);
+            m.record(&p, gate, true, Some(0), Some(1.0), s, s);
+        }
+        assert!(!m.std_levelled(&p));
+        m.reset_probation();
+        assert!(!m.std_levelled(&p), "nothing to judge after a reset");
+        let off = LockParams { relock_max_std_rise: f64::INFINITY, ..p.clone() };
+        let mut m = LockMonitor::new(&off, 1e-3);
+        for &s in &rising {
+            m.record(&off, gate, true, Some(0), Some(1.0), s, s);
+        }
+        assert!(m.std_levelled(&off));
     }
 
     /// Views in the skip mask are never chosen; with every view masked there is no choice.
