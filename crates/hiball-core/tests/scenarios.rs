@@ -110,7 +110,8 @@ fn crawl_passes_with_the_multiple_model_filter() {
 
 /// How table-edge passes, seeds 1-5: the tracker keeps the ball — it never has to re-acquire;
 /// lock is dropped on the way down by the geometry criterion (before the estimate goes wrong);
-/// while it does not claim lock every estimate is within 3·√3 of its own σ of the truth; after
+/// while it does not claim lock every estimate is within 3·√3 of its own σ of the truth
+/// (measured: at most 2.07 √3σ, seeds 1-5); after
 /// the pick-up it is back in lock within 0.5 s of the views seeing plenty again.
 #[test]
 fn table_edge_keeps_the_ball_and_says_how_well_it_knows_it() {
