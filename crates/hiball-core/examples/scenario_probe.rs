@@ -6,7 +6,7 @@
 //! trips), `RELOCK_RISE=f` the levelled-off relock tolerance, `UNIT_OPTICS` ideal optics,
 //! `STOP_AT=s` run only that long; output: `TIMELINE=dt` samples, `WINDOWS=from,to,step`
 //! per-window counts, `READINGS=from,to` every reading, `LED_NEES` the refined map's honesty,
-//! `LEDS=i,j,..` those LEDs' map errors at the end. Always: the geometry and filter σ while
+//! `LEDS=i,j,..` those LEDs' map errors at the end, `ACQ` every acquisition's summary. Always: the geometry and filter σ while
 //! locked, and how often a locked estimate is more than 2/3/4 σ off.
 use hiball::sim::Scenario;
 fn main() {
@@ -31,6 +31,11 @@ fn main() {
         if let Ok(v) = std::env::var("GEOM_WIN") { s.tracker.lock.geometry_window_s = v.parse().unwrap(); }
         if let Ok(v) = std::env::var("RELOCK_RISE") { s.tracker.lock.relock_max_std_rise = v.parse().unwrap(); }
         if std::env::var("UNIT_OPTICS").is_ok() { s.lab.use_unit_optics = false; }
+        if name == "blackout" {
+            let (a0, b0) = (s.path.pose_at(2.0), s.path.pose_at(4.0));
+            let d = a0.rotation.inverse() * b0.rotation;
+            println!("   blackout moved the ball {:.1} mm and turned it {:.1} deg (yaw {:+.1} deg)", (b0.translation.vector - a0.translation.vector).norm() * 1e3, d.angle().to_degrees(), (b0.rotation.euler_angles().2 - a0.rotation.euler_angles().2).to_degrees());
+        }
         if let Ok(v) = std::env::var("STOP_AT") { s.run_options.duration_s = v.parse().unwrap(); }
         let r = s.run().unwrap();
         if let Ok(v) = std::env::var("LEDS") {
@@ -76,6 +81,9 @@ fn main() {
             r.report.checks.iter().filter(|c| !c.passed).map(|c| format!("{}={:?}", c.what, c.value)).collect::<Vec<_>>().join("; "));
         println!("   stats {:?}", r.tracker.stats());
         println!("   relock after {:?}", r.report.relock_after_s);
+        if std::env::var("ACQ").is_ok() {
+            for a in r.tracker.acquisitions() { println!("   acquisition {a:?}"); }
+        }
         if std::env::var("LED_NEES").is_ok() {
             // Autocalibration's honesty: NEES of the refined LEDs against the lab's truth (3 when consistent).
             let db = r.tracker.led_database();
