@@ -37,7 +37,10 @@
 //!
 //! Reacquisition after loss of lock ([`reacquire_near`]) first runs step 4 from the last good
 //! pose with a wide covariance, then the full scan, repeating the local search until
-//! [`AcquireParams::local_search_for_s`] after the last good pose.
+//! [`AcquireParams::local_search_for_s`] after the last good pose. Until then the scan also
+//! flashes, every [`AcquireParams::near_scan_every_s`], every LED within
+//! [`AcquireParams::near_scan_radius_m`] across the ceiling of the last good position: where the
+//! central LEPD's top view looks if the ball is still near there, whatever way it turned.
 //!
 //! Automatic gain control learns only from readings that saw their LED: a search's many
 //! not-seen flashes say nothing about an LED's strength.
@@ -165,6 +168,18 @@ pub struct AcquireParams {
     /// searches 1 s after each acquisition call began; after a 2 s blackout only the full scan
     /// was left, and relock took 0.06-0.56 s by the luck of where the scan stood.)
     pub local_search_for_s: f64,
+    /// While the local search lasts, the scan also flashes every LED within this distance across
+    /// the ceiling of the last good position (moved on as for the local search), nearest first,
+    /// metres... Default 0.4 m. A stride-13 sweep flashes an LED the central LEPD sees only
+    /// about half the time (measured: 0.46 at 1.7 m high, 0.72 at 1.0 m,
+    /// `examples/scan_coverage.rs`; the top view sees 0.8 LEDs on average at 1.7 m), so after a
+    /// blackout the first hit took up to 0.18 s of sweeps; in 2 s of darkness the swaying ball
+    /// of `blackout` moved 5-40 cm (`scenario_probe blackout N`), mostly within this disc,
+    /// whose ≈ 40 LEDs take ≈ 8 ms.
+    pub near_scan_radius_m: f64,
+    /// ... every this many seconds. Default 0.03 s, chosen: ≈ a quarter of the scan's time
+    /// while nothing is found.
+    pub near_scan_every_s: f64,
     /// Give a hypothesis up after this many verification cycles. Default 400 (≈ 0.1 s).
     pub max_verify_measurements: u32,
     /// Give the whole acquisition up after this many measurement cycles. Default 20,000 (a few
@@ -201,6 +216,8 @@ impl Default for AcquireParams {
             local_every: 100,
             local_for_s: 1.0,
             local_search_for_s: 5.0,
+            near_scan_radius_m: 0.4,
+            near_scan_every_s: 0.03,
             max_verify_measurements: 400,
             max_measurements: 20_000,
         }
@@ -230,6 +247,7 @@ impl AcquireParams {
             ("max_sighting_age_s", self.max_sighting_age_s),
             ("local_for_s", self.local_for_s),
             ("local_search_for_s", self.local_search_for_s),
+            ("near_scan_every_s", self.near_scan_every_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::invalid(name, format!("must be finite and > 0, got {v}")));
@@ -240,6 +258,9 @@ impl AcquireParams {
         }
         if self.min_sightings_to_fit < 3 || self.refit_every == 0 {
             return Err(Error::invalid("min_sightings_to_fit", format!("must be at least 3 (and refit_every at least 1), got {} and {}", self.min_sightings_to_fit, self.refit_every)));
+        }
+        if !(self.near_scan_radius_m.is_finite() && self.near_scan_radius_m >= 0.0) {
+            return Err(Error::invalid("near_scan_radius_m", format!("must be finite and >= 0 (0: off), got {}", self.near_scan_radius_m)));
         }
         if self.max_clusters == 0 || self.max_clusters > 6 {
             return Err(Error::invalid("max_clusters", format!("must be 1..=6 (LEPD 0 has six views), got {}", self.max_clusters)));
@@ -783,6 +804,9 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
     let mut scan_order = scan_sequence(n, stride);
     let mut since_local = params.local_every;
     let mut local_tries = 0u32;
+    // The near scan (AcquireParams::near_scan_radius_m): LEDs still to flash, and when it last began.
+    let mut near_queue: std::collections::VecDeque<usize> = std::collections::VecDeque::new();
+    let mut near_scanned_s = f64::NEG_INFINITY;
     let mut count = 0u32;
     // Hypotheses already verified (and failed): a later patch need not try them again.
     let mut verified: Vec<Isometry3<f64>> = Vec::new();
@@ -812,16 +836,38 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
                     }
                 }
                 since_local += 1;
+                // Every `near_scan_every_s`, every LED within `near_scan_radius_m` across the
+                // ceiling of where the local search starts, nearest first.
+                let now = hw.now_s();
+                if params.near_scan_radius_m > 0.0 && near_queue.is_empty() && now - near_scanned_s >= params.near_scan_every_s && now - near.t_s <= params.local_search_for_s {
+                    near_scanned_s = now;
+                    let at = if now - near.t_s > params.local_for_s && local_tries % 2 == 0 { near.pose.translation.vector } else { near.at(now, params).translation.vector };
+                    let r = params.near_scan_radius_m;
+                    let mut disc: Vec<(f64, usize)> = Vec::new();
+                    ctx.ceiling.for_each_led_in_box([at.x - r, at.y - r], [at.x + r, at.y + r], |id| {
+                        let d = (ctx.ceiling.led(id).position_m.coords.xy() - at.xy()).norm();
+                        if d <= r {
+                            disc.push((d, id.0 as usize));
+                        }
+                    });
+                    disc.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                    near_queue.extend(disc.into_iter().map(|(_, i)| i));
+                }
             }
-            let Some(i) = scan_order.next() else {
-                // Every LED tried without lock (the ball was blocked, or moved): start afresh.
-                verified.clear();
-                scan_order = scan_sequence(n, stride);
-                continue;
+            let i = if let Some(i) = near_queue.pop_front() {
+                i
+            } else {
+                let Some(i) = scan_order.next() else {
+                    // Every LED tried without lock (the ball was blocked, or moved): start afresh.
+                    verified.clear();
+                    scan_order = scan_sequence(n, stride);
+                    continue;
+                };
+                if fresh(&tried_at, i, hw.now_s()) {
+                    continue;
+                }
+                i
             };
-            if fresh(&tried_at, i, hw.now_s()) {
-                continue;
-            }
             tried_at[i] = hw.now_s();
             let m = flash(ctx, hw, central, LedId(i as u32), params.scan_distance_m, &mut count)?;
             match m.outcome {
