@@ -91,7 +91,7 @@ def test_no_autocal_leaves_the_leds_alone(capsys):
 def test_single_model_flag_reaches_the_tracker(capsys):
     multi = run_json(capsys, "--path", "slow", "--duration", "2")
     single = run_json(capsys, "--path", "slow", "--duration", "2", "--single-model")
-    assert multi["config"]["filter_models"] == [1.0, 0.1]
+    assert multi["config"]["filter_models"] == [1.0, 0.1, 0.01]
     assert single["config"]["filter_models"] == [1.0]
     # Same lab, same seed, another filter: the estimates differ (and stay sane).
     assert multi["position_rmse_mm"] != pytest.approx(single["position_rmse_mm"], rel=1e-6)

@@ -80,7 +80,7 @@ def lab_config(**overrides: Any) -> dict[str, Any]:
 def tracker_config(**overrides: Any) -> dict[str, Any]:
     """The tracker configuration (``filter``, ``multiple_model``, ``select``, ``lock``,
     ``led_sigma_m``, ``seed``, ...). The default filter is the multiple-model filter of §7 (models
-    x1 and x0.1 of the process noise); ``multiple_model={"noise_scales": [1.0]}`` is the paper's
+    x1, x0.1 and x0.01 of the process noise); ``multiple_model={"noise_scales": [1.0]}`` is the paper's
     single SCAAT filter."""
     return _merge(json.loads(tracker_config_default_json()), overrides, "tracker config")
 

@@ -617,7 +617,11 @@ fn without_acquisition_lock_returns_only_after_probation() {
     eprintln!("lost at {lost_at:.4} s, back at {back_at:.4} s after {updates_unlocked} updates; max locked error {:.2} mm; {s:?}", max_err * 1e3);
     assert!(first_locked_s > 0.0 && first_locked_s < 0.05, "first locked at {first_locked_s} s");
     assert!(lost_at > from_s && lost_at < from_s + 0.02, "lock lost at {lost_at} s");
-    assert_eq!(s.lost_lock_coasting, 1);
+    // Lost once, to whichever of the two notices first that nothing is seen: the coasting σ
+    // growth, or the geometry window emptying as each view fails (with the three-model default
+    // of session 5 the geometry, at 1.006 s; with two models the coasting).
+    assert_eq!(s.lost_lock, 1, "{s:?}");
+    assert_eq!(s.lost_lock_coasting + s.lost_lock_geometry, 1, "{s:?}");
     assert!(back_at > to_s && s.relocked_by_probation == 1, "back at {back_at} s; {s:?}");
     // The 40th update of the probation is the one reported locked again.
     assert!(updates_unlocked + 1 >= 40, "relocked after only {updates_unlocked} updates");

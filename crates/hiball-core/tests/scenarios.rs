@@ -86,7 +86,9 @@ fn table_edge() {
 /// tuned on standing paths) is too loose for crawling: μ_p 0.3 alone brings seeds 1/4/5 to
 /// 4.4/4.4/4.0 mm. Session 3, with the pose–LED cross-covariances kept, the single filter still
 /// fails on seeds 1 and 4 (5.52, 5.43 mm). With the multiple-model filter, now the default
-/// (×1, ×0.1), it passes on seeds 1-5 (see [`every_scenario_on_every_seed`]); the three-model
+/// (×1, ×0.1), it passes on seeds 1-5 (see [`every_scenario_on_every_seed`]); on seeds 1-40 all
+/// but seed 24 (5.66 mm), and with session 5's default (×1, ×0.1, ×0.01) all 40, at most
+/// 3.74 mm; the three-model
 /// variant too ([`crawl_passes_with_the_multiple_model_filter`]).
 #[test]
 fn crawl() {
@@ -223,7 +225,8 @@ fn blackout() {
 /// but table-edge passed on all five seeds. Session 4, with the geometry criterion of the lock
 /// monitor, table-edge too (see [`table_edge`]). Session 5 (levelled-off relock, geometry bound
 /// 2.5 mm, the table-edge spot): seeds 1-40 of every scenario, 359 of 360 runs pass (crawl seed
-/// 24: 5.66 mm, see `LockParams::max_geometry_position_std_m`).
+/// 24: 5.66 mm, see `LockParams::max_geometry_position_std_m`). With the third model (×0.01) and the
+/// near scan of reacquisition, all 360.
 ///
 /// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --nocapture`
 #[test]

@@ -107,7 +107,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab, the path and the tracker (default: 1)")
     p.add_argument("--led-error-mm", type=nonnegative_float, default=None, metavar="X", help="true LED installation error per axis, mm (default: the lab's, 3 mm)")
     p.add_argument("--no-autocal", dest="use_autocal", action="store_false", help="do not refine the LED positions while tracking (§5.4)")
-    p.add_argument("--single-model", action="store_true", help="track with the paper's single SCAAT filter instead of the default multiple-model filter (§7's future work: models x1 and x0.1 of the process noise)")
+    p.add_argument("--single-model", action="store_true", help="track with the paper's single SCAAT filter instead of the default multiple-model filter (§7's future work: models x1, x0.1 and x0.01 of the process noise)")
     p.add_argument("--camera", choices=CAMERAS, default="calibrated", help="the tracker's camera model (default: calibrated)")
     p.add_argument("--camera-file", default=None, metavar="FILE", help="the tracker's camera model from a calibration file (hiball calibrate --out FILE; same --seed), instead of --camera")
     p.add_argument("--tuning", default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE)")

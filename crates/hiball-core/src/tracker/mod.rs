@@ -402,7 +402,7 @@ pub struct TrackerConfig {
     /// The SCAAT filter's tunables.
     pub filter: FilterParams,
     /// The multiple-model filter (§7's future work, [`MultipleModelFilter`]): the process-noise
-    /// scales of its models. Default two, ×1 and ×0.1 (see `MultipleModelParams::noise_scales`);
+    /// scales of its models. Default three, ×1, ×0.1 and ×0.01 (see `MultipleModelParams::noise_scales`);
     /// `MultipleModelParams::single()` is the paper's single filter.
     pub multiple_model: MultipleModelParams,
     /// Selection tunables.
