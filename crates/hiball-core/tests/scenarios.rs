@@ -58,9 +58,10 @@ fn occlusion() {
 /// among those whose lay-down keeps 3 LEDs in view all the way
 /// ([`the_table_edge_probe_sees_leds_all_the_way_down`]).
 ///
-/// Measured on the final code (`scenario_probe table-edge N`): seeds 1-5 (in
-/// [`every_scenario_on_every_seed`]) largest locked error 2.98, 3.78, 2.79, 2.59, 4.46 mm;
-/// seeds 1-40 all pass, at most 4.46 mm.
+/// Measured on the final code of session 5 (`scenario_probe table-edge N`): seeds 1-5 (in
+/// [`every_scenario_on_every_seed`]) largest locked error 2.00, 2.56, 2.96, 2.64, 3.35 mm;
+/// seeds 1-60 all pass, at most 4.68 mm. (With the two-model filter: 2.98, 3.78, 2.79, 2.59,
+/// 4.46 mm.)
 ///
 /// Session 4's puzzle, seed 3 on the old spot: it drifted 1 → 8 mm in 30 ms around 1.95 s at
 /// σ 2.4-2.7 mm, every innovation small (d² < 2), with 8 views in use. It did so also without
@@ -113,7 +114,7 @@ fn crawl_passes_with_the_multiple_model_filter() {
 /// How table-edge passes, seeds 1-5: the tracker keeps the ball — it never has to re-acquire;
 /// lock is dropped on the way down by the geometry criterion (before the estimate goes wrong);
 /// while it does not claim lock every estimate is within 3·√3 of its own σ of the truth
-/// (measured: at most 2.07 √3σ, seeds 1-5); after
+/// (measured: at most 2.10 √3σ, seeds 1-5); after
 /// the pick-up it is back in lock within 0.5 s of the views seeing plenty again.
 #[test]
 fn table_edge_keeps_the_ball_and_says_how_well_it_knows_it() {
@@ -226,7 +227,7 @@ fn blackout() {
 /// monitor, table-edge too (see [`table_edge`]). Session 5 (levelled-off relock, geometry bound
 /// 2.5 mm, the table-edge spot): seeds 1-40 of every scenario, 359 of 360 runs pass (crawl seed
 /// 24: 5.66 mm, see `LockParams::max_geometry_position_std_m`). With the third model (×0.01) and the
-/// near scan of reacquisition, all 360.
+/// near scan of reacquisition, all 360; seeds 41-60, held out from every choice, all 180.
 ///
 /// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --nocapture`
 #[test]

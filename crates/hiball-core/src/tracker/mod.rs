@@ -114,10 +114,14 @@ pub struct LockParams {
     ///   locked error is 4.60 mm. The cost is lock time: occlusion is locked 97.1 % of the time
     ///   instead of 97.4 % (mean over the 20 seeds), lean 99.73 % instead of 99.78 %, the others
     ///   unchanged.
-    /// - Seeds 21-40 were not used to choose it: 179 of 180 pass. Crawl seed 24 fails at 5.66 mm,
-    ///   in a 40 ms spike with 10 views and ≈ 50 LEDs in use, at a geometry σ of 1.7 mm and a
-    ///   filter σ of 1.9 mm. That is 3 σ of a ball 2.6 m below the LEDs; no criterion on the
-    ///   geometry catches it.
+    /// - Seeds 21-40 were not used to choose it: 179 of 180 passed. Crawl seed 24 failed at
+    ///   5.66 mm, in a 40 ms spike with 10 views and ≈ 50 LEDs in use, at a geometry σ of 1.7 mm
+    ///   and a filter σ of 1.9 mm. That is 3 σ of a ball 2.6 m below the LEDs; no criterion on
+    ///   the geometry catches it. The third model of the multiple-model filter
+    ///   (`MultipleModelParams::noise_scales`, ×0.01, session 5) did: with it, and with
+    ///   reacquisition's near scan, all 360 runs of seeds 1-40 pass. Seeds 41-60, used for no
+    ///   choice at all, pass too (180 of 180). The largest locked error over seeds 1-60 is
+    ///   4.68 mm.
     ///
     /// 0 or infinity: off.
     pub max_geometry_position_std_m: f64,
