@@ -12,30 +12,13 @@
 use hiball::ball::{CameraModel, ViewId};
 use hiball::ceiling::Ceiling;
 use hiball::motion::Trajectory;
-use hiball::select::{footprint_box, view_footprint_on_ceiling, SelectParams};
-use hiball::sim::{Lab, LabConfig};
+use hiball::select::SelectParams;
+use hiball::sim::{usable_pairs, Lab, LabConfig};
 use nalgebra::{DMatrix, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
-/// (view, LED index) pairs usable from `pose`.
+/// (view, LED index) pairs usable from `pose` (the scenarios' own count, [`usable_pairs`]).
 fn pairs(lab: &Lab, camera: &CameraModel, pose: &Isometry3<f64>, usable: f64) -> Vec<(ViewId, usize)> {
-    let leds = lab.truth().led_positions_m();
-    let mut out = Vec::new();
-    let mut scratch = Vec::new();
-    for view in ViewId::all() {
-        let Some(corners) = view_footprint_on_ceiling(camera, view, pose, lab.ceiling().height_m()) else { continue };
-        let (lo, hi) = footprint_box(&corners, 0.05);
-        let limit = usable * 0.5 * camera.active_side_m(view);
-        scratch.clear();
-        lab.ceiling().leds_in_box(lo, hi, &mut scratch);
-        for led in &scratch {
-            let p = pose.inverse_transform_point(&leds[led.0 as usize]);
-            let ok = camera.project(view, &p).is_some_and(|uv| uv[0].abs() <= limit && uv[1].abs() <= limit);
-            if ok && lab.truth().optics(0).image(view, &p).is_some() {
-                out.push((view, led.0 as usize));
-            }
-        }
-    }
-    out
+    usable_pairs(lab, camera, pose, usable)
 }
 
 fn project(camera: &CameraModel, view: ViewId, pose: &Isometry3<f64>, led: &Point3<f64>) -> [f64; 2] {

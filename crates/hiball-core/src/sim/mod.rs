@@ -29,7 +29,7 @@ mod scenario;
 
 pub use coverage::{views_seeing_leds, Coverage, CoverageOptions};
 pub use faults::{Faults, Occlusion, PanelShift};
-pub use scenario::{run_scenario, scenario_info, scenario_names, table_edge_spot, visibility, Check, Criteria, Scenario, ScenarioInfo, ScenarioReport, ScenarioRun, SCENARIOS, TABLE_HEIGHT_M, CALIBRATED_MAP_SIGMA_M};
+pub use scenario::{run_scenario, scenario_info, scenario_names, table_edge_spot, usable_pairs, visibility, Check, Criteria, Scenario, ScenarioInfo, ScenarioReport, ScenarioRun, SCENARIOS, TABLE_HEIGHT_M, CALIBRATED_MAP_SIGMA_M};
 pub use lab::{Lab, LabConfig, LabTruth, SimBall};
 pub use run::{
     camera_for, run_closed_loop, run_closed_loop_with, run_closed_loop_with_cameras, start_tracker, start_tracker_with_cameras, start_unlocked,

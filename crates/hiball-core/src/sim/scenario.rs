@@ -312,7 +312,7 @@ pub fn visibility(lab: &Lab, pose: &Isometry3<f64>, usable_fraction: f64) -> (us
 /// The (view, LED index) pairs [`visibility`] counts with `usable_fraction < 1`: the LED's image
 /// through the lab's true optics exists and, through the design pinhole `camera`, lies within
 /// that fraction of the LEPD's half-side.
-fn usable_pairs(lab: &Lab, camera: &CameraModel, pose: &Isometry3<f64>, usable_fraction: f64) -> Vec<(ViewId, usize)> {
+pub fn usable_pairs(lab: &Lab, camera: &CameraModel, pose: &Isometry3<f64>, usable_fraction: f64) -> Vec<(ViewId, usize)> {
     let leds = lab.truth().led_positions_m();
     let mut out = Vec::new();
     let mut scratch = Vec::new();
