@@ -54,12 +54,16 @@ def test_moving_noise_is_the_highpass_not_the_motion():
     rep = analysis.analyze(_traj(T, est))
     assert rep["stationary"] is False
     assert rep["noise_position_std_mm"] == pytest.approx(0.2, rel=0.05)
-    assert rep["stationary_std_position_mm"] > 50  # the plain std would be the motion
+    # The plain std of a moving record would be the motion: not given without the truth.
+    assert math.isnan(rep["stationary_std_position_mm"]) and "not applicable" in rep["stationary_std_of"]
     # With the truth the series is the tracking error: same noise, and an RMSE.
     rep_t = analysis.analyze(_traj(T, est), _traj(T, walk))
     assert rep_t["truth"] and rep_t["stationary"] is False
     assert rep_t["noise_position_std_mm"] == pytest.approx(0.2, rel=0.05)
     assert rep_t["position_rmse_mm"] == pytest.approx(0.2 * math.sqrt(3), rel=0.05)  # 3-D error length
+    # With the truth, position and orientation std are both of the tracking error.
+    assert rep_t["stationary_std_of"] == "tracking error"
+    assert rep_t["stationary_std_position_mm"] == pytest.approx(0.2, rel=0.05)
 
 
 def test_short_or_bad_input_is_refused():

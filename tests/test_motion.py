@@ -93,10 +93,16 @@ def test_missing_tum_is_oserror(tmp_path):
         motion.read_tum(tmp_path / "absent.tum")
 
 
-def test_duplicate_timestamps_are_dropped():
-    traj = motion.parse_tum("0 0 0 0 0 0 0 1\n0 5 5 5 0 0 0 1\n1 1 0 0 0 0 0 1\n", "dup")
-    assert list(traj.t) == [0.0, 1.0]
-    assert traj.pos[0, 0] == 0.0
+def test_duplicate_timestamps_are_refused_with_file_and_line():
+    with pytest.raises(hiball.ParseError, match=r"^dup\.tum:2: .*repeats the timestamp of line 1"):
+        motion.parse_tum("0 0 0 0 0 0 0 1\n0 5 5 5 0 0 0 1\n1 1 0 0 0 0 0 1\n", "dup.tum")
+
+
+def test_one_pose_file_is_refused_naming_the_file(tmp_path):
+    one = tmp_path / "one.tum"
+    one.write_text("0 1 1 1.5 0 0 0 1\n")
+    with pytest.raises(ValueError, match=r"one\.tum: .*one pose"):
+        motion.load_recorded_path(str(one), centre_xy=(3.0, 4.0))
 
 
 def test_trajectory_checks_its_arrays():

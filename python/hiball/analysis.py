@@ -131,11 +131,19 @@ def analyze(
         stationary = is_stationary(t, pr, qr, cutoff_hz) if pr is not None else is_stationary(t, p, q, cutoff_hz)
     out: dict[str, Any] = {"samples": int(len(t)), "duration_s": float(t[-1] - t[0]), "settle_s": settle, "stationary": bool(stationary), "truth": truth is not None}
     out["rate_hz"] = float((len(t) - 1) / (t[-1] - t[0]))
-    st = metrics.noise_stationary(p, q, qr)
-    out["stationary_std_position_mm"] = st["position_std_mm"]
-    out["stationary_std_orientation_deg"] = st["orientation_std_deg"]
-    out["stationary_std_position_mm_per_axis"] = st["position_std_mm_per_axis"]
-    out["stationary_std_orientation_deg_per_axis"] = st["orientation_std_deg_per_axis"]
+    # The plain standard deviation, position and orientation against the same reference: with
+    # the truth, of the tracking error (both); without, of the estimates themselves, which is
+    # noise only when the ball holds still (on a moving record it would be the motion).
+    if pr is not None or stationary:
+        st = metrics.noise_stationary(p - pr if pr is not None else p, q, qr)
+        out["stationary_std_position_mm"] = st["position_std_mm"]
+        out["stationary_std_orientation_deg"] = st["orientation_std_deg"]
+        out["stationary_std_position_mm_per_axis"] = st["position_std_mm_per_axis"]
+        out["stationary_std_orientation_deg_per_axis"] = st["orientation_std_deg_per_axis"]
+        out["stationary_std_of"] = "tracking error" if pr is not None else "estimates"
+    else:
+        out["stationary_std_position_mm"] = out["stationary_std_orientation_deg"] = float("nan")
+        out["stationary_std_of"] = "not applicable: the ball moves and there is no truth (the std would be the motion)"
     if span - settle - 2 * edge >= 2.0 / cutoff_hz:
         hp = metrics.noise_moving(t, p, q, pr, qr, cutoff_hz, edge)
         out["highpass_position_mm"] = hp["position_std_mm"]
@@ -183,5 +191,7 @@ def write_psd_plot(report: dict[str, Any], path: str) -> None:
         ax.set_title(f"{'position' if 'position' in key else 'orientation'} ({psd['series']})")
         ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    from .fileio import save_figure
+
+    save_figure(fig, path, dpi=100)
     plt.close(fig)

@@ -184,6 +184,13 @@ def make_path(
     return traj, info
 
 
+def _check_seed(seed: Any) -> None:
+    """A seed is an integer in [0, 2^64) (the Rust core's ``u64``); anything else is a
+    :class:`ValueError` naming it."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**64:
+        raise ValueError(f"seed must be an integer in [0, 2^64), got {seed!r}")
+
+
 def build_lab(
     path: str | os.PathLike[str] | list[str | os.PathLike[str]] = "stationary",
     duration_s: float = 10.0,
@@ -198,6 +205,7 @@ def build_lab(
     ``seed + 1``, ... so they differ). ``led_error_mm`` sets the true LEDs' error per axis; other
     keyword arguments override :func:`lab_config` keys. Returns ``(lab, path_info)``, the info of
     the first ball's path with ``info["balls"]`` listing every ball's."""
+    _check_seed(seed)
     ceiling = ceiling if ceiling is not None else Ceiling.unc_default()
     paths = list(path) if isinstance(path, (list, tuple)) else [path]
     if not 1 <= len(paths) <= 4:
@@ -224,9 +232,14 @@ def simulate(
     it learned; ``camera_model`` a :class:`hiball.ball.CameraModel` (e.g. a bench calibration,
     :mod:`hiball.calibrate`) every ball's tracker uses instead of the ``camera`` option; other
     keyword arguments are :func:`run_options`. Returns the log arrays, ``stats``, the final LED
-    database, ``wall_seconds`` and ``run_metrics``: the lock figures of issue 4 computed from the
+    database, ``wall_seconds`` and ``run_metrics``: the lock figures computed from the
     log's ``locked`` flags (``acquisitions``, ``time_to_lock_s`` ``{"mean", "max"}``,
     ``time_unlocked_s``, ``max_error_while_locked_mm``, ``locked_fraction``, ...)."""
+    if the_lab.now_s > 0.0:
+        raise ValueError(
+            f"the_lab: this Lab has already run ({the_lab.now_s:.3f} s of its clock are spent) and a run starts at time 0; "
+            "build a fresh one (lab.build_lab) for each run"
+        )
     cfg = tracker_config(**(tracker or {}))
     opts = run_options(**options)
     db_json = None
@@ -246,7 +259,7 @@ def set_faults(
     wild_fraction: float = 0.0,
     seed: int = 0,
 ) -> None:
-    """Make ``the_lab`` act out faults from now on (issue 4), inside the simulated hardware:
+    """Make ``the_lab`` act out faults from now on, inside the simulated hardware:
     ``occlusions`` (dicts ``from_s``, ``to_s``, ``lenses`` — indices 0..5, lens 0 on top — and
     optionally ``ball``; all six lenses is a blackout), ``dead_leds`` (LED ids that emit
     nothing), ``panel_shifts`` (dicts ``at_s``, ``panel``, ``offset_m``: the true LEDs of a panel
@@ -263,7 +276,7 @@ def set_faults(
 
 
 def scenarios() -> dict[str, dict[str, str]]:
-    """The fault scenarios of issue 4, in order: ``{name: {"summary", "criterion"}}``."""
+    """The fault scenarios, in order: ``{name: {"summary", "criterion"}}``."""
     return {name: {"summary": summary, "criterion": criterion} for name, summary, criterion in scenario_list()}
 
 

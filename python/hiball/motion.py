@@ -81,6 +81,8 @@ def load_recorded_path(
     (:func:`motion_stats` of the result).
     """
     raw = read_tum(path)
+    if len(raw.t) < 2:
+        raise ValueError(f"{path}: holds one pose; a motion path needs at least two, at different times")
     smooth, gaps = preprocess_with_report(raw, cutoff_hz=cutoff_hz, rate_hz=rate_hz, max_bridge_s=max_bridge_s)
     placed, placement = place_in_lab(
         smooth,

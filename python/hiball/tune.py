@@ -296,6 +296,9 @@ def tune(
     def full(x: np.ndarray) -> np.ndarray:
         return expand(space, x, x_start)
 
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1):
+        raise ValueError(f"workers must be a whole number >= 1 (or None: all local cores), got {workers!r}")
+    check_paths(list(paths) + list(holdout))
     n_workers = workers or os.cpu_count() or 1
     history: list[dict[str, Any]] = []
     best = [math.inf]
@@ -307,9 +310,11 @@ def tune(
         n_workers = sum(client.nthreads().values())
         pool_cm: Any = client.get_executor()
     else:
-        pool_cm = ProcessPoolExecutor(max_workers=max(1, min(n_workers, max(len(paths) * len(seeds), len(holdout) * len(hold_seeds)))))
+        pool_cm = ProcessPoolExecutor(
+            max_workers=max(1, min(n_workers, max(len(paths) * len(seeds), len(holdout) * len(hold_seeds)))), initializer=_worker_ignores_sigint
+        )
     try:
-        with pool_cm as pool:
+        with _stopped_on_interrupt(pool_cm) as pool:
 
             def objective(x: np.ndarray) -> float:
                 x7 = full(x)
@@ -338,9 +343,16 @@ def tune(
     finally:
         if client is not None:
             client.close()
+    warnings = []
+    if holdout and math.isfinite(before_hold[0]) and after_hold[0] > before_hold[0]:
+        warnings.append(
+            f"the held-out metric got worse ({before_hold[0]:.4f} mm -> {after_hold[0]:.4f} mm): the result fits its training runs "
+            "but does not generalise to the held-out ones; train on more paths or seeds before using it"
+        )
     return {
         "format": FORMAT,
         "version": 1,
+        "warnings": warnings,
         "tracker": tracker_fragment(x_best),
         "parameters": dict(zip(PARAMETER_NAMES, [10.0**v for v in x_best])),
         "x_log10": [float(v) for v in x_best],
@@ -365,6 +377,49 @@ def tune(
         "scheduler": scheduler,
         "wall_seconds": time.perf_counter() - started,
     }
+
+
+def check_paths(paths: Sequence[str]) -> None:
+    """Refuse, before any run starts, a path that is neither a built-in name nor a readable TUM
+    file with at least two poses (the error names the file, and for a malformed one the line)."""
+    from . import motion
+
+    for p in paths:
+        name = os.fspath(p)
+        if name in motion.GENERATED_PATH_NAMES:
+            continue
+        if not os.path.isfile(name):
+            raise FileNotFoundError(f"{name}: no such motion file, and not a built-in path ({', '.join(motion.GENERATED_PATH_NAMES)})")
+        traj = motion.read_tum(name)
+        if len(traj.t) < 2:
+            raise ValueError(f"{name}: holds one pose; a motion path needs at least two, at different times")
+
+
+def _worker_ignores_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent, which stops them (:func:`_stopped_on_interrupt`):
+    a worker interrupted on its own would print a traceback of its idle loop."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class _stopped_on_interrupt:
+    """``with`` an executor; on :class:`KeyboardInterrupt` the local pool's worker processes are
+    terminated at once (leaving the block would otherwise wait for their runs to finish)."""
+
+    def __init__(self, pool: Any) -> None:
+        self.pool = pool
+
+    def __enter__(self) -> Any:
+        return self.pool.__enter__()
+
+    def __exit__(self, kind: Any, value: Any, tb: Any) -> Any:
+        if kind is not None and issubclass(kind, KeyboardInterrupt) and isinstance(self.pool, ProcessPoolExecutor):
+            for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
+                proc.terminate()
+            self.pool.shutdown(wait=False, cancel_futures=True)
+            return False
+        return self.pool.__exit__(kind, value, tb)
 
 
 def write_tuning(path: str | os.PathLike[str], result: dict[str, Any]) -> None:

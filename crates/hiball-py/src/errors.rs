@@ -1,15 +1,17 @@
 //! Rust errors → Python exceptions. Each class subclasses the matching builtin, so
 //! `except ValueError` and `except OSError` work as a Python user expects (pydantic-core's
-//! `ValidationError` extends `ValueError` in the same way).
+//! `ValidationError` extends `ValueError` in the same way). The classes live in `hiball._hiball`,
+//! their importable module, so they pickle (by name, with their message) and cross process
+//! boundaries: a multiprocessing pool or a Dask worker re-raises them in the caller.
 
 use pyo3::create_exception;
 use pyo3::exceptions::{PyOSError, PyValueError};
 use pyo3::prelude::*;
 
-create_exception!(_hiball, ParseError, PyValueError, "A malformed input file; the message names the file, the line and what is wrong.");
-create_exception!(_hiball, InvalidInputError, PyValueError, "An argument out of its domain; the message names it and what is wrong.");
-create_exception!(_hiball, LimitError, PyValueError, "A request refused because it would break an LED's pulse limits (paper §4.2).");
-create_exception!(_hiball, HiballIOError, PyOSError, "A file could not be read or written.");
+create_exception!(hiball._hiball, ParseError, PyValueError, "A malformed input file; the message names the file, the line and what is wrong.");
+create_exception!(hiball._hiball, InvalidInputError, PyValueError, "An argument out of its domain; the message names it and what is wrong.");
+create_exception!(hiball._hiball, LimitError, PyValueError, "A request refused because it would break an LED's pulse limits (paper §4.2).");
+create_exception!(hiball._hiball, HiballIOError, PyOSError, "A file could not be read or written.");
 
 /// Map a core error to its Python exception, keeping the message.
 pub fn to_py(err: hiball::Error) -> PyErr {

@@ -14,6 +14,7 @@ import json
 import sys
 
 from .. import analysis, metrics, motion
+from ._checks import input_file, output_file
 from .simulate import _fmt, jsonable, positive_float
 
 
@@ -24,13 +25,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Noise analysis of a pose estimate (paper §6.1.2): the standard deviation when "
         "stationary, the 2 Hz high-pass while moving and the power spectral density by Welch's method.",
     )
-    p.add_argument("estimate", metavar="estimate.tum", help="the tracker's estimates (TUM: t tx ty tz qx qy qz qw)")
-    p.add_argument("truth", nargs="?", default=None, metavar="truth.tum", help="the truth (simulation), read at the estimates' times")
+    p.add_argument("estimate", type=input_file, metavar="estimate.tum", help="the tracker's estimates (TUM: t tx ty tz qx qy qz qw)")
+    p.add_argument("truth", nargs="?", type=input_file, default=None, metavar="truth.tum", help="the truth (simulation), read at the estimates' times")
     still = p.add_mutually_exclusive_group()
     still.add_argument("--stationary", dest="stationary", action="store_const", const=True, default=None, help="the ball was held still (default: detected)")
     still.add_argument("--moving", dest="stationary", action="store_const", const=False, help="the ball was moving")
     p.add_argument("--cutoff-hz", type=positive_float, default=metrics.HIGHPASS_CUTOFF_HZ, metavar="HZ", help="high-pass cut, Hz (default: 2, §6.1.2)")
-    p.add_argument("--plot", default=None, metavar="FILE.png", help="write the PSD plot here")
+    p.add_argument("--plot", type=output_file, default=None, metavar="FILE.png", help="write the PSD plot here")
     p.add_argument("--psd", action="store_true", help="include the spectrum arrays in the JSON")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
@@ -52,11 +53,17 @@ def run(args: argparse.Namespace) -> int:
         rows = [
             ("estimate", f"{args.estimate} ({report['samples']} poses after {report['settle_s']:g} s, {_fmt(report['rate_hz'], 0)} Hz)" + (f", truth {args.truth}" if args.truth else "")),
             ("motion", "stationary" if report["stationary"] else "moving"),
-            ("std (stationary)", f"{_fmt(report['stationary_std_position_mm'], 4)} mm, {_fmt(report['stationary_std_orientation_deg'], 4)} deg"),
             (f"high-pass {args.cutoff_hz:g} Hz", f"{_fmt(report['highpass_position_mm'], 4)} mm, {_fmt(report['highpass_orientation_deg'], 4)} deg ({report['highpass_method']})"),
-            ("noise (applies)", f"{_fmt(report['noise_position_std_mm'], 4)} mm, {_fmt(report['noise_orientation_std_deg'], 4)} deg (paper: 0.2 mm, 0.03 deg)"),
+            (
+                "noise (§6.1.2)",
+                f"{_fmt(report['noise_position_std_mm'], 4)} mm, {_fmt(report['noise_orientation_std_deg'], 4)} deg "
+                + ("(the plain std, as the ball is still" if report["stationary"] else f"(the {args.cutoff_hz:g} Hz high-pass, as the ball moves")
+                + "; the paper: 0.2 mm, 0.03 deg)",
+            ),
             (f"PSD above {args.cutoff_hz:g} Hz", f"{_fmt(report['psd_position_mm2_per_hz_above_cutoff'], 3)} mm²/Hz, {_fmt(report['psd_orientation_deg2_per_hz_above_cutoff'], 3)} deg²/Hz (Welch)"),
         ]
+        if report["stationary_std_of"] in ("tracking error", "estimates"):
+            rows.insert(2, (f"std of the {report['stationary_std_of']}", f"{_fmt(report['stationary_std_position_mm'], 4)} mm, {_fmt(report['stationary_std_orientation_deg'], 4)} deg"))
         if "position_rmse_mm" in report:
             rows.append(("tracking error", f"RMSE {_fmt(report['position_rmse_mm'])} mm, {_fmt(report['orientation_rmse_deg'], 4)} deg"))
         if args.plot:

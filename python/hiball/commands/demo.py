@@ -19,12 +19,15 @@ import json
 import math
 import os
 import sys
+import textwrap
 from typing import Any
 
-from tqdm import tqdm
-
 from .. import metrics, motion
+from ._checks import interruptible, output_folder, progress_bar
 from .simulate import jsonable, positive_float, run_path, seed_int, write_text_atomic
+
+#: Widest line of the printed tables, characters: longer notes go under a table as footnotes.
+TABLE_WIDTH = 100
 
 #: The paths the demo runs, in order. The moving paths run first; ``stationary`` then starts from
 #: the LED database the ``walk`` run learned, because the paper's stationary figure (§6.1.2) was
@@ -40,7 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "our figures beside the paper's (rate, latency, noise, absolute error, LED calibration) and "
         "write plots to a folder.",
     )
-    p.add_argument("--out", default="hiball-demo", metavar="DIR", help="folder for the plots and figures (default: ./hiball-demo)")
+    p.add_argument("--out", type=output_folder, default="hiball-demo", metavar="DIR", help="folder for the plots and figures (default: ./hiball-demo)")
     p.add_argument("--duration", type=positive_float, default=60.0, metavar="S", help="simulated seconds per path (default: 60)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed (default: 1)")
     p.add_argument("--paths", default=",".join(DEMO_PATHS), metavar="NAMES", help=f"comma-separated built-in paths (default: {','.join(DEMO_PATHS)})")
@@ -77,8 +80,20 @@ def comparison(results: dict[str, dict[str, Any]]) -> list[dict[str, str]]:
         rows.append({"quantity": "LED calibration", "paper": "refined online (§5.4; no figure)", "ours": f"{_f(moving['led_error_rms_mm_initial'], '.2f')} → {_f(moving['led_error_rms_mm_final'], '.2f')} mm RMS", "note": f"3-D error, LEDs measured ≥ {metrics.MIN_LED_UPDATES} times ({moving[f'leds_measured_{metrics.MIN_LED_UPDATES}']}), {moving_name}"})
         rows.append({"quantity": "LED map shape", "paper": "", "ours": f"{_f(moving['led_error_rms_mm_initial_rigid'], '.2f')} → {_f(moving['led_error_rms_mm_final_rigid'], '.2f')} mm RMS", "note": f"the same after the best-fit rigid motion onto the truth; the map as a whole moved {_f(moving['led_map_rotation_deg'], '.3f')}°, {_f(moving['led_map_translation_mm'], '.2f')} mm"})
     lost = sum(int(r["lost_lock"]) for r in results.values())
-    rows.append({"quantity": "lost lock", "paper": "does not lose lock (§6.1.1)", "ours": f"{lost}", "note": f"over all {len(results)} paths"})
+    rows.append({"quantity": "lost lock", "paper": "does not lose lock (§6.1.1)", "ours": f"{lost}", "note": paths_phrase(len(results))})
     return rows
+
+
+def paths_phrase(n: int) -> str:
+    """``"over the one path"`` / ``"over all 4 paths"``."""
+    return "over the one path" if n == 1 else f"over all {n} paths"
+
+
+#: The per-path table's columns, in two printed tables: errors, then noise, LEDs and cost.
+PER_PATH_GROUPS = (
+    ("path", "est/s", "pos RMSE mm", "pos peak mm", "ori RMSE °", "metric RMS mm", "metric peak mm", "lost lock"),
+    ("path", "noise mm", "noise °", "LED mm", "LED shape mm", "rejected", "wall s"),
+)
 
 
 def per_path_rows(results: dict[str, dict[str, Any]]) -> list[dict[str, str]]:
@@ -106,19 +121,33 @@ def per_path_rows(results: dict[str, dict[str, Any]]) -> list[dict[str, str]]:
     return rows
 
 
-def render(rows: list[dict[str, str]], markdown: bool = False) -> str:
-    """A plain-text (or Markdown) table of ``rows``."""
+def render(rows: list[dict[str, str]], markdown: bool = False, keys: tuple[str, ...] | None = None) -> str:
+    """A plain-text (or Markdown) table of ``rows`` (of the columns ``keys``, default all). In
+    plain text no line ends in spaces, and a ``note`` column whose notes would make a line wider
+    than :data:`TABLE_WIDTH` is printed as numbered footnotes under the table instead."""
     if not rows:
         return ""
-    keys = list(rows[0])
-    w = {k: max(len(k), *(len(r[k]) for r in rows)) for k in keys}
+    keys = tuple(keys or rows[0])
     if markdown:
         lines = ["| " + " | ".join(keys) + " |", "|" + "|".join("---" for _ in keys) + "|"]
         lines += ["| " + " | ".join(r[k] for k in keys) + " |" for r in rows]
         return "\n".join(lines)
+    notes: list[str] = []
+    shown = [dict(r) for r in rows]
+    if "note" in keys:
+        w = {k: max(len(k), *(len(r[k]) for r in rows)) for k in keys}
+        if sum(w.values()) + 2 * (len(keys) - 1) > TABLE_WIDTH:
+            keys = tuple(k for k in keys if k != "note")
+            for r in shown:
+                if r.get("note"):
+                    notes.append(r["note"])
+                    r[keys[0]] = f"{r[keys[0]]} [{len(notes)}]"
+    w = {k: max(len(k), *(len(r[k]) for r in shown)) for k in keys}
     lines = ["  ".join(k.ljust(w[k]) for k in keys), "  ".join("-" * w[k] for k in keys)]
-    lines += ["  ".join(r[k].ljust(w[k]) for k in keys) for r in rows]
-    return "\n".join(lines)
+    lines += ["  ".join(r[k].ljust(w[k]) for k in keys) for r in shown]
+    for i, note in enumerate(notes, 1):
+        lines.append(textwrap.fill(note, TABLE_WIDTH, initial_indent=f"[{i}] ", subsequent_indent=" " * (len(str(i)) + 3)))
+    return "\n".join(line.rstrip() for line in lines)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -128,13 +157,16 @@ def run(args: argparse.Namespace) -> int:
     unknown = [n for n in names if n not in motion.GENERATED_PATH_NAMES]
     if not names or unknown:
         raise ValueError(f"--paths: unknown path(s) {', '.join(unknown) or '(none given)'}; built-in paths: {', '.join(motion.GENERATED_PATH_NAMES)}")
-    os.makedirs(args.out, exist_ok=True)
     results: dict[str, dict[str, Any]] = {}
     plots: dict[str, list[str]] = {}
     learned: str | None = None
-    for name in tqdm(names, desc="hiball demo", unit="path", file=sys.stderr, disable=None):
+    for name in progress_bar(iterable=names, desc="hiball demo", unit="path"):
         seed_db = learned if name == "stationary" else None
-        summary, run_log, the_lab = run_path(name, args.duration, args.seed, led_database=seed_db)
+        # On a helper thread, so Ctrl-C stops the demo at once, not when this path's run ends.
+        summary, run_log, the_lab = interruptible(run_path, name, args.duration, args.seed, led_database=seed_db)
+        # The folder is made only once there is something to put in it: an interrupted demo
+        # leaves no empty folder behind.
+        os.makedirs(args.out, exist_ok=True)
         if name == "walk":
             learned = os.path.join(args.out, "walk-leds.json")
             write_text_atomic(learned, run_log["led_database_json"])
@@ -157,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
     print("Ours beside the paper")
     print(render(comp))
     print("\nPer path (errors against the simulator's truth; LED: RMS initial→final over LEDs measured ≥ 50 times; LED shape: the same after a best-fit rigid motion of the map)")
-    print(render(table))
+    print("\n\n".join(render(table, keys=keys) for keys in PER_PATH_GROUPS))
     n = sum(len(v) for v in plots.values())
     print(f"\n{n} plots, demo.json and summary.md written to {os.path.abspath(args.out)}/")
     return 0

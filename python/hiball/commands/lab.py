@@ -30,6 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from ._checks import input_file, output_file
+from .simulate import seed_int
+
 #: Ball-centre heights for coverage, metres: standing head height and crouching (the defaults of
 #: the Rust `CoverageOptions`; a HiBall worn on the head of a 1.8 m person sits at about 1.7 m).
 HEIGHTS_M = {"standing": 1.7, "crouching": 1.0}
@@ -111,12 +114,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         epilog="A pose is X,Y,Z,YAW_DEG[,PITCH_DEG,ROLL_DEG]: the ball centre in world metres and "
         "world_from_ball = Rz(yaw) Ry(pitch) Rx(roll) in degrees; zero angles = top lens up.",
     )
-    p.add_argument("--layout", metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
+    p.add_argument("--layout", type=input_file, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("--coverage", action="store_true", help="add the coverage statistics over standing and crouching poses")
     p.add_argument("--grid-step", type=_grid_step, default=DEFAULT_GRID_STEP_M, metavar="M", help=f"coverage grid spacing, metres (default {DEFAULT_GRID_STEP_M})")
-    p.add_argument("--seed", type=int, default=1, metavar="N", help="seed of the lab (true LED errors, optics unit) and of the coverage yaws (default 1)")
-    p.add_argument("--png", metavar="FILE", help="draw the ceiling with the 26 view footprints for --pose into FILE (PNG)")
+    p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab (true LED errors, optics unit) and of the coverage yaws (default 1)")
+    p.add_argument("--png", type=output_file, metavar="FILE", help="draw the ceiling with the 26 view footprints for --pose into FILE (PNG)")
     p.add_argument("--pose", type=parse_pose, metavar="X,Y,Z,YAW_DEG[,PITCH_DEG,ROLL_DEG]", help="ball pose for --png, and print which views see LEDs from it (default: the floor centre at 1.7 m, yaw 0, top lens up)")
     p.set_defaults(func=run)
 
@@ -569,8 +572,7 @@ def run(args: argparse.Namespace) -> int:
         report["png"] = draw(args.png, ceiling, the_lab, room, pose, args.layout)
         texts.append(f"wrote {args.png}")
     if args.json:
-        json.dump(_finite(report), sys.stdout, indent=2, allow_nan=False)
-        sys.stdout.write("\n")
+        print(json.dumps(_finite(report), allow_nan=False))
     else:
         print("\n\n".join(texts))
     return 0

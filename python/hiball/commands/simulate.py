@@ -3,7 +3,7 @@ scored against the simulator's truth (:mod:`hiball.metrics`).
 
     hiball simulate --path walk --duration 60 --seed 1 --led-error-mm 5 --json
     hiball simulate --path recording.tum --duration 20 --out run1
-    hiball simulate --scenario occlusion --json          # a fault scenario (issue 4)
+    hiball simulate --scenario occlusion --json          # a fault scenario
     hiball simulate --scenario list                      # the scenarios, one line each
 
 The run itself is one call into Rust (:func:`hiball.lab.simulate`); this module builds the lab,
@@ -12,7 +12,7 @@ scores the log and prints it (a table, or one JSON object with ``--json``). ``--
 ``leds.json`` (the tracker's LED database after the run, the file a restarted tracker loads),
 each atomically.
 
-``--scenario NAME`` runs one of the fault scenarios of issue 4 instead (:func:`hiball.lab.run_scenario`:
+``--scenario NAME`` runs one of the fault scenarios instead (:func:`hiball.lab.run_scenario`:
 its own path, faults, duration and pass criterion; ``--seed`` picks the variant) and exits 1 when
 it fails its criterion. Every run's JSON carries the lock figures ``acquisitions``,
 ``time_to_lock_s`` (``{"mean", "max"}``, seconds, over every unlocked interval that ended in
@@ -37,6 +37,7 @@ import numpy as np
 from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import write_text_atomic
+from ._checks import input_file, output_folder
 
 CAMERAS = ("calibrated", "fitted-pinhole", "design-pinhole")
 
@@ -74,7 +75,7 @@ def seed_int(text: str) -> int:
     return v
 
 
-#: The lock figures (issue 4) every run's JSON carries, from :func:`hiball.lab.simulate`'s
+#: The lock figures every run's JSON carries, from :func:`hiball.lab.simulate`'s
 #: ``run_metrics``.
 LOCK_FIELDS = ("acquisitions", "time_to_lock_s", "time_unlocked_s", "max_error_while_locked_mm")
 
@@ -95,7 +96,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "Run the SCAAT tracker closed-loop against the simulated lab (paper §6.2.2) and "
             "score it against the simulator's truth: rate, pose error, the §6.2.2 error metric, "
             "noise (§6.1.2) and LED autocalibration (§5.4). With --scenario, run a fault scenario "
-            "(issue 4) and check its pass criterion (exit status 1 when it fails).",
+            "and check its pass criterion (exit status 1 when it fails).",
             width=90,
         ),
         epilog="fault scenarios (--scenario NAME):\n" + scenario_listing(),
@@ -109,11 +110,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-autocal", dest="use_autocal", action="store_false", help="do not refine the LED positions while tracking (§5.4)")
     p.add_argument("--single-model", action="store_true", help="track with the paper's single SCAAT filter instead of the default multiple-model filter (§7's future work: models x1, x0.1 and x0.01 of the process noise)")
     p.add_argument("--camera", choices=CAMERAS, default="calibrated", help="the tracker's camera model (default: calibrated)")
-    p.add_argument("--camera-file", default=None, metavar="FILE", help="the tracker's camera model from a calibration file (hiball calibrate --out FILE; same --seed), instead of --camera")
-    p.add_argument("--tuning", default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE)")
+    p.add_argument("--camera-file", type=input_file, default=None, metavar="FILE", help="the tracker's camera model from a calibration file (hiball calibrate --out FILE; same --seed), instead of --camera")
+    p.add_argument("--tuning", type=input_file, default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE)")
     p.add_argument("--metric-distance-m", type=positive_float, default=metrics.DEFAULT_POINT_DISTANCE_M, metavar="M", help="distance of the error-metric points from the ball, m (default: 1)")
-    p.add_argument("--leds", default=None, metavar="FILE", help="start from an LED database saved by an earlier run (its --out DIR/leds.json; same lab and seed) instead of the design positions")
-    p.add_argument("--out", default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
+    p.add_argument("--leds", type=input_file, default=None, metavar="FILE", help="start from an LED database saved by an earlier run (its --out DIR/leds.json; same lab and seed) instead of the design positions")
+    p.add_argument("--out", type=output_folder, default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
+    p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
 
@@ -139,6 +141,7 @@ def run_path(
     camera_file: str | None = None,
     tuning: dict[str, Any] | str | None = None,
     single_model: bool = False,
+    layout: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any], Any]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
@@ -146,8 +149,10 @@ def run_path(
     tracker from what that run learned instead of the design positions. ``camera_file`` is a
     camera model file (:mod:`hiball.calibrate`) used instead of ``camera``; ``tuning`` a tuning
     file (:mod:`hiball.tune`) or dict of tracker-configuration overrides. ``single_model`` tracks
-    with the paper's single SCAAT filter instead of the default multiple-model filter."""
-    the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, led_error_mm=led_error_mm)
+    with the paper's single SCAAT filter instead of the default multiple-model filter; ``layout``
+    a ceiling layout file instead of the built-in UNC lab."""
+    ceiling = lab_mod.Ceiling.from_file(layout) if layout is not None else None
+    the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, ceiling=ceiling, led_error_mm=led_error_mm)
     sim_s = min(float(duration_s), float(the_lab.duration_s))
     tracker: dict[str, Any] = {}
     if tuning is not None:
@@ -185,6 +190,8 @@ def run_path(
         "seed": int(seed),
         "led_error_mm": float(lab_cfg["led_error_sigma_m"]) * 1e3,
         "use_autocal": bool(use_autocal),
+        "autocal_min_baseline_m": tracker.get("autocal_min_baseline_m"),
+        "layout": layout,
         "filter_models": list(tracker["multiple_model"]["noise_scales"]),
         "camera": camera if camera_file is None else f"file:{camera_file}",
         "led_database": led_database,
@@ -194,7 +201,7 @@ def run_path(
 
 
 def lock_fields(run_metrics: dict[str, Any]) -> dict[str, Any]:
-    """The four lock figures of issue 4 from a run's ``run_metrics``."""
+    """The four lock figures from a run's ``run_metrics``."""
     return {k: run_metrics[k] for k in LOCK_FIELDS}
 
 
@@ -266,9 +273,9 @@ def table(s: dict[str, Any]) -> str:
         ("lock", lock_row(s)),
         ("position error", f"RMSE {_fmt(s['position_rmse_mm'])} mm, peak {_fmt(s['position_peak_mm'])} mm"),
         ("orientation error", f"RMSE {_fmt(s['orientation_rmse_deg'], 4)} deg, peak {_fmt(s['orientation_peak_deg'], 4)} deg"),
-        (f"error metric ({s['error_metric_points']} pts at {_fmt(s['error_metric_point_distance_m'], 2)} m)", f"RSS {_fmt(s['error_metric_rss'], 1)} mm, peak {_fmt(s['error_metric_peak'])} mm, RMS per point {_fmt(s['error_metric_rms'])} mm"),
+        (f"error metric ({s['error_metric_points']} pts at {_fmt(s['error_metric_point_distance_m'], 2)} m)", f"RMS point distance {_fmt(s['error_metric_rms'])} mm, peak {_fmt(s['error_metric_peak'])} mm (§6.2.2)"),
         ("noise", f"{_fmt(s['noise_position_std_mm'], 4)} mm, {_fmt(s['noise_orientation_std_deg'], 4)} deg ({s['noise_method']}; RMS over axes of per-axis std)"),
-        (f"LED error (>= {metrics.MIN_LED_UPDATES} updates, {s[f'leds_measured_{metrics.MIN_LED_UPDATES}']} LEDs)", f"RMS {_fmt(s['led_error_rms_mm_initial'])} mm -> {_fmt(s['led_error_rms_mm_final'])} mm"),
+        (f"LED error (>= {metrics.MIN_LED_UPDATES} updates, {s[f'leds_measured_{metrics.MIN_LED_UPDATES}']} LEDs)", f"RMS {_fmt(s['led_error_rms_mm_initial'])} mm -> {_fmt(s['led_error_rms_mm_final'])} mm" + autocal_note(s)),
         ("LED map shape (rigid fit)", f"RMS {_fmt(s['led_error_rms_mm_initial_rigid'])} mm -> {_fmt(s['led_error_rms_mm_final_rigid'])} mm; map drift {_fmt(s['led_map_rotation_deg'], 4)} deg, {_fmt(s['led_map_translation_mm'])} mm"),
         (f"LED error (all measured, {s['leds_measured']} LEDs)", f"RMS {_fmt(s['led_error_rms_mm_initial_all_measured'])} mm -> {_fmt(s['led_error_rms_mm_final_all_measured'])} mm"),
         ("wall time", f"{_fmt(s['wall_seconds'])} s ({_fmt(s['compute_us_per_update'], 2)} µs compute per update)"),
@@ -276,6 +283,22 @@ def table(s: dict[str, Any]) -> str:
     ]
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
+
+
+def autocal_note(s: dict[str, Any]) -> str:
+    """Why the LED error did not change, when it did not although autocalibration was on: an
+    LED is refined only once the ball has seen it from two places the parallax baseline apart
+    (the tracker's ``autocal_min_baseline_m``), which a ball standing still never reaches."""
+    c = s["config"]
+    same = s["led_error_rms_mm_initial_all_measured"] == s["led_error_rms_mm_final_all_measured"]
+    if not (c["use_autocal"] and same):
+        return ""
+    base = c.get("autocal_min_baseline_m")
+    baseline = f"{100 * base:g} cm" if isinstance(base, (int, float)) else "the parallax baseline"
+    return (
+        f" (unchanged: autocalibration refines an LED only after seeing it from two places {baseline} apart, "
+        "and this ball never moved that far)"
+    )
 
 
 def lock_row(s: dict[str, Any]) -> str:
@@ -342,7 +365,7 @@ def run(args: argparse.Namespace) -> int:
         return run_scenario_command(args)
     summary, result, _ = run_path(
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, args.camera, args.metric_distance_m, args.leds,
-        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model,
+        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, layout=args.layout,
     )
     summary.pop("series", None)
     if args.out:

@@ -17,7 +17,18 @@ import sys
 
 from .. import motion
 from .. import tune as tune_mod
+from ._checks import output_file, progress_bar
 from .simulate import _fmt, jsonable, positive_float, seed_int
+
+
+def _workers(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of processes") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give at least 1 process (leave --workers out to use every local core)")
+    return n
 
 
 def _paths(text: str) -> list[str]:
@@ -53,9 +64,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-evals", type=int, default=80, metavar="N", help="budget of objective evaluations (default: 80)")
     p.add_argument("--space", choices=list(tune_mod.SPACES), default=tune_mod.DEFAULT_SPACE, help="what is searched: 'tied' one noise magnitude for the three position axes and one for the three orientation axes; 'six' each axis; '+floor' also the measurement-variance floor (default: %(default)s)")
     p.add_argument("--aggregate", choices=list(tune_mod.AGGREGATES), default="geometric", help="how the runs' metrics combine: geometric mean (each run weighs by its relative change) or plain mean (default: %(default)s)")
-    p.add_argument("--workers", type=int, default=None, metavar="N", help="processes (default: all local cores)")
+    p.add_argument("--workers", type=_workers, default=None, metavar="N", help="processes (default: all local cores)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster: its scheduler's address (tcp://host:8786); its workers need hiball installed")
-    p.add_argument("--out", required=True, metavar="FILE", help="write the tuning file (JSON) here")
+    p.add_argument("--out", required=True, type=output_file, metavar="FILE", help="write the tuning file (JSON) here")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
@@ -67,9 +78,7 @@ def run(args: argparse.Namespace) -> int:
     bar = None
     progress = None
     if args.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=args.max_evals, desc="Powell", unit="eval", file=sys.stderr)
+        bar = progress_bar(total=args.max_evals, desc="Powell", unit="eval")
 
         def progress(n: int, value: float, best: float) -> None:
             bar.update(1)
@@ -84,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     tune_mod.write_tuning(args.out, result)
+    for warning in result["warnings"]:
+        print(f"hiball tune: warning: {warning}", file=sys.stderr)
     result["out"] = args.out
     if args.json:
         summary = {k: v for k, v in result.items() if k != "history"}

@@ -150,10 +150,12 @@ impl Default for FilterParams {
 impl FilterParams {
     /// Reject parameters that would make the filter meaningless (negative or non-finite noise).
     pub fn validate(&self) -> Result<()> {
-        let all = self.position_noise_m2_per_s3.iter().chain(self.orientation_noise_rad2_per_s3.iter());
-        for (i, &q) in all.enumerate() {
-            if !(q.is_finite() && q >= 0.0) {
-                return Err(Error::invalid("filter noise", format!("element {i} must be finite and >= 0, got {q}")));
+        let named = [("position_noise_m2_per_s3", &self.position_noise_m2_per_s3), ("orientation_noise_rad2_per_s3", &self.orientation_noise_rad2_per_s3)];
+        for (name, values) in named {
+            for (axis, &q) in ["x", "y", "z"].iter().zip(values.iter()) {
+                if !(q.is_finite() && q >= 0.0) {
+                    return Err(Error::invalid(format!("{name} ({axis} axis)"), format!("must be finite and >= 0, got {q}")));
+                }
             }
         }
         if self.correlated_leds > 4096 {

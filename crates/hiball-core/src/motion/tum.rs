@@ -8,10 +8,10 @@
 //! - a line must have exactly 8 fields, each a finite number (NaN and ±inf are refused);
 //! - the quaternion's norm must be within [`QUAT_NORM_TOLERANCE`] of 1; within it the quaternion
 //!   is renormalised (files written with 4–7 decimals are off by up to ~1e-4);
-//! - time must not decrease. **Decision:** a timestamp equal to the previous one is a duplicate
-//!   record (mocap exporters repeat the last frame on a stall) and is *dropped*, keeping the
-//!   first; a timestamp smaller than the previous one is an *error* (a concatenated or shuffled
-//!   file, which no silent fix can repair). [`parse_tum_detailed`] says which lines were dropped.
+//! - time must increase strictly. A timestamp equal to the previous one (a mocap exporter that
+//!   repeats a frame on a stall, two files pasted together) is an *error* naming both lines, as is
+//!   a smaller one (a concatenated or shuffled file): either way the file holds two poses for one
+//!   instant, and no silent choice between them is safe.
 //!
 //! Quaternion signs are made continuous on reading and on writing (each `q` is flipped if its
 //! dot product with the previous one is negative; `q` and `-q` are the same rotation), so the
@@ -36,8 +36,6 @@ pub const QUAT_NORM_TOLERANCE: f64 = 1e-3;
 /// What [`parse_tum_detailed`] did besides parsing.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TumReadReport {
-    /// 1-based lines dropped because their timestamp equalled the previous pose's.
-    pub duplicate_lines: Vec<usize>,
     /// How many quaternions were renormalised (norm off by more than 1e-12).
     pub renormalised: usize,
 }
@@ -54,7 +52,7 @@ pub fn parse_tum(src: &str, source_name: &str) -> Result<Trajectory> {
     parse_tum_detailed(src, source_name).map(|(t, _)| t)
 }
 
-/// [`parse_tum`], also reporting dropped duplicate timestamps and renormalised quaternions.
+/// [`parse_tum`], also reporting renormalised quaternions.
 pub fn parse_tum_detailed(src: &str, source_name: &str) -> Result<(Trajectory, TumReadReport)> {
     let mut t_s: Vec<f64> = Vec::new();
     let mut poses: Vec<Isometry3<f64>> = Vec::new();
@@ -103,8 +101,10 @@ pub fn parse_tum_detailed(src: &str, source_name: &str) -> Result<(Trajectory, T
         };
         if let Some(&t_prev) = t_s.last() {
             if v[0] == t_prev {
-                report.duplicate_lines.push(line_no);
-                continue;
+                return Err(err(format!(
+                    "time {} repeats the timestamp of line {prev_line}; timestamps must increase (one pose per instant)",
+                    fields[0]
+                )));
             }
             if v[0] < t_prev {
                 return Err(err(format!(
@@ -196,12 +196,10 @@ mod tests {
     }
 
     #[test]
-    fn duplicate_timestamps_dropped_and_reported() {
-        let src = "0 0 0 0 0 0 0 1\n0 9 9 9 0 0 0 1\n1 0 0 0 0 0 0 1\n";
-        let (t, rep) = parse_tum_detailed(src, "g").unwrap();
-        assert_eq!(t.t_s, vec![0.0, 1.0]);
-        assert_eq!(t.poses[0].translation.vector.x, 0.0);
-        assert_eq!(rep.duplicate_lines, vec![2]);
+    fn duplicate_timestamps_refused_naming_both_lines() {
+        let src = "0 0 0 0 0 0 0 1\n# stall\n1 0 0 0 0 0 0 1\n1 9 9 9 0 0 0 1\n2 0 0 0 0 0 0 1\n";
+        let m = msg(parse_tum(src, "g.tum"));
+        assert!(m.starts_with("g.tum:4:") && m.contains("repeats the timestamp of line 3"), "{m}");
     }
 
     #[test]

@@ -1,0 +1,98 @@
+"""What every command shares at its edges: argument types that check files and folders while the
+command line is parsed (so a bad input or output fails before any work starts), progress bars
+that stay out of logs, and long computations that Ctrl-C stops at once."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+from typing import Any, Callable, TypeVar
+
+T = TypeVar("T")
+
+__all__ = ["input_file", "output_file", "output_folder", "check_output_file", "progress_bar", "interruptible"]
+
+
+def check_output_file(path: str) -> str:
+    """``path`` unchanged if a file can be written there: its folder exists and is writable and
+    ``path`` is not itself a folder. Raises :class:`ValueError` naming the path otherwise."""
+    folder = os.path.dirname(os.path.abspath(path)) or "."
+    shown = os.path.dirname(path) or "."
+    if not os.path.isdir(folder):
+        raise ValueError(f"{path}: the folder {shown!r} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"{path}: the folder {shown!r} is not writable")
+    if os.path.isdir(path):
+        raise ValueError(f"{path}: is a folder, not a file")
+    return path
+
+
+def output_file(text: str) -> str:
+    """An argparse ``type`` for a file the command will write (see :func:`check_output_file`)."""
+    try:
+        return check_output_file(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def output_folder(text: str) -> str:
+    """An argparse ``type`` for a folder the command will create or fill: it may not exist yet,
+    but its parent must exist and be writable, and it must not be a file."""
+    if os.path.exists(text) and not os.path.isdir(text):
+        raise argparse.ArgumentTypeError(f"{text}: is a file, not a folder")
+    if not os.path.isdir(text):
+        try:
+            check_output_file(text)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+    elif not os.access(text, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text}: the folder is not writable")
+    return text
+
+
+def input_file(text: str) -> str:
+    """An argparse ``type`` for a file the command will read: it must exist and be a file."""
+    if not os.path.exists(text):
+        raise argparse.ArgumentTypeError(f"{text}: no such file")
+    if os.path.isdir(text):
+        raise argparse.ArgumentTypeError(f"{text}: is a folder, not a file")
+    if not os.access(text, os.R_OK):
+        raise argparse.ArgumentTypeError(f"{text}: not readable")
+    return text
+
+
+def progress_bar(**kwargs: Any) -> Any:
+    """A tqdm bar on stderr that draws only when stderr is a terminal (``disable=None``), so logs
+    and pipes get no carriage-return redraws."""
+    from tqdm import tqdm
+
+    kwargs.setdefault("file", sys.stderr)
+    kwargs.setdefault("disable", None)
+    return tqdm(**kwargs)
+
+
+def interruptible(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """``fn(*args, **kwargs)`` run on a helper thread while this one waits, so that Ctrl-C
+    (:class:`KeyboardInterrupt`, which Python delivers only to the main thread and only between
+    its own bytecodes) takes effect at once even while a long call into the Rust core holds no
+    Python frame. On Ctrl-C the computation is abandoned: its thread is a daemon and dies with
+    the process. Exceptions from ``fn`` propagate unchanged."""
+    if threading.current_thread() is not threading.main_thread():
+        return fn(*args, **kwargs)
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["value"] = fn(*args, **kwargs)
+        except BaseException as e:  # handed to the waiting thread
+            box["error"] = e
+
+    worker = threading.Thread(target=target, name="hiball-compute", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.1)
+    if "error" in box:
+        raise box["error"]
+    return box["value"]  # type: ignore[no-any-return]
