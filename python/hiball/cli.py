@@ -77,8 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     prog = _command_name(argv)
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
         prog = f"hiball {args.command}"
+        if extra:  # said by the sub-command's parser, so the line names the command
+            sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+            sub.choices[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
         status = int(args.func(args) or 0)
         sys.stdout.flush()
         return status

@@ -264,7 +264,6 @@ def build_report(
     started = time.perf_counter()
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration_s: must be a finite number > 0, got {duration_s}")
-    os.makedirs(out_dir, exist_ok=True)
     steps = ["walk", "LED convergence", "stationary", "coverage"] + (["coupon"] if coupon else []) + ["figures"]
     bar = tqdm(total=len(steps), desc="hiball report", unit="step", file=sys.stderr, disable=(not sys.stderr.isatty()) if progress is None else not progress)
     figures: dict[str, bytes] = {}
@@ -335,7 +334,7 @@ def build_report(
         at = next((i for i, r in enumerate(comparison) if r["quantity"] == "lost lock"), len(comparison))
         comparison.insert(
             at,
-            {"quantity": "absolute error, coupon", "paper": "0.5 mm mean (§6.1.3)", "ours": f"{coupon_result['mean_error_mm']:.2f} mm mean, {coupon_result['max_error_mm']:.2f} mm max", "note": f"probe tip after the 6-D fit to the 27-hole plane; one estimate per press: {coupon_result['single_estimate']['mean_error_mm']:.2f} mm mean; pivot residual {coupon_result['pivot']['pivot_residual_rms_mm']:.2f} mm RMS"},
+            {"quantity": "absolute error, coupon", "paper": "0.5 mm mean (§6.1.3)", "ours": f"{coupon_result['mean_error_mm']:.2f} mm mean, {coupon_result['max_error_mm']:.2f} mm max", "note": f"probe tip in the coupon's 26 dimples after the 6-D fit to its ideal holes; one estimate per press: {coupon_result['single_estimate']['mean_error_mm']:.2f} mm mean; pivot residual {coupon_result['pivot']['pivot_residual_rms_mm']:.2f} mm RMS"},
         )
     comparison.append({"quantity": "innovations", "paper": "", "ours": f"mean d² {nis['walk']['mean']:.2f} walk, {nis['stationary']['mean']:.2f} still", "note": "normalised innovation squared of the fused measurements; a consistent filter gives 2 (chi-square, 2 dof); below 2: the filter predicts more error than there is"})
     data = {
@@ -352,6 +351,7 @@ def build_report(
     }
     data["wall_seconds"] = time.perf_counter() - started
     page = render_html(data, figures)
+    os.makedirs(out_dir, exist_ok=True)  # only now: an interrupted report leaves no empty folder
     files = {"html": os.path.join(os.fspath(out_dir), "report.html"), "json": os.path.join(os.fspath(out_dir), "report.json")}
     write_text_atomic(files["html"], page)
     write_text_atomic(files["json"], json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")

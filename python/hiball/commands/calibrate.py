@@ -17,6 +17,7 @@ import json
 import sys
 import time
 
+from ._checks import output_file
 from .. import calibrate as cal
 from .. import lab as lab_mod
 from ..ball import CameraModel, HiBall
@@ -31,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "every 6 arc-minutes, 100 noisy measurements per ray, a 3x4 matrix by linear least squares and a "
         "25x25 deviation table by scan conversion; writes the camera model file the tracker loads.",
     )
-    p.add_argument("--out", required=True, metavar="FILE", help="write the camera model (JSON) here")
+    p.add_argument("--out", required=True, type=output_file, metavar="FILE", help="write the camera model (JSON) here")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="the lab seed whose unit is calibrated (default: 1); also seeds the bench's noise")
     p.add_argument("--repeats", type=int, default=cal.BenchConfig.repeats, metavar="N", help="measurements averaged per ray (default: 100, §5.1)")
     p.add_argument("--spacing-arcmin", type=positive_float, default=cal.BenchConfig.spacing_arcmin, metavar="X", help="ray spacing, arc-minutes (default: 6, §5.1)")
@@ -55,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     if args.progress:
         from tqdm import tqdm
 
-        progress = lambda it: tqdm(it, total=26, desc="views", unit="view", file=sys.stderr)  # noqa: E731
+        progress = lambda it: tqdm(it, total=26, desc="views", unit="view", file=sys.stderr, disable=None)  # noqa: E731  (drawn only on a terminal)
     result = cal.calibrate(optics, cfg, ball, progress=progress)
     result.model.write_json(args.out)
     truth_fit = CameraModel.from_true_optics(optics)

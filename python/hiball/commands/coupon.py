@@ -4,8 +4,9 @@
     hiball coupon --json --seed 2
     hiball coupon --contributions          # what limits it: map, pivot calibration, noise
 
-A probe (a HiBall on a 0.18 m pencil, :mod:`hiball.probe`) is pivot-calibrated in one dimple of a
-27-hole coupon on a table, then its tip is placed in each dimple in turn and the pose sampled
+A probe (a HiBall on a 0.18 m pencil, :mod:`hiball.probe`) is pivot-calibrated in one dimple of
+the Boeing coupon on a table (27 holes; the centre one mounts the plate, the other 26 are
+dimples), then its tip is placed in each of the 26 dimples in turn and the pose sampled
 while the button is pressed; the tip positions (calibrated offset) are fitted rigidly to the ideal
 holes. Reports ``mean_error_mm`` and ``max_error_mm`` (the paper: 0.5 mm mean), the pivot
 calibration's residual and its tip offset error against the truth.
@@ -18,20 +19,22 @@ import json
 import sys
 
 from .. import probe
+from ._checks import input_file
 from .simulate import _fmt, jsonable, nonnegative_float, seed_int
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "coupon",
-        help="the probe's accuracy experiment: pivot calibration and the 27-hole coupon (§6.1.3)",
+        help="the probe's accuracy experiment: pivot calibration and the Boeing coupon's 26 dimples (§6.1.3)",
         description="Track a probe session in the simulated lab (paper §6.1.3): pivot calibration of the "
-        "tip offset, the tip placed in each dimple of the Boeing coupon in turn, a least-squares 6-D fit "
-        "of the tip positions to the ideal plane of holes; mean and maximum tip error.",
+        "tip offset, the tip placed in each of the Boeing coupon's 26 dimples in turn (its 27th hole, the "
+        "centre one, mounts the plate), a least-squares 6-D fit of the tip positions to the ideal "
+        "holes; mean and maximum tip error.",
     )
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab, the session and the tracker (default: 1)")
     p.add_argument("--led-map", choices=probe.LED_MAPS, default="learned", help=f"where the tracker's LED map starts: learned by a {probe.WARMUP_S:g} s walk (the system in daily use; default) or the design positions")
-    p.add_argument("--leds", default=None, metavar="FILE", help="start from this LED database (hiball simulate --out DIR: DIR/leds.json, same seed) instead")
+    p.add_argument("--leds", type=input_file, default=None, metavar="FILE", help="start from this LED database (hiball simulate --out DIR: DIR/leds.json, same seed) instead")
     p.add_argument("--led-error-mm", type=nonnegative_float, default=None, metavar="X", help="true LED installation error per axis, mm (default: the lab's, 3 mm)")
     p.add_argument("--table-height-m", type=nonnegative_float, default=probe.TABLE_HEIGHT_M, metavar="M", help=f"height of the dimples above the floor, m (default: {probe.TABLE_HEIGHT_M:g})")
     p.add_argument("--hold-s", type=nonnegative_float, default=probe.PRESS_HOLD_S, metavar="S", help=f"how long each button press lasts; its estimates are averaged (default: {probe.PRESS_HOLD_S:g}; 0: one estimate)")

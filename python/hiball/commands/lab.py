@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import input_file, output_file
+from ._checks import input_file, interruptible, output_file
 from .simulate import seed_int
 
 #: Ball-centre heights for coverage, metres: standing head height and crouching (the defaults of
@@ -548,7 +548,7 @@ def run(args: argparse.Namespace) -> int:
     report = summary(ceiling, the_lab, room, args.layout)
     texts = [format_summary(report)]
     if args.coverage:
-        report["coverage"] = coverage(the_lab, args.grid_step, args.seed)
+        report["coverage"] = interruptible(coverage, the_lab, args.grid_step, args.seed)
         texts.append(format_coverage(report["coverage"]))
     pose = args.pose if args.pose is not None else default_pose(ceiling, room)
     if args.pose is not None or args.png:

@@ -15,6 +15,7 @@ import os
 import sys
 
 from .. import report
+from ._checks import output_folder
 from .simulate import jsonable, positive_float, seed_int
 
 
@@ -26,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "experiment and the coverage grid, and write one HTML file with every figure embedded and a table "
         "of our figures beside the paper's.",
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="folder for report.html and report.json")
+    p.add_argument("--out", required=True, type=output_folder, metavar="DIR", help="folder for report.html and report.json")
     p.add_argument("--duration", type=positive_float, default=report.DEFAULT_DURATION_S, metavar="S", help=f"simulated seconds per path (default: {report.DEFAULT_DURATION_S:g})")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed (default: 1)")
     p.add_argument("--grid-step", type=positive_float, default=0.5, metavar="M", help="coverage grid spacing, m (default: 0.5)")

@@ -25,6 +25,7 @@ import sys
 
 from .. import lab as lab_mod
 from .._hiball import VrpnServer, WebServer, serve_simulation
+from ._checks import input_file, output_file
 from .simulate import positive_float, seed_int
 
 MAX_BALLS = 4
@@ -106,7 +107,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-viewer", dest="viewer", action="store_false", help="serve VRPN only, no HTTP port")
     p.add_argument("--display-rate", type=positive_float, default=60.0, metavar="HZ", help="viewer pose messages per ball per second (default: 60)")
     p.add_argument("--device", default="Tracker0", help="VRPN device name (default: Tracker0)")
-    p.add_argument("--record", default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
+    p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
+    p.add_argument("--record", type=output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=run)
 
@@ -115,11 +117,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         balls = parse_balls(args.path, args.balls)
     except ValueError as e:
-        print(f"hiball serve: {e}", file=sys.stderr)
+        print(f"hiball serve: error: {e}", file=sys.stderr)
         return 2
     names = [n for n, _ in balls]
     paths = [p for _, p in balls]
-    the_lab, _ = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed)
+    ceiling = lab_mod.Ceiling.from_file(args.layout) if args.layout else None
+    the_lab, _ = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed, ceiling=ceiling)
     server = VrpnServer(args.host, args.vrpn_port, args.device)
     web = None
     try:

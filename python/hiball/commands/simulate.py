@@ -37,7 +37,7 @@ import numpy as np
 from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import write_text_atomic
-from ._checks import input_file, output_folder
+from ._checks import input_file, interruptible, output_folder
 
 CAMERAS = ("calibrated", "fitted-pinhole", "design-pinhole")
 
@@ -351,7 +351,7 @@ def run_scenario_command(args: argparse.Namespace) -> int:
         else:
             print(scenario_listing())
         return 0
-    summary = scenario_summary(args.scenario, args.seed)
+    summary = interruptible(scenario_summary, args.scenario, args.seed)
     if args.json:
         print(json.dumps(jsonable(summary), allow_nan=False))
     else:
@@ -363,7 +363,9 @@ def run_scenario_command(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.scenario is not None:
         return run_scenario_command(args)
-    summary, result, _ = run_path(
+    # On a helper thread, so that Ctrl-C stops the run at once (see _checks.interruptible).
+    summary, result, _ = interruptible(
+        run_path,
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, args.camera, args.metric_distance_m, args.leds,
         camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, layout=args.layout,
     )
