@@ -343,12 +343,7 @@ def tune(
     finally:
         if client is not None:
             client.close()
-    warnings = []
-    if holdout and math.isfinite(before_hold[0]) and after_hold[0] > before_hold[0]:
-        warnings.append(
-            f"the held-out metric got worse ({before_hold[0]:.4f} mm -> {after_hold[0]:.4f} mm): the result fits its training runs "
-            "but does not generalise to the held-out ones; train on more paths or seeds before using it"
-        )
+    warnings = holdout_warnings(before_hold[0], after_hold[0])
     return {
         "format": FORMAT,
         "version": 1,
@@ -377,6 +372,19 @@ def tune(
         "scheduler": scheduler,
         "wall_seconds": time.perf_counter() - started,
     }
+
+
+def holdout_warnings(before_mm: float, after_mm: float) -> list[str]:
+    """What a tuning result must say about its held-out score: a warning when the held-out
+    metric got worse (``after_mm > before_mm``; NaN, no held-out paths, gives none)."""
+    if math.isfinite(before_mm) and math.isfinite(after_mm) and after_mm <= before_mm:
+        return []
+    if not math.isfinite(before_mm):
+        return []
+    return [
+        f"the held-out metric got worse ({before_mm:.4f} mm -> {after_mm:.4f} mm): the result fits its training runs "
+        "but not the held-out ones; train on more paths or seeds before using it"
+    ]
 
 
 def check_paths(paths: Sequence[str]) -> None:

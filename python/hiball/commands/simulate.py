@@ -275,9 +275,9 @@ def table(s: dict[str, Any]) -> str:
         ("orientation error", f"RMSE {_fmt(s['orientation_rmse_deg'], 4)} deg, peak {_fmt(s['orientation_peak_deg'], 4)} deg"),
         (f"error metric ({s['error_metric_points']} pts at {_fmt(s['error_metric_point_distance_m'], 2)} m)", f"RMS point distance {_fmt(s['error_metric_rms'])} mm, peak {_fmt(s['error_metric_peak'])} mm (§6.2.2)"),
         ("noise", f"{_fmt(s['noise_position_std_mm'], 4)} mm, {_fmt(s['noise_orientation_std_deg'], 4)} deg ({s['noise_method']}; RMS over axes of per-axis std)"),
-        (f"LED error (>= {metrics.MIN_LED_UPDATES} updates, {s[f'leds_measured_{metrics.MIN_LED_UPDATES}']} LEDs)", f"RMS {_fmt(s['led_error_rms_mm_initial'])} mm -> {_fmt(s['led_error_rms_mm_final'])} mm" + autocal_note(s)),
+        (f"LED error (>= {metrics.MIN_LED_UPDATES} updates, {s[f'leds_measured_{metrics.MIN_LED_UPDATES}']} LEDs)", f"RMS {_fmt(s['led_error_rms_mm_initial'])} mm -> {_fmt(s['led_error_rms_mm_final'])} mm"),
         ("LED map shape (rigid fit)", f"RMS {_fmt(s['led_error_rms_mm_initial_rigid'])} mm -> {_fmt(s['led_error_rms_mm_final_rigid'])} mm; map drift {_fmt(s['led_map_rotation_deg'], 4)} deg, {_fmt(s['led_map_translation_mm'])} mm"),
-        (f"LED error (all measured, {s['leds_measured']} LEDs)", f"RMS {_fmt(s['led_error_rms_mm_initial_all_measured'])} mm -> {_fmt(s['led_error_rms_mm_final_all_measured'])} mm"),
+        (f"LED error (all measured, {s['leds_measured']} LEDs)", f"RMS {_fmt(s['led_error_rms_mm_initial_all_measured'])} mm -> {_fmt(s['led_error_rms_mm_final_all_measured'])} mm" + autocal_note(s)),
         ("wall time", f"{_fmt(s['wall_seconds'])} s ({_fmt(s['compute_us_per_update'], 2)} µs compute per update)"),
         ("figures leave out", f"first {_fmt(s['settle_s'], 2)} s (convergence)" + (f", noise filter edges {_fmt(s['noise_edge_s'], 2)} s" if s["noise_edge_s"] else "")),
     ]
