@@ -226,3 +226,22 @@ def test_readme_commands_are_all_real_commands():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     named = set(re.findall(r"\|\s*`hiball ([a-z][a-z-]*)", text))
     assert named == set(COMMAND_NAMES), named ^ set(COMMAND_NAMES)
+
+
+def test_user_facing_text_describes_the_software_not_how_it_was_made():
+    import pydoc
+
+    import hiball
+
+    texts = {name: (ROOT / name).read_text(encoding="utf-8") for name in ("README.md", "ARCHITECTURE.md")}
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    texts.update({f"hiball {n} --help": p.format_help() for n, p in sub.choices.items()})
+    texts["hiball --help"] = parser.format_help()
+    modules = ["hiball", "hiball._hiball"] + [f"hiball.{m}" for m in hiball.__all__ if m[0].islower()]
+    modules += ["hiball.calibrate", "hiball.tune", "hiball.analysis", "hiball.probe", "hiball.report", "hiball.record", "hiball.metrics", "hiball.cib"]
+    for m in modules:
+        texts[f"help({m})"] = pydoc.render_doc(m, renderer=pydoc.plaintext)
+    pattern = re.compile(r"\b(issue|session)s? #?\d", re.I)
+    found = {where: sorted(set(pattern.findall(t))) for where, t in texts.items() if pattern.search(t)}
+    assert not found, {w: [m.group(0) for m in pattern.finditer(texts[w])][:3] for w in found}

@@ -20,5 +20,8 @@ def test_readme_has_exactly_the_two_setup_commands():
     lines = [ln for ln in sh[0].splitlines() if ln.strip()]
     assert len(lines) == 2
     assert lines[1].split()[0] == "scripts/test"
+    # A Debian system Python refuses `pip install` outside a virtual environment.
+    first = lines[0].split("#")[0].split("&&")
+    assert [c.strip() for c in first] == ["python3 -m venv .venv", ". .venv/bin/activate", "pip install .", "hiball demo"]
     ci = (README.parent / ".ci" / "run").read_text()
     assert "exec scripts/test" in ci

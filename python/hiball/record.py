@@ -1,4 +1,4 @@
-"""Recordings of tracking sessions (MCAP) and their replay (issue 6 item 4).
+"""Recordings of tracking sessions (MCAP) and their replay.
 
 ``hiball serve --record FILE.mcap`` writes every measurement the hardware returned (request,
 raw counts, centroid and variance), every estimate, periodic LED-database snapshots and the run

@@ -25,7 +25,7 @@ run. The optimizer makes a small adjustment to the parameters and the process is
   LED choice — a different parameter sends the tracker down a different sequence of LEDs, so
   the measurement noise it draws (one stream) differs from there on — and one run's metric
   changes by up to ±30 % between neighbouring parameter points. Powell's line searches and its
-  "keep the lowest" then chase noise: session 1's tuning with 4–12 runs of two paths improved
+  "keep the lowest" then chase noise: an earlier tuning with 4–12 runs of two paths improved
   its training runs by 11–21 % and made held-out runs 9–10 % worse. Averaging 12 runs (four
   built-in paths × three seeds) brings the objective's jitter to ~2–8 % (e.g. 1.344 vs 1.455 mm
   at points 0.017 decades apart), below the effects worth finding (a decade of orientation μ

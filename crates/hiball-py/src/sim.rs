@@ -200,7 +200,7 @@ impl PyLab {
         to_json(self.inner.config())
     }
 
-    /// Act out faults from now on (issue 4), given as JSON: `occlusions` (list of `from_s`,
+    /// Act out faults from now on, given as JSON: `occlusions` (list of `from_s`,
     /// `to_s`, `lenses`, optional `ball`), `dead_leds`, `panel_shifts` (`at_s`, `panel`,
     /// `offset_m`), `wild_fraction`, `seed`. They happen inside the simulated hardware. Bad
     /// values raise `ValueError` naming the field.
@@ -503,13 +503,13 @@ fn simulate<'py>(
     Ok(d)
 }
 
-/// The fault scenarios (issue 4): a list of `(name, summary, criterion)`, in order.
+/// The fault scenarios: a list of `(name, summary, criterion)`, in order.
 #[pyfunction]
 fn scenario_list() -> Vec<(String, String, String)> {
     sim::SCENARIOS.iter().map(|s| (s.name.to_string(), s.summary.to_string(), s.criterion.to_string())).collect()
 }
 
-/// Run fault scenario `name` with `seed` (issue 4; `hiball::sim::Scenario`): the lab acts out
+/// Run fault scenario `name` with `seed` (`hiball::sim::Scenario`): the lab acts out
 /// the scenario's faults, the tracker runs with acquisition on, and the run is scored against
 /// the scenario's pass criterion. Returns a dict: `report_json` (the report: metrics, relock
 /// times, every check and `passed`), the log arrays as `simulate` gives them, `stats`, the true
@@ -650,7 +650,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// acquisition (issue 4, paper §5.5) — kept in this one block
+// acquisition (paper §5.5) — kept in this one block
 
 /// Acquire ball `ball` of `lab` from nothing (paper §5.5: scan every 13th LED with the central
 /// LEPD, sample a patch around the hit, disambiguate the views, verify by selective measurement),

@@ -1,5 +1,5 @@
 """``hiball replay FILE.mcap [--tuning FILE] [--json]``: re-run the filter on a recording's
-measurements and compare its estimates with the recorded ones (issue 6 item 4). With the
+measurements and compare its estimates with the recorded ones. With the
 recorded tuning every estimate must come out bit for bit the same; with another the report gives
 the position and orientation RMS and maximum differences."""
 
