@@ -134,3 +134,21 @@ def test_one_pose_path_error_names_the_file(tmp_path):
     one.write_text("0 1 1 1.5 0 0 0 1\n")
     with pytest.raises(ValueError, match=r"one\.tum: holds one pose"):
         lab.build_lab(path=str(one), duration_s=1.0)
+
+
+def test_simulate_takes_a_layout_file(tmp_path):
+    from pathlib import Path
+
+    layout = Path(__file__).resolve().parents[1] / "crates" / "hiball-core" / "data" / "rectangle.toml"
+    r = _cli("simulate", "--layout", str(layout), "--duration", "1", "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    on_layout = json.loads(r.stdout)
+    assert on_layout["config"]["layout"] == str(layout)
+    built_in = json.loads(_cli("simulate", "--duration", "1", "--json", cwd=tmp_path).stdout)
+    # Another ceiling: other LEDs seen, with other installation errors.
+    assert (on_layout["leds_measured"], on_layout["led_error_rms_mm_initial_all_measured"]) != (
+        built_in["leds_measured"], built_in["led_error_rms_mm_initial_all_measured"])
+    r = _cli("lab", "--layout", str(layout), "--json", cwd=tmp_path)
+    expected = json.loads(r.stdout)["leds"]
+    default = json.loads(_cli("lab", "--json", cwd=tmp_path).stdout)["leds"]
+    assert expected != default  # the layout really is another ceiling
