@@ -194,9 +194,11 @@ def test_malformed_layout_names_file_and_line(capsys, tmp_path):
 
 def test_missing_layout_file_is_an_error(capsys, tmp_path):
     missing = tmp_path / "nowhere.toml"
-    rc, _, err = run(capsys, "--layout", str(missing))
-    assert rc == 2
-    assert str(missing) in err
+    # Refused while the command line is parsed, before any work: argparse's usage error.
+    with pytest.raises(SystemExit) as e:
+        cli.main(["lab", "--layout", str(missing)])
+    assert e.value.code == 2
+    assert str(missing) in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("pose", ["1,2,3", "1,2,3,4,5", "a,b,c,d", "1,2,nan,0", ""])

@@ -158,6 +158,13 @@ def test_demo_writes_its_plots(capsys, tmp_path):
     assert cli.main(["demo", "--duration", "2", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "Ours beside the paper" in text and str(out) in text
+    from hiball.commands.demo import TABLE_WIDTH
+
+    # Readable in a terminal: no line padded with trailing spaces, none wider than the tables'
+    # width (the folder's name, which the user chose, aside).
+    for line in text.splitlines():
+        assert line == line.rstrip(), repr(line)
+        assert len(line) <= TABLE_WIDTH or str(out) in line, line
     for path in ("stationary", "slow", "walk", "vigorous"):
         for plot in ("position-error", "orientation-error", "noise-spectrum", "led-error", "top-view"):
             f = out / f"{path}-{plot}.png"

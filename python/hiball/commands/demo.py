@@ -188,7 +188,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"hiball demo: default lab, seed {args.seed}, {args.duration:g} simulated s per path\n")
     print("Ours beside the paper")
     print(render(comp))
-    print("\nPer path (errors against the simulator's truth; LED: RMS initial→final over LEDs measured ≥ 50 times; LED shape: the same after a best-fit rigid motion of the map)")
+    print("\n" + textwrap.fill(
+        "Per path (errors against the simulator's truth; LED: RMS initial→final over LEDs measured ≥ 50 times; "
+        "LED shape: the same after a best-fit rigid motion of the map)", TABLE_WIDTH))
     print("\n\n".join(render(table, keys=keys) for keys in PER_PATH_GROUPS))
     n = sum(len(v) for v in plots.values())
     print(f"\n{n} plots, demo.json and summary.md written to {os.path.abspath(args.out)}/")
