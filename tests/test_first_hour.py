@@ -152,3 +152,9 @@ def test_simulate_takes_a_layout_file(tmp_path):
     expected = json.loads(r.stdout)["leds"]
     default = json.loads(_cli("lab", "--json", cwd=tmp_path).stdout)["leds"]
     assert expected != default  # the layout really is another ceiling
+
+
+def test_calibrate_in_a_log_has_no_carriage_returns(tmp_path):
+    r = _cli("calibrate", "--out", "cam.json", "--repeats", "5", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "\r" not in r.stderr and (tmp_path / "cam.json").is_file()
