@@ -6,7 +6,9 @@ Every command keeps one contract, enforced here:
 - a bad argument, input file or output folder fails before any work starts, and every failure
   (a usage error, or an error from the package naming its input) is exactly one line on stderr,
   ``hiball CMD: error: …``, with exit status 2;
-- Ctrl-C stops a command with the one line ``hiball CMD: interrupted`` and exit status 130;
+- Ctrl-C stops a command with the one line ``hiball CMD: interrupted`` and exit status 130
+  (the servers, ``serve`` and ``cib-device``, for which Ctrl-C is the way to stop, print their
+  summary instead and exit 0);
 - a closed pipe (``hiball lab --json | head -c 10``) ends the command quietly, exit status 141
   (128 + SIGPIPE, what a shell reports for a program the signal ended);
 - never a traceback (a defect in the program itself is one line too, exit status 1; set

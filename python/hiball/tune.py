@@ -75,9 +75,11 @@ __all__ = [
     "SHIPPED_TUNING",
     "SPACES",
     "aggregate",
+    "check_paths",
     "default_vector",
     "evaluate",
     "expand",
+    "holdout_warnings",
     "load_tuning",
     "run_metric",
     "tracker_fragment",
@@ -264,8 +266,10 @@ def tune(
     ``holdout_duration_s`` (default: ``duration_s``) but never seen by the optimiser.
     ``progress(evals, value, best)`` is called after each evaluation. ``scheduler`` is the
     address of a Dask scheduler (``tcp://host:8786``): the runs then go to its workers (which
-    need this package installed) instead of local processes. Returns a JSON-ready dict (see
-    :func:`write_tuning`)."""
+    need this package installed) instead of local processes; ``workers`` (at least 1; default all
+    local cores) the local processes. Every path is checked first (:func:`check_paths`), before
+    any run. Returns a JSON-ready dict (see :func:`write_tuning`) whose ``warnings`` say what the
+    user must hear (:func:`holdout_warnings`: the held-out metric got worse)."""
     from scipy.optimize import minimize
 
     if not paths:
