@@ -151,7 +151,15 @@ def test_usage_errors_are_one_line_too(tmp_path):
 
 
 def _wait_until_working(proc: subprocess.Popen, seconds: float) -> None:
-    """Give the child ``seconds`` to import and start its work (it must still be running)."""
+    """Wait until the child has loaded the package's compiled core (after that, everything runs
+    under the command line's handlers), then ``seconds`` more for it to start its work; it must
+    still be running."""
+    maps = Path(f"/proc/{proc.pid}/maps")
+    deadline = time.monotonic() + 120
+    while maps.exists() and "_hiball" not in maps.read_text(errors="replace"):
+        assert proc.poll() is None, f"exited early: {proc.returncode}"
+        assert time.monotonic() < deadline, "the child never loaded hiball"
+        time.sleep(0.05)
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         assert proc.poll() is None, f"exited early: {proc.returncode}"
@@ -162,7 +170,7 @@ def _wait_until_working(proc: subprocess.Popen, seconds: float) -> None:
 def test_ctrl_c_is_one_line_and_exit_130(tmp_path, cmd, args, statuses):
     proc = subprocess.Popen([sys.executable, "-m", "hiball.cli", cmd, *args], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        _wait_until_working(proc, 4.0)
+        _wait_until_working(proc, 2.5)
         sent = time.monotonic()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)

@@ -155,5 +155,8 @@ def cli_json(argv):
 
 
 def test_cli_coupon_bad_input_names_it(capsys):
-    assert cli.main(["coupon", "--leds", "/nonexistent/leds.json"]) == 2
+    # Refused while the command line is parsed, before the session runs: a usage error.
+    with pytest.raises(SystemExit) as e:
+        cli.main(["coupon", "--leds", "/nonexistent/leds.json"])
+    assert e.value.code == 2
     assert "/nonexistent/leds.json" in capsys.readouterr().err
