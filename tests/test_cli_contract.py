@@ -78,6 +78,7 @@ BAD_INPUT = [
     ("analyze", ["missing.tum"], ["missing.tum", "no such file"]),
     ("analyze", ["bad.tum"], ["bad.tum:1", "8 fields"]),
     ("analyze", ["dup.tum"], ["dup.tum:3"]),
+    ("analyze", ["one.tum"], ["one.tum: ", "at least 16"]),
     ("analyze", ["one.tum", "--plot", "nodir/psd.png"], ["--plot", "nodir"]),
     ("coupon", ["--leds", "missing.json"], ["--leds", "missing.json"]),
     ("report", ["--out", "afile"], ["--out", "afile"]),

@@ -40,7 +40,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     est = motion.read_tum(args.estimate)
     truth = motion.read_tum(args.truth) if args.truth else None
-    report = analysis.analyze(est, truth, stationary=args.stationary, cutoff_hz=args.cutoff_hz)
+    try:
+        report = analysis.analyze(est, truth, stationary=args.stationary, cutoff_hz=args.cutoff_hz)
+    except ValueError as e:  # about the record as a whole: name its file
+        raise ValueError(f"{args.estimate}: {e}") from None
     if args.plot:
         analysis.write_psd_plot(report, args.plot)
         report["plot"] = args.plot
