@@ -80,4 +80,10 @@ pub trait Hardware {
 
     /// Let `dt_s` seconds pass without measuring (the LED pulse limits may require it).
     fn wait(&mut self, dt_s: f64);
+
+    /// Whether a finite source (a recording served again) has nothing more to give: the
+    /// tracking loop ends there. Default `false` (live hardware and the simulator never run dry).
+    fn exhausted(&self) -> bool {
+        false
+    }
 }

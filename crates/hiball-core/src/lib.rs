@@ -44,6 +44,9 @@
 //!   motion path (§6.2.2). It sits beside the filter, never under it.
 //! - [`tracker`] — the tracking loop: selection → AGC → hardware → filter, one estimate per
 //!   measurement, the lock monitor and reacquisition (§5.3, §5.5).
+//! - [`session`] — the product loop: a tracker driving any [`device::Hardware`] (the simulator,
+//!   an interface board, a recording), acquiring balls that need it, paced or as fast as it
+//!   can, every estimate handed to a list of sinks, scored only where a truth exists.
 //! - [`cib`] — the Ceiling-HiBall Interface Board's framed, CRC-checked protocol, a simulated
 //!   board that speaks it over a byte stream and the host driver that implements
 //!   [`device::Hardware`] over it (§4.3).
@@ -64,6 +67,7 @@ pub mod record;
 pub mod select;
 pub mod sensor;
 pub mod server;
+pub mod session;
 pub mod sim;
 pub mod tracker;
 

@@ -29,8 +29,11 @@
 //! The measurements are those the original tuning asked for: a replay shows what another tuning
 //! makes of the same data, not which LEDs it would have chosen.
 
+pub mod device;
 pub mod mcap;
 pub mod schemas;
+
+pub use device::ReplayDevice;
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -40,6 +43,7 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Quaternion, SMatrix, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
+use crate::acquire::AcquireParams;
 use crate::ball::CameraModel;
 use crate::ceiling::Ceiling;
 use crate::device::{Hardware, MeasureRequest, Measurement};
@@ -142,6 +146,14 @@ pub struct RunMetadata {
     pub balls: Vec<BallStart>,
     /// Free-form notes from the caller (path, seed, lab configuration, command line).
     pub notes: serde_json::Value,
+    /// Every ball started unknown (a cold start, [`Tracker::new_unlocked`]): the `balls`' poses
+    /// are placeholders and acquisition (§5.5) found them. Absent in older files: `false`.
+    #[serde(default)]
+    pub cold_start: bool,
+    /// The acquisition tunables, when the loop (re)acquired every ball that needed it;
+    /// `None`: it never acquired.
+    #[serde(default)]
+    pub acquire: Option<AcquireParams>,
 }
 
 impl RunMetadata {
@@ -176,6 +188,8 @@ impl RunMetadata {
             leds_from_design,
             balls,
             notes,
+            cold_start: (0..tracker.num_balls()).all(|b| tracker.needs_acquisition(b)),
+            acquire: None,
         })
     }
 }
@@ -188,6 +202,9 @@ pub struct MeasurementRecord {
     pub t_request_s: f64,
     /// What the hardware returned.
     pub measurement: Measurement,
+    /// Made by acquisition (§5.5), not by a tracking step: no estimate follows it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub acquisition: bool,
 }
 
 /// One estimate as recorded.
@@ -288,6 +305,9 @@ impl Hardware for Tap<'_> {
     }
     fn wait(&mut self, dt_s: f64) {
         self.inner.wait(dt_s)
+    }
+    fn exhausted(&self) -> bool {
+        self.inner.exhausted()
     }
 }
 
@@ -408,12 +428,27 @@ impl<W: Write> Recorder<W> {
     /// `unix_from_sim_offset_s` maps hardware time to Unix time for the MCAP time stamps;
     /// `layout_toml`, when given, lets replay rebuild a ceiling that is not built in.
     pub fn begin(&mut self, tracker: &Tracker, unix_from_sim_offset_s: f64, layout_toml: Option<String>, notes: serde_json::Value) -> Result<()> {
-        let meta = RunMetadata::of_tracker(tracker, unix_from_sim_offset_s, layout_toml, notes)?;
+        self.begin_session(tracker, unix_from_sim_offset_s, layout_toml, notes, None)
+    }
+
+    /// [`Recorder::begin`] for the product loop: `acquire` is the acquisition tunables when the
+    /// loop (re)acquires every ball that needs it (a replay acquires as it did).
+    pub fn begin_session(&mut self, tracker: &Tracker, unix_from_sim_offset_s: f64, layout_toml: Option<String>, notes: serde_json::Value, acquire: Option<&AcquireParams>) -> Result<()> {
+        let mut meta = RunMetadata::of_tracker(tracker, unix_from_sim_offset_s, layout_toml, notes)?;
+        meta.acquire = acquire.cloned();
         self.offset_s = unix_from_sim_offset_s;
         self.write_json(self.ch.metadata, meta.t0_s, &meta)?;
         self.snapshot(meta.t0_s, tracker.led_database())?;
         self.next_snapshot_s = meta.t0_s + self.opts.led_snapshot_every_s;
         self.last_t_s = meta.t0_s;
+        Ok(())
+    }
+
+    /// Record one measurement that acquisition made (`t_request_s`: the hardware time of its
+    /// request); no estimate follows it.
+    pub fn record_acquisition(&mut self, t_request_s: f64, m: &Measurement) -> Result<()> {
+        self.write_json(self.ch.measurement, m.t_s, &MeasurementRecord { t_request_s, measurement: *m, acquisition: true })?;
+        self.summary.measurements += 1;
         Ok(())
     }
 
@@ -466,7 +501,7 @@ impl<W: Write> Recorder<W> {
     /// a cycle without a candidate; the estimate `e` after it; a snapshot when one is due.
     pub fn record(&mut self, measured: Option<(f64, &Measurement)>, e: &Estimate, tracker: &Tracker) -> Result<()> {
         if let Some((t_request_s, m)) = measured {
-            self.write_json(self.ch.measurement, m.t_s, &MeasurementRecord { t_request_s, measurement: *m })?;
+            self.write_json(self.ch.measurement, m.t_s, &MeasurementRecord { t_request_s, measurement: *m, acquisition: false })?;
             self.summary.measurements += 1;
         }
         self.write_json(self.ch.estimate, e.t_s, &EstimateRecord::of(e, tracker))?;
@@ -667,7 +702,11 @@ impl Recording {
             let pose = Isometry3::from_parts(Translation3::new(s.position_m[0], s.position_m[1], s.position_m[2]), UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z)));
             initial.push((pose, p0));
         }
-        let mut tracker = Tracker::new(ceiling, meta.sensor.clone(), cameras, initial, meta.t0_s, config)?;
+        let mut tracker = if meta.cold_start {
+            Tracker::new_unlocked(ceiling, meta.sensor.clone(), cameras, meta.t0_s, config)?
+        } else {
+            Tracker::new(ceiling, meta.sensor.clone(), cameras, initial, meta.t0_s, config)?
+        };
         if !meta.leds_from_design {
             let first = self.led_snapshots.first().ok_or_else(|| Error::parse(&self.source, 0, "the LED database did not start from the design, but the recording holds no LED snapshot"))?;
             tracker.set_led_database(first.database.clone())?;
@@ -726,6 +765,22 @@ pub fn replay(rec: &Recording, config: Option<TrackerConfig>, ceiling: Option<Ce
     let config_changed = config.as_ref().is_some_and(|c| *c != rec.metadata.tracker);
     let mut tracker = rec.start_tracker(config, ceiling)?;
     let mut report = ReplayReport { config_changed, truncated: rec.truncated.clone(), ..ReplayReport::default() };
+    let acquired = rec.metadata.cold_start || rec.metadata.acquire.is_some() || rec.events.iter().any(|e| matches!(e, Event::Measurement(m) if m.acquisition));
+    if acquired {
+        // Acquisition's cycles have no estimate of their own: only the whole loop, served the
+        // recorded measurements as a device, reproduces them.
+        let (measurements, out) = replay_as_device(rec, &mut tracker)?;
+        report.measurements = measurements;
+        let wanted: Vec<&EstimateRecord> = rec.estimates().collect();
+        compare(&mut report, wanted.iter().copied().zip(out.iter()));
+        // Estimates only one side has count as differing.
+        let extra = wanted.len().abs_diff(out.len()) as u64;
+        if extra > 0 && report.first_difference_t_s.is_none() {
+            report.first_difference_t_s = wanted.get(out.len().min(wanted.len())).map(|w| w.t_s).or(out.get(wanted.len()).map(|e| e.t_s));
+        }
+        report.estimates += extra;
+        return Ok((report, out));
+    }
     let mut out = Vec::new();
     let (mut sum_p2, mut sum_a2) = (0.0, 0.0);
     let mut pending: Option<&MeasurementRecord> = None;
@@ -771,4 +826,53 @@ pub fn replay(rec: &Recording, config: Option<TrackerConfig>, ceiling: Option<Ce
         report.orientation_rms_rad = (sum_a2 / report.estimates as f64).sqrt();
     }
     Ok((report, out))
+}
+
+/// Run `tracker` on `rec` served as a device ([`ReplayDevice`]) through the product loop, as
+/// recorded (acquiring when it acquired); returns the measurements served and the estimates.
+fn replay_as_device(rec: &Recording, tracker: &mut Tracker) -> Result<(u64, Vec<EstimateRecord>)> {
+    struct Collect(Vec<EstimateRecord>);
+    impl crate::session::EstimateSink for Collect {
+        fn publish(&mut self, step: &crate::session::Step<'_>) -> Result<()> {
+            self.0.push(EstimateRecord::of(step.estimate, step.tracker));
+            Ok(())
+        }
+    }
+    let mut device = ReplayDevice::new(rec);
+    let opts = crate::session::SessionOptions {
+        duration_s: f64::INFINITY,
+        real_time: false,
+        use_acquisition: rec.metadata.acquire.is_some(),
+        acquire: rec.metadata.acquire.clone().unwrap_or_default(),
+    };
+    let mut sink = Collect(Vec::new());
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    crate::session::run(&mut device, tracker, &opts, &mut [&mut sink], &stop, &serde_json::Value::Null)?;
+    Ok((device.served() as u64, sink.0))
+}
+
+/// Compare replayed estimates with the recorded ones, pair by pair, into `report`.
+fn compare<'a>(report: &mut ReplayReport, pairs: impl Iterator<Item = (&'a EstimateRecord, &'a EstimateRecord)>) {
+    let (mut sum_p2, mut sum_a2) = (0.0, 0.0);
+    for (want, got) in pairs {
+        report.estimates += 1;
+        if got.bits_eq(want) {
+            report.identical += 1;
+        } else if report.first_difference_t_s.is_none() {
+            report.first_difference_t_s = Some(want.t_s);
+        }
+        let dp = (0..3).map(|i| (got.position_m[i] - want.position_m[i]).powi(2)).sum::<f64>().sqrt();
+        let da = rotation_between_rad(&got.quat_xyzw, &want.quat_xyzw);
+        sum_p2 += dp * dp;
+        sum_a2 += da * da;
+        report.position_max_m = report.position_max_m.max(dp);
+        report.orientation_max_rad = report.orientation_max_rad.max(da);
+        report.kind_changed += (got.kind != want.kind) as u64;
+        report.locked_recorded += want.locked as u64;
+        report.locked_replayed += got.locked as u64;
+    }
+    if report.estimates > 0 {
+        report.position_rms_m = (sum_p2 / report.estimates as f64).sqrt();
+        report.orientation_rms_rad = (sum_a2 / report.estimates as f64).sqrt();
+    }
 }

@@ -42,7 +42,9 @@ pub const RUN_METADATA: &str = r##"{
         }
       }
     },
-    "notes": {"description": "free-form: path, seed, lab configuration, command line"}
+    "notes": {"description": "free-form: path, seed, lab configuration, command line"},
+    "cold_start": {"type": "boolean", "description": "every ball started unknown and was acquired; the balls' poses are placeholders; absent: false"},
+    "acquire": {"description": "acquisition tunables when the loop acquired every ball that needed it; null or absent: it never acquired"}
   }
 }"##;
 
@@ -59,6 +61,7 @@ pub const MEASUREMENT: &str = r##"{
   },
   "properties": {
     "t_request_s": {"type": "number", "description": "hardware time of the request, s"},
+    "acquisition": {"type": "boolean", "description": "made by acquisition (no estimate follows it); absent: false"},
     "measurement": {
       "type": "object",
       "required": ["t_s", "duration_s", "request", "raw", "strength", "outcome"],

@@ -21,8 +21,8 @@ use serde::Serialize;
 
 use super::serve::{EstimateSink, ServeSummary, Step};
 use super::web::WebServer;
+use crate::ceiling::Ceiling;
 use crate::filter::LedDatabase;
-use crate::sim::Lab;
 use crate::tracker::{StepKind, Tracker};
 use crate::{Error, Result};
 
@@ -287,10 +287,11 @@ pub struct ViewerFeed<'a> {
 }
 
 impl<'a> ViewerFeed<'a> {
-    /// A feed for `lab` (its ceiling and balls; `names` one per ball, or empty for `ball0`,
-    /// `ball1`, ...) on `web`; sets the server's greeting to the `hello` and the design LEDs'
-    /// confidence (0).
-    pub fn new(web: &'a WebServer, lab: &Lab, names: &[String], config: FeedConfig) -> Result<Self> {
+    /// A feed for `num_balls` HiBalls under `ceiling` (`names` one per ball, or empty for
+    /// `ball0`, `ball1`, ...) on `web`; `has_truth` says whether the device is a simulator whose
+    /// steps carry a truth (the viewer then shows the error plots). Sets the server's greeting to
+    /// the `hello` and the design LEDs' confidence (0).
+    pub fn new(web: &'a WebServer, ceiling: &Ceiling, num_balls: usize, names: &[String], has_truth: bool, config: FeedConfig) -> Result<Self> {
         if !(config.display_rate_hz > 0.0 && config.display_rate_hz.is_finite()) {
             return Err(Error::invalid("display_rate_hz", format!("{} is not a positive rate", config.display_rate_hz)));
         }
@@ -299,14 +300,16 @@ impl<'a> ViewerFeed<'a> {
                 return Err(Error::invalid(what, format!("{v} is not a positive number")));
             }
         }
-        let n = lab.num_balls();
+        let n = num_balls;
+        if n == 0 {
+            return Err(Error::invalid("balls", "the feed needs at least one HiBall"));
+        }
         if !names.is_empty() && names.len() != n {
             return Err(Error::invalid("ball names", format!("{} names for {n} balls", names.len())));
         }
         let balls: Vec<BallFeed> = (0..n)
             .map(|i| BallFeed { name: names.get(i).cloned().unwrap_or_else(|| format!("ball{i}")), ..BallFeed::default() })
             .collect();
-        let ceiling = lab.ceiling();
         let (lo, hi) = ceiling.bounds_xy();
         let h = ceiling.height_m();
         let led_position_m = ceiling.leds().iter().flat_map(|l| [l.position_m.x, l.position_m.y, l.position_m.z]).map(|x| round_to(x, 4)).collect();
@@ -314,7 +317,7 @@ impl<'a> ViewerFeed<'a> {
         let hello = Hello {
             r#type: "hello",
             version: FEED_VERSION,
-            simulation: true,
+            simulation: has_truth,
             ceiling: ceiling.name(),
             room: Room { min_m: [lo[0], lo[1], 0.0], max_m: [hi[0], hi[1], h], ceiling_height_m: h },
             led_position_m,
@@ -322,7 +325,7 @@ impl<'a> ViewerFeed<'a> {
             led_prior_sigma_mm: config.led_prior_sigma_m * 1e3,
             balls: balls.iter().enumerate().map(|(i, b)| BallInfo { index: i, name: &b.name, vrpn_sensor: i }).collect(),
             display_rate_hz: config.display_rate_hz,
-            truth_label: TRUTH_LABEL,
+            truth_label: if has_truth { TRUTH_LABEL } else { "" },
         };
         let hello: Arc<str> = to_json(&hello)?.into();
         let feed = ViewerFeed { web, config, balls, hello, estimates_all: 0, next_leds_s: f64::NEG_INFINITY, confidence };

@@ -11,11 +11,12 @@
 //!   (`viewer/`), `broadcast` of text messages to bounded per-client queues.
 //! - [`feed`] — [`ViewerFeed`]: the JSON messages the viewer reads (scene, poses at the
 //!   display rate, LED confidence, noise and error).
-//! - [`serve`] — [`serve_simulation`] / [`serve_simulation_to`]: the simulator's closed loop in
-//!   real time, every estimate handed to a list of [`EstimateSink`]s (VRPN, the viewer, a recorder).
+//! - [`serve`] — the sinks ([`VrpnSink`], [`RecorderSink`]) that the product loop
+//!   ([`crate::session`]) hands every estimate, and [`serve()`], the loop in real time over any
+//!   [`crate::device::Hardware`] with VRPN and an optional recording.
 //!
-//! The server sits at the end of the pipeline: it may use tracker and device types, nothing
-//! depends on it.
+//! The server sits at the end of the pipeline: it may use tracker, device and recording types,
+//! never the simulator; nothing depends on it.
 
 pub mod feed;
 pub mod http;
@@ -26,6 +27,6 @@ pub mod wire;
 pub mod ws;
 
 pub use feed::{FeedConfig, ViewerFeed};
-pub use serve::{serve_simulation, serve_simulation_recorded, serve_simulation_to, EstimateSink, RecorderSink, ServeSummary, Step, VrpnSink};
+pub use serve::{serve, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};
 pub use web::{WebConfig, WebServer, WebStats, DEFAULT_HTTP_PORT, WS_PATH};

@@ -12,7 +12,9 @@ use crate::acquire::{AcquireParams, AcquireSummary};
 use crate::ball::CameraModel;
 use crate::filter::{LedDatabase, ScaatFilter};
 use crate::tracker::{Estimate, Tracker, TrackerConfig};
+use crate::session::{self, EstimateSink, SessionOptions, Step, Truth};
 use crate::{Error, Result};
+use std::sync::atomic::AtomicBool;
 
 /// Which runtime camera model the tracker uses for each ball.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -325,6 +327,27 @@ pub fn start_unlocked_with_cameras(lab: &Lab, config: TrackerConfig, opts: &RunO
     Tracker::new_unlocked(lab.ceiling().clone(), lab.config().sensor.clone(), cameras, lab.now_s_internal(), config)
 }
 
+/// The simulator knows the truth: it scores the product loop's estimates
+/// ([`crate::session::run_scored`]).
+impl Truth for Lab {
+    fn world_from_ball(&self, ball: crate::device::BallIndex, t_s: f64) -> Isometry3<f64> {
+        self.truth().world_from_ball(ball, t_s)
+    }
+}
+
+/// Logs every estimate beside the step's truth (a [`RunLog`]).
+struct LogSink<'a> {
+    log: &'a mut RunLog,
+}
+
+impl EstimateSink for LogSink<'_> {
+    fn publish(&mut self, step: &Step<'_>) -> Result<()> {
+        let truth = step.truth.ok_or_else(|| Error::invalid("run log", "a closed-loop run needs the simulator's truth"))?;
+        self.log.push(step.estimate, &truth);
+        Ok(())
+    }
+}
+
 /// Run the closed loop for `opts.duration_s` simulated seconds: one estimate per measurement
 /// cycle, each logged beside the truth.
 pub fn run_closed_loop(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions) -> Result<(Tracker, RunLog)> {
@@ -363,20 +386,9 @@ pub fn run_closed_loop_with_cameras(
     }
     let mut log = RunLog { start_s: lab.now_s_internal(), ..RunLog::default() };
     log.started_locked = (0..tracker.num_balls()).map(|b| tracker.is_locked(b)).collect();
-    let end = lab.now_s_internal() + duration;
-    while crate::device::Hardware::now_s(lab) < end {
-        // --- acquisition (issue 4): a ball without lock is (re)acquired before it is tracked.
-        if opts.use_acquisition {
-            for b in 0..tracker.num_balls() {
-                if tracker.needs_acquisition(b) && crate::device::Hardware::now_s(lab) < end {
-                    tracker.acquire(lab, b, &opts.acquire)?;
-                }
-            }
-        }
-        let e = tracker.step(lab)?;
-        let truth = lab.truth().world_from_ball(e.ball, e.t_s);
-        log.push(&e, &truth);
-    }
+    let session = SessionOptions { duration_s: duration, real_time: false, use_acquisition: opts.use_acquisition, acquire: opts.acquire.clone() };
+    let stop = AtomicBool::new(false);
+    session::run_scored(lab, &mut tracker, &session, &mut [&mut LogSink { log: &mut log }], &stop, &serde_json::Value::Null)?;
     log.end_s = lab.now_s_internal();
     log.acquisitions = tracker.acquisitions().to_vec();
     Ok((tracker, log))

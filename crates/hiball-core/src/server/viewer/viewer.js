@@ -113,6 +113,8 @@
       ledConf = Uint8Array.from(m.led_confidence);
       for (const b of m.balls) ball(b.index).name = b.name;
       document.getElementById('truth-label').textContent = m.truth_label || '';
+      // Error plots only where a truth exists (the simulator); a real device has none.
+      document.getElementById('error-section').hidden = !m.simulation;
       resetCamera();
     } else if (m.type === 'leds') {
       if (m.confidence.length === ledConf.length) ledConf = Uint8Array.from(m.confidence);
