@@ -7,8 +7,8 @@ use hiball::ceiling::Ceiling;
 use hiball::device::Hardware;
 use hiball::motion::{generated_path, Room};
 use hiball::record::{replay, Event, Recorder, RecorderOptions, Recording, Tap};
-use hiball::server::{serve_simulation_recorded, VrpnServer};
-use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
+use hiball::server::{serve_recorded, VrpnServer};
+use hiball::sim::{session_options, start_run, start_tracker, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
 
 fn lab(duration_s: f64, seed: u64) -> Lab {
@@ -142,7 +142,9 @@ fn serve_records_what_it_publishes() {
     let mut rec = Recorder::create(&path, RecorderOptions::default()).unwrap();
     let opts = RunOptions { duration_s: 0.2, ..RunOptions::default() };
     let stop = AtomicBool::new(false);
-    let summary = serve_simulation_recorded(&mut lab, TrackerConfig::default(), &opts, &server, &stop, Some(&mut rec)).unwrap();
+    let mut tracker = start_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
+    let session = session_options(&lab, &opts, true);
+    let summary = serve_recorded(&mut lab, &mut tracker, &session, &server, &stop, &mut rec).unwrap();
     let written = rec.finish(None).unwrap();
     assert_eq!(written.estimates, summary.steps);
     let rec = Recording::read(&path, false).unwrap();

@@ -17,8 +17,8 @@ use rand_chacha::ChaCha8Rng;
 
 use hiball::ceiling::Ceiling;
 use hiball::motion::{generated_path, Room};
-use hiball::server::{serve_simulation, wire, VrpnConfig, VrpnServer};
-use hiball::sim::{run_closed_loop, Lab, LabConfig, RunOptions};
+use hiball::server::{serve, wire, VrpnConfig, VrpnServer};
+use hiball::sim::{run_closed_loop, session_options, start_run, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
 
 fn lab() -> Lab {
@@ -152,7 +152,9 @@ fn random_churn_during_a_served_run_changes_nothing_and_stays_bounded() {
     let summary = std::thread::scope(|scope| {
         let run = scope.spawn(|| {
             let mut lab = lab();
-            let s = serve_simulation(&mut lab, TrackerConfig::default(), &opts, &server, &stop);
+            let mut tracker = start_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
+            let session = session_options(&lab, &opts, true);
+            let s = serve(&mut lab, &mut tracker, &session, &server, &stop);
             running.store(false, Ordering::SeqCst);
             s
         });

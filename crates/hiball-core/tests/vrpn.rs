@@ -966,8 +966,8 @@ fn clients_leaving_are_disconnects_not_drops() {
 fn simulation_served_in_real_time_reaches_a_client_near_the_truth() {
     use hiball::ceiling::Ceiling;
     use hiball::motion::{generated_path, Room};
-    use hiball::server::serve_simulation;
-    use hiball::sim::{Lab, LabConfig, RunOptions};
+    use hiball::server::serve;
+    use hiball::sim::{session_options, start_run, Lab, LabConfig, RunOptions};
     use hiball::tracker::TrackerConfig;
     use std::sync::atomic::AtomicBool;
 
@@ -984,7 +984,9 @@ fn simulation_served_in_real_time_reaches_a_client_near_the_truth() {
     let (summary, lab) = std::thread::scope(|s| {
         let run = s.spawn(|| {
             let mut lab = lab;
-            let summary = serve_simulation(&mut lab, TrackerConfig::default(), &opts, &server, &stop).unwrap();
+            let mut tracker = start_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
+            let session = session_options(&lab, &opts, true);
+            let summary = serve(&mut lab, &mut tracker, &session, &server, &stop).unwrap();
             (summary, lab)
         });
         while !run.is_finished() {

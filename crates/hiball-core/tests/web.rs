@@ -280,8 +280,8 @@ fn shutdown_sends_going_away() {
 fn served_simulation_feeds_the_viewer() {
     use hiball::ceiling::Ceiling;
     use hiball::motion::{generated_path, Room};
-    use hiball::server::{serve_simulation_to, EstimateSink, VrpnServer, VrpnSink};
-    use hiball::sim::{Lab, LabConfig, RunOptions};
+    use hiball::server::{EstimateSink, VrpnServer, VrpnSink};
+    use hiball::sim::{session_options, start_run, Lab, LabConfig, RunOptions};
     use hiball::tracker::TrackerConfig;
 
     let (web, _) = server_with_log(WebConfig::default());
@@ -291,7 +291,7 @@ fn served_simulation_feeds_the_viewer() {
     let paths = vec![generated_path("stationary", 2.0, 3, &room).unwrap(), generated_path("slow", 2.0, 4, &room).unwrap()];
     let mut lab = Lab::new(ceiling, paths, LabConfig::default()).unwrap();
     let names = vec!["head".to_string(), "hand".to_string()];
-    let mut feed = ViewerFeed::new(&web, &lab, &names, FeedConfig { led_period_s: 0.25, ..FeedConfig::default() }).unwrap();
+    let mut feed = ViewerFeed::new(&web, lab.ceiling(), lab.num_balls(), &names, true, FeedConfig { led_period_s: 0.25, ..FeedConfig::default() }).unwrap();
     let mut c = Client::connect(web.port());
     let hello: serde_json::Value = serde_json::from_str(&c.text()).unwrap();
     assert_eq!(hello["type"], "hello");
@@ -311,7 +311,9 @@ fn served_simulation_feeds_the_viewer() {
         let run = s.spawn(|| {
             let mut vrpn_sink = VrpnSink::new(&vrpn);
             let sinks: &mut [&mut dyn EstimateSink] = &mut [&mut vrpn_sink, &mut feed];
-            serve_simulation_to(&mut lab, TrackerConfig::default(), &opts, sinks, &stop).unwrap()
+            let mut tracker = start_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
+            let session = session_options(&lab, &opts, true);
+            hiball::session::run_scored(&mut lab, &mut tracker, &session, sinks, &stop, &serde_json::Value::Null).unwrap()
         });
         while let Some(f) = c.frame() {
             if f.opcode != Opcode::Text {

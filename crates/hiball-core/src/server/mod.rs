@@ -27,6 +27,6 @@ pub mod wire;
 pub mod ws;
 
 pub use feed::{FeedConfig, ViewerFeed};
-pub use serve::{serve, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
+pub use serve::{serve, serve_recorded, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};
 pub use web::{WebConfig, WebServer, WebStats, DEFAULT_HTTP_PORT, WS_PATH};

@@ -99,14 +99,15 @@ impl<W: Write> EstimateSink for RecorderSink<'_, W> {
 }
 
 /// Run the product loop on `hw` with `tracker` as `opts` say (set `opts.real_time` to pace it by
-/// the wall clock), publishing every locked estimate on `server` (see [`VrpnSink`]) and
-/// recording every measurement and estimate on `recorder` when given ([`Recorder::begin`] is
-/// called here, [`Recorder::finish`] is the caller's). Stops early when `stop` is set.
-pub fn serve(hw: &mut dyn Hardware, tracker: &mut Tracker, opts: &SessionOptions, server: &VrpnServer, stop: &AtomicBool, recorder: Option<&mut Recorder<impl Write>>) -> Result<ServeSummary> {
+/// the wall clock), publishing every locked estimate on `server` (see [`VrpnSink`]). Stops
+/// early when `stop` is set.
+pub fn serve(hw: &mut dyn Hardware, tracker: &mut Tracker, opts: &SessionOptions, server: &VrpnServer, stop: &AtomicBool) -> Result<ServeSummary> {
+    session::run(hw, tracker, opts, &mut [&mut VrpnSink::new(server)], stop, &serde_json::Value::Null)
+}
+
+/// [`serve()`], recording every measurement (acquisition's too) and estimate on `recorder`
+/// ([`Recorder::begin_session`] is called here, [`Recorder::finish`] is the caller's).
+pub fn serve_recorded<W: Write>(hw: &mut dyn Hardware, tracker: &mut Tracker, opts: &SessionOptions, server: &VrpnServer, stop: &AtomicBool, recorder: &mut Recorder<W>) -> Result<ServeSummary> {
     let mut vrpn = VrpnSink::new(server);
-    let notes = serde_json::Value::Null;
-    match recorder {
-        Some(r) => session::run(hw, tracker, opts, &mut [&mut vrpn, &mut RecorderSink::new(r, "serve")], stop, &notes),
-        None => session::run(hw, tracker, opts, &mut [&mut vrpn], stop, &notes),
-    }
+    session::run(hw, tracker, opts, &mut [&mut vrpn, &mut RecorderSink::new(recorder, "serve")], stop, &serde_json::Value::Null)
 }

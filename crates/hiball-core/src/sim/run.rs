@@ -327,6 +327,22 @@ pub fn start_unlocked_with_cameras(lab: &Lab, config: TrackerConfig, opts: &RunO
     Tracker::new_unlocked(lab.ceiling().clone(), lab.config().sensor.clone(), cameras, lab.now_s_internal(), config)
 }
 
+/// The product loop's options for a run of `opts` on `lab` (`opts.duration_s`, at most the
+/// lab's paths; acquisition as `opts` say), paced by the wall clock when `real_time`.
+pub fn session_options(lab: &Lab, opts: &RunOptions, real_time: bool) -> SessionOptions {
+    SessionOptions { duration_s: opts.duration_s.min(lab.duration_s()), real_time, use_acquisition: opts.use_acquisition, acquire: opts.acquire.clone() }
+}
+
+/// The tracker a run of `opts` on `lab` starts with: from nothing when `opts` acquire at the
+/// start, else from the perturbed true pose ([`start_tracker_with_cameras`]).
+pub fn start_run(lab: &Lab, config: TrackerConfig, opts: &RunOptions, cameras: Option<Vec<CameraModel>>) -> Result<Tracker> {
+    if opts.use_acquisition && opts.acquire_at_start {
+        start_unlocked_with_cameras(lab, config, opts, cameras)
+    } else {
+        start_tracker_with_cameras(lab, config, opts, cameras)
+    }
+}
+
 /// The simulator knows the truth: it scores the product loop's estimates
 /// ([`crate::session::run_scored`]).
 impl Truth for Lab {
@@ -372,12 +388,8 @@ pub fn run_closed_loop_with_cameras(
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
         return Err(Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s)));
     }
-    let duration = opts.duration_s.min(lab.duration_s());
-    let mut tracker = if opts.use_acquisition && opts.acquire_at_start {
-        start_unlocked_with_cameras(lab, config, opts, cameras)?
-    } else {
-        start_tracker_with_cameras(lab, config, opts, cameras)?
-    };
+    let session = session_options(lab, opts, false);
+    let mut tracker = start_run(lab, config, opts, cameras)?;
     if let Some(db) = leds {
         tracker.set_led_database(db)?;
     }
@@ -386,7 +398,6 @@ pub fn run_closed_loop_with_cameras(
     }
     let mut log = RunLog { start_s: lab.now_s_internal(), ..RunLog::default() };
     log.started_locked = (0..tracker.num_balls()).map(|b| tracker.is_locked(b)).collect();
-    let session = SessionOptions { duration_s: duration, real_time: false, use_acquisition: opts.use_acquisition, acquire: opts.acquire.clone() };
     let stop = AtomicBool::new(false);
     session::run_scored(lab, &mut tracker, &session, &mut [&mut LogSink { log: &mut log }], &stop, &serde_json::Value::Null)?;
     log.end_s = lab.now_s_internal();
