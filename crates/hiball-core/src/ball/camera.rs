@@ -62,7 +62,12 @@ impl ViewCamera {
         if !(row3_norm > 0.0) {
             return Err("view_matrix third row is zero".into());
         }
-        v /= row3_norm;
+        // A matrix already normalised (as `to_json` writes it) keeps its bits: dividing by a
+        // norm within rounding of 1 would move them, and a model read back from its file would
+        // not be the model written (a recording's replay would then differ in the last bits).
+        if (row3_norm - 1.0).abs() > 4.0 * f64::EPSILON {
+            v /= row3_norm;
+        }
         let m = v.fixed_view::<3, 3>(0, 0).into_owned();
         let scale = m.norm();
         let m_inv = match m.try_inverse() {
