@@ -522,3 +522,28 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn a_wait_that_is_not_a_number_negative_or_endless_is_refused_not_acked() {
+    let l = lab(9, 0.5);
+    let (mut raw, handle) = Raw::new(device_for(l, DeviceConfig { log: quiet(), ..DeviceConfig::default() }));
+    raw.send(&Packet { seq: 1, msg: Message::Hello(Hello { min_version: 1, max_version: 1, window: 8, first_seq: 10 }) });
+    let _caps = raw.next();
+    let mut seq = 10;
+    for bad in [1e300, f64::NAN, -1e-3, f64::INFINITY, 3600.5] {
+        raw.send(&Packet { seq, msg: Message::Wait { dt_s: bad } });
+        let answer = raw.next();
+        let p = Packet::parse(&answer).unwrap();
+        assert_eq!(p.seq, seq);
+        let Message::Error { code, text } = p.msg else { panic!("WAIT {bad}: ERROR expected, got {:?}", p.msg) };
+        assert_eq!(code, ErrorCode::Invalid, "WAIT {bad}");
+        assert!(text.contains("dt_s"), "{text}");
+        seq += 1;
+    }
+    // A sensible WAIT is ACKed with the clock moved on by it (the refused ones did not move it).
+    raw.send(&Packet { seq, msg: Message::Wait { dt_s: 0.25 } });
+    let Message::Ack { now_s } = Packet::parse(&raw.next()).unwrap().msg else { panic!("ACK expected") };
+    assert_eq!(now_s, 0.25);
+    drop(raw);
+    handle.join().unwrap();
+}

@@ -48,6 +48,14 @@ struct ViewCamera {
 
 impl ViewCamera {
     fn new(view_matrix: Matrix3x4<f64>, active_side_m: f64, deviation_m: Box<DeviationTable>) -> std::result::Result<ViewCamera, String> {
+        Self::build(view_matrix, active_side_m, deviation_m, false)
+    }
+
+    /// [`ViewCamera::new`]; with `keep_normalised`, a matrix whose third row is already of unit
+    /// norm to rounding (as `to_json` writes it) keeps its bits — dividing by a norm within
+    /// rounding of 1 would move them, and a model read back from its file (or a recording)
+    /// would not be the model written.
+    fn build(view_matrix: Matrix3x4<f64>, active_side_m: f64, deviation_m: Box<DeviationTable>, keep_normalised: bool) -> std::result::Result<ViewCamera, String> {
         if !view_matrix.iter().all(|x| x.is_finite()) {
             return Err("view_matrix has a non-finite entry".into());
         }
@@ -62,10 +70,7 @@ impl ViewCamera {
         if !(row3_norm > 0.0) {
             return Err("view_matrix third row is zero".into());
         }
-        // A matrix already normalised (as `to_json` writes it) keeps its bits: dividing by a
-        // norm within rounding of 1 would move them, and a model read back from its file would
-        // not be the model written (a recording's replay would then differ in the last bits).
-        if (row3_norm - 1.0).abs() > 4.0 * f64::EPSILON {
+        if !(keep_normalised && (row3_norm - 1.0).abs() <= 4.0 * f64::EPSILON) {
             v /= row3_norm;
         }
         let m = v.fixed_view::<3, 3>(0, 0).into_owned();
@@ -350,7 +355,7 @@ impl CameraModel {
                 return Err(Error::parse(source, line_of_view(i), format!("views[{i}]: view must be {i}, got {}", f.view)));
             }
             let m = Matrix3x4::from_fn(|r, k| f.view_matrix[r][k]);
-            let cam = ViewCamera::new(m, f.active_side_m, f.deviation_m)
+            let cam = ViewCamera::build(m, f.active_side_m, f.deviation_m, true)
                 .map_err(|msg| Error::parse(source, line_of_view(i), format!("view {i}: {msg}")))?;
             views.push(cam);
         }

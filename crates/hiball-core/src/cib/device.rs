@@ -22,6 +22,11 @@ use crate::device::{Hardware, MeasureRequest};
 use crate::sensor::LedDrive;
 use crate::{Error, Result};
 
+/// Longest `WAIT` the device executes, seconds: an hour (chosen; a host waits a cycle, an LED's
+/// off-time or, after a reconnection, the clocks' difference — never this long). A longer, a
+/// negative or a non-finite `dt_s` is refused with `ERROR` (invalid), never ACKed.
+pub const MAX_WAIT_S: f64 = 3600.0;
+
 /// Answers kept for retransmitted requests (a power of two above [`MAX_WINDOW`]).
 pub const CACHE: usize = 128;
 
@@ -382,6 +387,11 @@ impl<H: Hardware> CibDevice<H> {
                     Packet { seq: p.seq, msg: Message::Error { code, text: &text } }.encode(&mut wire)
                 }
             },
+            Message::Wait { dt_s } if !(dt_s.is_finite() && (0.0..=MAX_WAIT_S).contains(&dt_s)) => {
+                self.stats.errors_sent += 1;
+                let text = format!("WAIT dt_s {dt_s} must be finite and in [0, {MAX_WAIT_S}] s");
+                Packet { seq: p.seq, msg: Message::Error { code: ErrorCode::Invalid, text: &text } }.encode(&mut wire)
+            }
             Message::Wait { dt_s } => {
                 self.hw.wait(dt_s);
                 self.stats.waits += 1;
