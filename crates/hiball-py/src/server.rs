@@ -8,8 +8,19 @@ use std::time::Duration;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use hiball::record::{Recorder, RecorderOptions};
-use hiball::server::{self, EstimateSink, RecorderSink, FeedConfig, ViewerFeed, VrpnConfig, VrpnServer, VrpnSink, WebServer};
+use numpy::ndarray::{Array1, Array2};
+use numpy::IntoPyArray;
+
+use hiball::ball::{CameraModel, HiBall};
+use hiball::ceiling::Ceiling;
+use hiball::cib::{CibHost, HostConfig, TcpConnector};
+use hiball::device::Hardware;
+use hiball::record::{EstimateRecord, RecordSummary, Recorder, RecorderOptions, Recording, ReplayDevice};
+use hiball::sensor::SensorParams;
+use hiball::server::{EstimateSink, FeedConfig, RecorderSink, ViewerFeed, VrpnConfig, VrpnServer, VrpnSink, WebServer};
+use hiball::session::{self, SessionOptions, SessionSummary, Step};
+use hiball::sim;
+use hiball::tracker::Tracker;
 
 use crate::errors::{py_result, to_py};
 use crate::sim::{configs, PyLab};
@@ -124,13 +135,143 @@ impl PyWebServer {
     }
 }
 
+/// Everything the loop publishes to, built from the Python arguments.
+struct Outputs<'a> {
+    vrpn: Option<&'a VrpnServer>,
+    web: Option<&'a WebServer>,
+    names: Vec<String>,
+    display_rate_hz: f64,
+    record: Option<&'a str>,
+    keep_estimates: bool,
+}
+
+/// Every estimate kept (for `keep_estimates`).
+#[derive(Default)]
+struct KeepSink(Vec<EstimateRecord>);
+
+impl EstimateSink for KeepSink {
+    fn publish(&mut self, step: &Step<'_>) -> hiball::Result<()> {
+        self.0.push(EstimateRecord::of(step.estimate, step.tracker));
+        Ok(())
+    }
+}
+
+type Ran = (SessionSummary, Option<RecordSummary>, Vec<EstimateRecord>);
+
+/// Run `run` (the product loop with the sinks it is given) on its own thread, so that this one
+/// can watch for Ctrl-C and other signals whose Python handlers raise (they stop it cleanly
+/// after the current step); the recording is closed even when the loop fails.
+fn drive<'py>(
+    py: Python<'py>,
+    (ceiling, num_balls, led_sigma_m): (&Ceiling, usize, f64),
+    has_truth: bool,
+    out: &Outputs<'_>,
+    run: impl FnOnce(&mut [&mut dyn EstimateSink], &AtomicBool) -> hiball::Result<SessionSummary> + Send,
+) -> PyResult<Ran> {
+    let mut feed = match out.web {
+        Some(w) => {
+            let feed_config = FeedConfig { display_rate_hz: out.display_rate_hz, led_prior_sigma_m: led_sigma_m, ..FeedConfig::default() };
+            Some(py_result(ViewerFeed::new(w, ceiling, num_balls, &out.names, has_truth, feed_config))?)
+        }
+        None => None,
+    };
+    let mut recorder = match out.record {
+        Some(path) => Some(py_result(Recorder::create(path, RecorderOptions::default()))?),
+        None => None,
+    };
+    let stop = AtomicBool::new(false);
+    let keep = out.keep_estimates;
+    let vrpn = out.vrpn;
+    let result = std::thread::scope(|scope| {
+        let handle = scope.spawn(|| {
+            let mut vrpn_sink = vrpn.map(VrpnSink::new);
+            let mut kept = KeepSink::default();
+            let mut sinks: Vec<&mut dyn EstimateSink> = Vec::new();
+            if let Some(v) = vrpn_sink.as_mut() {
+                sinks.push(v);
+            }
+            if let Some(f) = feed.as_mut() {
+                sinks.push(f);
+            }
+            let mut record_sink = recorder.as_mut().map(|r| RecorderSink::new(r, "serve"));
+            if let Some(r) = record_sink.as_mut() {
+                sinks.push(r);
+            }
+            if keep {
+                sinks.push(&mut kept);
+            }
+            let served = run(&mut sinks, &stop);
+            drop(sinks);
+            drop(record_sink);
+            // Close the recording even when serving failed: what it holds is valid.
+            let written = recorder.as_mut().map(|r| r.finish(None)).transpose();
+            Ok::<_, hiball::Error>((served?, written?, kept.0))
+        });
+        while !handle.is_finished() {
+            py.detach(|| std::thread::sleep(Duration::from_millis(20)));
+            if py.check_signals().is_err() {
+                stop.store(true, Ordering::SeqCst);
+            }
+        }
+        handle.join()
+    });
+    match result {
+        Ok(r) => py_result(r),
+        Err(_) => Err(to_py(hiball::Error::invalid("serve", "the tracking loop panicked"))),
+    }
+}
+
+fn summary_dict<'py>(py: Python<'py>, ran: &Ran, has_truth: bool) -> PyResult<Bound<'py, PyDict>> {
+    let (s, written, kept) = ran;
+    let text = serde_json::to_string(s).map_err(|e| to_py(hiball::Error::invalid("summary", e.to_string())))?;
+    let d: Bound<'py, PyDict> = py.import("json")?.call_method1("loads", (text,))?.cast_into()?;
+    if let Some(w) = written {
+        let r = PyDict::new(py);
+        r.set_item("measurements", w.measurements)?;
+        r.set_item("estimates", w.estimates)?;
+        r.set_item("led_snapshots", w.led_snapshots)?;
+        r.set_item("bytes", w.bytes)?;
+        d.set_item("record", r)?;
+    }
+    d.set_item("truth", has_truth)?;
+    if !kept.is_empty() {
+        let n = kept.len();
+        let (mut t, mut ball, mut kind, mut locked) = (Array1::<f64>::zeros(n), Array1::<u8>::zeros(n), Array1::<u8>::zeros(n), Array1::<bool>::from_elem(n, false));
+        let (mut pos, mut quat, mut std) = (Array2::<f64>::zeros((n, 3)), Array2::<f64>::zeros((n, 4)), Array1::<f64>::zeros(n));
+        for (i, e) in kept.iter().enumerate() {
+            t[i] = e.t_s;
+            ball[i] = e.ball;
+            kind[i] = e.kind;
+            locked[i] = e.locked;
+            std[i] = e.position_std_m;
+            for k in 0..3 {
+                pos[[i, k]] = e.position_m[k];
+            }
+            for k in 0..4 {
+                quat[[i, k]] = e.quat_xyzw[k];
+            }
+        }
+        let est = PyDict::new(py);
+        est.set_item("t_s", t.into_pyarray(py))?;
+        est.set_item("ball", ball.into_pyarray(py))?;
+        est.set_item("position_m", pos.into_pyarray(py))?;
+        est.set_item("quat_xyzw", quat.into_pyarray(py))?;
+        est.set_item("kind", kind.into_pyarray(py))?;
+        est.set_item("locked", locked.into_pyarray(py))?;
+        est.set_item("position_std_m", std.into_pyarray(py))?;
+        d.set_item("estimates", est)?;
+    }
+    Ok(d)
+}
+
 /// Run the closed loop on `lab` in real time (paced by the simulated hardware clock) for the run
 /// options' `duration_s`, publishing every locked estimate on `server` (VRPN sensor = ball
 /// index) and, with `web`, feeding the live viewer (`ball_names`: one per ball; pose messages at
 /// `display_rate_hz` per ball), recording every measurement and estimate to the MCAP file
-/// `record` when given. Ctrl-C (SIGINT) stops it cleanly after the current step. Returns a
-/// summary dict: `steps`, `published`, `unlocked`, `sim_duration_s`, `max_lag_s`, `stopped` (and
-/// `record`: counts and bytes, when recording).
+/// `record` when given. Ctrl-C (SIGINT), and any signal whose Python handler raises, stops it
+/// cleanly after the current step. Returns a summary dict: `steps`, `published`, `unlocked`,
+/// `sim_duration_s`, `max_lag_s`, `stopped`, `first_locked_s`, ... (and `record`: counts and
+/// bytes, when recording).
 #[pyfunction]
 #[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=60.0, record=None))]
 #[allow(clippy::too_many_arguments)]
@@ -146,73 +287,142 @@ fn serve_simulation<'py>(
     record: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
-    let srv = server.server()?;
-    let names = ball_names.unwrap_or_default();
-    let mut feed = match web {
-        Some(w) => {
-            let feed_config = FeedConfig { display_rate_hz, led_prior_sigma_m: config.led_sigma_m, ..FeedConfig::default() };
-            Some(py_result(ViewerFeed::new(w.server()?, &lab.inner, &names, feed_config))?)
-        }
-        None => None,
-    };
-    let mut recorder = match record {
-        Some(path) => Some(py_result(Recorder::create(path, RecorderOptions::default()))?),
-        None => None,
-    };
-    let stop = AtomicBool::new(false);
-    let lab_inner = &mut lab.inner;
-    // The loop runs on its own thread so that this one can watch for Ctrl-C.
-    let result = std::thread::scope(|scope| {
-        let run = scope.spawn(|| {
-            let mut vrpn_sink = VrpnSink::new(srv);
-            let mut sinks: Vec<&mut dyn EstimateSink> = vec![&mut vrpn_sink];
-            if let Some(f) = feed.as_mut() {
-                sinks.push(f);
-            }
-            let mut record_sink = recorder.as_mut().map(|r| RecorderSink::new(r, "serve"));
-            if let Some(r) = record_sink.as_mut() {
-                sinks.push(r);
-            }
-            let served = server::serve_simulation_to(lab_inner, config, &opts, &mut sinks, &stop);
-            drop(sinks);
-            drop(record_sink);
-            // Close the recording even when serving failed: what it holds is valid.
-            let written = recorder.as_mut().map(|r| r.finish(None)).transpose();
-            Ok::<_, hiball::Error>((served?, written?))
-        });
-        while !run.is_finished() {
-            py.detach(|| std::thread::sleep(Duration::from_millis(20)));
-            if py.check_signals().is_err() {
-                stop.store(true, Ordering::SeqCst);
-            }
-        }
-        run.join()
-    });
-    let (s, written) = match result {
-        Ok(r) => py_result(r)?,
-        Err(_) => return Err(to_py(hiball::Error::invalid("serve", "the tracking loop panicked"))),
-    };
-    let d = PyDict::new(py);
-    if let Some(w) = written {
-        let r = PyDict::new(py);
-        r.set_item("measurements", w.measurements)?;
-        r.set_item("estimates", w.estimates)?;
-        r.set_item("led_snapshots", w.led_snapshots)?;
-        r.set_item("bytes", w.bytes)?;
-        d.set_item("record", r)?;
+    if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
+        return Err(to_py(hiball::Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s))));
     }
-    d.set_item("steps", s.steps)?;
-    d.set_item("published", s.published)?;
-    d.set_item("unlocked", s.unlocked)?;
-    d.set_item("sim_duration_s", s.sim_duration_s)?;
-    d.set_item("max_lag_s", s.max_lag_s)?;
-    d.set_item("stopped", s.stopped)?;
-    Ok(d)
+    let out = Outputs { vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz, record, keep_estimates: false };
+    let lab = &mut lab.inner;
+    let mut tracker = py_result(sim::start_run(lab, config, &opts, None))?;
+    let session = sim::session_options(lab, &opts, true);
+    let ceiling = tracker.ceiling().clone();
+    let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);
+    let t = &mut tracker;
+    let ran = drive(py, info, true, &out, |sinks, stop| session::run_scored(lab, t, &session, sinks, stop, &serde_json::json!({ "run_options": opts })))?;
+    summary_dict(py, &ran, true)
+}
+
+/// A device named by a `--device` specification other than the simulated lab.
+enum Device {
+    Tcp(Box<CibHost<TcpConnector>>),
+    Replay(Box<ReplayDevice>),
+}
+
+/// Parse a device specification: `tcp://HOST:PORT` or `replay:FILE.mcap`.
+fn parse_device(spec: &str) -> hiball::Result<(&'static str, &str)> {
+    if let Some(addr) = spec.strip_prefix("tcp://") {
+        let (host, port) = addr.rsplit_once(':').ok_or_else(|| hiball::Error::invalid("--device", format!("{spec:?}: write tcp://HOST:PORT")))?;
+        if host.is_empty() || port.parse::<u16>().map_or(true, |p| p == 0) {
+            return Err(hiball::Error::invalid("--device", format!("{spec:?}: write tcp://HOST:PORT with a port 1-65535")));
+        }
+        Ok(("tcp", addr))
+    } else if let Some(path) = spec.strip_prefix("replay:") {
+        if path.is_empty() {
+            return Err(hiball::Error::invalid("--device", format!("{spec:?}: write replay:FILE.mcap")));
+        }
+        Ok(("replay", path))
+    } else {
+        Err(hiball::Error::invalid("--device", format!("{spec:?} is not sim, tcp://HOST:PORT or replay:FILE.mcap")))
+    }
+}
+
+/// Run the product loop on a device that is not the simulated lab: `device` is
+/// `tcp://HOST:PORT` (an interface board speaking the CIB protocol, e.g. `hiball cib-device`)
+/// or `replay:FILE.mcap` (a recording served again in its recorded timing). Over TCP the
+/// tracker knows the built-in lab's ceiling and sensor electronics, one HiBall per ball the
+/// board announces (CAPS), each with the camera model of `camera_file` (else the design
+/// pinhole), and starts from nothing (acquisition, §5.5); a replay rebuilds the tracker from
+/// the recording's metadata (its tuning unless `tracker_config_json` is given) and starts as
+/// it did. There is no truth: no error is scored. Outputs as for `serve_simulation`;
+/// `real_time=False` runs as fast as the device answers; `keep_estimates` returns every
+/// estimate's arrays under `estimates`. The summary also holds `balls`, `device`, and `link`
+/// (TCP counters) or `replay` (measurements served, requests that differed).
+#[pyfunction]
+#[pyo3(signature = (device, tracker_config_json=None, run_options_json=None, server=None, web=None, ball_names=None, display_rate_hz=60.0, record=None, camera_file=None, real_time=true, keep_estimates=false, connect_timeout_s=2.0))]
+#[allow(clippy::too_many_arguments)]
+fn run_device<'py>(
+    py: Python<'py>,
+    device: &str,
+    tracker_config_json: Option<&str>,
+    run_options_json: Option<&str>,
+    server: Option<&PyVrpnServer>,
+    web: Option<&PyWebServer>,
+    ball_names: Option<Vec<String>>,
+    display_rate_hz: f64,
+    record: Option<&str>,
+    camera_file: Option<&str>,
+    real_time: bool,
+    keep_estimates: bool,
+    connect_timeout_s: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (config, opts) = configs(tracker_config_json, run_options_json)?;
+    if opts.duration_s.is_nan() || opts.duration_s <= 0.0 {
+        return Err(to_py(hiball::Error::invalid("duration_s", format!("must be > 0, got {}", opts.duration_s))));
+    }
+    let (kind, target) = py_result(parse_device(device))?;
+    let (mut dev, mut tracker, session) = match kind {
+        "tcp" => {
+            let ceiling = Ceiling::unc_default();
+            let sensor = SensorParams::default();
+            let connector = py_result(TcpConnector::new(target, connect_timeout_s))?;
+            let host = py_result(py.detach(|| CibHost::connect(connector, &ceiling, sensor.clone(), HostConfig::default())))?;
+            let balls = host.caps().balls as usize;
+            if balls == 0 {
+                return Err(to_py(hiball::Error::invalid("--device", format!("{device}: the board announces no HiBall"))));
+            }
+            let camera = match camera_file {
+                Some(path) => py_result(CameraModel::read_json(path))?,
+                None => CameraModel::pinhole(&HiBall::design()),
+            };
+            let tracker = py_result(Tracker::new_unlocked(ceiling, sensor, vec![camera; balls], host.now_s(), config))?;
+            let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: true, acquire: opts.acquire.clone() };
+            (Device::Tcp(Box::new(host)), tracker, session)
+        }
+        _ => {
+            if camera_file.is_some() {
+                return Err(to_py(hiball::Error::invalid("--camera-file", "a replay uses the recorded camera models")));
+            }
+            let rec = py_result(py.detach(|| Recording::read(target, true)))?;
+            let tracker = py_result(rec.start_tracker(tracker_config_json.map(|_| config), None))?;
+            let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: rec.metadata.acquire.is_some(), acquire: rec.metadata.acquire.clone().unwrap_or_default() };
+            (Device::Replay(Box::new(ReplayDevice::new(&rec))), tracker, session)
+        }
+    };
+    let out = Outputs { vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz, record, keep_estimates };
+    let notes = serde_json::json!({ "device": device, "run_options": opts });
+    let ceiling = tracker.ceiling().clone();
+    let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);
+    let t = &mut tracker;
+    let d = &mut dev;
+    let ran = drive(py, info, false, &out, |sinks, stop| {
+        let hw: &mut dyn Hardware = match d {
+            Device::Tcp(h) => h.as_mut(),
+            Device::Replay(r) => r.as_mut(),
+        };
+        session::run(hw, t, &session, sinks, stop, &notes)
+    })?;
+    let dict = summary_dict(py, &ran, false)?;
+    dict.set_item("device", device)?;
+    dict.set_item("balls", tracker.num_balls())?;
+    match &dev {
+        Device::Tcp(h) => {
+            let text = serde_json::to_string(h.stats()).map_err(|e| to_py(hiball::Error::invalid("link", e.to_string())))?;
+            dict.set_item("link", py.import("json")?.call_method1("loads", (text,))?)?;
+        }
+        Device::Replay(r) => {
+            let rd = PyDict::new(py);
+            rd.set_item("measurements", r.len())?;
+            rd.set_item("served", r.served())?;
+            rd.set_item("mismatched", r.mismatched())?;
+            dict.set_item("replay", rd)?;
+        }
+    }
+    Ok(dict)
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVrpnServer>()?;
     m.add_class::<PyWebServer>()?;
     m.add_function(wrap_pyfunction!(serve_simulation, m)?)?;
+    m.add_function(wrap_pyfunction!(run_device, m)?)?;
     Ok(())
 }
