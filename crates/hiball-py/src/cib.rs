@@ -71,16 +71,27 @@ impl PyCibDevice {
         self.port
     }
 
-    /// Serve hosts (one at a time) until the device clock reaches ``until_s`` or Ctrl-C; blocks
-    /// with the GIL released. Returns the counters as a dict.
-    fn serve<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+    /// Serve hosts (one at a time) until the device clock reaches ``until_s``, ``wall_s`` seconds
+    /// of wall time have passed (with or without a host), or a signal whose Python handler
+    /// raises (Ctrl-C); blocks with the GIL released. Returns the counters as a dict.
+    #[pyo3(signature = (wall_s=None))]
+    fn serve<'py>(&self, py: Python<'py>, wall_s: Option<f64>) -> PyResult<Bound<'py, PyAny>> {
+        if let Some(w) = wall_s {
+            if !(w.is_finite() && w > 0.0) {
+                return Err(invalid("wall_s", format!("must be finite and > 0, got {w}")));
+            }
+        }
         let mut device = self.device.lock().map_err(|_| invalid("CibDevice", "poisoned"))?.take().ok_or_else(|| invalid("CibDevice", "already serving"))?;
         let listener = &self.listener;
         let mut interrupted: Option<PyErr> = None;
         let result: hiball::Result<DeviceStats> = py.detach(|| {
             // Ctrl-C is checked (taking the GIL for a moment) at most every 50 ms.
             let mut last = std::time::Instant::now();
+            let started = std::time::Instant::now();
             let mut stop = || {
+                if wall_s.is_some_and(|w| started.elapsed().as_secs_f64() >= w) {
+                    return true;
+                }
                 if last.elapsed() < std::time::Duration::from_millis(50) {
                     return false;
                 }

@@ -13,7 +13,16 @@ from .. import record
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="re-run the filter on a recording (hiball serve --record) and compare the estimates")
+    p = sub.add_parser(
+        "replay",
+        help="re-run the filter on a recording (hiball serve --record) and compare the estimates",
+        description=(
+            "Re-run the tracker on a recording's measurements (hiball serve --record FILE.mcap) and compare every "
+            "estimate with the recorded one: with the recorded tuning they must be bit for bit the same (else exit 1); "
+            "with --tuning the report says how far they moved. A recording that started from nothing is served again "
+            "as a device, acquisition included."
+        ),
+    )
     p.add_argument("file", metavar="FILE.mcap", help="the recording")
     p.add_argument("--tuning", default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE), applied over the recorded configuration")
     p.add_argument("--strict", action="store_true", help="refuse a recording that was cut short (by default what it holds is replayed)")

@@ -1,9 +1,14 @@
 """``hiball serve``: track in real time and publish every estimate over VRPN and to a live view in
 the browser (paper §6.1: the HiBall's applications read it through VRPN).
 
-The simulated lab stands in for the hardware; the tracking loop runs paced by its measurement
-clock, and each locked estimate goes out as a ``vrpn_Tracker`` Pos_Quat and velocity report of
-device ``Tracker0`` (one sensor per HiBall), so stock VRPN clients (``vrpn_print_devices
+The device is the simulated lab (``--device sim``, the default), an interface board speaking the
+CIB protocol over TCP (``--device tcp://HOST:PORT``, e.g. ``hiball cib-device``), or a recording
+served again in its recorded timing (``--device replay:FILE.mcap``). Over TCP the tracker knows
+the built-in lab's ceiling and the camera model of ``--camera-file`` (else the design pinhole)
+and starts from nothing (acquisition); a replay's tracker comes from the recording. Only the
+simulator knows the truth, so only it gets error plots. The tracking loop runs paced by the
+device's measurement clock, and each locked estimate goes out as a ``vrpn_Tracker`` Pos_Quat and velocity report of
+device ``Tracker0`` (``--vrpn-device``; one sensor per HiBall), so stock VRPN clients (``vrpn_print_devices
 Tracker0@localhost``, vrpn_client_ros, game-engine plugins) can read it. The live viewer is at
 ``http://HOST:HTTP_PORT/``: the room, the ceiling's LEDs coloured by autocalibration confidence,
 each HiBall's pose and trail, the LED flashing now, noise and error plots; its JSON feed is the
@@ -12,19 +17,27 @@ the session for ``hiball replay``.
 
 One to four HiBalls (the CIB's limit, §4.3): ``--path head=walk,hand=vigorous`` names each ball
 and its motion (a built-in path or a TUM file); ``--balls N`` repeats one path for N balls (each
-with its own seed). VRPN sensor numbers follow the order given.
+with its own seed). VRPN sensor numbers follow the order given. Over TCP the board says how many
+HiBalls it has.
+
+Ctrl-C, SIGTERM and SIGHUP stop it cleanly: the summary is printed, any recording is closed,
+and the exit status is 0.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
+import signal
 import sys
+from collections.abc import Iterator
+from typing import Any
 
 from .. import lab as lab_mod
-from .._hiball import VrpnServer, WebServer, serve_simulation
+from .._hiball import VrpnServer, WebServer, run_device, serve_simulation
 from .simulate import positive_float, seed_int
 
 MAX_BALLS = 4
@@ -39,6 +52,51 @@ def port_int(text: str) -> int:
     if not 0 <= v <= 65535:
         raise argparse.ArgumentTypeError(f"{v} is not a port number (0..65535; 0 picks a free one)")
     return v
+
+
+def device_spec(text: str) -> str:
+    """argparse type: ``sim``, ``tcp://HOST:PORT`` or ``replay:FILE.mcap`` (the file must exist)."""
+    if text == "sim":
+        return text
+    if text.startswith("tcp://"):
+        host, sep, port = text[len("tcp://"):].rpartition(":")
+        if not sep or not host:
+            raise argparse.ArgumentTypeError(f"{text!r}: write tcp://HOST:PORT")
+        try:
+            p = int(port)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: {port!r} is not a port number") from None
+        if not 1 <= p <= 65535:
+            raise argparse.ArgumentTypeError(f"{text!r}: port {p} is not in 1..65535")
+        return text
+    if text.startswith("replay:"):
+        path = text[len("replay:"):]
+        if not path:
+            raise argparse.ArgumentTypeError(f"{text!r}: write replay:FILE.mcap")
+        if not os.path.isfile(path):
+            raise argparse.ArgumentTypeError(f"{text!r}: no such recording {path!r}")
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r} is not sim, tcp://HOST:PORT or replay:FILE.mcap")
+
+
+class Stopped(Exception):
+    """Raised by the SIGTERM/SIGHUP handler: the running loop stops cleanly after its step."""
+
+
+@contextlib.contextmanager
+def stop_on_terminate() -> Iterator[None]:
+    """While inside, SIGTERM and SIGHUP raise :class:`Stopped` (the tracking loop, which checks
+    for signals, then stops cleanly after the current step); the old handlers come back after."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise Stopped(signal.Signals(signum).name)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def balls_int(text: str) -> int:
@@ -90,7 +148,23 @@ def parse_balls(path_arg: str, balls: int | None) -> list[tuple[str, str]]:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("serve", help="track in real time; publish over VRPN and to a live view in the browser")
+    p = sub.add_parser(
+        "serve",
+        help="track in real time; publish over VRPN and to a live view in the browser",
+        description=(
+            "Track in real time on a device (the simulated lab, an interface board over TCP, or a recording served "
+            "again) and publish every locked estimate over VRPN and to a live 3-D view in the browser."
+        ),
+        epilog="Ctrl-C, SIGTERM and SIGHUP stop it cleanly: the summary is printed, a recording is closed, exit status 0.",
+    )
+    p.add_argument(
+        "--device",
+        type=device_spec,
+        default="sim",
+        metavar="SPEC",
+        help="where measurements come from: sim (the simulated lab, default), tcp://HOST:PORT (an interface board, e.g. hiball cib-device) or replay:FILE.mcap (a recording, in its recorded timing)",
+    )
+    p.add_argument("--camera-file", default=None, metavar="FILE", help="with --device tcp://: every HiBall's camera model from this calibration file (hiball calibrate --out FILE; default: the design pinhole)")
     p.add_argument(
         "--path",
         default="walk",
@@ -105,7 +179,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--http-port", type=port_int, default=8080, metavar="PORT", help="the live viewer's HTTP/WebSocket port (default: 8080; 0 picks a free one, printed at start-up)")
     p.add_argument("--no-viewer", dest="viewer", action="store_false", help="serve VRPN only, no HTTP port")
     p.add_argument("--display-rate", type=positive_float, default=60.0, metavar="HZ", help="viewer pose messages per ball per second (default: 60)")
-    p.add_argument("--device", default="Tracker0", help="VRPN device name (default: Tracker0)")
+    p.add_argument("--vrpn-device", default="Tracker0", metavar="NAME", help="VRPN device name (default: Tracker0)")
     p.add_argument("--record", default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=run)
@@ -113,36 +187,62 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        balls = parse_balls(args.path, args.balls)
-    except ValueError as e:
-        print(f"hiball serve: {e}", file=sys.stderr)
+        with stop_on_terminate():
+            return _run(args)
+    except Stopped as e:  # a signal before the loop began: nothing was served
+        print(f"hiball serve: stopped by {e} before serving began", file=sys.stderr)
+        return 0
+
+
+def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer | None) -> dict[str, Any]:
+    """Serve a non-simulated device (``--device tcp://`` or ``replay:``)."""
+    names = None
+    print(
+        f"hiball serve: VRPN {args.vrpn_device}@{args.host}:{server.port} from {args.device}"
+        + (f"; viewer {web.url}" if web is not None else "")
+        + f" for up to {args.duration:g} s (Ctrl-C stops)",
+        file=sys.stderr,
+        flush=True,
+    )
+    tracker = json.dumps(lab_mod.tracker_config(seed=int(args.seed))) if not args.device.startswith("replay:") else None
+    summary: dict[str, Any] = run_device(
+        args.device,
+        tracker,
+        json.dumps(lab_mod.run_options(duration_s=float(args.duration), seed=int(args.seed))),
+        server=server,
+        web=web,
+        ball_names=names,
+        display_rate_hz=float(args.display_rate),
+        record=args.record,
+        camera_file=args.camera_file,
+        real_time=True,
+    )
+    summary["balls"] = [{"sensor": i, "name": f"ball{i}", "path": None} for i in range(int(summary["balls"]))]
+    return summary
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.device != "sim" and args.camera_file is not None and not args.device.startswith("tcp://"):
+        print("hiball serve: error: --camera-file: only with --device tcp:// (a replay uses the recorded camera models)", file=sys.stderr)
         return 2
-    names = [n for n, _ in balls]
-    paths = [p for _, p in balls]
-    the_lab, _ = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed)
-    server = VrpnServer(args.host, args.vrpn_port, args.device)
+    if args.device == "sim":
+        try:
+            balls = parse_balls(args.path, args.balls)
+        except ValueError as e:
+            print(f"hiball serve: {e}", file=sys.stderr)
+            return 2
+        if args.camera_file is not None:
+            print("hiball serve: error: --camera-file: only with --device tcp://", file=sys.stderr)
+            return 2
+    server = VrpnServer(args.host, args.vrpn_port, args.vrpn_device)
     web = None
     try:
         web = WebServer(args.host, args.http_port) if args.viewer else None
-        duration = min(float(args.duration), float(the_lab.duration_s))
         port = server.port
-        sensors = ", ".join(f"sensor {i} = {n} ({p})" for i, (n, p) in enumerate(balls))
-        viewer = f"; viewer {web.url}" if web is not None else ""
-        print(
-            f"hiball serve: VRPN {args.device}@{args.host}:{port} ({sensors}){viewer} for {duration:g} s (Ctrl-C stops)",
-            file=sys.stderr,
-            flush=True,
-        )
-        summary = serve_simulation(
-            the_lab,
-            server,
-            json.dumps(lab_mod.tracker_config(seed=int(args.seed))),
-            json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed))),
-            record=args.record,
-            web=web,
-            ball_names=names,
-            display_rate_hz=float(args.display_rate),
-        )
+        if args.device != "sim":
+            summary = _serve_device(args, server, web)
+        else:
+            summary = _serve_sim(args, balls, server, web)
         summary["server"] = server.stats()
         if web is not None:
             summary["web"] = web.stats()
@@ -152,7 +252,6 @@ def run(args: argparse.Namespace) -> int:
         if web is not None:
             web.shutdown()
     summary["vrpn_port"] = port
-    summary["balls"] = [{"sensor": i, "name": n, "path": p} for i, (n, p) in enumerate(balls)]
     if args.json:
         print(json.dumps(summary))
     else:
@@ -167,7 +266,37 @@ def run(args: argparse.Namespace) -> int:
             w = summary["web"]
             line += f"; viewer: {w['ws_clients_total']} client(s), {w['ws_clients_dropped']} dropped"
         print(line)
+        first = summary.get("first_locked_s")
+        lock = f"first pose in lock {first:.3f} s after the start" if first is not None else "never in lock"
+        truth = "" if summary.get("truth") else "; no truth on this device, so no error is scored"
+        print(f"{lock}; {summary['acquisitions']} acquisition(s){truth}")
         if "record" in summary:
             r = summary["record"]
             print(f"recorded {r['measurements']} measurements, {r['estimates']} estimates, {r['led_snapshots']} LED snapshots to {args.record} ({r['bytes'] / 1e6:.1f} MB)")
     return 0
+
+
+def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: VrpnServer, web: WebServer | None) -> dict[str, Any]:
+    names = [n for n, _ in balls]
+    paths = [p for _, p in balls]
+    the_lab, _ = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed)
+    duration = min(float(args.duration), float(the_lab.duration_s))
+    sensors = ", ".join(f"sensor {i} = {n} ({p})" for i, (n, p) in enumerate(balls))
+    viewer = f"; viewer {web.url}" if web is not None else ""
+    print(
+        f"hiball serve: VRPN {args.vrpn_device}@{args.host}:{server.port} ({sensors}){viewer} for {duration:g} s (Ctrl-C stops)",
+        file=sys.stderr,
+        flush=True,
+    )
+    summary: dict[str, Any] = serve_simulation(
+        the_lab,
+        server,
+        json.dumps(lab_mod.tracker_config(seed=int(args.seed))),
+        json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed))),
+        record=args.record,
+        web=web,
+        ball_names=names,
+        display_rate_hz=float(args.display_rate),
+    )
+    summary["balls"] = [{"sensor": i, "name": n, "path": p} for i, (n, p) in enumerate(balls)]
+    return summary

@@ -102,6 +102,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--scenario", default=None, metavar="NAME", help="run a fault scenario (listed below; 'list' prints them) instead of --path; --seed picks the variant")
+    p.add_argument(
+        "--device",
+        type=_device_spec,
+        default="sim",
+        metavar="SPEC",
+        help="where measurements come from: sim (the simulated lab, default, scored against its truth), tcp://HOST:PORT (an interface board, e.g. hiball cib-device; from a cold start) or replay:FILE.mcap (a recording); only sim has a truth to score",
+    )
     p.add_argument("--path", default="stationary", metavar="NAME|FILE.tum", help=f"built-in path ({names}) or a TUM file (default: stationary)")
     p.add_argument("--duration", type=positive_float, default=10.0, metavar="SECONDS", help="simulated seconds (default: 10; at most a file's length)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab, the path and the tracker (default: 1)")
@@ -337,7 +344,76 @@ def run_scenario_command(args: argparse.Namespace) -> int:
     return 0 if summary["passed"] else 1
 
 
+def _device_spec(text: str) -> str:
+    from .serve import device_spec
+
+    return device_spec(text)
+
+
+def run_on_device(args: argparse.Namespace) -> int:
+    """``--device tcp://`` or ``replay:``: run as fast as the device answers; no truth, so no error."""
+    from .._hiball import run_device
+
+    if args.scenario is not None:
+        print("hiball simulate: error: --scenario: only with --device sim (a scenario scripts the simulator)", file=sys.stderr)
+        return 2
+    tracker = None
+    if not args.device.startswith("replay:"):
+        overrides: dict[str, Any] = {}
+        if args.tuning:
+            from ..tune import load_tuning
+
+            overrides = load_tuning(args.tuning)
+        tracker = lab_mod.tracker_config(**overrides)
+        tracker = lab_mod._merge(tracker, {"filter": {"use_autocal": bool(args.use_autocal)}, "seed": int(args.seed)}, "tracker config")
+        if args.single_model:
+            tracker = lab_mod._merge(tracker, {"multiple_model": {"noise_scales": [1.0]}}, "tracker config")
+    s = run_device(
+        args.device,
+        json.dumps(tracker) if tracker is not None else None,
+        json.dumps(lab_mod.run_options(duration_s=float(args.duration), seed=int(args.seed))),
+        camera_file=args.camera_file if args.device.startswith("tcp://") else None,
+        real_time=False,
+        keep_estimates=True,
+    )
+    est = s.pop("estimates", None)
+    n = int(s["steps"])
+    locked = int(s["published"])
+    summary = {
+        "device": args.device,
+        "truth": False,
+        "balls": s["balls"],
+        "estimates": n,
+        "locked_fraction": locked / n if n else 0.0,
+        "first_locked_s": s["first_locked_s"],
+        "acquisitions": s["acquisitions"],
+        "acquisitions_locked": s["acquisitions_locked"],
+        "duration_s": s["sim_duration_s"],
+        "exhausted": s["exhausted"],
+        "link": s.get("link"),
+        "replay": s.get("replay"),
+    }
+    if est is not None and args.out:
+        os.makedirs(args.out, exist_ok=True)
+        path = os.path.join(args.out, "estimate.tum")
+        rows = [f"{t:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}" for t, p, q in zip(est["t_s"], est["position_m"], est["quat_xyzw"])]
+        write_text_atomic(path, "\n".join(rows) + "\n")
+        summary["files"] = {"estimate": path}
+    if args.json:
+        print(json.dumps(jsonable(summary), allow_nan=False))
+    else:
+        first = summary["first_locked_s"]
+        print(f"{'device':<18}  {args.device} ({summary['balls']} HiBall(s))")
+        print(f"{'estimates':<18}  {n:,} over {summary['duration_s']:.3f} s, {100 * summary['locked_fraction']:.1f} % in lock")
+        print(f"{'acquisitions':<18}  {summary['acquisitions']} ({summary['acquisitions_locked']} found a pose); first in lock " + (f"{first:.3f} s after the start" if first is not None else "never"))
+        print(f"{'truth':<18}  none on this device: no error, RMSE or error metric is scored")
+    sys.stdout.flush()
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.device != "sim":
+        return run_on_device(args)
     if args.scenario is not None:
         return run_scenario_command(args)
     summary, result, _ = run_path(
