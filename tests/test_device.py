@@ -95,11 +95,14 @@ def test_a_signal_stops_cib_device_with_its_summary(sig):
 
 
 def test_serve_over_tcp_from_a_cold_start_publishes_within_a_second_and_stops_on_sigterm(tmp_path):
+    # The host knows the unit only from its bench calibration (a quick one), never the truth.
+    camera = tmp_path / "cam.json"
+    assert cli.main(["calibrate", "--seed", "4", "--out", str(camera), "--repeats", "10", "--spacing-arcmin", "30", "--no-progress"]) == 0
     device = start(["cib-device", "--listen", "127.0.0.1:0", "--duration", "60", "--seed", "4"])
     try:
         port = int(wait_line(device, r"listening on 127\.0\.0\.1:(\d+)").group(1))
         record = tmp_path / "tcp.mcap"
-        serve = start(["serve", "--device", f"tcp://127.0.0.1:{port}", "--duration", "10", "--vrpn-port", "0", "--no-viewer", "--record", str(record), "--json"])
+        serve = start(["serve", "--device", f"tcp://127.0.0.1:{port}", "--camera-file", str(camera), "--duration", "10", "--vrpn-port", "0", "--no-viewer", "--record", str(record), "--json"])
         m = wait_line(serve, r"VRPN Tracker0@127\.0\.0\.1:(\d+) from tcp://")
         started = time.monotonic()
         arrived, sensor, pos = first_pose(int(m.group(1)))

@@ -89,7 +89,9 @@ impl PyCibDevice {
             let mut last = std::time::Instant::now();
             let started = std::time::Instant::now();
             let mut stop = || {
-                if wall_s.is_some_and(|w| started.elapsed().as_secs_f64() >= w) {
+                // Sticky: once a signal or the wall clock said stop, every later check says so too
+                // (the session's loop and the accept loop both ask).
+                if interrupted.is_some() || wall_s.is_some_and(|w| started.elapsed().as_secs_f64() >= w) {
                     return true;
                 }
                 if last.elapsed() < std::time::Duration::from_millis(50) {
