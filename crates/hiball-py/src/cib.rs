@@ -72,8 +72,9 @@ impl PyCibDevice {
     }
 
     /// Serve hosts (one at a time) until the device clock reaches ``until_s``, ``wall_s`` seconds
-    /// of wall time have passed (with or without a host), or a signal whose Python handler
-    /// raises (Ctrl-C); blocks with the GIL released. Returns the counters as a dict.
+    /// of wall time have passed with no host connected (a session in progress is not cut), or a
+    /// signal whose Python handler raises (Ctrl-C); blocks with the GIL released. Returns the
+    /// counters as a dict.
     #[pyo3(signature = (wall_s=None))]
     fn serve<'py>(&self, py: Python<'py>, wall_s: Option<f64>) -> PyResult<Bound<'py, PyAny>> {
         if let Some(w) = wall_s {
@@ -87,11 +88,10 @@ impl PyCibDevice {
         let result: hiball::Result<DeviceStats> = py.detach(|| {
             // Ctrl-C is checked (taking the GIL for a moment) at most every 50 ms.
             let mut last = std::time::Instant::now();
-            let started = std::time::Instant::now();
             let mut stop = || {
                 // Sticky: once a signal or the wall clock said stop, every later check says so too
                 // (the session's loop and the accept loop both ask).
-                if interrupted.is_some() || wall_s.is_some_and(|w| started.elapsed().as_secs_f64() >= w) {
+                if interrupted.is_some() {
                     return true;
                 }
                 if last.elapsed() < std::time::Duration::from_millis(50) {
@@ -107,7 +107,7 @@ impl PyCibDevice {
                     }
                 }
             };
-            device.serve_tcp(listener, &mut stop)
+            device.serve_tcp_until(listener, &mut stop, wall_s.unwrap_or(f64::INFINITY))
         });
         if let Ok(mut slot) = self.device.lock() {
             *slot = Some(device);

@@ -8,8 +8,8 @@ tethers); a host (:class:`hiball.cib.CibHost`) connects, flashes LEDs and reads 
 it. Only what a real board sends crosses the link — raw counts and the board's clock, never the
 simulator's truth. The device serves one host at a time, accepts the next after a disconnect,
 and stops when its clock reaches ``--duration`` (the paths' end), when ``--duration`` seconds of
-wall time have passed since it started (with or without a host), or on Ctrl-C, SIGTERM or
-SIGHUP — each prints the summary and exits with status 0.
+wall time have passed since it started and no host is connected (alone, its clock never moves),
+or on Ctrl-C, SIGTERM or SIGHUP — each prints the summary and exits with status 0.
 """
 
 from __future__ import annotations
@@ -61,11 +61,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "A simulated Ceiling-HiBall Interface Board: a simulated lab behind the CIB protocol on a TCP port, for a host "
             "such as hiball serve --device tcp://HOST:PORT. Only raw counts and the board's clock cross the link."
         ),
-        epilog="It stops when its clock or the wall clock reaches --duration, or on Ctrl-C, SIGTERM or SIGHUP; each prints the summary, exit status 0.",
+        epilog="It stops when its clock reaches --duration (or the wall clock does, with no host connected), or on Ctrl-C, SIGTERM or SIGHUP; each prints the summary, exit status 0.",
     )
     p.add_argument("--listen", type=listen_address, default=("127.0.0.1", 0), metavar="HOST:PORT", help="address to listen on (default: 127.0.0.1:0, a free port, printed at start-up)")
     p.add_argument("--path", default="walk", metavar="NAME[,NAME...]|FILE.tum", help="each HiBall's motion, comma-separated, up to four (default: walk)")
-    p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="length of the paths; the device stops when its clock gets there or after that much wall time (default: 60)")
+    p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="length of the paths; the device stops when its clock gets there, or after that much wall time when no host is connected (default: 60)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab (default: 1); a host's twin lab must use the same")
     p.add_argument("--window", type=window_int, default=16, metavar="N", help="requests accepted outstanding, 1..64 (default: 16)")
     p.add_argument("--fault-rate", type=fault_rate, default=0.0, metavar="P", help="inject each fault (corrupt, truncate, duplicate, reorder, drop) into this fraction of frames (default: 0)")
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     device = CibDevice(the_lab, host, port, window=args.window, fault_rate=args.fault_rate, fault_seed=args.seed, until_s=duration)
     print(
         f"hiball cib-device: listening on {host}:{device.port} ({the_lab.num_balls} HiBall(s); "
-        f"serving until the device clock or the wall clock reaches {duration:g} s, or Ctrl-C)",
+        f"serving until the device clock reaches {duration:g} s, or as long of wall time with no host, or Ctrl-C)",
         file=sys.stderr,
         flush=True,
     )

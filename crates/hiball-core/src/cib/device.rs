@@ -488,10 +488,21 @@ impl<H: Hardware> CibDevice<H> {
     /// logged when it opens and when it ends. With [`DeviceConfig::faults`] set, every
     /// connection's frames pass through a [`FaultyStream`].
     pub fn serve_tcp(&mut self, listener: &TcpListener, stop: &mut dyn FnMut() -> bool) -> Result<DeviceStats> {
+        self.serve_tcp_until(listener, stop, f64::INFINITY)
+    }
+
+    /// [`CibDevice::serve_tcp`], also stopping once `idle_wall_s` seconds of wall time have
+    /// passed since it began while no host is connected: a device alone, whose clock moves only
+    /// with requests, still ends (a session in progress is never cut by it).
+    pub fn serve_tcp_until(&mut self, listener: &TcpListener, stop: &mut dyn FnMut() -> bool, idle_wall_s: f64) -> Result<DeviceStats> {
+        if idle_wall_s.is_nan() || idle_wall_s <= 0.0 {
+            return Err(Error::invalid("idle_wall_s", format!("must be > 0 (infinity: never), got {idle_wall_s}")));
+        }
+        let started = Instant::now();
         let name = listener.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| "?".into());
         listener.set_nonblocking(true).map_err(|e| Error::io(format!("cib listener {name}"), e))?;
         let poll = Duration::from_secs_f64(self.config.poll_s);
-        while !stop() && !self.done() {
+        while !stop() && !self.done() && started.elapsed().as_secs_f64() < idle_wall_s {
             match listener.accept() {
                 Ok((mut s, peer)) => {
                     let setup = s.set_nonblocking(false).and_then(|_| s.set_nodelay(true)).and_then(|_| s.set_read_timeout(Some(poll)));
