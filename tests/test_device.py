@@ -172,3 +172,25 @@ def test_serve_sim_stops_cleanly_on_sigterm(tmp_path):
     assert s["stopped"] is True and s["truth"] is True
     assert os.path.getsize(record) == s["record"]["bytes"]  # closed: summary and footer written
     assert cli.main(["replay", str(record), "--strict", "--json"]) == 0
+
+
+def test_cib_run_needs_no_lab_and_matches_the_in_process_cold_start(tmp_path):
+    import threading
+
+    import numpy as np
+
+    from hiball import ball, cib, lab
+
+    camera = tmp_path / "cam.json"
+    assert cli.main(["calibrate", "--seed", "3", "--out", str(camera), "--repeats", "10", "--spacing-arcmin", "30", "--no-progress"]) == 0
+    device_lab, _ = lab.build_lab("walk", duration_s=1.0, seed=3)
+    device = cib.CibDevice(device_lab, port=0)
+    threading.Thread(target=device.serve, kwargs={"wall_s": 30.0}, daemon=True).start()
+    got = cib.run(f"127.0.0.1:{device.port}", camera_file=camera, duration_s=0.6, seed=3)
+    assert got["truth"] is False and got["balls"] == 1 and got["acquisitions_locked"] >= 1
+    # In-process, the same cold start with the same camera model: the same estimates, bit for bit.
+    ref_lab, _ = lab.build_lab("walk", duration_s=1.0, seed=3)
+    model = ball.CameraModel.from_json(camera.read_text(), str(camera))
+    ref = lab.simulate(ref_lab, camera_model=model, duration_s=0.6, seed=3, use_acquisition=True, acquire_at_start=True)
+    assert np.array_equal(got["estimates"]["position_m"], ref["position_m"])
+    assert np.array_equal(got["estimates"]["locked"], ref["locked"])
