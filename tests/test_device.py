@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from hiball import cli
@@ -194,3 +195,17 @@ def test_cib_run_needs_no_lab_and_matches_the_in_process_cold_start(tmp_path):
     ref = lab.simulate(ref_lab, camera_model=model, duration_s=0.6, seed=3, use_acquisition=True, acquire_at_start=True)
     assert np.array_equal(got["estimates"]["position_m"], ref["position_m"])
     assert np.array_equal(got["estimates"]["locked"], ref["locked"])
+
+
+def test_the_notebook_tracker_drives_a_replayed_recording(tmp_path, capsys):
+    from hiball import lab
+
+    record = tmp_path / "r.mcap"
+    assert cli.main(["serve", "--path", "walk", "--duration", "0.3", "--vrpn-port", "0", "--no-viewer", "--record", str(record), "--json"]) == 0
+    capsys.readouterr()
+    t = lab.Tracker(device=f"replay:{record}")
+    got = [t.step() for _ in range(200)]
+    assert all(np.isfinite(e["position_m"]).all() for e in got)
+    assert got[-1]["t_s"] > got[0]["t_s"]
+    with pytest.raises(ValueError, match="either a lab or a device"):
+        lab.Tracker()

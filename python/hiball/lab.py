@@ -310,14 +310,32 @@ class Tracker:
         t = Tracker(the_lab)
         for _ in range(1000):
             est = t.step(the_lab)      # dict: t_s, position_m, quat_xyzw, kind, locked, ...
+
+    or on a device instead of a lab — an interface board (``device="tcp://HOST:PORT"``, with the
+    bench calibration ``camera_file``) or a recording (``device="replay:FILE.mcap"``): the
+    tracker then starts from nothing, acquires every ball that needs it before a step, and
+    ``step()`` takes no lab. No truth exists on a device.
     """
 
-    def __init__(self, the_lab: Lab, tracker: dict[str, Any] | None = None, **options: Any) -> None:
+    def __init__(
+        self,
+        the_lab: Lab | None = None,
+        tracker: dict[str, Any] | None = None,
+        device: str | None = None,
+        camera_file: str | os.PathLike[str] | None = None,
+        **options: Any,
+    ) -> None:
+        if (the_lab is None) == (device is None):
+            raise ValueError("Tracker: give either a lab or a device (tcp://HOST:PORT or replay:FILE.mcap)")
         self._lab = the_lab
-        self._inner = _Tracker(the_lab, json.dumps(tracker_config(**(tracker or {}))), json.dumps(run_options(**options)))
+        cfg = json.dumps(tracker_config(**(tracker or {}))) if tracker is not None or device is None or not device.startswith("replay:") else None
+        cam = os.fspath(camera_file) if camera_file is not None else None
+        self._inner = _Tracker(the_lab, cfg, json.dumps(run_options(**options)), device=device, camera_file=cam)
 
     def step(self, the_lab: Lab | None = None) -> dict[str, Any]:
         """One measurement cycle; returns the estimate after it."""
+        if self._lab is None:
+            return self._inner.step_device()
         return self._inner.step(the_lab if the_lab is not None else self._lab)
 
     def stats(self) -> dict[str, Any]:

@@ -20,7 +20,8 @@ use hiball::sensor::SensorParams;
 use hiball::server::{EstimateSink, FeedConfig, RecorderSink, ViewerFeed, VrpnConfig, VrpnServer, VrpnSink, WebServer};
 use hiball::session::{self, SessionOptions, SessionSummary, Step};
 use hiball::sim;
-use hiball::tracker::Tracker;
+use hiball::sim::RunOptions;
+use hiball::tracker::{Tracker, TrackerConfig};
 
 use crate::errors::{py_result, to_py};
 use crate::sim::{configs, PyLab};
@@ -302,9 +303,60 @@ fn serve_simulation<'py>(
 }
 
 /// A device named by a `--device` specification other than the simulated lab.
-enum Device {
+pub(crate) enum Device {
     Tcp(Box<CibHost<TcpConnector>>),
     Replay(Box<ReplayDevice>),
+}
+
+impl Device {
+    pub(crate) fn hardware(&mut self) -> &mut dyn Hardware {
+        match self {
+            Device::Tcp(h) => h.as_mut(),
+            Device::Replay(r) => r.as_mut(),
+        }
+    }
+}
+
+/// Open the device of `spec` (`tcp://HOST:PORT` or `replay:FILE.mcap`) and build its tracker and
+/// session options (see `run_device`).
+pub(crate) fn open_device(
+    py: Python<'_>,
+    spec: &str,
+    config: Option<TrackerConfig>,
+    opts: &RunOptions,
+    camera_file: Option<&str>,
+    real_time: bool,
+    connect_timeout_s: f64,
+) -> PyResult<(Device, Tracker, SessionOptions)> {
+    let (kind, target) = py_result(parse_device(spec))?;
+    Ok(match kind {
+        "tcp" => {
+            let ceiling = Ceiling::unc_default();
+            let sensor = SensorParams::default();
+            let connector = py_result(TcpConnector::new(target, connect_timeout_s))?;
+            let host = py_result(py.detach(|| CibHost::connect(connector, &ceiling, sensor.clone(), HostConfig::default())))?;
+            let balls = host.caps().balls as usize;
+            if balls == 0 {
+                return Err(to_py(hiball::Error::invalid("--device", format!("{spec}: the board announces no HiBall"))));
+            }
+            let camera = match camera_file {
+                Some(path) => py_result(CameraModel::read_json(path))?,
+                None => CameraModel::pinhole(&HiBall::design()),
+            };
+            let tracker = py_result(Tracker::new_unlocked(ceiling, sensor, vec![camera; balls], host.now_s(), config.unwrap_or_default()))?;
+            let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: true, acquire: opts.acquire.clone() };
+            (Device::Tcp(Box::new(host)), tracker, session)
+        }
+        _ => {
+            if camera_file.is_some() {
+                return Err(to_py(hiball::Error::invalid("--camera-file", "a replay uses the recorded camera models")));
+            }
+            let rec = py_result(py.detach(|| Recording::read(target, true)))?;
+            let tracker = py_result(rec.start_tracker(config, None))?;
+            let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: rec.metadata.acquire.is_some(), acquire: rec.metadata.acquire.clone().unwrap_or_default() };
+            (Device::Replay(Box::new(ReplayDevice::new(&rec))), tracker, session)
+        }
+    })
 }
 
 /// Parse a device specification: `tcp://HOST:PORT` or `replay:FILE.mcap`.
@@ -358,35 +410,8 @@ fn run_device<'py>(
     if opts.duration_s.is_nan() || opts.duration_s <= 0.0 {
         return Err(to_py(hiball::Error::invalid("duration_s", format!("must be > 0, got {}", opts.duration_s))));
     }
-    let (kind, target) = py_result(parse_device(device))?;
-    let (mut dev, mut tracker, session) = match kind {
-        "tcp" => {
-            let ceiling = Ceiling::unc_default();
-            let sensor = SensorParams::default();
-            let connector = py_result(TcpConnector::new(target, connect_timeout_s))?;
-            let host = py_result(py.detach(|| CibHost::connect(connector, &ceiling, sensor.clone(), HostConfig::default())))?;
-            let balls = host.caps().balls as usize;
-            if balls == 0 {
-                return Err(to_py(hiball::Error::invalid("--device", format!("{device}: the board announces no HiBall"))));
-            }
-            let camera = match camera_file {
-                Some(path) => py_result(CameraModel::read_json(path))?,
-                None => CameraModel::pinhole(&HiBall::design()),
-            };
-            let tracker = py_result(Tracker::new_unlocked(ceiling, sensor, vec![camera; balls], host.now_s(), config))?;
-            let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: true, acquire: opts.acquire.clone() };
-            (Device::Tcp(Box::new(host)), tracker, session)
-        }
-        _ => {
-            if camera_file.is_some() {
-                return Err(to_py(hiball::Error::invalid("--camera-file", "a replay uses the recorded camera models")));
-            }
-            let rec = py_result(py.detach(|| Recording::read(target, true)))?;
-            let tracker = py_result(rec.start_tracker(tracker_config_json.map(|_| config), None))?;
-            let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: rec.metadata.acquire.is_some(), acquire: rec.metadata.acquire.clone().unwrap_or_default() };
-            (Device::Replay(Box::new(ReplayDevice::new(&rec))), tracker, session)
-        }
-    };
+    let config = if device.starts_with("replay:") { tracker_config_json.map(|_| config) } else { Some(config) };
+    let (mut dev, mut tracker, session) = open_device(py, device, config, &opts, camera_file, real_time, connect_timeout_s)?;
     let out = Outputs { vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz, record, keep_estimates };
     let notes = serde_json::json!({ "device": device, "run_options": opts });
     let ceiling = tracker.ceiling().clone();
@@ -394,11 +419,7 @@ fn run_device<'py>(
     let t = &mut tracker;
     let d = &mut dev;
     let ran = drive(py, info, false, &out, |sinks, stop| {
-        let hw: &mut dyn Hardware = match d {
-            Device::Tcp(h) => h.as_mut(),
-            Device::Replay(r) => r.as_mut(),
-        };
-        session::run(hw, t, &session, sinks, stop, &notes)
+        session::run(d.hardware(), t, &session, sinks, stop, &notes)
     })?;
     let dict = summary_dict(py, &ran, false)?;
     dict.set_item("device", device)?;

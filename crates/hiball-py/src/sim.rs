@@ -554,18 +554,51 @@ fn lock_loss_name(l: hiball::tracker::LockLoss) -> &'static str {
 /// tracker_config_json=None, run_options_json=None)`` starts every ball of `lab` from its true
 /// pose plus the run options' initial error (until acquisition exists); `step(lab)` runs one
 /// measurement cycle and returns the estimate as a dict.
+///
+/// With `device` (``tcp://HOST:PORT`` or ``replay:FILE.mcap``) instead of `lab`, the tracker
+/// drives that device (no Lab: built as ``run_device`` builds it, from a cold start, `camera_file`
+/// the bench calibration over TCP) and `step()` takes no lab; every ball that needs it is
+/// acquired before a step.
 #[pyclass(name = "Tracker", module = "hiball._hiball")]
 pub struct PyTracker {
     inner: Tracker,
+    device: Option<(crate::server::Device, hiball::session::SessionOptions)>,
 }
 
 #[pymethods]
 impl PyTracker {
     #[new]
-    #[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None))]
-    fn new(lab: &PyLab, tracker_config_json: Option<&str>, run_options_json: Option<&str>) -> PyResult<Self> {
+    #[pyo3(signature = (lab=None, tracker_config_json=None, run_options_json=None, device=None, camera_file=None))]
+    fn new(py: Python<'_>, lab: Option<&PyLab>, tracker_config_json: Option<&str>, run_options_json: Option<&str>, device: Option<&str>, camera_file: Option<&str>) -> PyResult<Self> {
         let (config, opts) = configs(tracker_config_json, run_options_json)?;
-        Ok(PyTracker { inner: py_result(sim::start_tracker(&lab.inner, config, &opts))? })
+        match (lab, device) {
+            (Some(lab), None) => Ok(PyTracker { inner: py_result(sim::start_tracker(&lab.inner, config, &opts))?, device: None }),
+            (None, Some(spec)) => {
+                let config = if spec.starts_with("replay:") { tracker_config_json.map(|_| config) } else { Some(config) };
+                let (dev, mut tracker, session) = crate::server::open_device(py, spec, config, &opts, camera_file, false, 2.0)?;
+                if session.use_acquisition {
+                    tracker.set_relock_by_acquisition();
+                }
+                Ok(PyTracker { inner: tracker, device: Some((dev, session)) })
+            }
+            _ => Err(invalid("Tracker", "give either a lab or a device")),
+        }
+    }
+
+    /// One measurement cycle on the tracker's device (made with `device=`): acquisition first
+    /// for every ball that needs it. The same dict as `step(lab)`.
+    fn step_device<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let Some((dev, session)) = self.device.as_mut() else { return Err(invalid("Tracker", "made with a lab: call step(lab)")) };
+        let hw = dev.hardware();
+        if session.use_acquisition {
+            for b in 0..self.inner.num_balls() {
+                if self.inner.needs_acquisition(b) {
+                    py_result(self.inner.acquire(hw, b, &session.acquire))?;
+                }
+            }
+        }
+        let e = py_result(self.inner.step(hw))?;
+        estimate_dict(py, &e)
     }
 
     /// One measurement cycle against `lab`. Returns a dict: `t_s`, `ball`, `position_m`,
@@ -577,24 +610,11 @@ impl PyTracker {
     /// 20 ms pin by themselves; infinite when they do not), `innovation_mahalanobis2` (NaN
     /// unless updated).
     fn step<'py>(&mut self, py: Python<'py>, lab: &mut PyLab) -> PyResult<Bound<'py, PyDict>> {
+        if self.device.is_some() {
+            return Err(invalid("Tracker", "made with a device: call step_device()"));
+        }
         let e = py_result(self.inner.step(&mut lab.inner))?;
-        let d = PyDict::new(py);
-        d.set_item("t_s", e.t_s)?;
-        d.set_item("ball", e.ball)?;
-        let p = e.world_from_ball.translation.vector;
-        d.set_item("position_m", vec![p.x, p.y, p.z])?;
-        let q = e.world_from_ball.rotation;
-        d.set_item("quat_xyzw", vec![q.i, q.j, q.k, q.w])?;
-        d.set_item("kind", kind_name(&e.kind))?;
-        d.set_item("kind_code", e.kind.code())?;
-        d.set_item("view", e.choice.map(|c| c.view.0))?;
-        d.set_item("led", e.choice.map(|c| c.led.0))?;
-        d.set_item("locked", e.locked)?;
-        d.set_item("lock_loss", e.lock_loss.map(lock_loss_name))?;
-        d.set_item("position_std_m", e.position_std_m)?;
-        d.set_item("geometry_position_std_m", e.geometry_position_std_m)?;
-        d.set_item("innovation_mahalanobis2", e.mahalanobis2.unwrap_or(f64::NAN))?;
-        Ok(d)
+        estimate_dict(py, &e)
     }
 
     /// Counters so far (measurements, updates, rejections by reason, lock losses).
@@ -715,3 +735,24 @@ fn register_acquisition(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(acquire, m)?)?;
     Ok(())
 }
+
+fn estimate_dict<'py>(py: Python<'py>, e: &hiball::tracker::Estimate) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("t_s", e.t_s)?;
+    d.set_item("ball", e.ball)?;
+    let p = e.world_from_ball.translation.vector;
+    d.set_item("position_m", vec![p.x, p.y, p.z])?;
+    let q = e.world_from_ball.rotation;
+    d.set_item("quat_xyzw", vec![q.i, q.j, q.k, q.w])?;
+    d.set_item("kind", kind_name(&e.kind))?;
+    d.set_item("kind_code", e.kind.code())?;
+    d.set_item("view", e.choice.map(|c| c.view.0))?;
+    d.set_item("led", e.choice.map(|c| c.led.0))?;
+    d.set_item("locked", e.locked)?;
+    d.set_item("lock_loss", e.lock_loss.map(lock_loss_name))?;
+    d.set_item("position_std_m", e.position_std_m)?;
+    d.set_item("geometry_position_std_m", e.geometry_position_std_m)?;
+    d.set_item("innovation_mahalanobis2", e.mahalanobis2.unwrap_or(f64::NAN))?;
+    Ok(d)
+}
+
