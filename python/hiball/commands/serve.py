@@ -79,6 +79,12 @@ def device_spec(text: str) -> str:
     raise argparse.ArgumentTypeError(f"{text!r} is not sim, tcp://HOST:PORT or replay:FILE.mcap")
 
 
+NO_CAMERA_WARNING = (
+    "warning: no --camera-file: every HiBall is tracked with the design pinhole, which knows nothing of the unit's "
+    "manufacturing errors; acquisition seldom succeeds without the unit's bench calibration (hiball calibrate --out FILE)"
+)
+
+
 class Stopped(Exception):
     """Raised by the SIGTERM/SIGHUP handler: the running loop stops cleanly after its step."""
 
@@ -197,6 +203,8 @@ def run(args: argparse.Namespace) -> int:
 def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer | None) -> dict[str, Any]:
     """Serve a non-simulated device (``--device tcp://`` or ``replay:``)."""
     names = None
+    if args.device.startswith("tcp://") and args.camera_file is None:
+        print(NO_CAMERA_WARNING, file=sys.stderr)
     print(
         f"hiball serve: VRPN {args.vrpn_device}@{args.host}:{server.port} from {args.device}"
         + (f"; viewer {web.url}" if web is not None else "")

@@ -358,6 +358,10 @@ def run_on_device(args: argparse.Namespace) -> int:
         print("hiball simulate: error: --scenario: only with --device sim (a scenario scripts the simulator)", file=sys.stderr)
         return 2
     tracker = None
+    if args.device.startswith("tcp://") and args.camera_file is None:
+        from .serve import NO_CAMERA_WARNING
+
+        print(NO_CAMERA_WARNING, file=sys.stderr)
     if not args.device.startswith("replay:"):
         overrides: dict[str, Any] = {}
         if args.tuning:
