@@ -12,7 +12,9 @@ use crate::acquire::{AcquireParams, AcquireSummary};
 use crate::ball::CameraModel;
 use crate::filter::{LedDatabase, ScaatFilter};
 use crate::tracker::{Estimate, Tracker, TrackerConfig};
+use crate::session::{self, EstimateSink, SessionOptions, Step, Truth};
 use crate::{Error, Result};
+use std::sync::atomic::AtomicBool;
 
 /// Which runtime camera model the tracker uses for each ball.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -325,6 +327,43 @@ pub fn start_unlocked_with_cameras(lab: &Lab, config: TrackerConfig, opts: &RunO
     Tracker::new_unlocked(lab.ceiling().clone(), lab.config().sensor.clone(), cameras, lab.now_s_internal(), config)
 }
 
+/// The product loop's options for a run of `opts` on `lab` (`opts.duration_s`, at most the
+/// lab's paths; acquisition as `opts` say), paced by the wall clock when `real_time`.
+pub fn session_options(lab: &Lab, opts: &RunOptions, real_time: bool) -> SessionOptions {
+    SessionOptions { duration_s: opts.duration_s.min(lab.duration_s()), real_time, use_acquisition: opts.use_acquisition, acquire: opts.acquire.clone() }
+}
+
+/// The tracker a run of `opts` on `lab` starts with: from nothing when `opts` acquire at the
+/// start, else from the perturbed true pose ([`start_tracker_with_cameras`]).
+pub fn start_run(lab: &Lab, config: TrackerConfig, opts: &RunOptions, cameras: Option<Vec<CameraModel>>) -> Result<Tracker> {
+    if opts.use_acquisition && opts.acquire_at_start {
+        start_unlocked_with_cameras(lab, config, opts, cameras)
+    } else {
+        start_tracker_with_cameras(lab, config, opts, cameras)
+    }
+}
+
+/// The simulator knows the truth: it scores the product loop's estimates
+/// ([`crate::session::run_scored`]).
+impl Truth for Lab {
+    fn world_from_ball(&self, ball: crate::device::BallIndex, t_s: f64) -> Isometry3<f64> {
+        self.truth().world_from_ball(ball, t_s)
+    }
+}
+
+/// Logs every estimate beside the step's truth (a [`RunLog`]).
+struct LogSink<'a> {
+    log: &'a mut RunLog,
+}
+
+impl EstimateSink for LogSink<'_> {
+    fn publish(&mut self, step: &Step<'_>) -> Result<()> {
+        let truth = step.truth.ok_or_else(|| Error::invalid("run log", "a closed-loop run needs the simulator's truth"))?;
+        self.log.push(step.estimate, &truth);
+        Ok(())
+    }
+}
+
 /// Run the closed loop for `opts.duration_s` simulated seconds: one estimate per measurement
 /// cycle, each logged beside the truth.
 pub fn run_closed_loop(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions) -> Result<(Tracker, RunLog)> {
@@ -349,12 +388,8 @@ pub fn run_closed_loop_with_cameras(
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
         return Err(Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s)));
     }
-    let duration = opts.duration_s.min(lab.duration_s());
-    let mut tracker = if opts.use_acquisition && opts.acquire_at_start {
-        start_unlocked_with_cameras(lab, config, opts, cameras)?
-    } else {
-        start_tracker_with_cameras(lab, config, opts, cameras)?
-    };
+    let session = session_options(lab, opts, false);
+    let mut tracker = start_run(lab, config, opts, cameras)?;
     if let Some(db) = leds {
         tracker.set_led_database(db)?;
     }
@@ -363,20 +398,8 @@ pub fn run_closed_loop_with_cameras(
     }
     let mut log = RunLog { start_s: lab.now_s_internal(), ..RunLog::default() };
     log.started_locked = (0..tracker.num_balls()).map(|b| tracker.is_locked(b)).collect();
-    let end = lab.now_s_internal() + duration;
-    while crate::device::Hardware::now_s(lab) < end {
-        // --- acquisition (issue 4): a ball without lock is (re)acquired before it is tracked.
-        if opts.use_acquisition {
-            for b in 0..tracker.num_balls() {
-                if tracker.needs_acquisition(b) && crate::device::Hardware::now_s(lab) < end {
-                    tracker.acquire(lab, b, &opts.acquire)?;
-                }
-            }
-        }
-        let e = tracker.step(lab)?;
-        let truth = lab.truth().world_from_ball(e.ball, e.t_s);
-        log.push(&e, &truth);
-    }
+    let stop = AtomicBool::new(false);
+    session::run_scored(lab, &mut tracker, &session, &mut [&mut LogSink { log: &mut log }], &stop, &serde_json::Value::Null)?;
     log.end_s = lab.now_s_internal();
     log.acquisitions = tracker.acquisitions().to_vec();
     Ok((tracker, log))
