@@ -3,7 +3,9 @@
 //! seen / not in front come back as NaN. A bad view id or array shape raises
 //! `InvalidInputError` (a `ValueError`).
 
-use hiball::ball::{CameraModel, HiBall, TrueOptics, ViewId, NUM_VIEWS};
+use hiball::ball::calibrate::{fit_deviation_table, fit_view_matrix, fit_view_matrix_with_centre, scan_convert, BenchFit, BenchRay, TableFit};
+use hiball::ball::{CameraModel, HiBall, TrueOptics, ViewId, NUM_VIEWS, TABLE_NODES};
+use hiball::sim::bench::{self, BenchConfig};
 use hiball::Error;
 use nalgebra::Point3;
 use numpy::ndarray::{Array1, Array2, Array3};
@@ -12,6 +14,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use crate::errors::{py_result, to_py};
+use crate::sensor::PySensorParams;
 
 type Arr1<'py> = Bound<'py, PyArray1<f64>>;
 type Arr2<'py> = Bound<'py, PyArray2<f64>>;
@@ -370,7 +373,165 @@ impl PyCameraModel {
     }
 }
 
+// --- the bench calibration (§5.1): the fit in `hiball::ball::calibrate`, the simulated goniometer
+// in `hiball::sim::bench` ---
+
+fn bench_rays(points: &Bound<'_, PyAny>, uv: &Bound<'_, PyAny>) -> PyResult<Vec<BenchRay>> {
+    let p = rows::<3>(points, "points_in_ball")?;
+    let u = rows::<2>(uv, "uv_m")?;
+    if p.len() != u.len() {
+        return Err(to_py(Error::invalid("uv_m", format!("has {} rows but points_in_ball has {}", u.len(), p.len()))));
+    }
+    Ok(p.iter().zip(&u).map(|(p, u)| BenchRay { point_in_ball: Point3::from(*p), uv_m: *u }).collect())
+}
+
+fn bench_config(config_json: Option<&str>) -> PyResult<BenchConfig> {
+    match config_json {
+        None => Ok(BenchConfig::default()),
+        Some(text) => serde_json::from_str(text).map_err(|e| to_py(Error::invalid("bench config", e.to_string()))),
+    }
+}
+
+/// The default bench configuration (``hiball::sim::bench::BenchConfig``) as JSON; with
+/// ``lab_seed``, the one the lab's default camera uses for ``ball`` (``CameraChoice::bench_config``).
+#[pyfunction]
+#[pyo3(signature = (lab_seed=None, ball=0))]
+fn bench_config_default_json(lab_seed: Option<u64>, ball: u8) -> String {
+    let cfg = match lab_seed {
+        Some(s) => hiball::sim::CameraChoice::bench_config(s, ball),
+        None => BenchConfig::default(),
+    };
+    serde_json::to_string(&cfg).expect("bench config serialises")
+}
+
+/// The 3×4 view matrix of one view's rays: the full normalised DLT, or with ``centre`` (3,) the
+/// fit with the centre of projection held there (``hiball::ball::calibrate``).
+#[pyfunction]
+#[pyo3(signature = (points_in_ball, uv_m, centre=None))]
+fn camera_fit_view_matrix<'py>(
+    py: Python<'py>,
+    points_in_ball: &Bound<'py, PyAny>,
+    uv_m: &Bound<'py, PyAny>,
+    centre: Option<[f64; 3]>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let rays = bench_rays(points_in_ball, uv_m)?;
+    let m = py.detach(|| match centre {
+        Some(c) => fit_view_matrix_with_centre(&rays, &Point3::from(c)),
+        None => fit_view_matrix(&rays),
+    });
+    Ok(matrix3x4(py, &py_result(m)?))
+}
+
+/// The 25×25×2 deviation table from measured positions (N, 2) and deviations (N, 2):
+/// ``method`` "least-squares" (with ``smoothing``) or "scan-convert".
+#[pyfunction]
+#[pyo3(signature = (uv_measured_m, deviation_m, active_side_m, method, smoothing=None))]
+fn camera_fit_table<'py>(
+    py: Python<'py>,
+    uv_measured_m: &Bound<'py, PyAny>,
+    deviation_m: &Bound<'py, PyAny>,
+    active_side_m: f64,
+    method: &str,
+    smoothing: Option<f64>,
+) -> PyResult<Bound<'py, PyArray3<f64>>> {
+    let uv = rows::<2>(uv_measured_m, "uv_measured_m")?;
+    let dev = rows::<2>(deviation_m, "deviation_m")?;
+    let table = match (method, smoothing) {
+        ("least-squares", Some(s)) => py.detach(|| fit_deviation_table(&uv, &dev, active_side_m, s)),
+        ("least-squares", None) => match BenchFit::default().table {
+            TableFit::LeastSquares { smoothing } => py.detach(|| fit_deviation_table(&uv, &dev, active_side_m, smoothing)),
+            TableFit::ScanConvert => py.detach(|| scan_convert(&uv, &dev, active_side_m)),
+        },
+        ("scan-convert", None) => py.detach(|| scan_convert(&uv, &dev, active_side_m)),
+        ("scan-convert", Some(_)) => return Err(to_py(Error::invalid("smoothing", "applies to method 'least-squares' only"))),
+        (other, _) => return Err(to_py(Error::invalid("method", format!("{other:?} is not 'least-squares' or 'scan-convert'")))),
+    };
+    let t = py_result(table)?;
+    Ok(Array3::from_shape_fn((TABLE_NODES, TABLE_NODES, 2), |(i, j, k)| t[i][j][k]).into_pyarray(py))
+}
+
+/// A camera model from 26 view matrices (3, 4) and tables (25, 25, 2), each validated.
+#[pyfunction]
+fn camera_model_from_parts(matrices: Vec<Vec<Vec<f64>>>, tables: Vec<Vec<Vec<Vec<f64>>>>, active_side_m: f64) -> PyResult<PyCameraModel> {
+    let mut ms = Vec::with_capacity(matrices.len());
+    for (i, m) in matrices.iter().enumerate() {
+        if m.len() != 3 || m.iter().any(|r| r.len() != 4) {
+            return Err(to_py(Error::invalid("matrices", format!("view {i}: matrix must be (3, 4)"))));
+        }
+        ms.push(nalgebra::Matrix3x4::from_fn(|r, c| m[r][c]));
+    }
+    let mut ts = Vec::with_capacity(tables.len());
+    for (i, t) in tables.iter().enumerate() {
+        if t.len() != TABLE_NODES || t.iter().any(|r| r.len() != TABLE_NODES || r.iter().any(|c| c.len() != 2)) {
+            return Err(to_py(Error::invalid("tables", format!("view {i}: table must be (25, 25, 2)"))));
+        }
+        ts.push(Box::new(std::array::from_fn(|a| std::array::from_fn(|b| [t[a][b][0], t[a][b][1]]))));
+    }
+    Ok(PyCameraModel { inner: py_result(CameraModel::from_parts(&ms, ts, active_side_m))? })
+}
+
+/// One view's measurements on the simulated bench (``hiball::sim::bench::measure_view``) with
+/// the LED ``distance_m`` away: ``(points (N, 3), mean uv (N, 2), std uv (N, 2))``.
+#[pyfunction]
+#[pyo3(signature = (optics, view, distance_m, config_json=None, seed=0, sensor=None, ball=None))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn bench_measure_view<'py>(
+    py: Python<'py>,
+    optics: PyRef<'_, PyTrueOptics>,
+    view: i64,
+    distance_m: f64,
+    config_json: Option<&str>,
+    seed: u64,
+    sensor: Option<PyRef<'_, PySensorParams>>,
+    ball: Option<PyRef<'_, PyHiBall>>,
+) -> PyResult<(Arr2<'py>, Arr2<'py>, Arr2<'py>)> {
+    let v = view_id(view)?;
+    let cfg = bench_config(config_json)?;
+    let params = sensor.map(|s| s.inner.clone()).unwrap_or_default();
+    py_result(cfg.validate(&params))?;
+    if !(distance_m.is_finite() && distance_m > 0.1) {
+        return Err(to_py(Error::invalid("distance_m", format!("must be > 0.1 m, got {distance_m}"))));
+    }
+    let design = design_or(ball);
+    let o = optics.inner.clone();
+    let (rays, stds) = py.detach(|| bench::measure_view_seeded(&o, &design, &params, v, distance_m, &cfg, seed)).map_err(to_py)?;
+    let pts: Vec<[f64; 3]> = rays.iter().map(|r| [r.point_in_ball.x, r.point_in_ball.y, r.point_in_ball.z]).collect();
+    let uv: Vec<[f64; 2]> = rays.iter().map(|r| r.uv_m).collect();
+    Ok((to_array2(py, &pts), to_array2(py, &uv), to_array2(py, &stds)))
+}
+
+/// Calibrate a unit on the simulated bench (``hiball::sim::bench::calibrate``; ``config_json``
+/// a full or partial ``BenchConfig``, defaults from Rust). Returns ``{"model", "rays_per_view",
+/// "sensor_std_arcsec", "config_json"}``.
+#[pyfunction]
+#[pyo3(signature = (optics, config_json=None, sensor=None, ball=None))]
+fn bench_calibrate<'py>(
+    py: Python<'py>,
+    optics: PyRef<'_, PyTrueOptics>,
+    config_json: Option<&str>,
+    sensor: Option<PyRef<'_, PySensorParams>>,
+    ball: Option<PyRef<'_, PyHiBall>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let cfg = bench_config(config_json)?;
+    let params = sensor.map(|s| s.inner.clone()).unwrap_or_default();
+    let design = design_or(ball);
+    let o = optics.inner.clone();
+    let res = py_result(py.detach(|| bench::calibrate(&o, &design, &params, &cfg)))?;
+    let d = PyDict::new(py);
+    d.set_item("model", Py::new(py, PyCameraModel { inner: res.model })?)?;
+    d.set_item("rays_per_view", res.rays_per_view)?;
+    d.set_item("sensor_std_arcsec", res.sensor_std_arcsec)?;
+    d.set_item("config_json", serde_json::to_string(&cfg).expect("bench config serialises"))?;
+    Ok(d)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(bench_config_default_json, m)?)?;
+    m.add_function(wrap_pyfunction!(camera_fit_view_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(camera_fit_table, m)?)?;
+    m.add_function(wrap_pyfunction!(camera_model_from_parts, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_measure_view, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_calibrate, m)?)?;
     m.add_class::<PyHiBall>()?;
     m.add_class::<PyTrueOptics>()?;
     m.add_class::<PyCameraModel>()?;

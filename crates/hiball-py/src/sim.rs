@@ -46,12 +46,9 @@ fn pose_from(pos: [f64; 3], quat_xyzw: [f64; 4]) -> PyResult<Isometry3<f64>> {
 }
 
 fn camera_choice(name: &str) -> PyResult<CameraChoice> {
-    match name {
-        "calibrated" => Ok(CameraChoice::Calibrated),
-        "fitted-pinhole" => Ok(CameraChoice::FittedPinhole),
-        "design-pinhole" => Ok(CameraChoice::DesignPinhole),
-        other => Err(invalid("camera", format!("{other:?} is not one of 'calibrated', 'fitted-pinhole', 'design-pinhole'"))),
-    }
+    serde_json::from_value(serde_json::Value::String(name.to_owned())).map_err(|_| {
+        invalid("camera", format!("{name:?} is not one of 'bench', 'true-optics', 'fitted-pinhole', 'design-pinhole'"))
+    })
 }
 
 fn outcome_name(o: &Outcome) -> &'static str {
@@ -307,10 +304,11 @@ impl PyLab {
         Ok(PyTrueOptics { inner: self.inner.truth().optics(ball).clone() })
     }
 
-    /// The runtime camera model a tracker would use for ball `ball`: 'calibrated' (3×4 + 25×25
-    /// tables built from the unit's true optics, standing in for bench calibration),
-    /// 'fitted-pinhole' (the same 3×4 matrices, no tables) or 'design-pinhole'.
-    #[pyo3(signature = (kind="calibrated", ball=0))]
+    /// The runtime camera model a tracker would use for ball `ball`: 'bench' (the unit's bench
+    /// calibration on the simulated goniometer, cached), 'true-optics' (3×4 + 25×25 tables fitted
+    /// to the unit's true optics, a study option), 'fitted-pinhole' (those 3×4 matrices, no
+    /// tables) or 'design-pinhole'.
+    #[pyo3(signature = (kind="bench", ball=0))]
     fn camera_model(&self, kind: &str, ball: u8) -> PyResult<PyCameraModel> {
         if ball as usize >= self.inner.num_balls() {
             return Err(invalid("ball", format!("{ball} out of range")));

@@ -7,7 +7,8 @@ The unit calibrated is the one the simulated lab of the same ``--seed`` holds (b
 optics), so ``hiball simulate --seed N --camera-file`` tracks with its own calibration. Reports
 the ray error against the true optics on fresh rays (arc-seconds RMS and max) of the pinhole part
 alone and of the whole model (with the 25×25 tables), beside the same for the model fitted from
-the truth directly (``--camera calibrated``), and the wall time.
+the truth directly (``--camera true-optics``), and the wall time. With the default bench settings
+the file is the very model ``hiball simulate --seed N`` tracks with by default (``--camera bench``).
 """
 
 from __future__ import annotations
@@ -29,34 +30,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="bench-top calibration of the HiBall's 26 views on a simulated goniometer (§5.1)",
         description="Calibrate the lab's HiBall on a simulated goniometer (paper §5.1): each view sampled "
         "every 6 arc-minutes, 100 noisy measurements per ray, a 3x4 matrix by linear least squares and a "
-        "25x25 deviation table by scan conversion; writes the camera model file the tracker loads.",
+        "25x25 deviation table fitted through the runtime lookup; writes the camera model file the tracker loads.",
     )
     p.add_argument("--out", required=True, metavar="FILE", help="write the camera model (JSON) here")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="the lab seed whose unit is calibrated (default: 1); also seeds the bench's noise")
-    p.add_argument("--repeats", type=int, default=cal.BenchConfig.repeats, metavar="N", help="measurements averaged per ray (default: 100, §5.1)")
-    p.add_argument("--spacing-arcmin", type=positive_float, default=cal.BenchConfig.spacing_arcmin, metavar="X", help="ray spacing, arc-minutes (default: 6, §5.1)")
+    p.add_argument("--repeats", type=int, default=None, metavar="N", help="measurements averaged per ray (default: 100, §5.1)")
+    p.add_argument("--spacing-arcmin", type=positive_float, default=None, metavar="X", help="ray spacing, arc-minutes (default: 6, §5.1)")
     p.add_argument("--led-distance-m", type=positive_float, default=None, nargs="+", metavar="M", help="LED distance(s) from the ball, m (default: 3; two or more fit the full DLT)")
-    p.add_argument("--goniometer-arcsec", type=float, default=cal.BenchConfig.goniometer_sigma_arcsec, metavar="X", help="goniometer precision per axis, arc-seconds (default: 6, §5.1)")
+    p.add_argument("--goniometer-arcsec", type=float, default=None, metavar="X", help="goniometer precision per axis, arc-seconds (default: 6, §5.1)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.repeats < 1:
+    if args.repeats is not None and args.repeats < 1:
         raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
+
     started = time.perf_counter()
     the_lab, _ = lab_mod.build_lab(path="stationary", duration_s=1.0, seed=args.seed)
     optics = the_lab.true_optics(0)
     ball = HiBall.design()
-    kw = {} if args.led_distance_m is None else {"led_distances_m": tuple(args.led_distance_m)}
-    cfg = cal.BenchConfig(repeats=args.repeats, spacing_arcmin=args.spacing_arcmin, goniometer_sigma_arcsec=args.goniometer_arcsec, seed=args.seed, **kw)
-    progress = None
-    if args.progress:
-        from tqdm import tqdm
-
-        progress = lambda it: tqdm(it, total=26, desc="views", unit="view", file=sys.stderr)  # noqa: E731
-    result = cal.calibrate(optics, cfg, ball, progress=progress)
+    given = {"repeats": args.repeats, "spacing_arcmin": args.spacing_arcmin, "goniometer_sigma_arcsec": args.goniometer_arcsec, "led_distances_m": args.led_distance_m}
+    kw = {k: v for k, v in given.items() if v is not None}
+    cfg = cal.BenchConfig(seed=cal.lab_bench_config(args.seed).seed, **kw)
+    if args.progress and sys.stderr.isatty():
+        print("calibrating 26 views on the simulated bench ...", file=sys.stderr, flush=True)
+    result = cal.calibrate(optics, cfg, ball)
     result.model.write_json(args.out)
     truth_fit = CameraModel.from_true_optics(optics)
     errs = {

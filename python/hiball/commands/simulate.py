@@ -38,7 +38,9 @@ from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import write_text_atomic
 
-CAMERAS = ("calibrated", "fitted-pinhole", "design-pinhole")
+CAMERAS = ("bench", "true-optics", "fitted-pinhole", "design-pinhole")
+#: The up axes a trajectory file may have (--up-axis).
+UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
 def positive_float(text: str) -> float:
@@ -108,14 +110,49 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--led-error-mm", type=nonnegative_float, default=None, metavar="X", help="true LED installation error per axis, mm (default: the lab's, 3 mm)")
     p.add_argument("--no-autocal", dest="use_autocal", action="store_false", help="do not refine the LED positions while tracking (§5.4)")
     p.add_argument("--single-model", action="store_true", help="track with the paper's single SCAAT filter instead of the default multiple-model filter (§7's future work: models x1, x0.1 and x0.01 of the process noise)")
-    p.add_argument("--camera", choices=CAMERAS, default="calibrated", help="the tracker's camera model (default: calibrated)")
-    p.add_argument("--camera-file", default=None, metavar="FILE", help="the tracker's camera model from a calibration file (hiball calibrate --out FILE; same --seed), instead of --camera")
+    add_camera_arguments(p)
+    add_up_axis_argument(p)
     p.add_argument("--tuning", default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE)")
     p.add_argument("--metric-distance-m", type=positive_float, default=metrics.DEFAULT_POINT_DISTANCE_M, metavar="M", help="distance of the error-metric points from the ball, m (default: 1)")
     p.add_argument("--leds", default=None, metavar="FILE", help="start from an LED database saved by an earlier run (its --out DIR/leds.json; same lab and seed) instead of the design positions")
     p.add_argument("--out", default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
+
+
+def add_camera_arguments(p: argparse.ArgumentParser) -> None:
+    """``--camera`` and ``--camera-file`` (one or the other)."""
+    p.add_argument(
+        "--camera", choices=CAMERAS, default=None,
+        help="the tracker's camera model: the unit's bench calibration on the simulated goniometer (bench, the default), "
+        "or for studies a fit to the unit's true optics (true-optics), that fit's 3x4 matrices alone (fitted-pinhole), "
+        "or the design pinhole (design-pinhole)",
+    )
+    p.add_argument("--camera-file", default=None, metavar="FILE", help="the tracker's camera model from a calibration file (hiball calibrate --out FILE; same --seed), instead of --camera")
+
+
+def camera_choice(args: argparse.Namespace) -> str | None:
+    """The ``--camera`` name to pass on (None: the default), refusing it beside ``--camera-file``."""
+    if args.camera is not None and getattr(args, "camera_file", None) is not None:
+        raise ValueError(f"--camera {args.camera} and --camera-file {args.camera_file}: give one or the other")
+    return args.camera
+
+
+def add_up_axis_argument(p: argparse.ArgumentParser) -> None:
+    """``--up-axis`` for trajectory files."""
+    p.add_argument(
+        "--up-axis", choices=UP_AXES, default=None, metavar="AXIS",
+        help="which axis of a trajectory file points up ({}; default: +z); built-in paths ignore it".format(", ".join(UP_AXES)),
+    )
+
+
+def placement_warnings(info: dict[str, Any]) -> list[str]:
+    """Warning lines for a placed trajectory file that looks wrongly placed (see
+    :func:`hiball.lab.make_path`'s ``info["placement_check"]``)."""
+    out = []
+    for ball in info.get("balls", [info]):
+        out.extend(ball.get("warnings", []))
+    return out
 
 
 def is_stationary(info: dict[str, Any]) -> bool:
@@ -133,12 +170,13 @@ def run_path(
     seed: int,
     led_error_mm: float | None = None,
     use_autocal: bool = True,
-    camera: str = "calibrated",
+    camera: str | None = None,
     metric_distance_m: float = metrics.DEFAULT_POINT_DISTANCE_M,
     led_database: str | None = None,
     camera_file: str | None = None,
     tuning: dict[str, Any] | str | None = None,
     single_model: bool = False,
+    up_axis: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any], Any]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
@@ -146,8 +184,14 @@ def run_path(
     tracker from what that run learned instead of the design positions. ``camera_file`` is a
     camera model file (:mod:`hiball.calibrate`) used instead of ``camera``; ``tuning`` a tuning
     file (:mod:`hiball.tune`) or dict of tracker-configuration overrides. ``single_model`` tracks
-    with the paper's single SCAAT filter instead of the default multiple-model filter."""
-    the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, led_error_mm=led_error_mm)
+    with the paper's single SCAAT filter instead of the default multiple-model filter.
+    ``up_axis`` is a trajectory file's up axis (default +z). ``camera`` None is the default
+    camera (the bench calibration); it may not be given with ``camera_file``."""
+    if camera is not None and camera_file is not None:
+        raise ValueError(f"camera {camera!r} and camera_file {camera_file!r}: give one or the other")
+    the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, led_error_mm=led_error_mm, up_axis=up_axis)
+    for line in placement_warnings(info):
+        print(f"warning: {line}", file=sys.stderr)
     sim_s = min(float(duration_s), float(the_lab.duration_s))
     tracker: dict[str, Any] = {}
     if tuning is not None:
@@ -162,7 +206,8 @@ def run_path(
         from ..ball import CameraModel
 
         model = CameraModel.read_json(camera_file)
-    run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), camera=camera)
+    cam_opt = {} if camera is None else {"camera": camera}
+    run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), **cam_opt)
     stationary = is_stationary(info)
     summary = metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m)
     lab_cfg = json.loads(the_lab.config_json())
@@ -174,6 +219,8 @@ def run_path(
         "duration_requested_s": float(duration_s),
         "path_duration_s": float(the_lab.duration_s),
         "stats": info.get("stats"),
+        "up_axis": info.get("up_axis"),
+        "fraction_under_ceiling": info.get("fraction_under_ceiling"),
     }
     if info.get("source") == "file":
         path_info["drop_outs"] = info["gaps"]["summary"]
@@ -186,7 +233,7 @@ def run_path(
         "led_error_mm": float(lab_cfg["led_error_sigma_m"]) * 1e3,
         "use_autocal": bool(use_autocal),
         "filter_models": list(tracker["multiple_model"]["noise_scales"]),
-        "camera": camera if camera_file is None else f"file:{camera_file}",
+        "camera": (camera or lab_mod.run_options()["camera"]) if camera_file is None else f"file:{camera_file}",
         "led_database": led_database,
         "tuning": tuning if isinstance(tuning, str) or tuning is None else "given",
     }
@@ -342,7 +389,7 @@ def run(args: argparse.Namespace) -> int:
         return run_scenario_command(args)
     summary, result, _ = run_path(
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, args.camera, args.metric_distance_m, args.leds,
-        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model,
+        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, up_axis=args.up_axis,
     )
     summary.pop("series", None)
     if args.out:

@@ -15,8 +15,9 @@
 //!    the measured point; outside the active area the coordinates are clamped to its edge.
 //!
 //! [`CameraModel::from_true_optics`] builds both parts from the simulator's [`TrueOptics`] the way
-//! §5.1's bench calibration does from goniometer measurements (a later module fits from simulated
-//! bench data instead).
+//! §5.1's bench calibration does from goniometer measurements — a study shortcut; the bench's own
+//! fit from measured rays is [`CameraModel::from_bench`] (`ball::calibrate`), and the simulated
+//! goniometer that measures them is `sim::bench`.
 
 // `!(x > 0.0)` is meant: it is also true for NaN, which must be rejected too.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -363,6 +364,17 @@ impl CameraModel {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         CameraModel::from_json(&text, &path.display().to_string())
     }
+
+    /// A model from each view's `(matrix, active side, table)`, validated as
+    /// [`CameraModel::from_json`] does (errors name the view).
+    pub(crate) fn from_view_parts(parts: Vec<(Matrix3x4<f64>, f64, Box<DeviationTable>)>) -> Result<CameraModel> {
+        let views = parts
+            .into_iter()
+            .enumerate()
+            .map(|(i, (m, side, t))| ViewCamera::new(m, side, t).map_err(|msg| Error::invalid("camera model", format!("view {i}: {msg}"))))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(CameraModel { views })
+    }
 }
 
 const FORMAT: &str = "hiball-camera-model";
@@ -443,6 +455,16 @@ fn sample_view(optics: &TrueOptics, ball: &HiBall, v: ViewId, s: &FitSampling) -
 /// Normalised DLT (see [`CameraModel::from_true_optics_with`]); returns `V` with the convention
 /// of the module docs, or `None` if degenerate.
 fn fit_dlt(samples: &[Sample]) -> Option<Matrix3x4<f64>> {
+    fit_dlt_points(samples.iter().map(|s| (s.p, s.uv)))
+}
+
+/// [`fit_dlt`] over `(point in ball, measured uv)` pairs (also `ball::calibrate`'s DLT).
+pub(crate) fn fit_dlt_points(pairs: impl Iterator<Item = (Point3<f64>, [f64; 2])>) -> Option<Matrix3x4<f64>> {
+    let samples: Vec<Sample> = pairs.map(|(p, uv)| Sample { p, uv }).collect();
+    let samples = &samples[..];
+    if samples.is_empty() {
+        return None;
+    }
     let n = samples.len() as f64;
     let c3 = samples.iter().fold(Vector3::zeros(), |acc, s| acc + s.p.coords) / n;
     let c2 = samples.iter().fold([0.0; 2], |acc, s| [acc[0] + s.uv[0], acc[1] + s.uv[1]]);
@@ -529,7 +551,16 @@ fn fit_dlt(samples: &[Sample]) -> Option<Matrix3x4<f64>> {
 /// Scan-convert the deviations of `samples` from `cam`'s pinhole into a 25×25 table (see
 /// [`CameraModel::from_true_optics_with`]).
 fn scan_convert(cam: &ViewCamera, samples: &[Sample]) -> Box<DeviationTable> {
-    let a = cam.active_side_m;
+    let pairs = samples.iter().filter_map(|s| {
+        let pred = cam.project(&s.p)?;
+        Some((s.uv, [s.uv[0] - pred[0], s.uv[1] - pred[1]]))
+    });
+    scan_convert_deviations(pairs, cam.active_side_m)
+}
+
+/// The scan conversion of [`scan_convert`] over `(measured uv, deviation)` pairs on an active
+/// area of side `a` (also `ball::calibrate::scan_convert`).
+pub(crate) fn scan_convert_deviations(pairs: impl Iterator<Item = ([f64; 2], [f64; 2])>, a: f64) -> Box<DeviationTable> {
     let step = a / (TABLE_NODES - 1) as f64;
     // Per bin: normal equations of dev ≈ c + g·δ (δ = position − node, in steps), for Δu and Δv.
     #[derive(Clone, Copy, Default)]
@@ -540,11 +571,9 @@ fn scan_convert(cam: &ViewCamera, samples: &[Sample]) -> Box<DeviationTable> {
         sum: [f64; 2],
     }
     let mut bins = vec![Bin::default(); TABLE_NODES * TABLE_NODES];
-    for s in samples {
-        let Some(pred) = cam.project(&s.p) else { continue };
-        let dev = [s.uv[0] - pred[0], s.uv[1] - pred[1]];
-        let fu = (s.uv[0] + 0.5 * a) / step;
-        let fv = (s.uv[1] + 0.5 * a) / step;
+    for (uv, dev) in pairs {
+        let fu = (uv[0] + 0.5 * a) / step;
+        let fv = (uv[1] + 0.5 * a) / step;
         let i = (fu.round().max(0.0) as usize).min(TABLE_NODES - 1);
         let j = (fv.round().max(0.0) as usize).min(TABLE_NODES - 1);
         let basis = [1.0, fu - i as f64, fv - j as f64];

@@ -7,6 +7,7 @@
 //! - [`optics`]: [`TrueOptics`], the simulator's physical truth for one manufactured unit —
 //!   placement errors, lens distortion, LEPD pincushion; [`TrueOptics::image`] says where an LED
 //!   lands in a view (or that it is not seen).
+//! - [`calibrate`]: the bench calibration's fit (§5.1) from measured rays to a [`CameraModel`].
 //! - [`camera`]: [`CameraModel`], the tracker's two-part model — a 3×4 view matrix per view plus a
 //!   25×25 deviation table (§5.1), with projection, back-projection and JSON files.
 //!
@@ -25,6 +26,7 @@ pub const NUM_LEPDS: usize = 6;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
 pub struct ViewId(pub u8);
 
+pub mod calibrate;
 pub mod camera;
 pub mod geometry;
 pub mod optics;

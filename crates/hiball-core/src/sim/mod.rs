@@ -21,6 +21,7 @@
 //! [`RunLog::metrics`] gives any run's lock figures (acquisitions, time to lock, time unlocked,
 //! largest error while locked).
 
+pub mod bench;
 mod coverage;
 mod faults;
 mod lab;

@@ -18,13 +18,30 @@ use crate::{Error, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum CameraChoice {
-    /// The two-part model (3×4 + 25×25 table) built from the unit's true optics — the stand-in
-    /// for bench-top calibration (§5.1) until that tool exists.
-    Calibrated,
-    /// The same fit without its deviation tables (the 3×4 matrices alone).
+    /// The unit's bench calibration (§5.1): the simulated goniometer's measurements of that ball
+    /// fitted to the two-part model (`sim::bench::bench_camera`, cached), as a real unit ships.
+    /// The default.
+    Bench,
+    /// A study option: the two-part model (3×4 + 25×25 table) fitted to noise-free rays of the
+    /// unit's true optics (`CameraModel::from_true_optics`), what no real bench can measure.
+    #[serde(alias = "calibrated")]
+    TrueOptics,
+    /// The true-optics fit without its deviation tables (the 3×4 matrices alone).
     FittedPinhole,
     /// The design pinhole: knows nothing of the unit's manufacturing errors.
     DesignPinhole,
+}
+
+#[allow(non_upper_case_globals)]
+impl CameraChoice {
+    /// The former name of [`CameraChoice::TrueOptics`].
+    pub const Calibrated: CameraChoice = CameraChoice::TrueOptics;
+
+    /// The bench configuration [`CameraChoice::Bench`] uses for ball `ball` of a lab seeded
+    /// `lab_seed`: the §5.1 defaults, the bench's noise seeded from both.
+    pub fn bench_config(lab_seed: u64, ball: u8) -> super::bench::BenchConfig {
+        super::bench::BenchConfig { seed: lab_seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (ball as u64 + 1), ..Default::default() }
+    }
 }
 
 /// How a closed-loop run starts and how long it lasts.
@@ -68,7 +85,7 @@ impl Default for RunOptions {
             initial_velocity_sigma_m_per_s: 0.5,
             initial_angular_velocity_sigma_rad_per_s: 1.0,
             seed: 1,
-            camera: CameraChoice::Calibrated,
+            camera: CameraChoice::Bench,
             use_acquisition: false,
             acquire_at_start: true,
             acquire: AcquireParams::default(),
@@ -261,7 +278,13 @@ impl RunLog {
 pub fn camera_for(lab: &Lab, ball: u8, choice: CameraChoice) -> Result<CameraModel> {
     let design = lab.design(ball);
     Ok(match choice {
-        CameraChoice::Calibrated => CameraModel::from_true_optics(lab.truth().optics(ball), design)?,
+        CameraChoice::Bench => super::bench::bench_camera(
+            lab.truth().optics(ball),
+            design,
+            &lab.config().sensor,
+            &CameraChoice::bench_config(lab.config().seed, ball),
+        )?,
+        CameraChoice::TrueOptics => CameraModel::from_true_optics(lab.truth().optics(ball), design)?,
         CameraChoice::FittedPinhole => CameraModel::from_true_optics(lab.truth().optics(ball), design)?.without_tables(),
         CameraChoice::DesignPinhole => CameraModel::pinhole(design),
     })
