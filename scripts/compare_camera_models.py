@@ -18,7 +18,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-MODELS = [("true optics (3x4 + table fitted to the truth)", ["--camera", "calibrated"]), ("bench calibration (hiball calibrate)", None), ("fitted pinhole (3x4 alone)", ["--camera", "fitted-pinhole"])]
+MODELS = [("true optics (3x4 + table fitted to the truth)", ["--camera", "true-optics"]), ("bench calibration (hiball calibrate)", None), ("fitted pinhole (3x4 alone)", ["--camera", "fitted-pinhole"])]
 
 
 def seeds(text: str) -> list[int]:

@@ -32,9 +32,19 @@ def test_zero_angles_point_the_led_along_ball_z():
     assert np.allclose(cal.direction_from_angles(np.zeros(1), np.zeros(1)), [[0, 0, 1]])
 
 
+def _view_directions(view, spacing_rad, half_width_fov):
+    axis = np.asarray(BALL.view_axes()[view], float)
+    e1, e2 = cal._perpendicular_pair(axis)
+    half = half_width_fov * math.tan(0.5 * math.radians(float(BALL.fov_deg()[view])))
+    x = np.arange(-math.ceil(half / spacing_rad), math.ceil(half / spacing_rad) + 1) * spacing_rad
+    gx, gy = np.meshgrid(x, x, indexing="ij")
+    d = axis[None, :] + gx.reshape(-1, 1) * e1 + gy.reshape(-1, 1) * e2
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
 def _ideal_samples(view, distances):
     optics = TrueOptics.ideal()
-    d = cal.view_directions(BALL, view, math.radians(0.1), 1.3)
+    d = _view_directions(view, math.radians(0.1), 1.3)
     pts = np.concatenate([r * d for r in distances])
     uv, _, _ = optics.image(view, pts)
     ok = np.isfinite(uv[:, 0])
@@ -57,9 +67,8 @@ def test_fits_reproduce_the_design_pinhole_on_ideal_optics(view):
 def test_single_distance_dlt_is_degenerate_but_the_centred_fit_is_not():
     # Why fit_with_centre exists: one LED distance puts the samples on a sphere cap, and the full
     # DLT, fitted to noisy data, loses the centre of projection.
-    rng = np.random.default_rng(3)
     optics = TrueOptics.unit(seed=5)
-    pts, uv, _ = cal.measure_view(optics, BALL, 0, cal.BenchConfig(repeats=5), rng)
+    pts, uv, _ = cal.measure_view(optics, 0, cal.BenchConfig(repeats=5), seed=3)
     lens = BALL.lens_centres()[0]
     v_dlt = cal.fit_dlt(pts, uv)
     c_dlt = -np.linalg.solve(v_dlt[:, :3], v_dlt[:, 3])
@@ -91,6 +100,10 @@ def test_scan_convert_fills_empty_nodes_and_refuses_no_data():
     assert np.allclose(t, 1e-6)
     with pytest.raises(ValueError, match="no sample"):
         cal.scan_convert(np.array([[1.0, 1.0]]), np.zeros((1, 2)), SIDE)
+    with pytest.raises(ValueError, match="no sample"):
+        cal.fit_table(np.zeros((0, 2)), np.zeros((0, 2)), SIDE)
+    with pytest.raises(ValueError, match="not finite"):
+        cal.fit_table(np.array([[np.nan, 0.0]]), np.zeros((1, 2)), SIDE)
 
 
 def test_model_from_parts_validates():
@@ -100,7 +113,7 @@ def test_model_from_parts_validates():
     assert m.to_json() == CameraModel.pinhole().to_json()
     with pytest.raises(ValueError, match="view 0: view_matrix third row is zero"):
         cal.model_from_parts([np.zeros((3, 4))] + mats[1:], tables, SIDE)
-    with pytest.raises(ValueError, match="view 1: matrix must be"):
+    with pytest.raises(ValueError, match="view 1: table must be"):
         cal.model_from_parts(mats, [tables[0], np.zeros((24, 25, 2))] + tables[2:], SIDE)
     with pytest.raises(ValueError, match="expected 26 views"):
         cal.model_from_parts(mats[:3], tables, SIDE)
@@ -135,6 +148,43 @@ def test_bench_calibration_table_cuts_the_ray_error(bench):
     # JSON round trip: what the tracker loads is what was fitted.
     back = CameraModel.from_json(res.model.to_json(), "x")
     assert np.allclose(back.deviation_table(5), res.model.deviation_table(5), rtol=1e-14, atol=0)
+
+
+def test_bench_config_keeps_only_overrides_and_refuses_unknown_keys():
+    cfg = cal.BenchConfig(repeats=7)
+    assert json.loads(cfg.to_json()) == {"repeats": 7}
+    assert cfg.repeats == 7 and cfg.spacing_arcmin == 6.0  # the Rust default
+    with pytest.raises(ValueError, match="unknown bench config key 'repets'"):
+        cal.BenchConfig(repets=7)
+    with pytest.raises(ValueError, match="seed"):
+        cal.BenchConfig(seed=-1)
+    with pytest.raises(ValueError, match="repeats"):
+        cal.calibrate(TrueOptics.ideal(), cal.BenchConfig(repeats=0))
+
+
+def test_cli_calibrate_writes_the_default_camera_of_its_lab(tmp_path, capsys, monkeypatch):
+    # `hiball calibrate --seed N` with the default bench is the model `--camera bench` (the
+    # default) tracks with: the same unit, the same bench, the same noise.
+    from hiball import lab
+
+    monkeypatch.setenv("HIBALL_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "cam.json"
+    assert cli.main(["calibrate", "--out", str(out), "--seed", "4", "--json"]) == 0
+    capsys.readouterr()
+    the_lab, _ = lab.build_lab(path="stationary", duration_s=1.0, seed=4)
+    assert CameraModel.read_json(out).to_json() == the_lab.camera_model("bench").to_json()
+    assert the_lab.camera_model().to_json() == the_lab.camera_model("bench").to_json()
+    assert the_lab.camera_model("true-optics").to_json() != the_lab.camera_model("bench").to_json()
+    assert list((tmp_path / "cache").glob("bench-*.json"))  # cached
+
+
+def test_cli_simulate_camera_and_camera_file_together_is_an_error(tmp_path, capsys):
+    cam = tmp_path / "cam.json"
+    CameraModel.pinhole().write_json(cam)
+    rc = cli.main(["simulate", "--duration", "0.5", "--camera", "design-pinhole", "--camera-file", str(cam)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "--camera design-pinhole" in err and "--camera-file" in err
 
 
 def test_calibration_is_deterministic_for_a_seed():

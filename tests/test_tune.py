@@ -170,10 +170,9 @@ def test_shipped_defaults_are_the_shipped_tuning_file():
     """The Rust FilterParams defaults are the values of the shipped tuning file (rounded to
     four significant figures), and that file records a tuning that lowered the metric on its
     held-out paths as well as on its training paths."""
-    frag = tune.load_tuning(tune.SHIPPED_TUNING)
+    frag = tune.parse_tuning(tune.SHIPPED_TUNING_JSON, "shipped")
     assert np.allclose(tune.default_vector(), tune.default_vector(frag), rtol=0, atol=1e-3)  # log10: 0.2 %
-    with open(tune.SHIPPED_TUNING, encoding="utf-8") as f:
-        doc = json.load(f)
+    doc = json.loads(tune.SHIPPED_TUNING_JSON)
     # Held out: paths not trained on (recorded ones), or a training path on other seeds.
     assert doc["holdout_paths"] and any(p not in doc["training_paths"] for p in doc["holdout_paths"])
     assert set(doc["holdout_seeds"]).isdisjoint(doc["seeds"])

@@ -87,19 +87,16 @@ def tracker_config(**overrides: Any) -> dict[str, Any]:
 
 def run_options(**overrides: Any) -> dict[str, Any]:
     """Run options (``duration_s``, ``initial_position_sigma_m``, ``initial_orientation_sigma_rad``,
-    ``seed``, ``camera``: 'calibrated' | 'fitted-pinhole' | 'design-pinhole')."""
+    ``seed``, ``camera``: 'bench' (the default: the unit's bench calibration on the simulated
+    goniometer) | 'true-optics' | 'fitted-pinhole' | 'design-pinhole')."""
     return _merge(json.loads(run_options_default_json()), overrides, "run options")
 
 
-def default_room(
-    ceiling: Ceiling, inset_m: float = 0.3, cell_m: float = 0.1, min_side_m: float = 3.1, reach_m: float = 0.35
-) -> dict[str, Any]:
-    """The floor rectangle that built-in paths use: the largest axis-aligned rectangle lying
-    wholly under the ceiling's LEDs whose sides are both at least ``min_side_m`` (room to walk
-    and turn; when none is, the largest of all), shrunk by ``inset_m`` on every side, with the
-    ceiling's height. On the L-shaped UNC lab that is the full-width arm. Returns the keyword arguments of
-    :func:`hiball.motion.generated_path` (``centre_xy``, ``floor_min_xy``, ``floor_max_xy``,
-    ``ceiling_height_m``)."""
+def _covered_cells(ceiling: Ceiling, cell_m: float = 0.1, reach_m: float = 0.35) -> tuple[np.ndarray, Any, int, int]:
+    """The floor cells (``cell_m`` square, from the ceiling's lower bounds) under the ceiling's
+    LEDs: those holding an LED, closed morphologically with radius ``reach_m`` (bridges the
+    15.2 cm rows of a panel, the 61 cm holes of a checkerboard and strips up to ~0.7 m apart,
+    without growing the covered area past its outline). Returns ``(covered (ny, nx), lo, nx, ny)``."""
     pos = ceiling.positions()
     lo, hi = ceiling.bounds_xy()
     nx = max(1, int(np.ceil((hi[0] - lo[0]) / cell_m)))
@@ -108,10 +105,7 @@ def default_room(
     ix = np.clip(((pos[:, 0] - lo[0]) / cell_m).astype(int), 0, nx - 1)
     iy = np.clip(((pos[:, 1] - lo[1]) / cell_m).astype(int), 0, ny - 1)
     covered[iy, ix] = True
-    # Close the gaps between LEDs (morphological closing, radius `reach_m`): bridges the 15.2 cm
-    # rows of a panel, the 61 cm holes of a checkerboard and strips up to ~0.7 m apart, without
-    # growing the covered area past its outline (the grid's own edge counts as covered when
-    # eroding, so the outline there is kept).
+    # The grid's own edge counts as covered when eroding, so the outline there is kept.
     k = max(1, int(np.ceil(reach_m / cell_m)))
 
     def step(a: np.ndarray, grow: bool) -> np.ndarray:
@@ -124,6 +118,53 @@ def default_room(
         grown = step(grown, True)
     for _ in range(k):
         grown = step(grown, False)
+    return grown, lo, nx, ny
+
+
+#: A placed path whose top lens points further than this from vertical on average looks
+#: placed with the wrong up axis (degrees).
+MAX_MEAN_TILT_DEG = 60.0
+#: ... as does one outside the ceiling's footprint for more than this fraction of its time.
+MAX_FRACTION_OUTSIDE = 0.05
+
+
+def placement_check(traj: motion.Trajectory, ceiling: Ceiling, cell_m: float = 0.1) -> dict[str, Any]:
+    """How a placed path sits in the lab: ``mean_tilt_deg`` (the mean angle of the ball's top
+    lens, ball +z, from the vertical), ``fraction_under_ceiling`` (of its samples, which are
+    evenly timed, whose position lies over a floor cell under the ceiling's LEDs, as
+    :func:`default_room` finds them) and ``warnings``, lines naming what looks wrong."""
+    from .quat import quat_rotate
+
+    q = np.asarray(traj.quat_xyzw, float)
+    p = np.asarray(traj.pos, float)
+    up = quat_rotate(q, np.broadcast_to([0.0, 0.0, 1.0], (len(q), 3)))[:, 2]
+    tilt = float(np.degrees(np.mean(np.arccos(np.clip(up, -1.0, 1.0)))))
+    covered, lo, nx, ny = _covered_cells(ceiling, cell_m)
+    ix = np.floor((p[:, 0] - lo[0]) / cell_m).astype(int)
+    iy = np.floor((p[:, 1] - lo[1]) / cell_m).astype(int)
+    inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+    under = np.zeros(len(p), dtype=bool)
+    under[inside] = covered[iy[inside], ix[inside]]
+    frac = float(np.mean(under)) if len(p) else 0.0
+    warnings = []
+    if tilt > MAX_MEAN_TILT_DEG:
+        warnings.append(f"the top lens points {tilt:.0f} deg from vertical on average (more than {MAX_MEAN_TILT_DEG:g})")
+    if 1.0 - frac > MAX_FRACTION_OUTSIDE:
+        warnings.append(f"the path is outside the ceiling's footprint for {100 * (1 - frac):.0f} % of its time (more than {100 * MAX_FRACTION_OUTSIDE:g} %)")
+    return {"mean_tilt_deg": tilt, "fraction_under_ceiling": frac, "warnings": warnings}
+
+
+def default_room(
+    ceiling: Ceiling, inset_m: float = 0.3, cell_m: float = 0.1, min_side_m: float = 3.1, reach_m: float = 0.35
+) -> dict[str, Any]:
+    """The floor rectangle that built-in paths use: the largest axis-aligned rectangle lying
+    wholly under the ceiling's LEDs whose sides are both at least ``min_side_m`` (room to walk
+    and turn; when none is, the largest of all), shrunk by ``inset_m`` on every side, with the
+    ceiling's height (the cells under the LEDs as :func:`_covered_cells` finds them). On the
+    L-shaped UNC lab that is the full-width arm. Returns the keyword arguments of
+    :func:`hiball.motion.generated_path` (``centre_xy``, ``floor_min_xy``, ``floor_max_xy``,
+    ``ceiling_height_m``)."""
+    grown, lo, nx, ny = _covered_cells(ceiling, cell_m, reach_m)
     # Largest rectangle of covered cells (histogram method, row by row).
     heights = np.zeros(nx, dtype=int)
     best = ((False, 0), 0, 0, 0, 0)  # (wide enough, area), row_top, row_bottom, col_left, col_right
@@ -159,28 +200,49 @@ def default_room(
     }
 
 
+#: The up axes a trajectory file may have.
+UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
 def make_path(
-    path: str | os.PathLike[str], duration_s: float, seed: int, ceiling: Ceiling, head_height_m: float | None = 1.7
+    path: str | os.PathLike[str],
+    duration_s: float,
+    seed: int,
+    ceiling: Ceiling,
+    head_height_m: float | None = 1.7,
+    up_axis: str | None = None,
 ) -> tuple[motion.Trajectory, dict[str, Any]]:
     """A motion path for the lab: a built-in name (``stationary``, ``slow``, ``walk``,
     ``vigorous``) or a TUM file, which is read, its drop-outs handled, low-passed at 2 Hz,
-    resampled to 1 kHz and placed under the ceiling (§6.2.2). Returns ``(trajectory, info)``;
-    ``info["source"]`` says which, and for files ``info["gaps"]["summary"]`` says what was done
-    with drop-outs."""
+    resampled to 1 kHz and placed under the ceiling (§6.2.2) with its ``up_axis`` (one of
+    :data:`UP_AXES`; default ``+z``; the file's name is never consulted) turned to the lab's +z.
+    Returns ``(trajectory, info)``; ``info["source"]`` says which, for files
+    ``info["gaps"]["summary"]`` says what was done with drop-outs, and ``info["up_axis"]``,
+    ``info["fraction_under_ceiling"]``, ``info["mean_tilt_deg"]`` and ``info["warnings"]`` (lines
+    naming the file when the placed path looks wrongly placed, :func:`placement_check`) how it
+    sits in the lab."""
+    if up_axis is not None and up_axis not in UP_AXES:
+        raise ValueError(f"up_axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
     room = default_room(ceiling)
     name = os.fspath(path)
     if name in motion.GENERATED_PATH_NAMES:
         traj = motion.generated_path(name, float(duration_s), int(seed), **room)
-        return traj, {"source": "built-in", "name": name, "room": room, "stats": motion.motion_stats(traj)}
+        check = placement_check(traj, ceiling)
+        return traj, {
+            "source": "built-in", "name": name, "room": room, "stats": motion.motion_stats(traj),
+            "up_axis": "+z", "fraction_under_ceiling": check["fraction_under_ceiling"], "mean_tilt_deg": check["mean_tilt_deg"], "warnings": [],
+        }
     if not os.path.exists(name):
         raise FileNotFoundError(
             f"{name}: no such motion file, and not a built-in path ({', '.join(motion.GENERATED_PATH_NAMES)})"
         )
-    up_axis = "+y" if "bvh" in os.path.basename(name).lower() else "+z"
+    up = up_axis if up_axis is not None else "+z"
     traj, info = motion.load_recorded_path(
-        name, centre_xy=room["centre_xy"], up_axis=up_axis, head_height_m=head_height_m, ceiling_height_m=ceiling.height_m
+        name, centre_xy=room["centre_xy"], up_axis=up, head_height_m=head_height_m, ceiling_height_m=ceiling.height_m
     )
-    info = dict(info, source="file", name=name, room=room, up_axis=up_axis)
+    check = placement_check(traj, ceiling)
+    warnings = [f"{name}: {w}, placed with up axis {up}; if the file is not {up}-up, give its up axis (--up-axis)" for w in check["warnings"]]
+    info = dict(info, source="file", name=name, room=room, up_axis=up, fraction_under_ceiling=check["fraction_under_ceiling"], mean_tilt_deg=check["mean_tilt_deg"], warnings=warnings)
     return traj, info
 
 
@@ -190,19 +252,24 @@ def build_lab(
     seed: int = 1,
     ceiling: Ceiling | None = None,
     led_error_mm: float | None = None,
+    up_axis: str | list[str | None] | None = None,
     **config: Any,
 ) -> tuple[Lab, dict[str, Any]]:
     """A lab on ``ceiling`` (default: the built-in UNC lab) with one HiBall following ``path``
     (see :func:`make_path`), or one HiBall per entry when ``path`` is a list (up to four, the
     CIB's limit, §4.3: e.g. a head, a hand and a probe; built-in paths get seeds ``seed``,
     ``seed + 1``, ... so they differ). ``led_error_mm`` sets the true LEDs' error per axis; other
-    keyword arguments override :func:`lab_config` keys. Returns ``(lab, path_info)``, the info of
-    the first ball's path with ``info["balls"]`` listing every ball's."""
+    keyword arguments override :func:`lab_config` keys. ``up_axis`` is the up axis of trajectory
+    files (:func:`make_path`; one for all, or a list, one per path). Returns ``(lab, path_info)``,
+    the info of the first ball's path with ``info["balls"]`` listing every ball's."""
     ceiling = ceiling if ceiling is not None else Ceiling.unc_default()
     paths = list(path) if isinstance(path, (list, tuple)) else [path]
     if not 1 <= len(paths) <= 4:
         raise ValueError(f"path: a CIB serves 1 to 4 HiBalls (§4.3), got {len(paths)}")
-    made = [make_path(p, duration_s, int(seed) + i, ceiling) for i, p in enumerate(paths)]
+    ups = list(up_axis) if isinstance(up_axis, (list, tuple)) else [up_axis] * len(paths)
+    if len(ups) != len(paths):
+        raise ValueError(f"up_axis: {len(ups)} axes for {len(paths)} paths")
+    made = [make_path(p, duration_s, int(seed) + i, ceiling, up_axis=u) for i, (p, u) in enumerate(zip(paths, ups))]
     overrides = dict(config)
     overrides.setdefault("seed", int(seed))
     if led_error_mm is not None:

@@ -124,9 +124,10 @@ def coupon_holes(rows: int = COUPON_ROWS, columns: int = COUPON_COLUMNS, pitch_m
 
 
 def _rotation_matrices(quat_xyzw: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
+    from .quat import quat_to_matrix
 
-    return Rotation.from_quat(np.asarray(quat_xyzw, float)).as_matrix()
+    q = np.asarray(quat_xyzw, float)
+    return quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def tip_in_world(position_m: np.ndarray, quat_xyzw: np.ndarray, tip_in_ball_m: np.ndarray = TIP_IN_BALL_M) -> np.ndarray:

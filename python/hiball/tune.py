@@ -38,8 +38,10 @@ run. The optimizer makes a small adjustment to the parameters and the process is
 - **Result**: a tuning file (JSON, format ``hiball-tuning`` v1) whose ``tracker`` entry is a
   :func:`hiball.lab.tracker_config` fragment; ``hiball simulate --tuning FILE`` loads it
   (:func:`load_tuning`). The shipped defaults of the Rust ``FilterParams`` are the result of
-  ``hiball tune`` with its defaults; that file is :data:`SHIPPED_TUNING` (a test keeps the two
-  equal), with its training and held-out figures.
+  ``hiball tune`` with its defaults, rounded to four significant figures: that file,
+  ``crates/hiball-core/data/tuning.json``, is compiled into the Rust core, which reads its
+  defaults from it (:data:`SHIPPED_TUNING_JSON` is its text), with its training and held-out
+  figures.
 - **Measured** (``hiball tune --holdout head,fr1_xyz,room1,walk --holdout-seeds 11,12
   --holdout-duration 20``, the held-out paths the recorded files of ``shared/motion``, 80
   evaluations × 12 runs, 1,525 s wall on 2 cores shared with other jobs): μ_p 1 → 3.2 m²/s³,
@@ -68,17 +70,19 @@ import numpy as np
 
 from . import lab as lab_mod
 from . import metrics
+from ._hiball import shipped_tuning_json as _shipped_tuning_json
 
 __all__ = [
     "LOG10_BOUNDS",
     "PARAMETER_NAMES",
-    "SHIPPED_TUNING",
+    "SHIPPED_TUNING_JSON",
     "SPACES",
     "aggregate",
     "default_vector",
     "evaluate",
     "expand",
     "load_tuning",
+    "parse_tuning",
     "run_metric",
     "tracker_fragment",
     "tune",
@@ -123,7 +127,7 @@ FAILED_RUN_MM = 1e6
 FORMAT = "hiball-tuning"
 #: The tuning file whose values are the shipped defaults (``hiball tune --out`` with its
 #: defaults, from the hand-chosen values μ_p = 1 m²/s³, μ_o = 10⁴ rad²/s³, floor 10⁻¹² m²).
-SHIPPED_TUNING = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "tuning.json")
+SHIPPED_TUNING_JSON: str = _shipped_tuning_json()
 #: The training set the shipped defaults were tuned on (``hiball tune`` with no ``--paths``,
 #: ``--seeds``, ``--duration``): the four built-in paths, three seeds each, 20 s each — 12 runs
 #: per evaluation (20 s rather than 10 s so that autocalibration's progress counts: with 10 s
@@ -170,11 +174,12 @@ def expand(space: str, x_search: Sequence[float], x_base: Sequence[float]) -> np
     return out
 
 
-def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any]) -> dict[str, Any]:
-    """One whole run of ``path`` with a (partial) tracker configuration; returns its error
-    metric (``rms``, ``peak``, mm), position and orientation RMSE, lock losses and wall time."""
+def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any], up_axis: str | None = None) -> dict[str, Any]:
+    """One whole run of ``path`` with a (partial) tracker configuration (``up_axis``: a
+    trajectory file's, :func:`hiball.lab.make_path`); returns its error metric (``rms``,
+    ``peak``, mm), position and orientation RMSE, lock losses and wall time."""
     started = time.perf_counter()
-    the_lab, _ = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed)
+    the_lab, _ = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, up_axis=up_axis)
     sim_s = min(float(duration_s), float(the_lab.duration_s))
     cfg = lab_mod._merge(lab_mod.tracker_config(**tracker), {"seed": int(seed)}, "tracker config")
     try:
@@ -199,7 +204,7 @@ def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any])
     }
 
 
-def _run_metric_args(args: tuple[str, float, int, dict[str, Any]]) -> dict[str, Any]:
+def _run_metric_args(args: tuple[str, float, int, dict[str, Any], str | None]) -> dict[str, Any]:
     return run_metric(*args)
 
 
@@ -222,6 +227,7 @@ def evaluate(
     tracker: dict[str, Any],
     pool: Executor | None = None,
     how: str = "geometric",
+    up_axis: str | None = None,
 ) -> tuple[float, list[dict[str, Any]]]:
     """The objective: the error-metric RMS (mm) of every run of ``paths`` × seeds (``seed``: one
     or several), combined by :func:`aggregate` (``how``), each run in ``pool`` (in this process
@@ -229,9 +235,9 @@ def evaluate(
     path and the first measurements' noise are the same for every parameter vector. Returns
     ``(value, per-run results)``, each result carrying its ``path`` and ``seed``."""
     seeds = [int(seed)] if isinstance(seed, (int, np.integer)) else [int(v) for v in seed]
-    jobs = [(p, float(duration_s), sd, tracker) for p in paths for sd in seeds]
+    jobs = [(p, float(duration_s), sd, tracker, up_axis) for p in paths for sd in seeds]
     results = list(pool.map(_run_metric_args, jobs)) if pool is not None else [run_metric(*j) for j in jobs]
-    for (_, _, sd, _), r in zip(jobs, results):
+    for (_, _, sd, _, _), r in zip(jobs, results):
         r["seed"] = sd
     return aggregate([r["rms"] for r in results], how), results
 
@@ -253,6 +259,7 @@ def tune(
     space: str = DEFAULT_SPACE,
     how: str = "geometric",
     holdout_duration_s: float | None = None,
+    up_axis: str | None = None,
 ) -> dict[str, Any]:
     """Minimise the objective (:func:`evaluate`) over ``log10`` of the parameters of ``space``
     (:data:`SPACES`) with Powell's method (``scipy.optimize.minimize(method="Powell")``, bounded
@@ -313,7 +320,7 @@ def tune(
 
             def objective(x: np.ndarray) -> float:
                 x7 = full(x)
-                value, _ = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how)
+                value, _ = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how, up_axis=up_axis)
                 best[0] = min(best[0], value)
                 history.append({"x_log10": [float(v) for v in x7], "value": value})
                 if progress is not None:
@@ -321,8 +328,8 @@ def tune(
                 return value
 
             def score(x7: np.ndarray) -> tuple[tuple[float, list], tuple[float, list]]:
-                train = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how)
-                hold = evaluate(holdout, hold_s, hold_seeds, tracker_fragment(x7), pool, how) if holdout else (float("nan"), [])
+                train = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how, up_axis=up_axis)
+                hold = evaluate(holdout, hold_s, hold_seeds, tracker_fragment(x7), pool, how, up_axis=up_axis) if holdout else (float("nan"), [])
                 return train, hold
 
             before_train, before_hold = score(x_start)
@@ -381,6 +388,11 @@ def load_tuning(path: str | os.PathLike[str]) -> dict[str, Any]:
     name = os.fspath(path)
     with open(name, encoding="utf-8") as f:
         text = f.read()
+    return parse_tuning(text, name)
+
+
+def parse_tuning(text: str, name: str = "tuning") -> dict[str, Any]:
+    """:func:`load_tuning` of a tuning file's text; errors name ``name``."""
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as e:

@@ -158,6 +158,13 @@ fn tracker_config_default_json() -> String {
     to_json(&TrackerConfig::default())
 }
 
+/// The shipped tuning file (``hiball::filter::SHIPPED_TUNING_JSON``), whose values are the
+/// filter's default process noise and measurement-variance floor.
+#[pyfunction]
+fn shipped_tuning_json() -> &'static str {
+    hiball::filter::SHIPPED_TUNING_JSON
+}
+
 /// The default run options as JSON.
 #[pyfunction]
 fn run_options_default_json() -> String {
@@ -642,6 +649,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(view_footprints, m)?)?;
     m.add_function(wrap_pyfunction!(lab_config_default_json, m)?)?;
     m.add_function(wrap_pyfunction!(tracker_config_default_json, m)?)?;
+    m.add_function(wrap_pyfunction!(shipped_tuning_json, m)?)?;
     m.add_function(wrap_pyfunction!(run_options_default_json, m)?)?;
     register_acquisition(m)?;
     Ok(())

@@ -69,28 +69,14 @@ def parse_pose(text: str) -> dict[str, Any]:
     return {"position_m": [x, y, z], "quat_xyzw": quat_from_ypr_deg(yaw, pitch, roll), "yaw_deg": yaw, "pitch_deg": pitch, "roll_deg": roll}
 
 
-def quat_from_ypr_deg(yaw_deg: float, pitch_deg: float, roll_deg: float) -> list[float]:
-    """Hamilton quaternion ``(x, y, z, w)`` of ``Rz(yaw) · Ry(pitch) · Rx(roll)``."""
-    hy, hp, hr = (math.radians(a) / 2 for a in (yaw_deg, pitch_deg, roll_deg))
-    cy, sy, cp, sp, cr, sr = math.cos(hy), math.sin(hy), math.cos(hp), math.sin(hp), math.cos(hr), math.sin(hr)
-    return [
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    ]
+from ..quat import quat_from_ypr_deg  # noqa: E402  (re-exported: the one copy lives in hiball.quat)
 
 
 def rotation_from_quat(q_xyzw: Any) -> np.ndarray:
     """3×3 rotation matrix of a unit quaternion ``(x, y, z, w)``."""
-    x, y, z, w = (float(v) for v in q_xyzw)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    from ..quat import quat_to_matrix
+
+    return quat_to_matrix([float(v) for v in q_xyzw])
 
 
 def _grid_step(text: str) -> float:

@@ -97,6 +97,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="[NAME=]PATH,...",
         help="each HiBall's motion, a built-in path or a TUM file, optionally named: e.g. walk, or head=walk,hand=vigorous (default: walk)",
     )
+    from .simulate import add_up_axis_argument
+
+    add_up_axis_argument(p)
     p.add_argument("--balls", type=balls_int, default=None, metavar="N", help="serve N HiBalls (1-4) on the one --path, each with its own seed")
     p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="how long to serve, seconds (default: 60; at most the path's length)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab and the tracker (default: 1)")
@@ -119,7 +122,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     names = [n for n, _ in balls]
     paths = [p for _, p in balls]
-    the_lab, _ = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed)
+    the_lab, path_info = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed, up_axis=args.up_axis)
+    from .simulate import placement_warnings
+
+    for line in placement_warnings(path_info):
+        print(f"warning: {line}", file=sys.stderr, flush=True)
     server = VrpnServer(args.host, args.vrpn_port, args.device)
     web = None
     try:

@@ -228,6 +228,8 @@ def run_path(
         path_info["placement"] = info.get("placement")
     summary.update(lock_fields(run["run_metrics"]))
     summary["path"] = path_info
+    summary["up_axis"] = info.get("up_axis")
+    summary["fraction_under_ceiling"] = info.get("fraction_under_ceiling")
     summary["config"] = {
         "seed": int(seed),
         "led_error_mm": float(lab_cfg["led_error_sigma_m"]) * 1e3,
@@ -388,7 +390,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario is not None:
         return run_scenario_command(args)
     summary, result, _ = run_path(
-        args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, args.camera, args.metric_distance_m, args.leds,
+        args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, camera_choice(args), args.metric_distance_m, args.leds,
         camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, up_axis=args.up_axis,
     )
     summary.pop("series", None)

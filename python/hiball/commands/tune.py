@@ -55,6 +55,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--aggregate", choices=list(tune_mod.AGGREGATES), default="geometric", help="how the runs' metrics combine: geometric mean (each run weighs by its relative change) or plain mean (default: %(default)s)")
     p.add_argument("--workers", type=int, default=None, metavar="N", help="processes (default: all local cores)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster: its scheduler's address (tcp://host:8786); its workers need hiball installed")
+    from .simulate import add_up_axis_argument
+
+    add_up_axis_argument(p)
     p.add_argument("--out", required=True, metavar="FILE", help="write the tuning file (JSON) here")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
@@ -79,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         result = tune_mod.tune(
             args.paths, args.duration, args.seeds, args.holdout, holdout_seeds=args.holdout_seeds, max_evals=args.max_evals, workers=args.workers,
             progress=progress, scheduler=args.scheduler, space=args.space, how=args.aggregate, holdout_duration_s=args.holdout_duration,
+            up_axis=args.up_axis,
         )
     finally:
         if bar is not None:

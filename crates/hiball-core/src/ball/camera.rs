@@ -600,8 +600,9 @@ pub(crate) fn scan_convert_deviations(pairs: impl Iterator<Item = ([f64; 2], [f6
             }
             let mean = [b.sum[0] / b.n as f64, b.sum[1] / b.n as f64];
             let m = Matrix3::from_fn(|r, c| b.ata[r][c]);
-            // Local linear fit when the bin's samples span it well; else the plain average.
-            let well_spread = b.n >= 6 && m.determinant() > 1e-6 * (b.n as f64).powi(3);
+            // Local linear fit when the bin's samples (at least 4) span it well; else the plain
+            // average (biased where the field curves, as in a corner bin).
+            let well_spread = b.n >= 4 && m.determinant() > 1e-6 * (b.n as f64).powi(3);
             table[i][j] = match (well_spread, m.try_inverse()) {
                 (true, Some(inv)) => {
                     let cu = (inv * Vector3::from(b.atb[0]))[0];

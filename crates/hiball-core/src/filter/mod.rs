@@ -27,5 +27,5 @@ pub use imm::{MultipleModelFilter, MultipleModelParams, MAX_MODELS};
 
 pub use leds::{LedDatabase, LedEstimate};
 pub use scaat::{
-    measurement_jacobian, predict_uv, FilterParams, Observation, Rejection, ScaatFilter, UpdateOutcome, UpdateStats, STATE_DIM,
+    measurement_jacobian, predict_uv, FilterParams, SHIPPED_TUNING_JSON, Observation, Rejection, ScaatFilter, UpdateOutcome, UpdateStats, STATE_DIM,
 };

@@ -127,13 +127,44 @@ const RECENT_REOPENS: usize = 8;
 /// short enough to follow a pose that starts to diverge.
 const GATE_RATE_WINDOW: f64 = 64.0;
 
+/// The shipped tuning file: the result of `hiball tune` with its defaults (§6.2.3; format
+/// `hiball-tuning` v1, with its training and held-out figures). Its `tracker.filter` values,
+/// rounded to four significant figures, are [`FilterParams::default`]'s process noise and
+/// measurement-variance floor; they are stated nowhere else.
+pub const SHIPPED_TUNING_JSON: &str = include_str!("../../data/tuning.json");
+
+/// The tuned defaults from [`SHIPPED_TUNING_JSON`]: (position noise, orientation noise, floor).
+fn shipped_tuned() -> &'static ([f64; 3], [f64; 3], f64) {
+    static TUNED: std::sync::OnceLock<([f64; 3], [f64; 3], f64)> = std::sync::OnceLock::new();
+    TUNED.get_or_init(|| {
+        // The file is compiled in and checked by a test; a bad one is a build defect.
+        let doc: serde_json::Value = serde_json::from_str(SHIPPED_TUNING_JSON).expect("the shipped tuning file is JSON");
+        let f = &doc["tracker"]["filter"];
+        let num = |v: &serde_json::Value, what: &str| round_to_4_significant(v.as_f64().unwrap_or_else(|| panic!("shipped tuning: {what} is not a number")));
+        let three = |key: &str| -> [f64; 3] {
+            let a = f[key].as_array().unwrap_or_else(|| panic!("shipped tuning: tracker.filter.{key} is not an array"));
+            assert_eq!(a.len(), 3, "shipped tuning: tracker.filter.{key} must have 3 entries");
+            std::array::from_fn(|i| num(&a[i], key))
+        };
+        (three("position_noise_m2_per_s3"), three("orientation_noise_rad2_per_s3"), num(&f["measurement_variance_floor_m2"], "measurement_variance_floor_m2"))
+    })
+}
+
+/// `x` rounded to four significant figures (the nearest `f64` to the rounded decimal).
+fn round_to_4_significant(x: f64) -> f64 {
+    format!("{x:.3e}").parse().expect("a formatted float parses")
+}
+
 impl Default for FilterParams {
+    /// The process noise and measurement-variance floor come from the shipped tuning file
+    /// ([`SHIPPED_TUNING_JSON`]); the rest is stated here.
     fn default() -> Self {
+        let (position, orientation, floor) = *shipped_tuned();
         FilterParams {
-            position_noise_m2_per_s3: [3.195; 3],
-            orientation_noise_rad2_per_s3: [14.45; 3],
+            position_noise_m2_per_s3: position,
+            orientation_noise_rad2_per_s3: orientation,
             gate_chi2: 16.0,
-            measurement_variance_floor_m2: 3.326e-10,
+            measurement_variance_floor_m2: floor,
             led_process_noise_m2_per_s: 1e-12,
             use_autocal: true,
             led_reopen_after_rejections: 2,
@@ -1122,5 +1153,16 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn tuned_defaults_are_the_shipped_tuning_file_rounded() {
+        let p = FilterParams::default();
+        // The values the filter has shipped with, now read from the file.
+        assert_eq!(p.position_noise_m2_per_s3, [3.195; 3]);
+        assert_eq!(p.orientation_noise_rad2_per_s3, [14.45; 3]);
+        assert_eq!(p.measurement_variance_floor_m2, 3.326e-10);
+        assert_eq!(round_to_4_significant(3.195169150642183), 3.195);
+        assert_eq!(round_to_4_significant(1.0e-10), 1.0e-10);
     }
 }
