@@ -57,3 +57,59 @@ def test_unknown_config_key_names_itself():
     the_lab, _ = lab.build_lab("stationary", duration_s=1.0)
     with pytest.raises(ValueError, match="filter"):
         lab.simulate(the_lab, tracker={"filter": {"no_such_field": 1}}, duration_s=0.5)
+
+
+# --- recorded paths placed honestly: the up axis is the user's, never guessed from the name ---
+
+from shared_paths import SHARED as _SHARED  # noqa: E402
+
+_BVH = _SHARED / "motion" / "bvh_cmu_01_01_head.tum"  # y up (its provenance README says so)
+
+
+def test_up_axis_is_given_not_guessed_from_the_file_name(tmp_path):
+    import shutil
+
+    renamed = tmp_path / "head.tum"  # no "bvh" in the name
+    shutil.copy(_BVH, renamed)
+    _, by_name = lab.build_lab(str(_BVH), duration_s=5.0, seed=1)
+    _, renamed_info = lab.build_lab(str(renamed), duration_s=5.0, seed=1)
+    assert by_name["up_axis"] == renamed_info["up_axis"] == "+z"  # the default, whatever the name
+    assert by_name["mean_tilt_deg"] == renamed_info["mean_tilt_deg"]
+    _, right = lab.build_lab(str(_BVH), duration_s=5.0, seed=1, up_axis="+y")
+    assert right["up_axis"] == "+y" and right["warnings"] == []
+    assert right["mean_tilt_deg"] < 20.0 < 60.0 < by_name["mean_tilt_deg"]
+
+
+def test_a_wrongly_placed_file_gets_a_warning_naming_it():
+    _, info = lab.build_lab(str(_BVH), duration_s=5.0, seed=1, up_axis="+z")
+    assert len(info["warnings"]) == 1
+    w = info["warnings"][0]
+    assert str(_BVH) in w and "--up-axis" in w and "from vertical" in w
+    assert 0.0 <= info["fraction_under_ceiling"] <= 1.0
+
+
+def test_placement_check_counts_time_outside_the_footprint():
+    from hiball import motion
+
+    ceiling = lab.Ceiling.unc_default()
+    lo, hi = ceiling.bounds_xy()
+    t = np.linspace(0.0, 1.0, 101)
+    inside = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 1.7]
+    pos = np.array([inside] * 90 + [[hi[0] + 2.0, hi[1] + 2.0, 1.7]] * 11)  # 11 of 101 samples 2 m out
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (101, 1))
+    check = lab.placement_check(motion.Trajectory(t, pos, quat), ceiling)
+    assert check["fraction_under_ceiling"] == pytest.approx(90 / 101)
+    assert check["mean_tilt_deg"] == pytest.approx(0.0, abs=1e-9)
+    assert len(check["warnings"]) == 1 and "outside the ceiling's footprint for 11 %" in check["warnings"][0]
+    # Lying on its side: 90 degrees from vertical.
+    side = np.tile([np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)], (101, 1))
+    check = lab.placement_check(motion.Trajectory(t, np.array([inside] * 101), side), ceiling)
+    assert check["mean_tilt_deg"] == pytest.approx(90.0) and check["fraction_under_ceiling"] == 1.0
+    assert len(check["warnings"]) == 1 and "90 deg from vertical" in check["warnings"][0]
+
+
+def test_bad_up_axis_is_refused():
+    with pytest.raises(ValueError, match="up_axis must be one of"):
+        lab.build_lab(str(_BVH), duration_s=1.0, up_axis="y-up")
+    with pytest.raises(ValueError, match="2 axes for 1 paths"):
+        lab.build_lab(str(_BVH), duration_s=1.0, up_axis=["+y", "+z"])

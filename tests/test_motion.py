@@ -268,3 +268,24 @@ def test_generated_stays_in_floor_and_below_ceiling():
     small = dict(LAB, floor_min_xy=(2.5, 3.5), floor_max_xy=(3.5, 4.5))
     with pytest.raises(ValueError, match="too small"):
         motion.generated_path("walk", 10.0, 0, **small)
+
+
+def test_cli_simulate_up_axis_in_json_and_warning_for_a_wrong_axis(capsys):
+    import json
+
+    from hiball import cli
+
+    bvh = str(shared("bvh_cmu_01_01_head.tum"))
+    assert cli.main(["simulate", "--path", bvh, "--duration", "1", "--camera", "design-pinhole", "--up-axis", "+y", "--json"]) == 0
+    out, err = capsys.readouterr()
+    rep = json.loads(out)
+    assert rep["up_axis"] == "+y" and rep["path"]["up_axis"] == "+y"
+    assert 0.95 <= rep["fraction_under_ceiling"] <= 1.0
+    assert "warning" not in err
+    assert cli.main(["simulate", "--path", bvh, "--duration", "1", "--camera", "design-pinhole", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["up_axis"] == "+z"
+    assert f"warning: {bvh}:" in err and "--up-axis" in err
+    with pytest.raises(SystemExit) as e:
+        cli.main(["simulate", "--path", "walk", "--duration", "1", "--up-axis", "sideways"])
+    assert e.value.code == 2 and "--up-axis" in capsys.readouterr().err

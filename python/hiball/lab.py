@@ -46,6 +46,8 @@ __all__ = [
     "default_room",
     "lab_config",
     "make_path",
+    "placement_check",
+    "UP_AXES",
     "run_options",
     "run_scenario",
     "scenario_list",
