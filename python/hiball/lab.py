@@ -71,6 +71,13 @@ def _merge(base: dict[str, Any], overrides: dict[str, Any], where: str) -> dict[
     return out
 
 
+def _only_overrides(defaults_json: str, overrides: dict[str, Any], where: str) -> dict[str, Any]:
+    """``overrides`` checked against the Rust defaults (unknown keys refused, as :func:`_merge`)
+    and returned alone: what is sent to Rust, which fills in every default itself."""
+    _merge(json.loads(defaults_json), overrides, where)
+    return dict(overrides)
+
+
 def lab_config(**overrides: Any) -> dict[str, Any]:
     """The lab configuration (defaults from the Rust core, documented there) with overrides.
 
@@ -83,7 +90,7 @@ def tracker_config(**overrides: Any) -> dict[str, Any]:
     """The tracker configuration (``filter``, ``multiple_model``, ``select``, ``lock``,
     ``led_sigma_m``, ``seed``, ...). The default filter is the multiple-model filter of §7 (models
     x1, x0.1 and x0.01 of the process noise); ``multiple_model={"noise_scales": [1.0]}`` is the paper's
-    single SCAAT filter."""
+    single SCAAT filter. For reading: the runs send only the overrides and Rust fills in the rest."""
     return _merge(json.loads(tracker_config_default_json()), overrides, "tracker config")
 
 
@@ -250,8 +257,8 @@ def make_path(
 
 def build_lab(
     path: str | os.PathLike[str] | list[str | os.PathLike[str]] = "stationary",
-    duration_s: float = 10.0,
-    seed: int = 1,
+    duration_s: float | None = None,
+    seed: int | None = None,
     ceiling: Ceiling | None = None,
     led_error_mm: float | None = None,
     up_axis: str | list[str | None] | None = None,
@@ -260,11 +267,16 @@ def build_lab(
     """A lab on ``ceiling`` (default: the built-in UNC lab) with one HiBall following ``path``
     (see :func:`make_path`), or one HiBall per entry when ``path`` is a list (up to four, the
     CIB's limit, §4.3: e.g. a head, a hand and a probe; built-in paths get seeds ``seed``,
-    ``seed + 1``, ... so they differ). ``led_error_mm`` sets the true LEDs' error per axis; other
+    ``seed + 1``, ... so they differ; ``seed`` and ``duration_s`` default to the Rust lab's and
+    run's). ``led_error_mm`` sets the true LEDs' error per axis; other
     keyword arguments override :func:`lab_config` keys. ``up_axis`` is the up axis of trajectory
     files (:func:`make_path`; one for all, or a list, one per path). Returns ``(lab, path_info)``,
     the info of the first ball's path with ``info["balls"]`` listing every ball's."""
     ceiling = ceiling if ceiling is not None else Ceiling.unc_default()
+    if seed is None:
+        seed = int(config.get("seed", json.loads(lab_config_default_json())["seed"]))
+    if duration_s is None:
+        duration_s = float(json.loads(run_options_default_json())["duration_s"])
     paths = list(path) if isinstance(path, (list, tuple)) else [path]
     if not 1 <= len(paths) <= 4:
         raise ValueError(f"path: a CIB serves 1 to 4 HiBalls (§4.3), got {len(paths)}")
@@ -277,7 +289,7 @@ def build_lab(
     if led_error_mm is not None:
         overrides["led_error_sigma_m"] = float(led_error_mm) * 1e-3
     info = dict(made[0][1], balls=[m[1] for m in made])
-    return Lab(ceiling, [m[0] for m in made], json.dumps(lab_config(**overrides))), info
+    return Lab(ceiling, [m[0] for m in made], json.dumps(_only_overrides(lab_config_default_json(), overrides, "lab config"))), info
 
 
 def simulate(
@@ -296,8 +308,8 @@ def simulate(
     database, ``wall_seconds`` and ``run_metrics``: the lock figures of issue 4 computed from the
     log's ``locked`` flags (``acquisitions``, ``time_to_lock_s`` ``{"mean", "max"}``,
     ``time_unlocked_s``, ``max_error_while_locked_mm``, ``locked_fraction``, ...)."""
-    cfg = tracker_config(**(tracker or {}))
-    opts = run_options(**options)
+    cfg = _only_overrides(tracker_config_default_json(), dict(tracker or {}), "tracker config")
+    opts = _only_overrides(run_options_default_json(), options, "run options")
     db_json = None
     if led_database is not None:
         with open(led_database, encoding="utf-8") as f:
@@ -364,8 +376,8 @@ def acquire(
     the acquisition tunables, e.g. ``acquire={"scan_stride": 13}``). Returns the summary dict
     (``locked``, ``duration_s``, ``measurements``, ``hits``, ...) and, when locked, the acquired
     ``position_m``/``quat_xyzw`` beside the lab's truth (``position_error_m``)."""
-    cfg = tracker_config(**(tracker or {}))
-    opts = run_options(**options)
+    cfg = _only_overrides(tracker_config_default_json(), dict(tracker or {}), "tracker config")
+    opts = _only_overrides(run_options_default_json(), options, "run options")
     db_json = None
     if led_database is not None:
         with open(led_database, encoding="utf-8") as f:
@@ -383,7 +395,9 @@ class Tracker:
 
     def __init__(self, the_lab: Lab, tracker: dict[str, Any] | None = None, **options: Any) -> None:
         self._lab = the_lab
-        self._inner = _Tracker(the_lab, json.dumps(tracker_config(**(tracker or {}))), json.dumps(run_options(**options)))
+        cfg = _only_overrides(tracker_config_default_json(), dict(tracker or {}), "tracker config")
+        opts = _only_overrides(run_options_default_json(), options, "run options")
+        self._inner = _Tracker(the_lab, json.dumps(cfg), json.dumps(opts))
 
     def step(self, the_lab: Lab | None = None) -> dict[str, Any]:
         """One measurement cycle; returns the estimate after it."""

@@ -63,15 +63,16 @@ def load_recorded_path(
     up_axis: str = "+z",
     head_height_m: float | None = None,
     ceiling_height_m: float | None = None,
-    cutoff_hz: float = 2.0,
-    rate_hz: float = 1000.0,
-    max_bridge_s: float = 0.25,
+    cutoff_hz: float | None = None,
+    rate_hz: float | None = None,
+    max_bridge_s: float | None = None,
 ) -> tuple[Trajectory, dict[str, Any]]:
     """Read a recorded TUM path and make it a simulator path, as the paper did (§6.2.2).
 
     Reads the file, handles capture drop-outs (bridges those up to ``max_bridge_s``, keeps the
     longest segment between longer ones), resamples at ``rate_hz`` and low-passes at
-    ``cutoff_hz`` (zero phase), then places it under the ceiling (``up_axis`` to +z, centred at
+    ``cutoff_hz`` (zero phase; these three default to the Rust ``PreprocessOptions``, §6.2.2's
+    2 Hz and 1 kHz, bridging up to 0.25 s), then places it under the ceiling (``up_axis`` to +z, centred at
     ``centre_xy``, ball mounted top lens up on average, optional mean head height and ceiling
     clearance). Filtering and placing commute: placing is a constant rotation on each side of
     the quaternion, a linear map of its components.

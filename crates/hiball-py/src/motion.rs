@@ -184,13 +184,21 @@ fn format_tum(traj: &PyTrajectory) -> String {
     m::format_tum(&traj.inner)
 }
 
-fn gap_options(gap_factor: f64, min_gap_s: f64, max_bridge_s: f64, keep: &str) -> PyResult<m::GapOptions> {
+/// Gap options: what the caller gave over `m::GapOptions::default()` (the one place the
+/// defaults live).
+fn gap_options(gap_factor: Option<f64>, min_gap_s: Option<f64>, max_bridge_s: Option<f64>, keep: &str) -> PyResult<m::GapOptions> {
     let split_policy = match keep {
         "longest" => m::SplitPolicy::KeepLongest,
         "all" => m::SplitPolicy::AllSegments,
         other => return Err(invalid("keep", format!("{other:?}; expected \"longest\" or \"all\""))),
     };
-    Ok(m::GapOptions { gap_factor, min_gap_s, max_bridge_s, split_policy })
+    let d = m::GapOptions::default();
+    Ok(m::GapOptions {
+        gap_factor: gap_factor.unwrap_or(d.gap_factor),
+        min_gap_s: min_gap_s.unwrap_or(d.min_gap_s),
+        max_bridge_s: max_bridge_s.unwrap_or(d.max_bridge_s),
+        split_policy,
+    })
 }
 
 fn report_dict<'py>(py: Python<'py>, r: &m::GapReport) -> PyResult<Bound<'py, PyDict>> {
@@ -220,13 +228,13 @@ fn report_dict<'py>(py: Python<'py>, r: &m::GapReport) -> PyResult<Bound<'py, Py
 /// Detect capture drop-outs and say what ``handle_gaps`` would do (a dict: ``gaps`` with
 /// ``start_s``, ``end_s``, ``duration_s``, ``action`` = "bridged" | "split", ``segments``, ...).
 #[pyfunction]
-#[pyo3(signature = (traj, gap_factor = 4.0, min_gap_s = 0.05, max_bridge_s = 0.25, keep = "longest"))]
+#[pyo3(signature = (traj, gap_factor = None, min_gap_s = None, max_bridge_s = None, keep = "longest"))]
 fn detect_gaps<'py>(
     py: Python<'py>,
     traj: &PyTrajectory,
-    gap_factor: f64,
-    min_gap_s: f64,
-    max_bridge_s: f64,
+    gap_factor: Option<f64>,
+    min_gap_s: Option<f64>,
+    max_bridge_s: Option<f64>,
     keep: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     let opts = gap_options(gap_factor, min_gap_s, max_bridge_s, keep)?;
@@ -237,14 +245,14 @@ fn detect_gaps<'py>(
 /// Bridge drop-outs up to ``max_bridge_s`` (linear + slerp) and split at longer ones.
 /// ``keep`` = "longest" (one segment) or "all". Returns ``(list of Trajectory, report dict)``.
 #[pyfunction]
-#[pyo3(signature = (traj, max_bridge_s = 0.25, keep = "longest", gap_factor = 4.0, min_gap_s = 0.05))]
+#[pyo3(signature = (traj, max_bridge_s = None, keep = "longest", gap_factor = None, min_gap_s = None))]
 fn handle_gaps<'py>(
     py: Python<'py>,
     traj: &PyTrajectory,
-    max_bridge_s: f64,
+    max_bridge_s: Option<f64>,
     keep: &str,
-    gap_factor: f64,
-    min_gap_s: f64,
+    gap_factor: Option<f64>,
+    min_gap_s: Option<f64>,
 ) -> PyResult<(Vec<PyTrajectory>, Bound<'py, PyDict>)> {
     let opts = gap_options(gap_factor, min_gap_s, max_bridge_s, keep)?;
     let (segs, r) = py_result(m::handle_gaps(&traj.inner, &opts))?;
@@ -253,37 +261,38 @@ fn handle_gaps<'py>(
 
 #[allow(clippy::too_many_arguments)]
 fn preprocess_opts(
-    cutoff_hz: f64,
-    rate_hz: f64,
-    order: usize,
-    rebase_time: bool,
-    gap_factor: f64,
-    min_gap_s: f64,
-    max_bridge_s: f64,
+    cutoff_hz: Option<f64>,
+    rate_hz: Option<f64>,
+    order: Option<usize>,
+    rebase_time: Option<bool>,
+    gap_factor: Option<f64>,
+    min_gap_s: Option<f64>,
+    max_bridge_s: Option<f64>,
 ) -> PyResult<m::PreprocessOptions> {
+    let d = m::PreprocessOptions::default();
     Ok(m::PreprocessOptions {
-        cutoff_hz,
-        rate_hz,
-        order,
+        cutoff_hz: cutoff_hz.unwrap_or(d.cutoff_hz),
+        rate_hz: rate_hz.unwrap_or(d.rate_hz),
+        order: order.unwrap_or(d.order),
         gaps: gap_options(gap_factor, min_gap_s, max_bridge_s, "longest")?,
-        rebase_time,
+        rebase_time: rebase_time.unwrap_or(d.rebase_time),
     })
 }
 
 /// The paper's preprocessing (§6.2.2): handle drop-outs (keep the longest segment), resample
 /// at ``rate_hz`` (linear + slerp), zero-phase Butterworth low-pass at ``cutoff_hz``.
 #[pyfunction]
-#[pyo3(signature = (traj, cutoff_hz = 2.0, rate_hz = 1000.0, order = 4, rebase_time = true, gap_factor = 4.0, min_gap_s = 0.05, max_bridge_s = 0.25))]
+#[pyo3(signature = (traj, cutoff_hz = None, rate_hz = None, order = None, rebase_time = None, gap_factor = None, min_gap_s = None, max_bridge_s = None))]
 #[allow(clippy::too_many_arguments)]
 fn preprocess(
     traj: &PyTrajectory,
-    cutoff_hz: f64,
-    rate_hz: f64,
-    order: usize,
-    rebase_time: bool,
-    gap_factor: f64,
-    min_gap_s: f64,
-    max_bridge_s: f64,
+    cutoff_hz: Option<f64>,
+    rate_hz: Option<f64>,
+    order: Option<usize>,
+    rebase_time: Option<bool>,
+    gap_factor: Option<f64>,
+    min_gap_s: Option<f64>,
+    max_bridge_s: Option<f64>,
 ) -> PyResult<PyTrajectory> {
     let opts = preprocess_opts(cutoff_hz, rate_hz, order, rebase_time, gap_factor, min_gap_s, max_bridge_s)?;
     py_result(m::preprocess(&traj.inner, &opts)).map(PyTrajectory::from_core)
@@ -291,18 +300,18 @@ fn preprocess(
 
 /// ``preprocess`` also returning the drop-out report: ``(Trajectory, report dict)``.
 #[pyfunction]
-#[pyo3(signature = (traj, cutoff_hz = 2.0, rate_hz = 1000.0, order = 4, rebase_time = true, gap_factor = 4.0, min_gap_s = 0.05, max_bridge_s = 0.25))]
+#[pyo3(signature = (traj, cutoff_hz = None, rate_hz = None, order = None, rebase_time = None, gap_factor = None, min_gap_s = None, max_bridge_s = None))]
 #[allow(clippy::too_many_arguments)]
 fn preprocess_with_report<'py>(
     py: Python<'py>,
     traj: &PyTrajectory,
-    cutoff_hz: f64,
-    rate_hz: f64,
-    order: usize,
-    rebase_time: bool,
-    gap_factor: f64,
-    min_gap_s: f64,
-    max_bridge_s: f64,
+    cutoff_hz: Option<f64>,
+    rate_hz: Option<f64>,
+    order: Option<usize>,
+    rebase_time: Option<bool>,
+    gap_factor: Option<f64>,
+    min_gap_s: Option<f64>,
+    max_bridge_s: Option<f64>,
 ) -> PyResult<(PyTrajectory, Bound<'py, PyDict>)> {
     let opts = preprocess_opts(cutoff_hz, rate_hz, order, rebase_time, gap_factor, min_gap_s, max_bridge_s)?;
     let (t, r) = py_result(m::preprocess_with_report(&traj.inner, &opts))?;

@@ -198,9 +198,12 @@ def run_path(
         from ..tune import load_tuning
 
         tracker = load_tuning(tuning) if isinstance(tuning, str) else dict(tuning)
-    tracker = lab_mod._merge(lab_mod.tracker_config(**tracker), {"filter": {"use_autocal": bool(use_autocal)}, "seed": int(seed)}, "tracker config")
+    # Only what this run sets goes to Rust; every other value is the Rust default.
+    tracker = dict(tracker)
+    tracker["filter"] = dict(tracker.get("filter", {}), use_autocal=bool(use_autocal))
+    tracker["seed"] = int(seed)
     if single_model:
-        tracker = lab_mod._merge(tracker, {"multiple_model": {"noise_scales": [1.0]}}, "tracker config")
+        tracker["multiple_model"] = dict(tracker.get("multiple_model", {}), noise_scales=[1.0])
     model = None
     if camera_file is not None:
         from ..ball import CameraModel
@@ -234,7 +237,7 @@ def run_path(
         "seed": int(seed),
         "led_error_mm": float(lab_cfg["led_error_sigma_m"]) * 1e3,
         "use_autocal": bool(use_autocal),
-        "filter_models": list(tracker["multiple_model"]["noise_scales"]),
+        "filter_models": list(lab_mod.tracker_config(**tracker)["multiple_model"]["noise_scales"]),
         "camera": (camera or lab_mod.run_options()["camera"]) if camera_file is None else f"file:{camera_file}",
         "led_database": led_database,
         "tuning": tuning if isinstance(tuning, str) or tuning is None else "given",
