@@ -97,9 +97,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="[NAME=]PATH,...",
         help="each HiBall's motion, a built-in path or a TUM file, optionally named: e.g. walk, or head=walk,hand=vigorous (default: walk)",
     )
-    from .simulate import add_up_axis_argument
+    from .simulate import CAMERAS, add_up_axis_argument
 
     add_up_axis_argument(p)
+    p.add_argument("--camera", choices=CAMERAS, default=None, help="the trackers' camera model (default: bench, each unit's bench calibration on the simulated goniometer)")
     p.add_argument("--balls", type=balls_int, default=None, metavar="N", help="serve N HiBalls (1-4) on the one --path, each with its own seed")
     p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="how long to serve, seconds (default: 60; at most the path's length)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab and the tracker (default: 1)")
@@ -144,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
             the_lab,
             server,
             json.dumps(lab_mod.tracker_config(seed=int(args.seed))),
-            json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed))),
+            json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed), **({"camera": args.camera} if args.camera else {}))),
             record=args.record,
             web=web,
             ball_names=names,

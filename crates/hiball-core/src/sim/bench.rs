@@ -275,6 +275,17 @@ fn fnv1a(text: &str) -> u64 {
 /// concurrent runs never see a partial file; a failure to store is not an error). No cache
 /// directory ([`cache_dir`]) means no cache.
 pub fn bench_camera(optics: &TrueOptics, ball: &HiBall, params: &SensorParams, cfg: &BenchConfig) -> Result<CameraModel> {
+    bench_camera_cached_in(cache_dir().as_deref(), optics, ball, params, cfg)
+}
+
+/// [`bench_camera`] with the cache in `dir` (`None`: no cache).
+pub fn bench_camera_cached_in(
+    dir: Option<&std::path::Path>,
+    optics: &TrueOptics,
+    ball: &HiBall,
+    params: &SensorParams,
+    cfg: &BenchConfig,
+) -> Result<CameraModel> {
     let key = serde_json::json!({
         "optics": serde_json::from_str::<serde_json::Value>(&optics.to_json()).map_err(|e| Error::invalid("true optics", e.to_string()))?,
         "design": ball,
@@ -282,7 +293,7 @@ pub fn bench_camera(optics: &TrueOptics, ball: &HiBall, params: &SensorParams, c
         "bench": cfg,
     })
     .to_string();
-    let path = cache_dir().map(|d| d.join(format!("bench-{:016x}.json", fnv1a(&key))));
+    let path = dir.map(|d| d.join(format!("bench-{:016x}.json", fnv1a(&key))));
     if let Some(p) = &path {
         if let Some(model) = read_cached(p, &key) {
             return Ok(model);
@@ -356,5 +367,75 @@ mod tests {
         assert!(bad(|c| c.spacing_arcmin = f64::NAN).contains("spacing_arcmin"));
         assert!(bad(|c| c.fit.hold_design_centre = false).contains("hold_design_centre"));
         assert!(bad(|c| c.led_distances_m = vec![]).contains("led_distances_m"));
+    }
+
+    /// A quick bench: 15′ spacing, 5 repeats (the §5.1 bench is 6′ and 100).
+    fn quick(seed: u64) -> BenchConfig {
+        BenchConfig { spacing_arcmin: 15.0, repeats: 5, seed, ..Default::default() }
+    }
+
+    /// RMS angle, arc-seconds, between the true LED and the model's ray of its noise-free
+    /// true image, over fresh random LEDs in each view's field at 1.5 and 3 m.
+    fn ray_error_rms_arcsec(model: &CameraModel, ball: &HiBall, optics: &TrueOptics) -> f64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(99);
+        let (mut sum, mut n) = (0.0, 0usize);
+        for v in ViewId::all() {
+            let dirs = view_directions(ball, v, 0.2f64.to_radians(), 1.0);
+            for _ in 0..40 {
+                let d = dirs[rng.gen_range(0..dirs.len())];
+                let p = ball.lens_and_lepd(v).0.centre_in_ball + d * rng.gen_range(1.5..3.0);
+                let Some(img) = optics.image(v, &p) else { continue };
+                let (o, dir) = model.ray_in_ball(v, model.ideal_from_measured(v, img.uv_m));
+                let to_p = (p - o).normalize();
+                sum += dir.cross(&to_p).norm().atan2(dir.dot(&to_p)).powi(2);
+                n += 1;
+            }
+        }
+        (sum / n as f64).sqrt() / ARCSEC_RAD
+    }
+
+    #[test]
+    fn the_bench_calibration_beats_its_pinhole_part_and_the_design() {
+        let ball = HiBall::design();
+        let optics = TrueOptics::unit_from_seed(&ball, 21);
+        let cal = calibrate(&optics, &ball, &SensorParams::default(), &quick(5)).unwrap();
+        assert_eq!(cal.rays_per_view.len(), NUM_VIEWS);
+        assert!(cal.rays_per_view.iter().all(|&n| n > 100), "{:?}", cal.rays_per_view);
+        let whole = ray_error_rms_arcsec(&cal.model, &ball, &optics);
+        let pinhole = ray_error_rms_arcsec(&cal.model.without_tables(), &ball, &optics);
+        let design = ray_error_rms_arcsec(&CameraModel::pinhole(&ball), &ball, &optics);
+        assert!(whole * 4.0 < pinhole && pinhole < design, "{whole} {pinhole} {design}");
+    }
+
+    #[test]
+    fn the_cache_returns_what_was_calibrated_and_keys_on_every_input() {
+        let dir = std::env::temp_dir().join(format!("hiball-bench-test-{}-{:x}", std::process::id(), fnv1a("cache")));
+        let _ = std::fs::remove_dir_all(&dir);
+        let ball = HiBall::design();
+        let optics = TrueOptics::unit_from_seed(&ball, 3);
+        let p = SensorParams::default();
+        let fresh = calibrate(&optics, &ball, &p, &quick(1)).unwrap().model;
+        // Two runs at once: both get the same model and leave one valid file.
+        let (a, b) = std::thread::scope(|s| {
+            let ha = s.spawn(|| bench_camera_cached_in(Some(&dir), &optics, &ball, &p, &quick(1)).unwrap());
+            let hb = s.spawn(|| bench_camera_cached_in(Some(&dir), &optics, &ball, &p, &quick(1)).unwrap());
+            (ha.join().unwrap(), hb.join().unwrap())
+        });
+        assert_eq!(a, fresh);
+        assert_eq!(b, fresh);
+        let files: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+        assert_eq!(files.len(), 1, "{files:?}");
+        // Read back from the file.
+        assert_eq!(bench_camera_cached_in(Some(&dir), &optics, &ball, &p, &quick(1)).unwrap(), fresh);
+        // Another bench seed or another unit is another entry.
+        let other = bench_camera_cached_in(Some(&dir), &optics, &ball, &p, &quick(2)).unwrap();
+        assert_ne!(other, fresh);
+        let unit = TrueOptics::unit_from_seed(&ball, 4);
+        assert_ne!(bench_camera_cached_in(Some(&dir), &unit, &ball, &p, &quick(1)).unwrap(), fresh);
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 3);
+        // A damaged file is recalibrated over, not trusted.
+        std::fs::write(&files[0], b"{ truncated").unwrap();
+        assert_eq!(bench_camera_cached_in(Some(&dir), &optics, &ball, &p, &quick(1)).unwrap(), fresh);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
