@@ -961,7 +961,12 @@ fn autocal_walk_with(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_aut
 }
 
 /// [`autocal_walk_with`] from a given tracker configuration.
-fn autocal_walk_config(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, mut config: TrackerConfig) -> (Lab, Tracker, RunLog) {
+fn autocal_walk_config(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, config: TrackerConfig) -> (Lab, Tracker, RunLog) {
+    autocal_walk_camera(orientation_mu, floor_m2, use_autocal, config, RunOptions::default().camera)
+}
+
+/// [`autocal_walk_config`] with a given camera model.
+fn autocal_walk_camera(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, mut config: TrackerConfig, camera: CameraChoice) -> (Lab, Tracker, RunLog) {
     let duration = 60.0;
     let mut lab = lab_on_path("walk", duration, 1, LabConfig { led_error_sigma_m: 5e-3, seed: 1, ..LabConfig::default() });
     config.filter.use_autocal = use_autocal;
@@ -971,7 +976,7 @@ fn autocal_walk_config(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_a
     if let Some(floor) = floor_m2 {
         config.filter.measurement_variance_floor_m2 = floor;
     }
-    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: duration, ..RunOptions::default() }).unwrap();
+    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: duration, camera, ..RunOptions::default() }).unwrap();
     (lab, tracker, log)
 }
 
@@ -998,14 +1003,18 @@ fn autocalibration_reaches_five_fold_with_the_default_tuning() {
 /// (pose RMSE 0.71 vs 0.87 mm). (With the default multiple-model filter the map reaches 0.56 mm
 /// kept vs 0.48 mm dropped, pose RMSE 0.73 vs 0.72 mm: there the gain is in consistency where
 /// few LEDs are in view, not in this long walk — see `table-edge`.)
+///
+/// Measured with the camera fitted to the unit's true optics ([`CameraChoice::TrueOptics`]),
+/// as these figures were; with the default camera, the unit's bench calibration, the same
+/// runs give 0.53 mm kept against 0.60 mm dropped and pose RMSE 0.82 against 0.70 mm.
 #[test]
 fn keeping_pose_led_correlations_learns_a_better_map() {
     let single = TrackerConfig { multiple_model: hiball::filter::MultipleModelParams::single(), ..TrackerConfig::default() };
-    let (lab, tracker, log) = autocal_walk_config(None, None, true, single.clone());
+    let (lab, tracker, log) = autocal_walk_camera(None, None, true, single.clone(), CameraChoice::TrueOptics);
     let (d, e, _) = led_rms(&lab, tracker.led_database(), 50);
     let mut dropped = single;
     dropped.filter.correlated_leds = 0;
-    let (lab0, tracker0, log0) = autocal_walk_config(None, None, true, dropped);
+    let (lab0, tracker0, log0) = autocal_walk_camera(None, None, true, dropped, CameraChoice::TrueOptics);
     let (d0, e0, _) = led_rms(&lab0, tracker0.led_database(), 50);
     let (p, p0) = (position_rmse(&log), position_rmse(&log0));
     println!("LED map {:.2} -> {:.2} mm kept, {:.2} -> {:.2} mm dropped; pose RMSE {:.2} vs {:.2} mm", d * 1e3, e * 1e3, d0 * 1e3, e0 * 1e3, p * 1e3, p0 * 1e3);
