@@ -49,6 +49,12 @@ struct ViewCamera {
 
 impl ViewCamera {
     fn new(view_matrix: Matrix3x4<f64>, active_side_m: f64, deviation_m: Box<DeviationTable>) -> std::result::Result<ViewCamera, String> {
+        Self::with_matrix(view_matrix, active_side_m, deviation_m, false)
+    }
+
+    /// [`ViewCamera::new`]; `stored`: the matrix was read from a file, and is kept as it is when
+    /// already normalised.
+    fn with_matrix(view_matrix: Matrix3x4<f64>, active_side_m: f64, deviation_m: Box<DeviationTable>, stored: bool) -> std::result::Result<ViewCamera, String> {
         if !view_matrix.iter().all(|x| x.is_finite()) {
             return Err("view_matrix has a non-finite entry".into());
         }
@@ -63,7 +69,11 @@ impl ViewCamera {
         if !(row3_norm > 0.0) {
             return Err("view_matrix third row is zero".into());
         }
-        v /= row3_norm;
+        // A stored matrix (already normalised, to within rounding) is kept bit for bit, so that a
+        // model written with `to_json` and read back is the same model (a replay depends on it).
+        if !(stored && (row3_norm - 1.0).abs() <= 1e-12) {
+            v /= row3_norm;
+        }
         let m = v.fixed_view::<3, 3>(0, 0).into_owned();
         let scale = m.norm();
         let m_inv = match m.try_inverse() {
@@ -346,7 +356,7 @@ impl CameraModel {
                 return Err(Error::parse(source, line_of_view(i), format!("views[{i}]: view must be {i}, got {}", f.view)));
             }
             let m = Matrix3x4::from_fn(|r, k| f.view_matrix[r][k]);
-            let cam = ViewCamera::new(m, f.active_side_m, f.deviation_m)
+            let cam = ViewCamera::with_matrix(m, f.active_side_m, f.deviation_m, true)
                 .map_err(|msg| Error::parse(source, line_of_view(i), format!("view {i}: {msg}")))?;
             views.push(cam);
         }
@@ -371,7 +381,11 @@ impl CameraModel {
         let views = parts
             .into_iter()
             .enumerate()
-            .map(|(i, (m, side, t))| ViewCamera::new(m, side, t).map_err(|msg| Error::invalid("camera model", format!("view {i}: {msg}"))))
+            .map(|(i, (m, side, t))| {
+                let named = |msg: String| Error::invalid("camera model", format!("view {i}: {msg}"));
+                let cam = ViewCamera::new(m, side, t).map_err(named)?;
+                Ok(cam)
+            })
             .collect::<Result<Vec<_>>>()?;
         Ok(CameraModel { views })
     }

@@ -400,6 +400,8 @@ mod tests {
         let optics = TrueOptics::unit_from_seed(&ball, 21);
         let cal = calibrate(&optics, &ball, &SensorParams::default(), &quick(5)).unwrap();
         assert_eq!(cal.rays_per_view.len(), NUM_VIEWS);
+        // What a recording stores and replays is the same model, bit for bit.
+        assert_eq!(CameraModel::from_json(&cal.model.to_json(), "x").unwrap(), cal.model);
         assert!(cal.rays_per_view.iter().all(|&n| n > 100), "{:?}", cal.rays_per_view);
         let whole = ray_error_rms_arcsec(&cal.model, &ball, &optics);
         let pinhole = ray_error_rms_arcsec(&cal.model.without_tables(), &ball, &optics);
