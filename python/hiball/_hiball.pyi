@@ -170,6 +170,7 @@ SENSOR_CHANNELS: int
 SENSOR_OUTCOME_NOT_SEEN: int
 SENSOR_OUTCOME_SATURATED: int
 SENSOR_OUTCOME_SEEN: int
+STANDING_HEAD_HEIGHT_M: float
 class SensorParams:
     """All parameters of the measurement chain (LEPD, electronics, timing, AGC), with units and"""
     def __init__(self, **overrides: Any) -> None: ...

@@ -218,7 +218,7 @@ def make_path(
     duration_s: float,
     seed: int,
     ceiling: Ceiling,
-    head_height_m: float | None = 1.7,
+    head_height_m: float | None = motion.STANDING_HEAD_HEIGHT_M,
     up_axis: str | None = None,
 ) -> tuple[motion.Trajectory, dict[str, Any]]:
     """A motion path for the lab: a built-in name (``stationary``, ``slow``, ``walk``,

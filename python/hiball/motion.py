@@ -22,6 +22,7 @@ from typing import Any
 
 from ._hiball import (
     GENERATED_PATH_NAMES,
+    STANDING_HEAD_HEIGHT_M,
     Trajectory,
     detect_gaps,
     filtfilt,
@@ -39,6 +40,7 @@ from ._hiball import (
 
 __all__ = [
     "GENERATED_PATH_NAMES",
+    "STANDING_HEAD_HEIGHT_M",
     "Trajectory",
     "detect_gaps",
     "filtfilt",

@@ -471,5 +471,6 @@ pub fn register(module: &Bound<'_, PyModule>) -> PyResult<()> {
     module.add_function(wrap_pyfunction!(generated_path, module)?)?;
     module.add_function(wrap_pyfunction!(motion_stats, module)?)?;
     module.add("GENERATED_PATH_NAMES", m::GENERATED_PATH_NAMES.to_vec())?;
+    module.add("STANDING_HEAD_HEIGHT_M", m::generated::STANDING_HEAD_HEIGHT_M)?;
     Ok(())
 }
