@@ -178,6 +178,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="[NAME=]PATH,...",
         help="each HiBall's motion, a built-in path or a TUM file, optionally named: e.g. walk, or head=walk,hand=vigorous (default: walk)",
     )
+    from .simulate import CAMERAS, add_up_axis_argument
+
+    add_up_axis_argument(p)
+    p.add_argument("--camera", choices=CAMERAS, default=None, help="the trackers' camera model (default: bench, each unit's bench calibration on the simulated goniometer)")
     p.add_argument("--balls", type=balls_int, default=None, metavar="N", help="serve N HiBalls (1-4) on the one --path, each with its own seed")
     p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="how long to serve, seconds (default: 60; at most the path's length)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab and the tracker (default: 1)")
@@ -290,7 +294,11 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
     names = [n for n, _ in balls]
     paths = [p for _, p in balls]
     ceiling = lab_mod.Ceiling.from_file(args.layout) if args.layout else None
-    the_lab, _ = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed, ceiling=ceiling)
+    the_lab, path_info = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed, ceiling=ceiling, up_axis=args.up_axis)
+    from .simulate import placement_warnings
+
+    for line in placement_warnings(path_info):
+        print(f"warning: {line}", file=sys.stderr, flush=True)
     duration = min(float(args.duration), float(the_lab.duration_s))
     sensors = ", ".join(f"sensor {i} = {n} ({p})" for i, (n, p) in enumerate(balls))
     viewer = f"; viewer {web.url}" if web is not None else ""
@@ -303,7 +311,7 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
         the_lab,
         server,
         json.dumps(lab_mod.tracker_config(seed=int(args.seed))),
-        json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed))),
+        json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed), **({"camera": args.camera} if args.camera else {}))),
         record=args.record,
         web=web,
         ball_names=names,
