@@ -56,8 +56,18 @@ impl Error {
     }
 }
 
-/// Write `contents` to `path` atomically: write a temporary file beside it, flush and sync it,
-/// then rename it over `path`, so a reader never sees a half-written file.
+/// Write `contents` to `path` atomically, so that a reader (or a process restarted after a crash
+/// at any moment) sees either the old file or the new one, never a half-written one:
+///
+/// 1. create a temporary file in the same directory under an unpredictable name
+///    (`.NAME.tmp-<16 random hex digits>`) with `O_CREAT | O_EXCL` (`create_new`), so that an
+///    existing file or symlink there is never followed or overwritten;
+/// 2. write, `fsync` the file;
+/// 3. rename it over `path` (atomic on one file system; a symlink at `path` is replaced, not
+///    followed);
+/// 4. `fsync` the directory, so that the rename itself survives a power cut.
+///
+/// On any error the temporary file is removed and the error names `path`.
 pub fn write_atomic(path: impl AsRef<std::path::Path>, contents: &[u8]) -> Result<()> {
     use std::io::Write;
     let path = path.as_ref();
@@ -68,16 +78,85 @@ pub fn write_atomic(path: impl AsRef<std::path::Path>, contents: &[u8]) -> Resul
     let name = path
         .file_name()
         .ok_or_else(|| Error::invalid("path", format!("{} has no file name", path.display())))?;
-    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
+    // A fresh random name per attempt; a clash (or a planted file) just means another try.
+    let mut attempt = 0;
+    let (tmp, mut f) = loop {
+        let tmp = dir.join(format!(".{}.tmp-{:016x}", name.to_string_lossy(), rand::random::<u64>()));
+        match std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp) {
+            Ok(f) => break (tmp, f),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && attempt < 8 => attempt += 1,
+            Err(e) => return Err(Error::io(path, e)),
+        }
+    };
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
         f.write_all(contents)?;
         f.sync_all()?;
-        std::fs::rename(&tmp, path)
+        drop(f);
+        std::fs::rename(&tmp, path)?;
+        sync_dir(&dir)
     })();
     if let Err(e) = result {
         let _ = std::fs::remove_file(&tmp);
         return Err(Error::io(path, e));
     }
     Ok(())
+}
+
+/// `fsync` a directory (its entries: a rename or a new file in it). A no-op where directories
+/// cannot be opened as files (not Unix).
+fn sync_dir(dir: &std::path::Path) -> std::io::Result<()> {
+    #[cfg(unix)]
+    {
+        std::fs::File::open(dir)?.sync_all()
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = dir;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(tag: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("hiball-atomic-{tag}-{}-{:x}", std::process::id(), rand::random::<u32>()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn replaces_and_leaves_no_temporary() {
+        let d = scratch("replace");
+        let p = d.join("x.json");
+        write_atomic(&p, b"one").unwrap();
+        write_atomic(&p, b"two").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"two");
+        let names: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn never_writes_through_a_planted_symlink() {
+        // The old writer used a predictable `.NAME.tmpPID` name opened with File::create, which
+        // follows a symlink planted there. The new one picks a random name with O_EXCL.
+        let d = scratch("symlink");
+        let victim = d.join("victim");
+        std::fs::write(&victim, b"keep").unwrap();
+        let p = d.join("x.json");
+        std::os::unix::fs::symlink(&victim, d.join(format!(".x.json.tmp{}", std::process::id()))).unwrap();
+        write_atomic(&p, b"new").unwrap();
+        assert_eq!(std::fs::read(&victim).unwrap(), b"keep");
+        assert_eq!(std::fs::read(&p).unwrap(), b"new");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_missing_directory_names_the_target() {
+        let err = write_atomic("/nonexistent-hiball-dir/x.json", b"x").unwrap_err().to_string();
+        assert!(err.contains("/nonexistent-hiball-dir/x.json"), "{err}");
+    }
 }

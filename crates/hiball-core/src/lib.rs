@@ -59,12 +59,14 @@ pub mod cib;
 pub mod device;
 pub mod error;
 pub mod filter;
+pub mod identity;
 pub mod motion;
 pub mod record;
 pub mod select;
 pub mod sensor;
 pub mod server;
 pub mod sim;
+pub mod site;
 pub mod tracker;
 
 pub use error::{Error, Result};

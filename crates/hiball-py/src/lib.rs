@@ -13,6 +13,7 @@ mod record;
 mod sensor;
 mod server;
 mod sim;
+mod site;
 
 #[pymodule]
 fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -26,5 +27,6 @@ fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
     server::register(m)?;
     cib::register(m)?;
     record::register(m)?;
+    site::register(m)?;
     Ok(())
 }

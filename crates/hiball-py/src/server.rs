@@ -132,7 +132,7 @@ impl PyWebServer {
 /// summary dict: `steps`, `published`, `unlocked`, `sim_duration_s`, `max_lag_s`, `stopped` (and
 /// `record`: counts and bytes, when recording).
 #[pyfunction]
-#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=60.0, record=None))]
+#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=60.0, record=None, site=None))]
 #[allow(clippy::too_many_arguments)]
 fn serve_simulation<'py>(
     py: Python<'py>,
@@ -144,8 +144,17 @@ fn serve_simulation<'py>(
     ball_names: Option<Vec<String>>,
     display_rate_hz: f64,
     record: Option<&str>,
+    site: Option<std::path::PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
+    // With a site: its LED database store loads the map at start and saves it while serving.
+    let mut led_sink = match site {
+        Some(dir) => {
+            let site = py_result(hiball::site::Site::load(&dir))?;
+            Some(hiball::server::LedStoreSink::new(py_result(site.led_store())?))
+        }
+        None => None,
+    };
     let srv = server.server()?;
     let names = ball_names.unwrap_or_default();
     let mut feed = match web {
@@ -172,6 +181,9 @@ fn serve_simulation<'py>(
             let mut record_sink = recorder.as_mut().map(|r| RecorderSink::new(r, "serve"));
             if let Some(r) = record_sink.as_mut() {
                 sinks.push(r);
+            }
+            if let Some(l) = led_sink.as_mut() {
+                sinks.push(l);
             }
             let served = server::serve_simulation_to(lab_inner, config, &opts, &mut sinks, &stop);
             drop(sinks);
@@ -200,6 +212,9 @@ fn serve_simulation<'py>(
         r.set_item("led_snapshots", w.led_snapshots)?;
         r.set_item("bytes", w.bytes)?;
         d.set_item("record", r)?;
+    }
+    if let Some(l) = &led_sink {
+        d.set_item("leds", serde_json::to_string(l.report()).expect("report serialises"))?;
     }
     d.set_item("steps", s.steps)?;
     d.set_item("published", s.published)?;

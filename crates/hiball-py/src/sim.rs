@@ -471,7 +471,8 @@ fn log_dict<'py>(py: Python<'py>, log: RunLog) -> PyResult<Bound<'py, PyDict>> {
 /// the runtime camera model every ball's tracker uses (a bench calibration, §5.1) instead of the
 /// run options' `camera` choice.
 #[pyfunction]
-#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, camera=None))]
+#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, camera=None, led_database_source=None))]
+#[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
     py: Python<'py>,
     lab: &mut PyLab,
@@ -479,10 +480,17 @@ fn simulate<'py>(
     run_options_json: Option<&str>,
     led_database_json: Option<&str>,
     camera: Option<PyRef<'_, PyCameraModel>>,
+    led_database_source: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
+    let lab_identity = hiball::identity::FileIdentity::for_ceiling(lab.inner.ceiling(), Some(lab.inner.config().seed));
+    let mut led_warnings: Vec<String> = Vec::new();
     let leds = match led_database_json {
-        Some(text) => Some(py_result(hiball::filter::LedDatabase::from_json(text, "LED database", Some(lab.inner.ceiling().len())))?),
+        Some(text) => {
+            let (db, w) = py_result(hiball::filter::LedDatabase::from_json_for(text, led_database_source.unwrap_or("LED database"), &lab_identity, Some(lab.inner.ceiling().len())))?;
+            led_warnings = w;
+            Some(db)
+        }
         None => None,
     };
     let lab_inner = &mut lab.inner;
@@ -498,7 +506,10 @@ fn simulate<'py>(
     let (pos, upd) = led_db_arrays(py, &tracker);
     d.set_item("led_positions_m", pos)?;
     d.set_item("led_updates", upd)?;
-    d.set_item("led_database_json", tracker.led_database().to_json())?;
+    let mut db = tracker.led_database().clone();
+    db.set_identity(Some(lab_identity));
+    d.set_item("led_database_json", db.to_json())?;
+    d.set_item("led_database_warnings", led_warnings)?;
     d.set_item("wall_seconds", wall)?;
     Ok(d)
 }

@@ -321,6 +321,7 @@ impl CameraModel {
                     deviation_m: c.deviation_m.clone(),
                 })
                 .collect(),
+            identity: None,
         };
         serde_json::to_string_pretty(&file).expect("camera model serialises")
     }
@@ -381,6 +382,10 @@ struct CameraModelFile {
     format: String,
     version: u32,
     views: Vec<ViewCameraFile>,
+    /// What the model belongs to (`crate::identity::FileIdentity`: the unit calibrated); read
+    /// and checked by `crate::identity`, kept here only so that a file carrying one parses.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    identity: Option<serde_json::Value>,
 }
 
 #[derive(serde::Serialize, serde::Deserialize)]

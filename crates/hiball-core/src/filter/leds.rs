@@ -4,12 +4,16 @@
 //!
 //! File format (JSON, written atomically): `{"format": "hiball-led-database", "version": 1,
 //! "leds": [{"position_m": [x, y, z], "covariance_m2": [xx, xy, xz, yy, yz, zz], "updates": n},
-//! ...], "checksum": "fnv1a64:<hex>"}`; the checksum covers the serialised `leds` array, so a file
-//! damaged anywhere is refused as a whole, never half-read.
+//! ...], "identity": {...}, "checksum": "fnv1a64:<hex>"}`; the checksum covers the serialised
+//! `leds` array (and the identity, when there is one), so a file damaged anywhere is refused as a
+//! whole, never half-read. `identity` ([`crate::identity::FileIdentity`]) says which ceiling (its
+//! layout digest) and which simulated seed the map was learned on; files written before it
+//! existed have none and still load.
 
 use nalgebra::{Matrix3, Point3, Vector3};
 
 use crate::error::write_atomic;
+use crate::identity::{self, FileIdentity};
 use crate::{Error, Result};
 
 const FORMAT: &str = "hiball-led-database";
@@ -43,6 +47,9 @@ pub struct LedEstimate {
 #[derive(Debug, Clone, PartialEq)]
 pub struct LedDatabase {
     leds: Vec<LedEstimate>,
+    /// What the map belongs to (written into its file; `None` until set, or when read from a
+    /// file without one).
+    identity: Option<FileIdentity>,
 }
 
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -58,7 +65,19 @@ struct FileRepr {
     format: String,
     version: u32,
     leds: Vec<LedRecord>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    identity: Option<FileIdentity>,
     checksum: String,
+}
+
+/// The checksum of the serialised `leds` array, followed by the identity's when there is one.
+fn checksum(leds: &[LedRecord], id: Option<&FileIdentity>) -> String {
+    let mut body = serde_json::to_string(leds).expect("LED records always serialise");
+    if let Some(id) = id {
+        body.push('\n');
+        body.push_str(&serde_json::to_string(id).expect("identity serialises"));
+    }
+    format!("fnv1a64:{:016x}", fnv1a64(body.as_bytes()))
 }
 
 fn fnv1a64(bytes: &[u8]) -> u64 {
@@ -80,6 +99,7 @@ impl LedDatabase {
         let cov = Matrix3::identity() * (sigma_m * sigma_m);
         Ok(LedDatabase {
             leds: design_positions_m.iter().map(|p| LedEstimate { position_m: p.coords, covariance_m2: cov, updates: 0, last_used_s: 0.0, gate_rejections: 0, relearn_readings: 0 }).collect(),
+            identity: None,
         })
     }
 
@@ -104,6 +124,15 @@ impl LedDatabase {
         &self.leds
     }
 
+    /// What the map belongs to, when known.
+    pub fn identity(&self) -> Option<&FileIdentity> {
+        self.identity.as_ref()
+    }
+    /// Say what the map belongs to (written into its file from now on).
+    pub fn set_identity(&mut self, id: Option<FileIdentity>) {
+        self.identity = id;
+    }
+
     /// Serialise to the file format (see the module docs).
     pub fn to_json(&self) -> String {
         let leds: Vec<LedRecord> = self
@@ -118,8 +147,8 @@ impl LedDatabase {
                 }
             })
             .collect();
-        let body = serde_json::to_string(&leds).expect("LED records always serialise");
-        let repr = FileRepr { format: FORMAT.into(), version: VERSION, leds, checksum: format!("fnv1a64:{:016x}", fnv1a64(body.as_bytes())) };
+        let checksum = checksum(&leds, self.identity.as_ref());
+        let repr = FileRepr { format: FORMAT.into(), version: VERSION, leds, identity: self.identity.clone(), checksum };
         serde_json::to_string_pretty(&repr).expect("LED database always serialises")
     }
 
@@ -127,17 +156,19 @@ impl LedDatabase {
     /// checksum, the LED count (`expected_leds`, when given), finite values and positive-definite
     /// covariances. `source` names the input in errors.
     pub fn from_json(src: &str, source: &str, expected_leds: Option<usize>) -> Result<Self> {
-        let repr: FileRepr = serde_json::from_str(src).map_err(|e| Error::parse(source, e.line(), format!("not a LED database: {e}")))?;
+        let repr: FileRepr = serde_json::from_str(src).map_err(|e| {
+            let what = if e.is_eof() { "truncated LED database (the file ends early)" } else { "not an LED database" };
+            Error::parse(source, e.line(), format!("{what}: {e}"))
+        })?;
         if repr.format != FORMAT {
             return Err(Error::parse(source, 0, format!("format is {:?}, expected {FORMAT:?}", repr.format)));
         }
         if repr.version != VERSION {
             return Err(Error::parse(source, 0, format!("version {} is not supported (expected {VERSION})", repr.version)));
         }
-        let body = serde_json::to_string(&repr.leds).expect("LED records always serialise");
-        let want = format!("fnv1a64:{:016x}", fnv1a64(body.as_bytes()));
+        let want = checksum(&repr.leds, repr.identity.as_ref());
         if repr.checksum != want {
-            return Err(Error::parse(source, 0, format!("checksum mismatch (file says {}, contents give {want}): the file is damaged", repr.checksum)));
+            return Err(Error::parse(source, 0, format!("LED database checksum mismatch (file says {}, contents give {want}): the file is damaged", repr.checksum)));
         }
         if let Some(n) = expected_leds {
             if repr.leds.len() != n {
@@ -156,7 +187,18 @@ impl LedDatabase {
             }
             leds.push(LedEstimate { position_m: Vector3::from(r.position_m), covariance_m2: cov, updates: r.updates, last_used_s: 0.0, gate_rejections: 0, relearn_readings: 0 });
         }
-        Ok(LedDatabase { leds })
+        Ok(LedDatabase { leds, identity: repr.identity })
+    }
+
+    /// [`LedDatabase::from_json`] for this run: refused when the file is for another ceiling,
+    /// loaded with warnings when it was learned on another simulated seed or has no identity
+    /// ([`identity::check`]). The loaded map takes `expected` as its identity (it is this run's
+    /// map from now on). Returns the map and the warnings.
+    pub fn from_json_for(src: &str, source: &str, expected: &FileIdentity, expected_leds: Option<usize>) -> Result<(Self, Vec<String>)> {
+        let mut db = Self::from_json(src, source, expected_leds)?;
+        let warnings = identity::check(db.identity.as_ref(), expected, source, "LED database")?;
+        db.identity = Some(expected.clone());
+        Ok((db, warnings))
     }
 
     /// Write the database to `path` atomically.
@@ -204,6 +246,33 @@ mod tests {
         assert!(LedDatabase::from_json(truncated, "leds.json", None).is_err());
         let err = LedDatabase::from_json(&s, "leds.json", Some(6)).unwrap_err().to_string();
         assert!(err.contains("6"), "{err}");
+    }
+
+    #[test]
+    fn identity_round_trips_and_is_checked() {
+        let unc = crate::ceiling::Ceiling::unc_default();
+        let mut d = db();
+        d.set_identity(Some(FileIdentity::for_ceiling(&unc, Some(1))));
+        let text = d.to_json();
+        assert_eq!(LedDatabase::from_json(&text, "mem", Some(5)).unwrap(), d);
+        // Tampering with the identity breaks the checksum.
+        let tampered = text.replacen("\"sim_seed\": 1", "\"sim_seed\": 2", 1);
+        assert_ne!(tampered, text);
+        assert!(LedDatabase::from_json(&tampered, "leds.json", None).unwrap_err().to_string().contains("checksum"));
+        let (_, w) = LedDatabase::from_json_for(&text, "leds.json", &FileIdentity::for_ceiling(&unc, Some(2)), Some(5)).unwrap();
+        assert!(w.len() == 1 && w[0].contains("seed 1"), "{w:?}");
+        let rect = crate::ceiling::Ceiling::rectangle(2, 2, 2.95).unwrap();
+        assert!(LedDatabase::from_json_for(&text, "leds.json", &FileIdentity::for_ceiling(&rect, Some(1)), Some(5)).is_err());
+        // A file without identity (the format before identities) still loads, with a note.
+        let (_, w) = LedDatabase::from_json_for(&db().to_json(), "old.json", &FileIdentity::for_ceiling(&unc, Some(1)), Some(5)).unwrap();
+        assert!(w.len() == 1 && w[0].contains("no identity"), "{w:?}");
+    }
+
+    #[test]
+    fn truncated_file_says_so_and_names_it() {
+        let s = db().to_json();
+        let err = LedDatabase::from_json(&s[..s.len() - 40], "site/leds.json", None).unwrap_err().to_string();
+        assert!(err.starts_with("site/leds.json:") && err.contains("truncated"), "{err}");
     }
 
     #[test]

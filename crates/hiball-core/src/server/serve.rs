@@ -59,6 +59,11 @@ pub struct Step<'a> {
 /// A consumer of estimates: called once per measurement cycle, in order, from the tracking
 /// loop's thread, so it must not wait on the network (queue and return).
 pub trait EstimateSink {
+    /// Called once before [`EstimateSink::begin`] with the tracker as it is made, for a sink
+    /// that sets it up (the LED database store loads the site's map into it). Default: nothing.
+    fn prepare(&mut self, _tracker: &mut Tracker) -> Result<()> {
+        Ok(())
+    }
     /// Called once before the first step with the tracker as it starts and the offset that
     /// turns simulated into Unix time. Default: nothing.
     fn begin(&mut self, _tracker: &Tracker, _unix_from_sim_offset_s: f64, _opts: &RunOptions) -> Result<()> {
@@ -167,6 +172,9 @@ pub fn serve_simulation_to(lab: &mut Lab, config: TrackerConfig, opts: &RunOptio
     }
     let duration = opts.duration_s.min(lab.duration_s());
     let mut tracker = start_tracker(lab, config, opts)?;
+    for sink in sinks.iter_mut() {
+        sink.prepare(&mut tracker)?;
+    }
     let t0 = lab.now_s();
     let end = t0 + duration;
     let wall0 = Instant::now();
