@@ -10,7 +10,7 @@ import sys
 from . import __version__
 
 #: Sub-command modules, in the order ``hiball --help`` lists them.
-COMMANDS = ["lab", "simulate", "demo", "serve", "replay", "cib_device", "calibrate", "tune", "analyze", "coupon", "report"]
+COMMANDS = ["lab", "simulate", "demo", "serve", "replay", "cib_device", "calibrate", "tune", "analyze", "coupon", "report", "site"]
 
 
 def build_parser() -> argparse.ArgumentParser:

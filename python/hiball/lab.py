@@ -233,7 +233,8 @@ def simulate(
     if led_database is not None:
         with open(led_database, encoding="utf-8") as f:
             db_json = f.read()
-    out = _simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model)
+    source = os.fspath(led_database) if led_database is not None else None
+    out = _simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source)
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
     return out
 

@@ -140,7 +140,10 @@ pub fn check(found: Option<&FileIdentity>, expected: &FileIdentity, file: &str, 
             warnings.push(format!("{file}: this {what} belongs to ball unit {a:?}, but it is used for unit {b:?}: another unit's optics differ, so expect larger errors"));
         }
     }
+    let other_unit = !warnings.is_empty();
     match (found.sim_seed, expected.sim_seed) {
+        // Another unit already says it all (a simulated unit's name carries its seed).
+        _ if other_unit => {}
         (Some(a), Some(b)) if a != b => warnings.push(format!(
             "{file}: this {what} was made in the simulated lab of seed {a}, but this run is seed {b}: each seed is another installation (other LED errors, other unit optics), so expect much larger errors"
         )),

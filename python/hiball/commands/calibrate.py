@@ -57,7 +57,12 @@ def run(args: argparse.Namespace) -> int:
 
         progress = lambda it: tqdm(it, total=26, desc="views", unit="view", file=sys.stderr)  # noqa: E731
     result = cal.calibrate(optics, cfg, ball, progress=progress)
-    result.model.write_json(args.out)
+    # The file records what it belongs to: this lab seed's ball 0.
+    from .. import _hiball
+    from ..fileio import write_text_atomic
+    from ..site import stamp_identity
+
+    write_text_atomic(args.out, stamp_identity(result.model.to_json(), _hiball.identity_for_unit(_hiball.simulated_unit(int(args.seed), 0), int(args.seed)), args.out))
     truth_fit = CameraModel.from_true_optics(optics)
     errs = {
         "bench_pinhole": cal.ray_errors_arcsec(result.model.without_tables(), optics, ball),

@@ -108,10 +108,36 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="Tracker0", help="VRPN device name (default: Tracker0)")
     p.add_argument("--record", default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--site", default=None, metavar="DIR", help="serve the site in DIR (hiball site init): its ceiling, balls and their names and paths, seed, tracker options, host, ports and device name; its LED database is loaded at start and saved while serving (at the site's interval, and at exit) from balls in lock")
     p.set_defaults(func=run)
 
 
+def apply_site(args: argparse.Namespace) -> tuple[dict, object]:
+    """Translate ``--site DIR`` into the options ``serve`` takes; returns the site's summary and
+    its ceiling."""
+    from .. import site as site_mod
+    from .._hiball import Ceiling
+
+    s = site_mod.load(args.site)
+    for w in s["warnings"]:
+        print(f"hiball serve: warning: {w}", file=sys.stderr)
+    if s["simulation"] is None:
+        raise ValueError(f"--site {args.site}: the site is for real hardware; this server runs the simulated lab")
+    srv = s["server"]
+    args.host, args.vrpn_port, args.http_port, args.device = srv["host"], srv["vrpn_port"], srv["http_port"], srv["vrpn_device"]
+    args.viewer = bool(args.viewer and srv["viewer"])
+    args.display_rate = srv["display_rate_hz"]
+    args.seed = int(s["simulation"]["seed"])
+    args.path = ",".join(f"{b['name']}={b['path'] or 'walk'}" for b in s["balls"])
+    args.balls = None
+    ceiling = Ceiling.from_file(s["layout_file"]) if s["layout_file"] else Ceiling.unc_default()
+    return s, ceiling
+
+
 def run(args: argparse.Namespace) -> int:
+    site = ceiling = None
+    if getattr(args, "site", None) is not None:
+        site, ceiling = apply_site(args)
     try:
         balls = parse_balls(args.path, args.balls)
     except ValueError as e:
@@ -119,7 +145,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     names = [n for n, _ in balls]
     paths = [p for _, p in balls]
-    the_lab, _ = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed)
+    lab_kw = {} if ceiling is None else {"ceiling": ceiling}
+    if site is not None and site["simulation"].get("led_error_sigma_m") is not None:
+        lab_kw["led_error_sigma_m"] = site["simulation"]["led_error_sigma_m"]
+    the_lab, _ = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed, **lab_kw)
     server = VrpnServer(args.host, args.vrpn_port, args.device)
     web = None
     try:
@@ -136,12 +165,13 @@ def run(args: argparse.Namespace) -> int:
         summary = serve_simulation(
             the_lab,
             server,
-            json.dumps(lab_mod.tracker_config(seed=int(args.seed))),
+            json.dumps(lab_mod.tracker_config(**dict(site["tracker"] if site is not None else {}, seed=int(args.seed)))),
             json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed))),
             record=args.record,
             web=web,
             ball_names=names,
             display_rate_hz=float(args.display_rate),
+            **({"site": site["dir"]} if site is not None else {}),
         )
         summary["server"] = server.stats()
         if web is not None:
@@ -151,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
         server.shutdown()
         if web is not None:
             web.shutdown()
+    if isinstance(summary.get("leds"), str):
+        summary["leds"] = json.loads(summary["leds"])
     summary["vrpn_port"] = port
     summary["balls"] = [{"sensor": i, "name": n, "path": p} for i, (n, p) in enumerate(balls)]
     if args.json:
@@ -167,6 +199,12 @@ def run(args: argparse.Namespace) -> int:
             w = summary["web"]
             line += f"; viewer: {w['ws_clients_total']} client(s), {w['ws_clients_dropped']} dropped"
         print(line)
+        if "leds" in summary:
+            led = json.loads(summary["leds"]) if isinstance(summary["leds"], str) else summary["leds"]
+            print(
+                f"LED database: {led['saved']} saved, {led['rejected']} set aside as worse, {led['skipped_unlocked']} skipped (a ball updated it out of lock)"
+                + (f"; last rejection: {led['last_rejection']}" if led.get("last_rejection") else "")
+            )
         if "record" in summary:
             r = summary["record"]
             print(f"recorded {r['measurements']} measurements, {r['estimates']} estimates, {r['led_snapshots']} LED snapshots to {args.record} ({r['bytes'] / 1e6:.1f} MB)")

@@ -102,7 +102,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--scenario", default=None, metavar="NAME", help="run a fault scenario (listed below; 'list' prints them) instead of --path; --seed picks the variant")
-    p.add_argument("--path", default="stationary", metavar="NAME|FILE.tum", help=f"built-in path ({names}) or a TUM file (default: stationary)")
+    p.add_argument("--path", default=None, metavar="NAME|FILE.tum", help=f"built-in path ({names}) or a TUM file (default: stationary)")
     p.add_argument("--duration", type=positive_float, default=10.0, metavar="SECONDS", help="simulated seconds (default: 10; at most a file's length)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab, the path and the tracker (default: 1)")
     p.add_argument("--led-error-mm", type=nonnegative_float, default=None, metavar="X", help="true LED installation error per axis, mm (default: the lab's, 3 mm)")
@@ -115,7 +115,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--leds", default=None, metavar="FILE", help="start from an LED database saved by an earlier run (its --out DIR/leds.json; same lab and seed) instead of the design positions")
     p.add_argument("--out", default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.add_argument("--site", default=None, metavar="DIR", help="run the site in DIR (hiball site init): its ceiling, seed, first ball's path (unless --path) and camera file, tuning and tracker options, and its LED database when it has one")
     p.set_defaults(func=run)
+
+
+def apply_site(args: argparse.Namespace) -> Any:
+    """Translate ``--site DIR`` into the options ``simulate`` takes; returns the site's ceiling."""
+    from .. import site as site_mod
+    from .._hiball import Ceiling
+
+    s = site_mod.load(args.site)
+    for w in s["warnings"]:
+        print(f"hiball simulate: warning: {w}", file=sys.stderr)
+    if s["simulation"] is None:
+        raise ValueError(f"--site {args.site}: the site is for real hardware; simulate runs the simulated lab")
+    ball = s["balls"][0]
+    args.seed = int(s["simulation"]["seed"])
+    if args.path is None:
+        args.path = ball["path"] or "stationary"
+    args.camera_file = ball["camera"]
+    tracker = dict(s["tracker"])
+    tracker.pop("seed", None)
+    args.tuning = tracker
+    if s["leds"]["exists"] and args.leds is None:
+        args.leds = s["leds"]["file"]
+    if s["simulation"].get("led_error_sigma_m") is not None and args.led_error_mm is None:
+        args.led_error_mm = 1e3 * float(s["simulation"]["led_error_sigma_m"])
+    return Ceiling.from_file(s["layout_file"]) if s["layout_file"] else Ceiling.unc_default()
 
 
 def is_stationary(info: dict[str, Any]) -> bool:
@@ -139,6 +165,7 @@ def run_path(
     camera_file: str | None = None,
     tuning: dict[str, Any] | str | None = None,
     single_model: bool = False,
+    ceiling: Any = None,
 ) -> tuple[dict[str, Any], dict[str, Any], Any]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
@@ -147,7 +174,10 @@ def run_path(
     camera model file (:mod:`hiball.calibrate`) used instead of ``camera``; ``tuning`` a tuning
     file (:mod:`hiball.tune`) or dict of tracker-configuration overrides. ``single_model`` tracks
     with the paper's single SCAAT filter instead of the default multiple-model filter."""
-    the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, led_error_mm=led_error_mm)
+    the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, led_error_mm=led_error_mm, ceiling=ceiling)
+    # Files know what they belong to: a camera file of another unit, or an LED map of another
+    # seed, is used with a warning; another ceiling's map is refused (in Rust).
+    file_warnings: list[str] = []
     sim_s = min(float(duration_s), float(the_lab.duration_s))
     tracker: dict[str, Any] = {}
     if tuning is not None:
@@ -162,7 +192,12 @@ def run_path(
         from ..ball import CameraModel
 
         model = CameraModel.read_json(camera_file)
+        from .. import _hiball
+        from ..site import identity_warnings
+
+        file_warnings += identity_warnings(camera_file, _hiball.identity_for_unit(_hiball.simulated_unit(int(seed), 0), int(seed)), "camera model")
     run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), camera=camera)
+    file_warnings += list(run.get("led_database_warnings", []))
     stationary = is_stationary(info)
     summary = metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m)
     lab_cfg = json.loads(the_lab.config_json())
@@ -180,6 +215,7 @@ def run_path(
         path_info["gaps"] = info["gaps"]
         path_info["placement"] = info.get("placement")
     summary.update(lock_fields(run["run_metrics"]))
+    summary["warnings"] = file_warnings
     summary["path"] = path_info
     summary["config"] = {
         "seed": int(seed),
@@ -232,8 +268,15 @@ def write_outputs(out_dir: str, run: dict[str, Any], ball: int = 0) -> dict[str,
         "truth": os.path.join(out_dir, "truth.tum"),
         "leds": os.path.join(out_dir, "leds.json"),
     }
-    motion.write_tum(files["estimate"], motion.Trajectory(t, np.asarray(run["position_m"])[sel], np.asarray(run["quat_xyzw"])[sel]))
-    motion.write_tum(files["truth"], motion.Trajectory(t, np.asarray(run["true_position_m"])[sel], np.asarray(run["true_quat_xyzw"])[sel]))
+    # TUM allows '#' comments: the header says what the trajectory belongs to (the LED
+    # database's identity: ceiling digest, simulated seed, software, units) and its frame.
+    ident = json.loads(run["led_database_json"]).get("identity")
+    header = "# hiball trajectory: world_from_ball, t tx ty tz qx qy qz qw (s, m, Hamilton quaternion w last)\n"
+    if ident is not None:
+        header += f"# identity: {json.dumps(ident, sort_keys=True)}\n"
+    for key, pos, quat in (("estimate", "position_m", "quat_xyzw"), ("truth", "true_position_m", "true_quat_xyzw")):
+        traj = motion.Trajectory(t, np.asarray(run[pos])[sel], np.asarray(run[quat])[sel])
+        write_text_atomic(files[key], header + motion.format_tum(traj))
     write_text_atomic(files["leds"], run["led_database_json"])
     return files
 
@@ -340,10 +383,15 @@ def run_scenario_command(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.scenario is not None:
         return run_scenario_command(args)
+    ceiling = apply_site(args) if getattr(args, "site", None) is not None else None
+    if args.path is None:
+        args.path = "stationary"
     summary, result, _ = run_path(
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, args.camera, args.metric_distance_m, args.leds,
-        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model,
+        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, ceiling=ceiling,
     )
+    for w in summary.get("warnings", []):
+        print(f"hiball simulate: warning: {w}", file=sys.stderr)
     summary.pop("series", None)
     if args.out:
         summary["files"] = write_outputs(args.out, result)

@@ -59,6 +59,13 @@ pub fn child_loop(dir: &Path) -> ! {
     let t = truth(&c);
     let mut store = LedStore::open(dir, LedStoreOptions { history: 3, ..LedStoreOptions::default() }, identity(), c.len()).expect("open store");
     let mut g = store.current().map(|d| d.leds()[0].updates).unwrap_or(0);
+    // Tell the parent the store is open: its kill clock starts now, so kills land among saves.
+    {
+        use std::io::Write;
+        let mut out = std::io::stdout();
+        let _ = writeln!(out, "ready");
+        let _ = out.flush();
+    }
     loop {
         g += 1;
         match store.offer(&map(&c, &t, g), &[]).expect("offer") {
@@ -84,7 +91,7 @@ pub struct KillReport {
 }
 
 /// Run `kills` kill cycles of the child started as `exe args` (with [`CHILD_ENV`] set to
-/// `dir`), killed after a random 2-150 ms (seeded by `seed`).
+/// `dir`), killed a random 0-100 ms (seeded by `seed`) after it says its store is open.
 pub fn run_kills(exe: &Path, args: &[&str], dir: &Path, kills: usize, seed: u64) -> KillReport {
     let c = ceiling();
     let t = truth(&c);
@@ -94,8 +101,20 @@ pub fn run_kills(exe: &Path, args: &[&str], dir: &Path, kills: usize, seed: u64)
     let mut before: Option<(u32, f64)> = None;
     let current = dir.join("leds.json");
     for k in 0..kills {
-        let mut child = Command::new(exe).args(args).env(CHILD_ENV, dir).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().expect("spawn child");
-        std::thread::sleep(Duration::from_micros(rng.gen_range(2_000..150_000)));
+        let mut child = Command::new(exe).args(args).env(CHILD_ENV, dir).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::null()).spawn().expect("spawn child");
+        // Wait for "ready" (the test harness may print its own lines first), then kill at a
+        // random moment within the next ~3 saves.
+        {
+            use std::io::BufRead;
+            let mut lines = std::io::BufReader::new(child.stdout.take().expect("child stdout")).lines();
+            while let Some(Ok(l)) = lines.next() {
+                if l.trim_end().ends_with("ready") {
+                    break;
+                }
+            }
+            std::thread::sleep(Duration::from_micros(rng.gen_range(0..100_000)));
+            drop(lines);
+        }
         child.kill().expect("SIGKILL");
         let _ = child.wait();
         report.kills += 1;
