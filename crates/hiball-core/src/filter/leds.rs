@@ -195,8 +195,14 @@ impl LedDatabase {
     /// ([`identity::check`]). The loaded map takes `expected` as its identity (it is this run's
     /// map from now on). Returns the map and the warnings.
     pub fn from_json_for(src: &str, source: &str, expected: &FileIdentity, expected_leds: Option<usize>) -> Result<(Self, Vec<String>)> {
-        let mut db = Self::from_json(src, source, expected_leds)?;
+        // Identity before size: "another ceiling" says more than "another number of LEDs".
+        let mut db = Self::from_json(src, source, None)?;
         let warnings = identity::check(db.identity.as_ref(), expected, source, "LED database")?;
+        if let Some(n) = expected_leds {
+            if db.len() != n {
+                return Err(Error::parse(source, 0, format!("holds {} LEDs but the ceiling has {n}", db.len())));
+            }
+        }
         db.identity = Some(expected.clone());
         Ok((db, warnings))
     }

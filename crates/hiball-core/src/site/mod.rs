@@ -248,7 +248,21 @@ impl Site {
         let ctx = Ctx { src, file: file.display().to_string() };
         let raw: RawSite = toml::from_str(src).map_err(|e| {
             let line = e.span().map(|s| ctx.line_of(s.start)).unwrap_or(0);
-            Error::parse(&ctx.file, line, e.message().trim().to_string())
+            let mut msg = e.message().trim().to_string();
+            // Name the key when the parser's message does not ("duplicate key", "invalid
+            // type: ..."): the key of the `key = value` line the error is on, else the text.
+            if let Some(span) = e.span() {
+                let line_start = src[..span.start.min(src.len())].rfind('\n').map(|i| i + 1).unwrap_or(0);
+                let line_text = src[line_start..].lines().next().unwrap_or("");
+                let key = line_text.split_once('=').map(|(k, _)| k.trim()).filter(|k| !k.is_empty() && !k.starts_with('[') && !k.starts_with('#'));
+                let text = src.get(span).map(str::trim).filter(|t| !t.is_empty() && t.len() <= 60 && !t.contains('\n'));
+                if let Some(name) = key.or(text) {
+                    if !msg.contains(name) {
+                        msg = format!("`{name}`: {msg}");
+                    }
+                }
+            }
+            Error::parse(&ctx.file, line, msg)
         })?;
         if let Some(v) = &raw.version {
             if *v.get_ref() != 1 {
