@@ -202,3 +202,42 @@ fn sigkill_during_saves_never_loses_the_map() {
     assert!(r.last_generation >= 2, "the child must have saved several maps ({r:?})");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn serve_loop_loads_the_site_map_and_saves_it_from_balls_in_lock() {
+    use hiball::motion::{generated_path, Room};
+    use hiball::server::{serve_simulation_to, EstimateSink, LedStoreSink};
+    use hiball::sim::{Lab, LabConfig, RunOptions};
+    use std::sync::atomic::AtomicBool;
+
+    let d = scratch("sink");
+    let c = Ceiling::unc_default();
+    let id = FileIdentity::for_ceiling(&c, Some(1));
+    let opts = LedStoreOptions { save_interval_s: 0.5, ..LedStoreOptions::default() };
+    // A current map the run must start from: LED 0 marked with many updates.
+    let mut start = unc_map(5e-3);
+    start.get_mut(0).unwrap().updates = 12_345;
+    {
+        let mut store = LedStore::open(&d, opts.clone(), id.clone(), c.len()).unwrap();
+        assert!(matches!(store.offer(&start, &[]).unwrap(), Offer::Saved { .. }));
+    }
+    let room = Room::centred([2.7, 1.9], [4.4, 3.0], c.height_m());
+    let path = generated_path("walk", 2.0, 5, &room).unwrap();
+    let mut lab = Lab::new(c.clone(), vec![path], LabConfig::default()).unwrap();
+    let mut sink = LedStoreSink::new(LedStore::open(&d, opts.clone(), id.clone(), c.len()).unwrap());
+    let run = RunOptions { duration_s: 2.0, ..RunOptions::default() };
+    let stop = AtomicBool::new(false);
+    {
+        let mut sinks: Vec<&mut dyn EstimateSink> = vec![&mut sink];
+        serve_simulation_to(&mut lab, hiball::tracker::TrackerConfig::default(), &run, &mut sinks, &stop).unwrap();
+    }
+    let r = sink.report().clone();
+    assert!(r.saved >= 2, "{r:?}");
+    assert_eq!(r.rejected, 0, "{r:?}");
+    let saved = LedDatabase::load(d.join("leds.json"), Some(c.len())).unwrap();
+    assert_eq!(saved.identity(), Some(&id));
+    assert!(saved.leds()[0].updates >= 12_345, "the run started from the site's map");
+    assert!(saved.leds().iter().filter(|l| l.updates > 0).count() > 10, "the run refined the map");
+    assert!(!LedStore::open(&d, opts, id, c.len()).unwrap().history().unwrap().is_empty());
+    std::fs::remove_dir_all(&d).unwrap();
+}
