@@ -233,11 +233,11 @@ impl Site {
     pub fn load(dir: impl AsRef<Path>) -> Result<Site> {
         let dir = dir.as_ref().to_path_buf();
         if !dir.is_dir() {
-            return Err(Error::invalid(dir.display().to_string(), "is not a site directory (no such directory; hiball site init DIR makes one)"));
+            return Err(Error::invalid("site directory", format!("{} does not exist (hiball site init DIR makes one)", dir.display())));
         }
         let file = dir.join(SITE_FILE);
         if !file.is_file() {
-            return Err(Error::invalid(dir.display().to_string(), format!("is not a site directory: it has no {SITE_FILE} (hiball site init DIR makes one)")));
+            return Err(Error::invalid("site directory", format!("{} has no {SITE_FILE} (hiball site init DIR makes one)", dir.display())));
         }
         let src = read_bounded(&file, MAX_SITE_FILE_BYTES, SITE_FILE)?;
         Site::parse(&src, &file, &dir)
