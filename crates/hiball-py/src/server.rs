@@ -148,12 +148,16 @@ fn serve_simulation<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
     // With a site: its LED database store loads the map at start and saves it while serving.
-    let mut led_sink = match site {
+    let (mut led_sink, mut camera_sink) = match site {
         Some(dir) => {
             let site = py_result(hiball::site::Site::load(&dir))?;
-            Some(hiball::server::LedStoreSink::new(py_result(site.led_store())?))
+            if site.balls.len() != lab.inner.num_balls() {
+                return Err(to_py(hiball::Error::invalid("site", format!("{} has {} balls but the lab {}", dir.display(), site.balls.len(), lab.inner.num_balls()))));
+            }
+            let cameras = site.balls.iter().map(|b| b.camera_model.clone()).collect();
+            (Some(hiball::server::LedStoreSink::new(py_result(site.led_store())?)), Some(hiball::server::SiteCamerasSink::new(cameras)))
         }
-        None => None,
+        None => (None, None),
     };
     let srv = server.server()?;
     let names = ball_names.unwrap_or_default();
@@ -184,6 +188,9 @@ fn serve_simulation<'py>(
             }
             if let Some(l) = led_sink.as_mut() {
                 sinks.push(l);
+            }
+            if let Some(c) = camera_sink.as_mut() {
+                sinks.push(c);
             }
             let served = server::serve_simulation_to(lab_inner, config, &opts, &mut sinks, &stop);
             drop(sinks);

@@ -12,6 +12,7 @@
 use std::collections::VecDeque;
 
 use super::serve::{EstimateSink, ServeSummary, Step};
+use crate::ball::CameraModel;
 use crate::filter::LedDatabase;
 use crate::site::{LedStore, Offer};
 use crate::tracker::Tracker;
@@ -111,3 +112,28 @@ impl EstimateSink for LedStoreSink {
     }
 }
 
+
+/// Gives each ball the site's bench calibration (§5.1) before the first step: the camera model
+/// of ball `i` is the site's `[[ball]]` `i`. Publishes nothing.
+pub struct SiteCamerasSink {
+    cameras: Vec<CameraModel>,
+}
+
+impl SiteCamerasSink {
+    /// A sink setting these camera models, one per ball in order.
+    pub fn new(cameras: Vec<CameraModel>) -> Self {
+        SiteCamerasSink { cameras }
+    }
+}
+
+impl EstimateSink for SiteCamerasSink {
+    fn prepare(&mut self, tracker: &mut Tracker) -> Result<()> {
+        for (i, c) in self.cameras.iter().enumerate() {
+            tracker.set_camera(i, c.clone())?;
+        }
+        Ok(())
+    }
+    fn publish(&mut self, _step: &Step<'_>) -> Result<()> {
+        Ok(())
+    }
+}

@@ -27,7 +27,7 @@ pub mod wire;
 pub mod ws;
 
 pub use feed::{FeedConfig, ViewerFeed};
-pub use led_store::{LedStoreReport, LedStoreSink};
+pub use led_store::{LedStoreReport, LedStoreSink, SiteCamerasSink};
 pub use serve::{serve_simulation, serve_simulation_recorded, serve_simulation_to, EstimateSink, RecorderSink, ServeSummary, Step, VrpnSink};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};
 pub use web::{WebConfig, WebServer, WebStats, DEFAULT_HTTP_PORT, WS_PATH};

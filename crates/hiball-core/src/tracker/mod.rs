@@ -777,6 +777,14 @@ impl Tracker {
     pub fn camera(&self, ball: usize) -> Option<&CameraModel> {
         self.balls.get(ball).map(|b| &b.camera)
     }
+    /// Replace ball `ball`'s runtime camera model (e.g. with a site's bench calibration, §5.1,
+    /// before the first step).
+    pub fn set_camera(&mut self, ball: usize, camera: CameraModel) -> Result<()> {
+        let n = self.balls.len();
+        let b = self.balls.get_mut(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} is not one of the tracker's {n} balls")))?;
+        b.camera = camera;
+        Ok(())
+    }
     /// The ceiling (design positions) the tracker was built for.
     pub fn ceiling(&self) -> &Ceiling {
         &self.ceiling
