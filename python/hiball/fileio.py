@@ -1,6 +1,9 @@
 """Writing files so that a reader never sees half of one: each is written to a temporary file in
-the same folder, flushed to disk and renamed over the target (:func:`os.replace` is atomic on
-one file system). One implementation for every file the package writes."""
+the same folder (created exclusively under an unpredictable name, :func:`tempfile.mkstemp`:
+``O_CREAT | O_EXCL``, so a planted file or symlink is never followed), flushed to disk, renamed
+over the target (:func:`os.replace` is atomic on one file system) and the folder synced so the
+rename survives a crash. One implementation for every file the package writes (the Rust core's
+is ``hiball::error::write_atomic``, the same steps)."""
 
 from __future__ import annotations
 
@@ -27,12 +30,27 @@ def write_atomic(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, target)
+        _sync_dir(folder)
     except BaseException:
         try:
             os.unlink(tmp)
         except OSError:
             pass
         raise
+
+
+def _sync_dir(folder: str) -> None:
+    """fsync a folder (its entries), where the platform allows opening one."""
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
