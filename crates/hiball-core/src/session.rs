@@ -105,6 +105,12 @@ pub struct Step<'a> {
 /// A consumer of estimates: called once per measurement cycle, in order, from the tracking
 /// loop's thread, so it must not wait on the network (queue and return).
 pub trait EstimateSink {
+    /// Called once before [`EstimateSink::begin`] with the tracker as it is made, for a sink
+    /// that sets it up (the LED database store loads the site's map into it, the site's cameras
+    /// replace the defaults). Default: nothing.
+    fn prepare(&mut self, _tracker: &mut Tracker) -> Result<()> {
+        Ok(())
+    }
     /// Called once before the first step with the tracker as it starts, the offset that turns
     /// device into Unix time, the session's options and the caller's notes (for a recording's
     /// metadata). Default: nothing.
@@ -170,6 +176,9 @@ fn run_inner<H: Hardware + ?Sized>(
 ) -> Result<SessionSummary> {
     if opts.duration_s.is_nan() || opts.duration_s <= 0.0 {
         return Err(Error::invalid("duration_s", format!("must be > 0 (infinity: until the device ends), got {}", opts.duration_s)));
+    }
+    for sink in sinks.iter_mut() {
+        sink.prepare(tracker)?;
     }
     if opts.use_acquisition {
         tracker.set_relock_by_acquisition();

@@ -194,10 +194,39 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--record", type=output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--site", default=None, metavar="DIR", help="serve the site in DIR (hiball site init): its ceiling, balls and their names and paths, seed, tracker options, host, ports and device name; its LED database is loaded at start and saved while serving (at the site's interval, and at exit) from balls in lock")
     p.set_defaults(func=run)
 
 
+def apply_site(args: argparse.Namespace) -> tuple[dict, object]:
+    """Translate ``--site DIR`` into the options ``serve`` takes; returns the site's summary and
+    its ceiling."""
+    from .. import site as site_mod
+    from .._hiball import Ceiling
+
+    s = site_mod.load(args.site)
+    for w in s["warnings"]:
+        print(f"hiball serve: warning: {w}", file=sys.stderr)
+    if s["simulation"] is None:
+        raise ValueError(f"--site {args.site}: the site is for real hardware; this server runs the simulated lab")
+    srv = s["server"]
+    args.host, args.vrpn_port, args.http_port, args.vrpn_device = srv["host"], srv["vrpn_port"], srv["http_port"], srv["vrpn_device"]
+    args.viewer = bool(args.viewer and srv["viewer"])
+    args.display_rate = srv["display_rate_hz"]
+    args.seed = int(s["simulation"]["seed"])
+    args.path = ",".join(f"{b['name']}={b['path'] or 'walk'}" for b in s["balls"])
+    args.balls = None
+    ceiling = Ceiling.from_file(s["layout_file"]) if s["layout_file"] else Ceiling.unc_default()
+    return s, ceiling
+
+
 def run(args: argparse.Namespace) -> int:
+    args.site_info = args.site_ceiling = None
+    if getattr(args, "site", None) is not None:
+        if args.device != "sim":
+            print("hiball serve: error: --site: serves the site's simulated lab; give --device sim (the default)", file=sys.stderr)
+            return 2
+        args.site_info, args.site_ceiling = apply_site(args)
     try:
         with stop_on_terminate():
             return _run(args)
@@ -265,6 +294,8 @@ def _run(args: argparse.Namespace) -> int:
         server.shutdown()
         if web is not None:
             web.shutdown()
+    if isinstance(summary.get("leds"), str):
+        summary["leds"] = json.loads(summary["leds"])
     summary["vrpn_port"] = port
     if args.json:
         print(json.dumps(summary))
@@ -284,6 +315,12 @@ def _run(args: argparse.Namespace) -> int:
         lock = f"first pose in lock {first:.3f} s after the start" if first is not None else "never in lock"
         truth = "" if summary.get("truth") else "; no truth on this device, so no error is scored"
         print(f"{lock}; {summary['acquisitions']} acquisition(s){truth}")
+        if "leds" in summary:
+            led = json.loads(summary["leds"]) if isinstance(summary["leds"], str) else summary["leds"]
+            print(
+                f"LED database: {led['saved']} saved, {led['rejected']} set aside as worse, {led['skipped_unlocked']} skipped (a ball updated it out of lock)"
+                + (f"; last rejection: {led['last_rejection']}" if led.get("last_rejection") else "")
+            )
         if "record" in summary:
             r = summary["record"]
             print(f"recorded {r['measurements']} measurements, {r['estimates']} estimates, {r['led_snapshots']} LED snapshots to {args.record} ({r['bytes'] / 1e6:.1f} MB)")
@@ -293,8 +330,12 @@ def _run(args: argparse.Namespace) -> int:
 def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: VrpnServer, web: WebServer | None) -> dict[str, Any]:
     names = [n for n, _ in balls]
     paths = [p for _, p in balls]
-    ceiling = lab_mod.Ceiling.from_file(args.layout) if args.layout else None
-    the_lab, path_info = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed, ceiling=ceiling, up_axis=args.up_axis)
+    site = args.site_info
+    ceiling = args.site_ceiling if args.site_ceiling is not None else (lab_mod.Ceiling.from_file(args.layout) if args.layout else None)
+    lab_kw: dict[str, Any] = {} if ceiling is None else {"ceiling": ceiling}
+    if site is not None and site["simulation"].get("led_error_sigma_m") is not None:
+        lab_kw["led_error_sigma_m"] = site["simulation"]["led_error_sigma_m"]
+    the_lab, path_info = lab_mod.build_lab(path=paths if len(paths) > 1 else paths[0], duration_s=args.duration, seed=args.seed, up_axis=args.up_axis, **lab_kw)
     from .simulate import placement_warnings
 
     for line in placement_warnings(path_info):
@@ -310,12 +351,13 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
     summary: dict[str, Any] = serve_simulation(
         the_lab,
         server,
-        json.dumps(lab_mod.tracker_config(seed=int(args.seed))),
+        json.dumps(lab_mod.tracker_config(**dict(site["tracker"] if site is not None else {}, seed=int(args.seed)))),
         json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed), **({"camera": args.camera} if args.camera else {}))),
         record=args.record,
         web=web,
         ball_names=names,
         display_rate_hz=float(args.display_rate),
+        **({"site": site["dir"]} if site is not None else {}),
     )
     summary["balls"] = [{"sensor": i, "name": n, "path": p} for i, (n, p) in enumerate(balls)]
     return summary

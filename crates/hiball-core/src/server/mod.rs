@@ -20,6 +20,7 @@
 
 pub mod feed;
 pub mod http;
+pub mod led_store;
 pub mod serve;
 pub mod vrpn;
 pub mod web;
@@ -27,6 +28,7 @@ pub mod wire;
 pub mod ws;
 
 pub use feed::{FeedConfig, ViewerFeed};
+pub use led_store::{LedStoreReport, LedStoreSink, SiteCamerasSink};
 pub use serve::{serve, serve_recorded, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};
 pub use web::{WebConfig, WebServer, WebStats, DEFAULT_HTTP_PORT, WS_PATH};
