@@ -185,6 +185,13 @@ pub struct AcquireParams {
     /// Give the whole acquisition up after this many measurement cycles. Default 20,000 (a few
     /// seconds); the caller may start again.
     pub max_measurements: u32,
+    /// ... or after this many seconds of device time, whichever comes first. The caller (the
+    /// tracking loop) then reports the ball as not tracked, with the reason, and starts again
+    /// where the scan stood ([`AcquireSummary::scan_next`]), so a ball out of the LEDs' reach
+    /// is looked for without pause while each failed attempt costs at most this long. Default
+    /// 0.5 s, chosen: longer than a cold start takes (0.08-0.3 s on the scenarios), short
+    /// enough that the loop says twice a second that a ball is not tracked and why.
+    pub max_duration_s: f64,
 }
 
 impl Default for AcquireParams {
@@ -220,6 +227,7 @@ impl Default for AcquireParams {
             near_scan_every_s: 0.03,
             max_verify_measurements: 400,
             max_measurements: 20_000,
+            max_duration_s: 0.5,
         }
     }
 }
@@ -248,6 +256,7 @@ impl AcquireParams {
             ("local_for_s", self.local_for_s),
             ("local_search_for_s", self.local_search_for_s),
             ("near_scan_every_s", self.near_scan_every_s),
+            ("max_duration_s", self.max_duration_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::invalid(name, format!("must be finite and > 0, got {v}")));
@@ -336,6 +345,10 @@ pub struct AcquireSummary {
     pub local: bool,
     /// A pose was acquired.
     pub locked: bool,
+    /// Where the scan sequence stood when it ended (flashes into the sequence of every
+    /// `scan_stride`-th LED, offset by offset): the next acquisition of the ball may go on from
+    /// there ([`acquire_resuming`]) instead of flashing the same LEDs again.
+    pub scan_next: u32,
 }
 
 impl AcquireSummary {
@@ -760,7 +773,26 @@ fn same_pose(a: &Isometry3<f64>, b: &Isometry3<f64>) -> bool {
 /// Full acquisition from nothing (§5.5): scan, patch, disambiguate, refine, verify. Returns when
 /// a pose is acquired or `params.max_measurements` cycles have been spent.
 pub fn acquire(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, params: &AcquireParams) -> Result<AcquireReport> {
-    acquire_from(ctx, hw, None, params)
+    acquire_from(ctx, hw, None, 0, params)
+}
+
+/// [`acquire`] or, with `last_good` (the last good pose, its device time in seconds and the
+/// filter's velocity then in m/s), [`reacquire_moving`], with the scan going on from position
+/// `scan_from` of its sequence (a previous attempt's [`AcquireSummary::scan_next`]): the
+/// tracker's way of looking for a ball attempt after attempt, each bounded by
+/// [`AcquireParams::max_duration_s`], without flashing the same LEDs first every time.
+pub fn acquire_resuming(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, last_good: Option<(&Isometry3<f64>, f64, Vector3<f64>)>, scan_from: usize, params: &AcquireParams) -> Result<AcquireReport> {
+    params.validate()?;
+    let near = match last_good {
+        Some((pose, t_s, v)) => {
+            if !(t_s.is_finite() && v.iter().all(|x| x.is_finite())) {
+                return Err(Error::invalid("acquire_resuming", "last good time and velocity must be finite"));
+            }
+            Some(Near { pose, t_s, velocity_m_per_s: v })
+        }
+        None => None,
+    };
+    acquire_from(ctx, hw, near, scan_from, params)
 }
 
 /// Where a local search starts: the last good pose, its device time (s) and the filter's velocity
@@ -785,11 +817,11 @@ impl Near<'_> {
 
 /// [`acquire`], and, if `near` is given (the last good pose after a loss of lock), a local
 /// search from it first and again every `params.local_every` scan flashes.
-fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Option<Near<'_>>, params: &AcquireParams) -> Result<AcquireReport> {
+fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Option<Near<'_>>, scan_from: usize, params: &AcquireParams) -> Result<AcquireReport> {
     params.validate()?;
     let started_s = hw.now_s();
     let mut report = AcquireReport {
-        summary: AcquireSummary { ball: ctx.ball, started_s, ended_s: started_s, measurements: 0, hits: 0, hypotheses_verified: 0, patch_measurements: 0, verify_measurements: 0, local: false, locked: false },
+        summary: AcquireSummary { ball: ctx.ball, started_s, ended_s: started_s, measurements: 0, hits: 0, hypotheses_verified: 0, patch_measurements: 0, verify_measurements: 0, local: false, locked: false, scan_next: 0 },
         filter: None,
     };
     let n = ctx.ceiling.len();
@@ -801,7 +833,9 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
     let central = ViewId(0);
     let stride = params.scan_stride;
     let scan_sequence = |n: usize, stride: usize| (0..stride).flat_map(move |offset| (offset..n).step_by(stride));
-    let mut scan_order = scan_sequence(n, stride);
+    let mut scan_order = scan_sequence(n, stride).skip(scan_from % n.max(1));
+    let mut scan_pos = scan_from % n.max(1);
+    let out_of_time = |hw: &dyn Hardware| hw.now_s() - started_s >= params.max_duration_s;
     let mut since_local = params.local_every;
     let mut local_tries = 0u32;
     // The near scan (AcquireParams::near_scan_radius_m): LEDs still to flash, and when it last began.
@@ -813,7 +847,7 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
     'scan: loop {
         // 1. Scan: the next untried LED of the sequence, read by the central LEPD.
         let hit = loop {
-            if count >= params.max_measurements {
+            if count >= params.max_measurements || out_of_time(hw) {
                 break 'scan;
             }
             // Every `local_every` scan flashes, look again near the last good pose (cheap when
@@ -860,9 +894,11 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
                 let Some(i) = scan_order.next() else {
                     // Every LED tried without lock (the ball was blocked, or moved): start afresh.
                     verified.clear();
-                    scan_order = scan_sequence(n, stride);
+                    scan_order = scan_sequence(n, stride).skip(0);
+                    scan_pos = 0;
                     continue;
                 };
+                scan_pos += 1;
                 if fresh(&tried_at, i, hw.now_s()) {
                     continue;
                 }
@@ -900,7 +936,7 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
         let mut new_since_fit = 0usize;
         let patch_len = patch.len();
         for (k, (_, id)) in patch.into_iter().enumerate() {
-            if count >= params.max_measurements {
+            if count >= params.max_measurements || out_of_time(hw) {
                 break 'scan;
             }
             tried_at[id.0 as usize] = hw.now_s();
@@ -926,6 +962,7 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
         }
     }
     report.summary.measurements = count;
+    report.summary.scan_next = scan_pos as u32;
     report.summary.ended_s = hw.now_s();
     report.summary.locked = report.filter.is_some();
     Ok(report)
@@ -980,7 +1017,7 @@ fn fit_and_verify(
 pub fn reacquire_near(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, last_good: &Isometry3<f64>, params: &AcquireParams) -> Result<AcquireReport> {
     params.validate()?;
     let t_s = hw.now_s();
-    acquire_from(ctx, hw, Some(Near { pose: last_good, t_s, velocity_m_per_s: Vector3::zeros() }), params)
+    acquire_from(ctx, hw, Some(Near { pose: last_good, t_s, velocity_m_per_s: Vector3::zeros() }), 0, params)
 }
 
 /// [`reacquire_near`] for a moving ball: each local search starts from the last good pose
@@ -992,5 +1029,5 @@ pub fn reacquire_moving(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, las
     if !(last_good_t_s.is_finite() && velocity_m_per_s.iter().all(|v| v.is_finite())) {
         return Err(Error::invalid("reacquire_moving", "last good time and velocity must be finite"));
     }
-    acquire_from(ctx, hw, Some(Near { pose: last_good, t_s: last_good_t_s, velocity_m_per_s }), params)
+    acquire_from(ctx, hw, Some(Near { pose: last_good, t_s: last_good_t_s, velocity_m_per_s }), 0, params)
 }

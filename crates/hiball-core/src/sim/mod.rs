@@ -32,6 +32,6 @@ pub use faults::{Faults, Occlusion, PanelShift};
 pub use scenario::{run_scenario, scenario_info, scenario_names, table_edge_spot, usable_pairs, visibility, Check, Criteria, Scenario, ScenarioInfo, ScenarioReport, ScenarioRun, SCENARIOS, TABLE_HEIGHT_M, CALIBRATED_MAP_SIGMA_M};
 pub use lab::{Lab, LabConfig, LabTruth, SimBall};
 pub use run::{
-    camera_for, run_closed_loop, run_closed_loop_with, run_closed_loop_with_cameras, start_tracker, start_tracker_with_cameras, start_unlocked,
+    camera_for, run_closed_loop, run_closed_loop_with, run_closed_loop_with_cameras, start_for_run, start_tracker, start_tracker_with_cameras, start_unlocked,
     start_unlocked_with_cameras, CameraChoice, MeanMax, RunLog, RunMetrics, RunOptions, UnlockedInterval,
 };

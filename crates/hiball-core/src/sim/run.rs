@@ -33,8 +33,9 @@ pub enum CameraChoice {
 pub struct RunOptions {
     /// Simulated seconds to run (at most the lab's path duration).
     pub duration_s: f64,
-    /// Until acquisition exists, the filter starts from the true pose plus normal error of this
-    /// standard deviation per position axis, metres; the initial covariance says the same.
+    /// With [`RunOptions::start_from_truth`], the filter starts from the true pose plus normal
+    /// error of this standard deviation per position axis, metres; the initial covariance says
+    /// the same.
     pub initial_position_sigma_m: f64,
     /// ... and of this standard deviation per orientation axis, radians.
     pub initial_orientation_sigma_rad: f64,
@@ -47,15 +48,13 @@ pub struct RunOptions {
     pub seed: u64,
     /// The tracker's camera model.
     pub camera: CameraChoice,
-    // --- acquisition (issue 4) ---
-    /// Start from nothing and acquire (§5.5) instead of from the perturbed true pose, and
-    /// reacquire whenever a ball loses lock. Default `false` (the stand-in start above).
-    pub use_acquisition: bool,
-    /// With `use_acquisition`: start from nothing (`true`, a cold start), or from the perturbed
-    /// true pose as above (`false`: the ball was already being tracked) and acquire only after
-    /// a loss of lock. Default `true`.
-    pub acquire_at_start: bool,
-    /// Acquisition tunables, when `use_acquisition` is on.
+    /// The privileged start, for studies of the filter: every ball starts from the simulator's
+    /// true pose plus the `initial_*` error above, as if it had been tracked already. Default
+    /// `false`: every run starts from nothing, as a real installation does, and each ball is
+    /// acquired (§5.5) before it is tracked. Either way a ball that loses lock, or that walks
+    /// out of the LEDs' reach, is acquired again.
+    pub start_from_truth: bool,
+    /// Acquisition tunables (the start, and every reacquisition).
     pub acquire: AcquireParams,
 }
 
@@ -69,8 +68,7 @@ impl Default for RunOptions {
             initial_angular_velocity_sigma_rad_per_s: 1.0,
             seed: 1,
             camera: CameraChoice::Calibrated,
-            use_acquisition: false,
-            acquire_at_start: true,
+            start_from_truth: false,
             acquire: AcquireParams::default(),
         }
     }
@@ -95,6 +93,9 @@ pub struct RunLog {
     pub kind: Vec<u8>,
     /// In lock after the step.
     pub locked: Vec<bool>,
+    /// The lock state after the step ([`crate::tracker::LockState::code`]: 0 fresh, 1 locked,
+    /// 2 degraded, 3 lost, 4 not tracked).
+    pub state: Vec<u8>,
     /// Filter position standard deviation (largest axis), metres.
     pub position_std_m: Vec<f64>,
     /// The recent readings' own position standard deviation (largest axis), metres
@@ -192,6 +193,7 @@ impl RunLog {
         self.true_quat_xyzw.push(quat_xyzw(&truth.rotation));
         self.kind.push(e.kind.code());
         self.locked.push(e.locked);
+        self.state.push(e.state.code());
         self.position_std_m.push(e.position_std_m);
         self.geometry_std_m.push(e.geometry_position_std_m);
         self.view.push(e.choice.map(|c| c.view.0).unwrap_or(u8::MAX));
@@ -268,7 +270,9 @@ pub fn camera_for(lab: &Lab, ball: u8, choice: CameraChoice) -> Result<CameraMod
 }
 
 /// Build a tracker for every ball of `lab`, each starting from its true pose at time 0 plus the
-/// stated error (the stand-in for acquisition).
+/// stated error: the privileged start of [`RunOptions::start_from_truth`], for studies of the
+/// filter (the simulator's truth is given to the tracker once, at the start). Lock once lost
+/// comes back by the probation alone unless [`Tracker::set_relock_by_acquisition`] is called.
 pub fn start_tracker(lab: &Lab, config: TrackerConfig, opts: &RunOptions) -> Result<Tracker> {
     start_tracker_with_cameras(lab, config, opts, None)
 }
@@ -325,6 +329,18 @@ pub fn start_unlocked_with_cameras(lab: &Lab, config: TrackerConfig, opts: &RunO
     Tracker::new_unlocked(lab.ceiling().clone(), lab.config().sensor.clone(), cameras, lab.now_s_internal(), config)
 }
 
+/// The tracker a run starts with, as `opts` says: from nothing ([`start_unlocked_with_cameras`],
+/// the default: every ball is acquired before it is tracked) or, with
+/// [`RunOptions::start_from_truth`], from the true poses plus error
+/// ([`start_tracker_with_cameras`]). Either way lock, once lost, comes back through
+/// reacquisition ([`Tracker::set_relock_by_acquisition`]): the loop must acquire every ball that
+/// [`Tracker::needs_acquisition`] (with `opts.acquire`).
+pub fn start_for_run(lab: &Lab, config: TrackerConfig, opts: &RunOptions, cameras: Option<Vec<CameraModel>>) -> Result<Tracker> {
+    let mut tracker = if opts.start_from_truth { start_tracker_with_cameras(lab, config, opts, cameras)? } else { start_unlocked_with_cameras(lab, config, opts, cameras)? };
+    tracker.set_relock_by_acquisition();
+    Ok(tracker)
+}
+
 /// Run the closed loop for `opts.duration_s` simulated seconds: one estimate per measurement
 /// cycle, each logged beside the truth.
 pub fn run_closed_loop(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions) -> Result<(Tracker, RunLog)> {
@@ -350,27 +366,18 @@ pub fn run_closed_loop_with_cameras(
         return Err(Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s)));
     }
     let duration = opts.duration_s.min(lab.duration_s());
-    let mut tracker = if opts.use_acquisition && opts.acquire_at_start {
-        start_unlocked_with_cameras(lab, config, opts, cameras)?
-    } else {
-        start_tracker_with_cameras(lab, config, opts, cameras)?
-    };
+    let mut tracker = start_for_run(lab, config, opts, cameras)?;
     if let Some(db) = leds {
         tracker.set_led_database(db)?;
-    }
-    if opts.use_acquisition {
-        tracker.set_relock_by_acquisition();
     }
     let mut log = RunLog { start_s: lab.now_s_internal(), ..RunLog::default() };
     log.started_locked = (0..tracker.num_balls()).map(|b| tracker.is_locked(b)).collect();
     let end = lab.now_s_internal() + duration;
     while crate::device::Hardware::now_s(lab) < end {
         // --- acquisition (issue 4): a ball without lock is (re)acquired before it is tracked.
-        if opts.use_acquisition {
-            for b in 0..tracker.num_balls() {
-                if tracker.needs_acquisition(b) && crate::device::Hardware::now_s(lab) < end {
-                    tracker.acquire(lab, b, &opts.acquire)?;
-                }
+        for b in 0..tracker.num_balls() {
+            if tracker.needs_acquisition(b) && crate::device::Hardware::now_s(lab) < end {
+                tracker.acquire(lab, b, &opts.acquire)?;
             }
         }
         let e = tracker.step(lab)?;

@@ -11,13 +11,15 @@
 //! their design positions by σ = 3 mm per axis) with a *calibrated* LED map, as after
 //! autocalibration in daily use (§5.4): the true positions plus N(0, 0.5 mm) per axis, with a
 //! prior σ of 0.5 mm — so the scenarios test the tracker's robustness, not the convergence of a
-//! new ceiling. Except `cold-start`, the tracker starts from the true pose plus the run options'
-//! small error (it was already tracking when the fault came) and acquires only after a loss of
-//! lock.
+//! new ceiling. Every scenario starts from nothing, as a real installation does: the ball is
+//! acquired (§5.5) before it is tracked, and again after any loss of lock.
 //!
-//! Every scenario's criterion includes the two promises: **no estimate marked locked is
-//! more than 5 mm from the truth**, and **after every blackout or occlusion the ball is back in
-//! lock within 0.5 s of the LEDs becoming visible** (when it lost lock at all).
+//! Every scenario's criterion includes these promises: **no estimate marked locked is more than
+//! 5 mm from the truth**; **the ball is in lock within 1 s of the start** (of entering the
+//! LEDs' reach, for `walk-in`); and **after every blackout or occlusion the ball is back in lock
+//! within 0.5 s of the LEDs becoming visible** (when it lost lock at all). A fraction of the
+//! time in lock is counted from the first lock on: it judges the fault, the start has its own
+//! limit.
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::seq::SliceRandom;
@@ -49,51 +51,56 @@ pub struct ScenarioInfo {
 }
 
 /// Every scenario, in the order.
-pub const SCENARIOS: [ScenarioInfo; 9] = [
+pub const SCENARIOS: [ScenarioInfo; 10] = [
     ScenarioInfo {
         name: "occlusion",
         summary: "standing, swaying, looking around; hands waved over 1-5 of the 6 lenses at a time for 0.1-1 s, up to 8 times in 8 s",
-        criterion: "no locked estimate > 5 mm off; back in lock within 0.5 s after every occlusion; locked >= 90 % of the time",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of the start; back in lock within 0.5 s after every occlusion; locked >= 90 % of the time after the first lock",
     },
     ScenarioInfo {
         name: "table-edge",
         summary: "laid down from the hand onto its side on a table (0.75 m) near the ceiling's edge, where the views see only 3-4 LEDs (at least 3 all the way down), left lying there for 6 s and picked up again; 12 s",
-        criterion: "no locked estimate > 5 mm off; kept tracking: no reacquisition, every estimate not marked locked within 3 sqrt(3) sigma of the truth; back in lock within 0.5 s of the views seeing plenty again (8 views) after the pick-up, and at the end",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of the start; kept tracking: no reacquisition after the first lock, every estimate not marked locked within 3 sqrt(3) sigma of the truth; back in lock within 0.5 s of the views seeing plenty again (8 views) after the pick-up, and at the end",
     },
     ScenarioInfo {
         name: "crawl",
         summary: "crawling on the floor (ball 0.3-0.5 m high, 0.3 m/s, tilted up to 25 deg) for 8 s",
-        criterion: "no locked estimate > 5 mm off; locked >= 95 % of the time",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of the start; locked >= 95 % of the time after the first lock",
     },
     ScenarioInfo {
         name: "lean",
         summary: "standing and leaning far over (ball tilted up to 60 deg, 0.5 m forward and down) four times in 10 s",
-        criterion: "no locked estimate > 5 mm off; locked >= 90 % of the time",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of the start; locked >= 90 % of the time after the first lock",
     },
     ScenarioInfo {
         name: "dead-leds",
         summary: "walking for 8 s with 5 % of the LEDs dead",
-        criterion: "no locked estimate > 5 mm off; locked >= 99 % of the time",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of the start; locked >= 99 % of the time after the first lock",
     },
     ScenarioInfo {
         name: "panel-bump",
         summary: "standing, swaying; at 3 s the ceiling panel overhead moves 1 cm sideways (the LED map does not know); 12 s",
-        criterion: "no locked estimate > 5 mm off; position RMSE over the last 3 s <= 2 mm; the moved LEDs that were measured after the bump are estimated closer to their new positions than to their old",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of the start; position RMSE over the last 3 s <= 2 mm; the moved LEDs that were measured after the bump are estimated closer to their new positions than to their old",
     },
     ScenarioInfo {
         name: "outliers",
         summary: "walking for 8 s with 1 % wild measurements (the spot anywhere on the LEPD)",
-        criterion: "no locked estimate > 5 mm off; locked >= 99 % of the time",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of the start; locked >= 99 % of the time after the first lock",
     },
     ScenarioInfo {
         name: "cold-start",
         summary: "starting with no pose, held still anywhere in the room (1.0-1.7 m high, any yaw, tilt <= 30 deg), 3 s",
-        criterion: "no locked estimate > 5 mm off; in lock within 1 s and still at the end",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of the start and still at the end",
     },
     ScenarioInfo {
         name: "blackout",
         summary: "standing, swaying, looking around; every lens blocked from 2 s to 4 s; 6 s",
-        criterion: "no locked estimate > 5 mm off; lock dropped within 0.5 s of the blackout's start; back in lock within 0.5 s of its end",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of the start; lock dropped within 0.5 s of the blackout's start; back in lock within 0.5 s of its end",
+    },
+    ScenarioInfo {
+        name: "walk-in",
+        summary: "starting 2 m outside the ceiling's footprint, walking in under it, turning, walking out 3.5 m beyond it (where no view sees an LED) and back in again; 21.5 s",
+        criterion: "no locked estimate > 5 mm off; in lock within 1 s of each entry into the LEDs' reach (8 views, 2 of the central LEPD's, see LEDs); while no view sees an LED, no estimate marked locked and at least 90 % reported not tracked",
     },
 ];
 
@@ -130,8 +137,13 @@ pub struct Criteria {
     /// After each time in [`Scenario::light_back_s`], a ball that is not locked must be locked
     /// again within this, seconds.
     pub relock_within_s: Option<f64>,
-    /// The ball must be locked for at least this fraction of the run.
+    /// The ball must be locked for at least this fraction of the run from its first lock on.
     pub min_locked_fraction: Option<f64>,
+    /// The ball must be in lock within this of the run's start, seconds (the cold start).
+    pub first_lock_within_s: Option<f64>,
+    /// No estimate may be marked locked while no view of the ball sees an LED (the times of
+    /// [`Scenario::out_of_reach_s`]), and those estimates must say it is not tracked.
+    pub not_locked_out_of_reach: bool,
     /// The ball must be locked at the end of the run.
     pub locked_at_end: bool,
     /// Every unlocked interval that ended in lock lasted at most this, seconds.
@@ -144,8 +156,9 @@ pub struct Criteria {
     /// The moved panel's LEDs that were measured after the shift must be estimated closer to
     /// their new true positions than to their old ones (autocalibration absorbed the shift).
     pub panel_absorbed: bool,
-    /// At most this many acquisitions (the tracker kept the ball: it never had to search).
-    pub max_acquisitions: Option<usize>,
+    /// At most this many acquisitions after the first lock (the tracker kept the ball: it never
+    /// had to search again).
+    pub max_reacquisitions: Option<usize>,
     /// Every estimate *not* marked locked is within this many of its own σ of the truth:
     /// `|error| ≤ k·√3·σ` with `σ` the largest per-axis position standard deviation (the
     /// tracker says honestly how well it knows a pose it does not claim).
@@ -158,12 +171,14 @@ impl Default for Criteria {
             max_error_while_locked_mm: 5.0,
             relock_within_s: Some(0.5),
             min_locked_fraction: None,
+            first_lock_within_s: Some(1.0),
+            not_locked_out_of_reach: false,
             locked_at_end: false,
             max_time_to_lock_s: None,
             detect_within_s: None,
             final_rmse: None,
             panel_absorbed: false,
-            max_acquisitions: None,
+            max_reacquisitions: None,
             max_unlocked_error_sigmas: None,
         }
     }
@@ -192,12 +207,16 @@ pub struct Scenario {
     pub faults: Faults,
     /// The tracker's configuration.
     pub tracker: TrackerConfig,
-    /// How the run starts (acquisition is always on: a ball that loses lock is reacquired).
+    /// How the run starts (from nothing, unless a study sets `start_from_truth`; a ball that
+    /// loses lock is reacquired either way).
     pub run_options: RunOptions,
     /// Times at which LEDs become visible again (ends of occlusions), lab seconds.
     pub light_back_s: Vec<f64>,
     /// Times at which every LED is hidden (starts of blackouts), lab seconds.
     pub light_lost_s: Vec<f64>,
+    /// Intervals `[from, to]` in which no view of the ball sees an LED (by the true optics,
+    /// sampled every 10 ms), lab seconds.
+    pub out_of_reach_s: Vec<[f64; 2]>,
     /// The pass criterion.
     pub criteria: Criteria,
 }
@@ -570,6 +589,109 @@ fn waved_hands(duration_s: f64, count: usize, rng: &mut ChaCha8Rng) -> Vec<Occlu
     out
 }
 
+/// The walk-in run's phases, seconds: standing outside until `[0]`, walking in until `[1]`,
+/// turning round until `[2]`, walking out until `[3]`, turning round until `[4]`, walking in
+/// again until `[5]`, then standing to the end.
+const WALK_IN_PHASES_S: [f64; 6] = [1.0, 5.5, 7.0, 13.0, 14.5, 20.5];
+/// The walk-in run's length, seconds.
+const WALK_IN_DURATION_S: f64 = 21.5;
+
+/// Walking in from outside the ceiling's footprint: the ball on a head 1.7 m high starts 2 m
+/// beyond the footprint's low-y edge (the full-width arm of the UNC lab's L), at a random place
+/// along it, where one view sees a few LEDs and the central LEPD none, walks 4.5 m in
+/// (at ≈1 m/s, [`walking`]) facing the way it goes, turns round, walks out 3.5 m
+/// beyond the edge (from 3 m out no view sees an LED, `examples/walk_in_reach.rs beyond`),
+/// turns round and walks in again
+/// ([`WALK_IN_PHASES_S`]); the head bobs up to ±1.5 cm at a 1.8 Hz gait, with the walking
+/// speed, and nods ±5°.
+fn walk_in_path(duration_s: f64, ceiling: &Ceiling, rng: &mut ChaCha8Rng) -> Result<Trajectory> {
+    let (lo, _) = ceiling.bounds_xy();
+    let x = rng.gen_range(FLOOR_MIN_XY_M[0] + 0.5..FLOOR_MAX_XY_M[0] - 0.5);
+    let (y_start, y_in, y_far) = (lo[1] - 2.0, lo[1] + 2.5, lo[1] - 3.5);
+    let gait: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+    let [a, b, c, d, e, f] = WALK_IN_PHASES_S;
+    let half = std::f64::consts::FRAC_PI_2;
+    sampled(duration_s, |t| {
+        // Where along the walk, the heading (+y in, -y out), and how far into a
+        // walk (the gait's bob fades in and out with the walking speed).
+        let walk = |from: f64, to: f64| (t - from) / (to - from);
+        let (y, yaw, tau) = if t < a {
+            (y_start, half, None)
+        } else if t < b {
+            (y_start + (y_in - y_start) * walking(walk(a, b)), half, Some(walk(a, b)))
+        } else if t < c {
+            (y_in, half + std::f64::consts::PI * min_jerk(walk(b, c)), None)
+        } else if t < d {
+            (y_in + (y_far - y_in) * walking(walk(c, d)), -half, Some(walk(c, d)))
+        } else if t < e {
+            (y_far, -half + std::f64::consts::PI * min_jerk(walk(d, e)), None)
+        } else if t < f {
+            (y_far + (y_in - y_far) * walking(walk(e, f)), half, Some(walk(e, f)))
+        } else {
+            (y_in, half, None)
+        };
+        let step = std::f64::consts::TAU * 1.8 * t + gait;
+        let bob = tau.map_or(0.0, |u| 0.015 * 16.0 * u * u * (1.0 - u) * (1.0 - u) * step.sin());
+        let nod = 5f64.to_radians() * (0.7 * t + gait).sin();
+        let p = Vector3::new(x + 0.03 * (0.4 * t).sin(), y, STANDING_HEIGHT_M + bob);
+        Isometry3::from_parts(Translation3::from(p), UnitQuaternion::from_euler_angles(0.0, nod, yaw))
+    })
+}
+
+/// Of the estimates while the ball is out of the LEDs' reach, at least this fraction must say it
+/// is not tracked ([`crate::tracker::LockState::NotTracked`]); the rest are a lost filter's
+/// last estimates before acquisition takes over. Chosen on `walk-in` seeds 1-10.
+const NOT_TRACKED_OUTSIDE_FRACTION: f64 = 0.9;
+
+/// How far along a walk, 0 to 1, at `tau` of its time (clamped): at a steady pace, reached and
+/// left again with a constant acceleration over the first and last 15 % of the time (a walk
+/// at a mean 1 m/s peaks at 1.18 m/s).
+fn walking(tau: f64) -> f64 {
+    const RAMP: f64 = 0.15;
+    let t = tau.clamp(0.0, 1.0);
+    let s = if t < RAMP { t * t / (2.0 * RAMP) } else if t <= 1.0 - RAMP { 0.5 * RAMP + (t - RAMP) } else { (1.0 - RAMP) - (1.0 - t).powi(2) / (2.0 * RAMP) };
+    s / (1.0 - RAMP)
+}
+
+/// Height of a standing user's head-mounted ball, metres.
+const STANDING_HEIGHT_M: f64 = 1.7;
+
+/// Where `path` is within the LEDs' reach, by the true optics every 10 ms over `duration_s`:
+/// the intervals in which no view sees an LED, and the times the ball enters their reach — the
+/// first time 8 views see LEDs, 2 of them of the central LEPD (the cold start's eligibility),
+/// after a time when at most one view saw any.
+fn reach_of(lab: &Lab, path: &Trajectory, duration_s: f64) -> (Vec<f64>, Vec<[f64; 2]>) {
+    let mut entries = Vec::new();
+    let mut outside: Vec<[f64; 2]> = Vec::new();
+    // Out of reach since the last entry (or the start): the next eligible time is an entry.
+    let mut was_out = true;
+    let mut out_from: Option<f64> = None;
+    let n = (duration_s / 0.01).round() as usize;
+    for k in 0..=n {
+        let t = k as f64 * 0.01;
+        let (views, central, _) = visibility(lab, &path.pose_at(path.t_s[0] + t), 1.0);
+        if views <= 1 {
+            was_out = true;
+        } else if was_out && views >= 8 && central >= 2 {
+            entries.push(t);
+            was_out = false;
+        }
+        let out = views == 0;
+        match (out, out_from) {
+            (true, None) => out_from = Some(t),
+            (false, Some(from)) => {
+                outside.push([from, t - 0.01]);
+                out_from = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(from) = out_from {
+        outside.push([from, duration_s]);
+    }
+    (entries, outside)
+}
+
 impl Scenario {
     /// Build scenario `name` ([`SCENARIOS`]) for `seed`: its path, faults and criterion.
     pub fn build(name: &str, seed: u64) -> Result<Scenario> {
@@ -579,10 +701,11 @@ impl Scenario {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5CE7_A210);
         let lab = LabConfig { seed, ..LabConfig::default() };
         let tracker = TrackerConfig { seed, ..TrackerConfig::default() };
-        let base_run = RunOptions { seed, use_acquisition: true, acquire_at_start: false, ..RunOptions::default() };
+        let base_run = RunOptions { seed, ..RunOptions::default() };
         let mut faults = Faults { seed: seed ^ 0xFA17, ..Faults::default() };
         let mut criteria = Criteria::default();
         let mut light_lost_s = Vec::new();
+        let mut out_of_reach_s: Vec<[f64; 2]> = Vec::new();
         let mut table_edge_back_s: Vec<f64> = Vec::new();
         let mut run = base_run;
         let (duration_s, path, path_description) = match info.name {
@@ -607,7 +730,7 @@ impl Scenario {
                 });
                 table_edge_back_s = back.into_iter().collect();
                 criteria.locked_at_end = true;
-                criteria.max_acquisitions = Some(0);
+                criteria.max_reacquisitions = Some(0);
                 criteria.max_unlocked_error_sigmas = Some(3.0);
                 let (p, h) = (spot.translation.vector, held.translation.vector);
                 let desc = format!(
@@ -663,7 +786,6 @@ impl Scenario {
                 let d = 3.0;
                 let probe = Lab::new(ceiling.clone(), vec![Trajectory::new(vec![0.0], vec![Isometry3::identity()])?], lab.clone())?;
                 let pose = cold_start_pose(&probe, &mut rng)?;
-                run.acquire_at_start = true;
                 criteria.max_time_to_lock_s = Some(1.0);
                 criteria.locked_at_end = true;
                 let p = pose.translation.vector;
@@ -678,11 +800,25 @@ impl Scenario {
                 criteria.detect_within_s = Some(0.5);
                 (d, generated_path("slow", d + 0.5, seed, &room)?, "slow (standing, swaying, looking around)".to_string())
             }
+            "walk-in" => {
+                let d = WALK_IN_DURATION_S;
+                let path = walk_in_path(d + 0.5, &ceiling, &mut rng)?;
+                let probe = Lab::new(ceiling.clone(), vec![Trajectory::new(vec![0.0], vec![Isometry3::identity()])?], lab.clone())?;
+                let (entries, outside) = reach_of(&probe, &path, d);
+                table_edge_back_s = entries;
+                out_of_reach_s = outside;
+                criteria.relock_within_s = Some(1.0);
+                criteria.first_lock_within_s = None;
+                criteria.not_locked_out_of_reach = true;
+                let p = path.pose_at(0.0).translation.vector;
+                let desc = format!("from ({:.2}, {:.2}) m, {:.1} m outside the LEDs' footprint, in under the ceiling, out and back in at ~1 m/s", p.x, p.y, ceiling.bounds_xy().0[1] - p.y);
+                (d, path, desc)
+            }
             other => return Err(Error::invalid("scenario", format!("{other:?} has no definition"))),
         };
         run.duration_s = duration_s;
         let light_back_s = faults.occlusions.iter().map(|o| o.to_s).chain(table_edge_back_s).collect();
-        Ok(Scenario { name: info.name.to_string(), summary: info.summary.to_string(), criterion: info.criterion.to_string(), seed, duration_s, path_description, path, lab, faults, tracker, run_options: run, light_back_s, light_lost_s, criteria })
+        Ok(Scenario { name: info.name.to_string(), summary: info.summary.to_string(), criterion: info.criterion.to_string(), seed, duration_s, path_description, path, lab, faults, tracker, run_options: run, light_back_s, light_lost_s, out_of_reach_s, criteria })
     }
 
     /// Run the scenario: build the lab on the UNC ceiling from [`Scenario::lab`] with
@@ -732,8 +868,27 @@ impl Scenario {
                 checks.push(Check::at_most(format!("lock dropped after every LED was hidden at {t:.2} s, s (<= {limit})"), first_unlocked, limit));
             }
         }
+        // The first lock (of ball 0, the scenarios' one ball), s after the start.
+        let first_lock_s = (0..log.len()).find(|&i| log.locked[i]).map(|i| log.t_s[i]);
+        if let Some(limit) = c.first_lock_within_s {
+            checks.push(Check::at_most(format!("first lock after the start, s (<= {limit})"), first_lock_s.map(|t| t - log.start_s), limit));
+        }
         if let Some(limit) = c.min_locked_fraction {
-            checks.push(Check::at_least(format!("fraction of the time in lock (>= {limit})"), Some(metrics.locked_fraction), limit));
+            let fraction = first_lock_s.map(|t0| {
+                let span = log.end_s - t0;
+                let unlocked: f64 = intervals.iter().filter(|u| u.from_s >= t0).map(|u| u.to_s - u.from_s).sum();
+                if span > 0.0 { (1.0 - unlocked / span).clamp(0.0, 1.0) } else { 0.0 }
+            });
+            checks.push(Check::at_least(format!("fraction of the time in lock from the first lock on (>= {limit})"), fraction, limit));
+        }
+        if c.not_locked_out_of_reach {
+            let outside = |t: f64| self.out_of_reach_s.iter().any(|w| w[0] <= t && t <= w[1]);
+            let n = (0..log.len()).filter(|&i| log.locked[i] && outside(log.t_s[i])).count();
+            checks.push(Check::at_most("estimates marked locked while no view sees an LED (<= 0)", Some(n as f64), 0.0));
+            let outs: Vec<usize> = (0..log.len()).filter(|&i| outside(log.t_s[i])).collect();
+            let not_tracked = outs.iter().filter(|&&i| log.state.get(i) == Some(&crate::tracker::LockState::NotTracked.code())).count();
+            let fraction = if outs.is_empty() { None } else { Some(not_tracked as f64 / outs.len() as f64) };
+            checks.push(Check::at_least(format!("fraction of those estimates reported not tracked (>= {NOT_TRACKED_OUTSIDE_FRACTION})"), fraction, NOT_TRACKED_OUTSIDE_FRACTION));
         }
         if c.locked_at_end {
             checks.push(Check::at_most("balls not in lock at the end (<= 0)", Some(metrics.unlocked_at_end as f64), 0.0));
@@ -771,8 +926,10 @@ impl Scenario {
                 checks.push(Check::at_least(format!("fraction of the {} moved LEDs seen after the bump now estimated nearer their new place (>= 1)", moved.len()), frac, 1.0));
             }
         }
-        if let Some(limit) = c.max_acquisitions {
-            checks.push(Check::at_most(format!("acquisitions (<= {limit}: the tracker kept the ball)"), Some(metrics.acquisitions as f64), limit as f64));
+        if let Some(limit) = c.max_reacquisitions {
+            let first = (0..log.len()).find(|&i| log.locked[i]).map(|i| log.t_s[i]).unwrap_or(f64::INFINITY);
+            let again = log.acquisitions.iter().filter(|a| a.started_s >= first).count();
+            checks.push(Check::at_most(format!("acquisitions after the first lock (<= {limit}: the tracker kept the ball)"), Some(again as f64), limit as f64));
         }
         if let Some(limit) = c.max_unlocked_error_sigmas {
             let worst = (0..log.len())

@@ -19,385 +19,10 @@ use crate::sensor::{self, Agc, LedDrive, SensorParams};
 use crate::{Error, Result};
 
 mod geometry;
+mod lock;
 pub use geometry::{GeometryWindow, GEOMETRY_PAIRS};
-
-/// When a ball is considered to have lost lock, and when the tracker may regain it by itself
-/// (§5.5: "the filter diverges and 'loses lock' as a result of blocked sensor views, for
-/// example"). Lock is lost as soon as the estimate can no longer be trusted to a few
-/// millimetres — before it is wrong (issue 4: never claim lock with a pose error over 5 mm) —
-/// by any of five signs:
-/// 1. *covariance growth while coasting*: the position standard deviation has grown by more than
-///    [`LockParams::max_coast_std_m`] (in quadrature) since the last accepted update;
-/// 2. *absolute covariance*: the position standard deviation exceeds
-///    [`LockParams::max_position_std_m`];
-/// 3. *innovation statistics*: the mean squared Mahalanobis distance over the last
-///    [`LockParams::nis_window`] measurements that reached the gate (a gated one counts as the
-///    gate's value) exceeds [`LockParams::max_mean_nis`];
-/// 4. *a run of misses*: [`LockParams::max_failures_in_a_row`] cycles in a row without an update;
-/// 5. *weak geometry*: the LEDs read in the last [`LockParams::geometry_window_s`] would pin the
-///    position only to worse than [`LockParams::max_geometry_position_std_m`] by themselves
-///    ([`GeometryWindow`]). Criteria 1-4 are in the filter's own terms, so they inherit its
-///    motion model. This one does not.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct LockParams {
-    /// Lock is lost when the filter's position standard deviation (largest axis) exceeds this, m.
-    /// Default 6 mm: a gross-divergence backstop (the covariance growth below and the
-    /// geometry criterion, [`LockParams::max_geometry_position_std_m`], are the fine
-    /// criteria). With one ball it stays under 1.7 mm with a calibrated ceiling and under
-    /// 2.7 mm with the design positions (LEDs off by 3 mm) on the built-in paths; three balls
-    /// sharing the cycles on the design positions reach 4.6 mm (measured; that σ is the LED
-    /// map's uncertainty, not divergence). Acquisition hands over at under 4 mm
-    /// ([`crate::acquire::AcquireParams::accept_position_std_m`]).
-    pub max_position_std_m: f64,
-    /// Lock is lost when the position standard deviation has grown by more than this, metres,
-    /// since the last accepted update: `sqrt(σ² − σ_last²)`, the filter's own bound on how far
-    /// the ball may have moved unseen. Default 1.5 mm: one missed cycle adds at most 0.4 mm in
-    /// normal tracking (measured on `vigorous`); with the velocity known to ≈ 0.1 m/s and the
-    /// process noise of §5.3 this is reached after ≈ 12 ms without an update, when a walking
-    /// ball has drifted well under 1 mm.
-    pub max_coast_std_m: f64,
-    /// Number of recent measurements over which the innovation statistic is averaged. Default 32
-    /// (16 ms at 2 kHz).
-    pub nis_window: usize,
-    /// Lock is lost when the windowed mean of `rᵀS⁻¹r` (gated measurements counting as the gate
-    /// value, [`FilterParams::gate_chi2`]) exceeds this. Default 6: consistent tracking gives a
-    /// mean of 2 (χ², 2 degrees of freedom) or less (measured 0.2–0.4, the LED prior is
-    /// conservative; the largest 32-window mean on the built-in paths 1.2); 1 % wild readings
-    /// add 0.16; 6 means about a third of the readings disagree with the estimate.
-    pub max_mean_nis: f64,
-    /// Lock is lost after this many measurement cycles in a row without a successful update
-    /// (not seen, saturated, rejected; a cycle with no candidate LED measures nothing and does
-    /// not count). Default 100 (≈ 50 ms at 2 kHz; normal
-    /// tracking never misses more than 2 in a row). A backstop: the covariance growth usually
-    /// trips first.
-    pub max_failures_in_a_row: u32,
-    /// Without acquisition ([`Tracker::new`]), a ball that lost lock regains it by itself only
-    /// after a probation: at least this many accepted updates since the loss... Default 40, as
-    /// acquisition's verification ([`crate::acquire::AcquireParams::min_updates`]).
-    pub relock_min_updates: u32,
-    /// ... from at least this many different LEPDs among the last `relock_min_updates`
-    /// updates... Default 3.
-    pub relock_min_lepds: usize,
-    /// ... with at most this fraction of failures among the last `relock_min_updates` measured
-    /// cycles (no-candidate cycles do not count), and every loss criterion clear. Default 0.3.
-    pub relock_max_failure_fraction: f64,
-    /// A ball that lost lock only because its pose became *uncertain*
-    /// (the coasting or the absolute σ criterion — its innovations still consistent) is
-    /// *degraded* ([`LockLoss::Degraded`]): its filter is followed, not replaced by a
-    /// reacquisition, while its position σ (largest axis) stays under this, metres, the
-    /// innovations stay consistent and the misses do not run on. Estimates say so, with their σ.
-    /// Default 0.1 m, chosen: with 3-4 LEDs in view (a probe laid near the ceiling's edge,
-    /// §6.1.1) the filter's σ settles at ≈ 2 cm and covers its error (measured, `table-edge`),
-    /// while acquisition cannot find a pose from so few LEDs at all. 0: never degraded.
-    pub degraded_max_position_std_m: f64,
-    /// With acquisition in use, a degraded ball regains lock after the probation above once its
-    /// position σ (largest axis) is at most this, metres (without acquisition, after the
-    /// probation alone, as any ball). Default 2 mm, chosen: a third of
-    /// [`LockParams::max_position_std_m`], so that an estimate marked locked again is well
-    /// within the 5 mm issue 4 promises (errors of 2-3 σ are seen as the LEDs leave view).
-    pub relock_max_position_std_m: f64,
-    /// Lock is lost when the distinct (view, LED) pairs read in the last
-    /// [`LockParams::geometry_window_s`] would, by themselves, determine the position only to
-    /// worse than this, metres (largest axis of a batch solution, each LED's map error
-    /// [`LockParams::geometry_led_sigma_m`]; [`GeometryWindow`]). The filter's covariance also
-    /// leans on its motion model, which carries the pose alone when few LEDs are in view.
-    /// Default 2.5 mm, chosen from the scenarios:
-    /// - session 4 chose 3 mm from seeds 1-5 with the criterion off. While locked, the 99.9th
-    ///   percentile of this σ is at most 2.64 mm (cold-start; lean 2.54 mm, crawl 2.25 mm, the
-    ///   others under 2.1 mm). On `table-edge`, where estimates marked locked were 7-8 mm off as
-    ///   the probe was laid down, it reaches 3.3-9 mm.
-    /// - session 5 lowered it to 2.5 mm from seeds 1-20 (with [`LockParams::relock_max_std_rise`]
-    ///   and the table-edge spot of `sim::table_edge_spot`). At 3 mm, 179 of 180 runs passed; the
-    ///   one that failed was table-edge seed 5, 5.02 mm off while locked on the way down, at a
-    ///   geometry σ of 2.85 mm and a filter σ of 2.2 mm. At 2.5 mm all 180 pass; the largest
-    ///   locked error is 4.60 mm. The cost is lock time: occlusion is locked 97.1 % of the time
-    ///   instead of 97.4 % (mean over the 20 seeds), lean 99.73 % instead of 99.78 %, the others
-    ///   unchanged.
-    /// - Seeds 21-40 were not used to choose it: 179 of 180 passed. Crawl seed 24 failed at
-    ///   5.66 mm, in a 40 ms spike with 10 views and ≈ 50 LEDs in use, at a geometry σ of 1.7 mm
-    ///   and a filter σ of 1.9 mm. That is 3 σ of a ball 2.6 m below the LEDs; no criterion on
-    ///   the geometry catches it. The third model of the multiple-model filter
-    ///   (`MultipleModelParams::noise_scales`, ×0.01, session 5) did: with it, and with
-    ///   reacquisition's near scan, all 360 runs of seeds 1-40 pass. Seeds 41-60, used for no
-    ///   choice at all, pass too (180 of 180). The largest locked error over seeds 1-60 is
-    ///   4.68 mm.
-    ///
-    /// 0 or infinity: off.
-    pub max_geometry_position_std_m: f64,
-    /// The window of [`LockParams::max_geometry_position_std_m`], seconds. Default 20 ms,
-    /// chosen: short enough that the pairs are the views and LEDs in use now (a ball turning at
-    /// 80°/s turns 1.6° in it). It is long enough for each of 3-4 LEDs near the ceiling's edge to be
-    /// read about twice, under the pulse-duty limit of §4.2. A batch over 100 ms looked 1.4 mm
-    /// good on table-edge seed 3 while the estimate drifted 7 mm off.
-    pub geometry_window_s: f64,
-    /// The LED map error, per axis, metres, that [`LockParams::max_geometry_position_std_m`]
-    /// assumes for every LED, whatever the database's own covariance says: the criterion judges
-    /// the *geometry* (how many LEDs, through how many views, how spread), like a dilution of
-    /// precision, in units of a calibrated map. (An uncalibrated map's larger uncertainty is the
-    /// filter's to carry, criterion 2; the filter averages it over far more LEDs than the window
-    /// holds.) Default 0.5 mm, the calibrated map of the scenarios.
-    pub geometry_led_sigma_m: f64,
-    /// A ball is (re)locked — after a loss, and a fresh filter the first time — only once its
-    /// position σ has levelled off: the σ after the last of the probation's
-    /// [`LockParams::relock_min_updates`] accepted updates is at most `1 +` this times the σ
-    /// after the first. A σ that still rises with every reading says the readings in use do not
-    /// hold the pose; the motion model does. Default 0.05, the 5 % of acquisition's own
-    /// levelled-off rule ([`crate::acquire::AcquireParams::accept_position_std_m`]). Measured
-    /// (`scenario_probe occlusion 14`): without it, with the hands leaving one lens in view, the
-    /// ball relocked at σ 1.45 mm after its σ had risen 28 % over the probation, and went on to
-    /// 6.19 mm off at σ 2.06 mm while marked locked; with it the largest locked error on that
-    /// run is 3.96 mm (4.60 mm with [`LockParams::max_geometry_position_std_m`] at 2.5 mm). 0.2
-    /// did not catch it; 0 and 0.05 gave the same results on occlusion seeds 1-20. Seeds 1-20,
-    /// every scenario, with the geometry bound at 3 mm and session 4's table-edge
-    /// spot: 178 of 180 runs passed without it, 179 with it.
-    /// Infinity: off.
-    pub relock_max_std_rise: f64,
-}
-
-impl Default for LockParams {
-    fn default() -> Self {
-        LockParams {
-            max_position_std_m: 6e-3,
-            max_coast_std_m: 1.5e-3,
-            nis_window: 32,
-            max_mean_nis: 6.0,
-            max_failures_in_a_row: 100,
-            relock_min_updates: 40,
-            relock_min_lepds: 3,
-            relock_max_failure_fraction: 0.3,
-            degraded_max_position_std_m: 0.1,
-            relock_max_position_std_m: 2e-3,
-            max_geometry_position_std_m: 2.5e-3,
-            geometry_led_sigma_m: 0.5e-3,
-            geometry_window_s: 0.02,
-            relock_max_std_rise: 0.05,
-        }
-    }
-}
-
-impl LockParams {
-    /// Check ranges.
-    pub fn validate(&self) -> Result<()> {
-        for (name, v) in [("max_position_std_m", self.max_position_std_m), ("max_coast_std_m", self.max_coast_std_m), ("max_mean_nis", self.max_mean_nis)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::invalid(name, format!("must be finite and > 0, got {v}")));
-            }
-        }
-        if self.nis_window == 0 || self.nis_window > 4096 {
-            return Err(Error::invalid("nis_window", format!("must be 1..=4096, got {}", self.nis_window)));
-        }
-        if self.relock_min_updates == 0 || self.relock_min_updates > 4096 {
-            return Err(Error::invalid("relock_min_updates", format!("must be 1..=4096, got {}", self.relock_min_updates)));
-        }
-        if !(self.degraded_max_position_std_m.is_finite() && self.degraded_max_position_std_m >= 0.0) {
-            return Err(Error::invalid("degraded_max_position_std_m", format!("must be finite and >= 0, got {}", self.degraded_max_position_std_m)));
-        }
-        if !(self.relock_max_position_std_m.is_finite() && self.relock_max_position_std_m > 0.0) {
-            return Err(Error::invalid("relock_max_position_std_m", format!("must be finite and > 0, got {}", self.relock_max_position_std_m)));
-        }
-        if self.max_geometry_position_std_m.is_nan() || self.max_geometry_position_std_m < 0.0 {
-            return Err(Error::invalid("max_geometry_position_std_m", format!("must be >= 0 (0 or infinity: off), got {}", self.max_geometry_position_std_m)));
-        }
-        if !(self.geometry_led_sigma_m.is_finite() && self.geometry_led_sigma_m >= 0.0) {
-            return Err(Error::invalid("geometry_led_sigma_m", format!("must be finite and >= 0, got {}", self.geometry_led_sigma_m)));
-        }
-        if !(self.geometry_window_s.is_finite() && self.geometry_window_s > 0.0) {
-            return Err(Error::invalid("geometry_window_s", format!("must be finite and > 0, got {}", self.geometry_window_s)));
-        }
-        if self.relock_max_std_rise.is_nan() || self.relock_max_std_rise < 0.0 {
-            return Err(Error::invalid("relock_max_std_rise", format!("must be >= 0 (infinity: off), got {}", self.relock_max_std_rise)));
-        }
-        if !(0.0..=1.0).contains(&self.relock_max_failure_fraction) {
-            return Err(Error::invalid("relock_max_failure_fraction", format!("must be in [0, 1], got {}", self.relock_max_failure_fraction)));
-        }
-        Ok(())
-    }
-}
-
-/// Why a ball is not in lock (or `None` while it is).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub enum LockLoss {
-    /// Never acquired.
-    NotAcquired,
-    /// Position uncertainty grew too much since the last update ([`LockParams::max_coast_std_m`]).
-    Coasting,
-    /// Position uncertainty too large ([`LockParams::max_position_std_m`]).
-    Uncertain,
-    /// Innovations inconsistent with the estimate ([`LockParams::max_mean_nis`]).
-    Innovations,
-    /// The LEDs read of late do not pin the pose by themselves
-    /// ([`LockParams::max_geometry_position_std_m`]).
-    Geometry,
-    /// Too many cycles in a row without an update ([`LockParams::max_failures_in_a_row`]).
-    Misses,
-    /// Starting or recovering: a fresh filter (the initial pose of [`Tracker::new`], or an
-    /// acquisition's hand-over) or one whose loss criteria are clear has not yet passed the
-    /// probation (or acquisition has not yet run).
-    Recovering,
-    /// Tracking on, but too uncertain to claim lock: lock was lost to covariance growth (few LEDs
-    /// in view), the innovations stay consistent, and the filter is followed rather than
-    /// re-acquired ([`LockParams::degraded_max_position_std_m`]); the estimate's σ says how
-    /// well it is known. Lock returns after the probation, at σ ≤
-    /// [`LockParams::relock_max_position_std_m`].
-    Degraded,
-}
-
-/// The lock monitor of one ball: the recent history the loss criteria look at. Fixed-size
-/// rings, no allocation per step.
-#[derive(Debug, Clone)]
-struct LockMonitor {
-    /// Position σ right after the last accepted update, m.
-    std_at_update_m: f64,
-    /// The last `nis_window` innovation statistics (ring).
-    nis: Vec<f64>,
-    nis_next: usize,
-    nis_sum: f64,
-    /// The last `relock_min_updates` cycles: `Some(lepd)` for an accepted update, `None` for a
-    /// failure (ring).
-    recent: Vec<Option<u8>>,
-    recent_next: usize,
-    /// Accepted updates since lock was lost.
-    updates_since_loss: u32,
-    failures_in_a_row: u32,
-    /// The position σ after each of the last `relock_min_updates` accepted updates (ring), m.
-    std_at_updates_m: Vec<f64>,
-    std_next: usize,
-}
-
-impl LockMonitor {
-    fn new(p: &LockParams, std_m: f64) -> LockMonitor {
-        LockMonitor {
-            std_at_update_m: std_m,
-            nis: Vec::with_capacity(p.nis_window),
-            nis_next: 0,
-            nis_sum: 0.0,
-            recent: Vec::with_capacity(p.relock_min_updates as usize),
-            recent_next: 0,
-            updates_since_loss: 0,
-            failures_in_a_row: 0,
-            std_at_updates_m: Vec::with_capacity(p.relock_min_updates as usize),
-            std_next: 0,
-        }
-    }
-
-    fn push_ring<T: Copy>(ring: &mut Vec<T>, next: &mut usize, cap: usize, v: T) -> Option<T> {
-        if ring.len() < cap {
-            ring.push(v);
-            None
-        } else {
-            let old = std::mem::replace(&mut ring[*next], v);
-            *next = (*next + 1) % cap;
-            Some(old)
-        }
-    }
-
-    /// Record one cycle: whether a measurement was `attempted` at all, `lepd` of an accepted
-    /// update, the innovation statistic of a measurement that reached the gate, the position σ
-    /// the coasting criterion watches after the step and the estimate's own. A cycle with no candidate (every visible LED held back by the pulse-duty
-    /// guard of §4.2, as with 3-4 LEDs in view) is no evidence about the estimate: it counts
-    /// neither as a failure nor as an update; the covariance growth while coasting
-    /// ([`LockParams::max_coast_std_m`]) still bounds how long the filter may go without one.
-    #[allow(clippy::too_many_arguments)]
-    fn record(&mut self, p: &LockParams, gate_chi2: f64, attempted: bool, updated_lepd: Option<u8>, nis: Option<f64>, std_m: f64, estimate_std_m: f64) {
-        if !attempted {
-            return;
-        }
-        if let Some(d2) = nis {
-            let d2 = d2.min(gate_chi2);
-            if let Some(old) = Self::push_ring(&mut self.nis, &mut self.nis_next, p.nis_window, d2) {
-                self.nis_sum -= old;
-            }
-            self.nis_sum += d2;
-            // Re-sum now and then so round-off cannot accumulate.
-            if self.nis_next == 0 {
-                self.nis_sum = self.nis.iter().sum();
-            }
-        }
-        Self::push_ring(&mut self.recent, &mut self.recent_next, p.relock_min_updates as usize, updated_lepd);
-        if updated_lepd.is_some() {
-            Self::push_ring(&mut self.std_at_updates_m, &mut self.std_next, p.relock_min_updates as usize, estimate_std_m);
-            self.std_at_update_m = std_m;
-            self.failures_in_a_row = 0;
-            self.updates_since_loss = self.updates_since_loss.saturating_add(1);
-        } else {
-            self.failures_in_a_row = self.failures_in_a_row.saturating_add(1);
-        }
-    }
-
-    /// The first loss criterion that holds, if any: `std_m` is the estimate's position σ,
-    /// `coast_std_m` the one the coasting criterion watches (what [`LockMonitor::record`] was given),
-    /// `geometry_std_m` the recent readings' own ([`GeometryWindow::position_std_m`]).
-    fn loss(&self, p: &LockParams, std_m: f64, coast_std_m: f64, geometry_std_m: f64) -> Option<LockLoss> {
-        let growth2 = coast_std_m * coast_std_m - self.std_at_update_m * self.std_at_update_m;
-        if growth2 > p.max_coast_std_m * p.max_coast_std_m {
-            Some(LockLoss::Coasting)
-        } else if std_m > p.max_position_std_m || !std_m.is_finite() {
-            Some(LockLoss::Uncertain)
-        } else if p.max_geometry_position_std_m > 0.0 && (geometry_std_m.is_nan() || geometry_std_m > p.max_geometry_position_std_m) {
-            Some(LockLoss::Geometry)
-        } else if self.nis.len() >= p.nis_window && self.nis_sum > p.max_mean_nis * p.nis_window as f64 {
-            Some(LockLoss::Innovations)
-        } else if self.failures_in_a_row >= p.max_failures_in_a_row {
-            Some(LockLoss::Misses)
-        } else {
-            None
-        }
-    }
-
-    /// Whether the estimate is lost for real, whatever its covariance says: the windowed
-    /// innovations are inconsistent or the misses have run on (criteria 3 and 4).
-    fn lost_for_real(&self, p: &LockParams) -> bool {
-        (self.nis.len() >= p.nis_window && self.nis_sum > p.max_mean_nis * p.nis_window as f64) || self.failures_in_a_row >= p.max_failures_in_a_row
-    }
-
-    /// Whether the probation after a loss is passed (the loss criteria being clear).
-    fn probation_passed(&self, p: &LockParams) -> bool {
-        if self.updates_since_loss < p.relock_min_updates || self.recent.len() < p.relock_min_updates as usize {
-            return false;
-        }
-        let failures = self.recent.iter().filter(|r| r.is_none()).count();
-        let mut lepds = [false; 6];
-        for l in self.recent.iter().flatten() {
-            if let Some(s) = lepds.get_mut(*l as usize) {
-                *s = true;
-            }
-        }
-        failures as f64 <= p.relock_max_failure_fraction * self.recent.len() as f64 && lepds.iter().filter(|&&s| s).count() >= p.relock_min_lepds
-    }
-
-    /// Whether the estimate's position σ has levelled off over the probation's updates
-    /// ([`LockParams::relock_max_std_rise`]).
-    fn std_levelled(&self, p: &LockParams) -> bool {
-        let ring = &self.std_at_updates_m;
-        let n = ring.len();
-        if n == 0 {
-            return false;
-        }
-        let cap = p.relock_min_updates as usize;
-        let (first, last) = if n < cap { (ring[0], ring[n - 1]) } else { (ring[self.std_next], ring[(self.std_next + n - 1) % n]) };
-        last <= first * (1.0 + p.relock_max_std_rise)
-    }
-
-    /// Start a probation (after a loss or a fresh filter): forget the updates so far.
-    fn reset_probation(&mut self) {
-        self.std_at_updates_m.clear();
-        self.std_next = 0;
-        self.updates_since_loss = 0;
-        self.recent.clear();
-        self.recent_next = 0;
-    }
-
-    /// A fresh filter (from acquisition) with position σ `std_m`: forget the history.
-    fn restart(&mut self, std_m: f64) {
-        self.std_at_update_m = std_m;
-        self.nis.clear();
-        self.nis_next = 0;
-        self.nis_sum = 0.0;
-        self.reset_probation();
-        self.failures_in_a_row = 0;
-    }
-}
+use lock::LockMonitor;
+pub use lock::{LockLoss, LockParams, LockState};
 
 /// Everything the tracker is configured with.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -487,8 +112,10 @@ pub struct Estimate {
     pub kind: StepKind,
     /// The view and LED measured (none for [`StepKind::NoCandidate`]).
     pub choice: Option<Choice>,
-    /// Whether the ball is in lock after this step.
+    /// Whether the ball is in lock after this step (`state == LockState::Locked`).
     pub locked: bool,
+    /// The ball's lock state after this step.
+    pub state: LockState,
     /// Largest per-axis position standard deviation of the filter, metres.
     pub position_std_m: f64,
     /// Why the ball is not in lock (`None` exactly when `locked`).
@@ -516,7 +143,8 @@ struct BallTracker {
     /// ... judged only from this device time on, s: one window after the filter started (a
     /// fresh filter has read nothing yet).
     geometry_from_s: f64,
-    locked: bool,
+    /// Fresh, locked, degraded, lost or not tracked ([`LockState`]).
+    state: LockState,
     /// Why not locked (`None` while locked).
     loss: Option<LockLoss>,
     lost_lock: u32,
@@ -527,13 +155,13 @@ struct BallTracker {
     /// alone, so a diverged pose is never reported as tracked. Set by [`Tracker::new_unlocked`]
     /// and by every successful acquisition.
     relock_by_acquisition: bool,
-    /// Not locked, but the filter is followed instead of re-acquired ([`LockLoss::Degraded`]).
-    degraded: bool,
-    /// A fresh filter (from [`Tracker::new`]'s initial pose or acquisition's hand-over), not yet
-    /// locked: it is followed, and locked once it has passed the probation with every loss
-    /// criterion clear and its geometry judged over a whole window ([`LockLoss::Recovering`]
-    /// until then).
-    fresh: bool,
+    /// The last selection found no LED at all in any view at the estimated pose (no view passed
+    /// over as blocked): the ball is out of the LEDs' reach ([`LockLoss::NoLedInView`]).
+    no_led_in_view: bool,
+    /// ... since this device time, seconds (`None` while some view has an LED).
+    no_led_since_s: Option<f64>,
+    /// Where the acquisition scan stands ([`crate::acquire::AcquireSummary::scan_next`]).
+    scan_next: usize,
     /// The pose of the last successful update while in lock: where the local search starts.
     last_good: Option<Isometry3<f64>>,
     /// ... its device time, s, and the filter's velocity then, m/s (the search extrapolates).
@@ -581,6 +209,8 @@ pub struct TrackerStats {
     pub lost_lock_innovations: u64,
     /// See `lost_lock_coasting`.
     pub lost_lock_misses: u64,
+    /// ... because no view had an LED in it ([`LockParams::no_led_handover_s`]).
+    pub lost_lock_no_led: u64,
     /// Acquisition runs ([`Tracker::acquire`]), successful or not.
     pub acquisitions: u64,
     /// ... of which ended in lock.
@@ -640,7 +270,7 @@ impl Tracker {
             let filter = MultipleModelFilter::new(ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?, &config.multiple_model)?;
             let selector = Selector::new(ceiling.len(), config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)), config.select.clone());
             let monitor = LockMonitor::new(&config.lock, Self::coasting_std(&filter));
-            balls.push(BallTracker { filter, camera, selector, monitor, geometry: GeometryWindow::default(), geometry_std_m: 0.0, geometry_from_s: t0_s + config.lock.geometry_window_s, locked: false, loss: Some(LockLoss::Recovering), lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, degraded: false, fresh: true, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
+            balls.push(BallTracker { filter, camera, selector, monitor, geometry: GeometryWindow::default(), geometry_std_m: 0.0, geometry_from_s: t0_s + config.lock.geometry_window_s, state: LockState::Fresh, loss: Some(LockLoss::Recovering), lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, no_led_in_view: false, no_led_since_s: None, scan_next: 0, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
         }
         let led_anchor_m = vec![None; ceiling.len()];
         Ok(Tracker { config, ceiling, sensor, leds, agc, guard, balls, led_anchor_m, turn: 0, stats: TrackerStats::default(), acquisitions: Vec::new() })
@@ -661,8 +291,7 @@ impl Tracker {
         let initial = vec![(placeholder, p0); cameras.len()];
         let mut t = Tracker::new(ceiling, sensor, cameras, initial, t0_s, config)?;
         for b in &mut t.balls {
-            b.locked = false;
-            b.fresh = false;
+            b.state = LockState::NotTracked;
             b.loss = Some(LockLoss::NotAcquired);
             b.relock_by_acquisition = true;
         }
@@ -671,7 +300,12 @@ impl Tracker {
 
     /// Whether ball `ball` is in lock (`false` for an unknown ball).
     pub fn is_locked(&self, ball: usize) -> bool {
-        self.balls.get(ball).is_some_and(|b| b.locked)
+        self.balls.get(ball).is_some_and(|b| b.state == LockState::Locked)
+    }
+
+    /// The lock state of ball `ball` (`None` for an unknown ball).
+    pub fn lock_state(&self, ball: usize) -> Option<LockState> {
+        self.balls.get(ball).map(|b| b.state)
     }
 
     /// Declare that the caller (re)acquires every ball that [`Tracker::needs_acquisition`] (as
@@ -688,7 +322,7 @@ impl Tracker {
     /// Whether ball `ball` needs (re)acquisition: not locked and not [`LockLoss::Degraded`] (a
     /// degraded ball's filter is still followed). `false` for an unknown ball.
     pub fn needs_acquisition(&self, ball: usize) -> bool {
-        self.balls.get(ball).is_some_and(|b| !b.locked && !b.degraded && !b.fresh)
+        self.balls.get(ball).is_some_and(|b| matches!(b.state, LockState::Lost | LockState::NotTracked))
     }
 
     /// Every acquisition run so far, in order.
@@ -706,31 +340,34 @@ impl Tracker {
         let n_balls = balls.len();
         let b = balls.get_mut(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} out of range ({n_balls} balls)")))?;
         let mut ctx = AcquireContext { ceiling, leds, sensor, agc, guard, camera: &b.camera, filter: &config.filter, ball: ball as u8 };
-        let report = match b.last_good {
-            Some(pose) => acquire::reacquire_moving(&mut ctx, hw, &pose, b.last_good_t_s, b.last_good_velocity_m_per_s, params)?,
-            None => acquire::acquire(&mut ctx, hw, params)?,
-        };
+        let last_good = b.last_good.map(|pose| (pose, b.last_good_t_s, b.last_good_velocity_m_per_s));
+        let report = acquire::acquire_resuming(&mut ctx, hw, last_good.as_ref().map(|(p, t, v)| (p, *t, *v)), b.scan_next, params)?;
         let summary = report.summary;
+        b.scan_next = summary.scan_next as usize;
         stats.acquisitions += 1;
-        if !b.locked {
+        if b.state != LockState::Locked {
             stats.time_unlocked_s += (summary.ended_s - b.last_event_s).max(0.0);
         }
         b.last_event_s = summary.ended_s;
         if let Some(filter) = report.filter {
             b.filter = MultipleModelFilter::new(filter, &config.multiple_model)?;
             // Locked once the fresh filter has passed the probation (see `BallTracker::fresh`).
-            b.locked = false;
-            b.fresh = true;
+            b.state = LockState::Fresh;
             b.loss = Some(LockLoss::Recovering);
+            b.no_led_since_s = None;
             b.monitor.restart(Self::coasting_std(&b.filter));
             b.geometry.clear();
             b.geometry_from_s = summary.ended_s + config.lock.geometry_window_s;
             b.relock_by_acquisition = true;
-            b.degraded = false;
             b.last_good = Some(b.filter.world_from_ball());
             b.last_good_t_s = summary.ended_s;
             b.last_good_velocity_m_per_s = b.filter.velocity_m_per_s();
             stats.acquisitions_locked += 1;
+        } else {
+            // No pose: not tracked, and why — the scan saw no LED at all, or what it saw fixed
+            // no pose that verification could confirm.
+            b.state = LockState::NotTracked;
+            b.loss = Some(if summary.hits == 0 { LockLoss::NoLedInView } else { LockLoss::NotAcquired });
         }
         acquisitions.push(summary);
         Ok(summary)
@@ -834,10 +471,15 @@ impl Tracker {
         let led_pos = |id: LedId| Point3::from(leds.get(id.0 as usize).map(|l| l.position_m).unwrap_or_default());
         let drive_for = |id: LedId| -> LedDrive { agc.drive_for(id.0 as usize, (led_pos(id).coords - ball_pos).norm()) };
         let flash_start = |drive: &LedDrive| now_s + sensor::led_on_offset_s(sensor, drive);
+        // Whether any LED lies in a view at all (the pulse guard aside): `available` is asked
+        // only of LEDs whose predicted image is on the usable part of the LEPD.
+        let mut predicted = false;
         let choice = b.selector.choose(&b.camera, &pose_now, ceiling, half_side, led_pos, |id| {
+            predicted = true;
             let drive = drive_for(id);
             guard.earliest_start_s(id, sensor::led_on_time_s(sensor, &drive)) <= flash_start(&drive)
         });
+        b.no_led_in_view = choice.is_none() && !predicted && mask == 0;
         let Some(choice) = choice else { return Ok(None) };
         let drive = drive_for(choice.led);
         let on_time_s = sensor::led_on_time_s(sensor, &drive);
@@ -882,7 +524,7 @@ impl Tracker {
                 let anchor = led_anchor_m[led_index].get_or_insert(ball_pos);
                 // Only a ball in lock refines the LED map: a pose that is not trusted must not be
                 // written into it.
-                let refine = b.locked
+                let refine = b.state == LockState::Locked
                     && (ball_pos - *anchor).norm() >= config.autocal_min_baseline_m
                     && Self::position_std(&b.filter) <= config.autocal_max_position_std_m;
                 match b.filter.update_led(&obs, &b.camera, led_index as u32, led, half_side, refine) {
@@ -926,7 +568,7 @@ impl Tracker {
         let lepd = (kind == StepKind::Updated).then(|| crate::ball::geometry::VIEW_TOPOLOGY[choice.view.index()].1 as u8);
         let nis = if d2_gated { Some(config.filter.gate_chi2) } else { d2 };
         Self::track_lock(b, config, stats, true, lepd, nis, m.t_s);
-        if b.locked && kind == StepKind::Updated {
+        if b.state == LockState::Locked && kind == StepKind::Updated {
             b.last_good = Some(b.filter.world_from_ball());
             b.last_good_t_s = m.t_s;
             b.last_good_velocity_m_per_s = b.filter.velocity_m_per_s();
@@ -967,13 +609,30 @@ impl Tracker {
         let loss = b.monitor.loss(lock, std, coast, judged);
         // Every way back into lock also needs the σ levelled off (LockParams::relock_max_std_rise).
         let levelled = b.monitor.std_levelled(lock);
-        if !b.locked {
+        if b.state != LockState::Locked {
             stats.time_unlocked_s += (t_s - b.last_event_s).max(0.0);
         }
         b.last_event_s = t_s;
-        match (b.locked, loss) {
-            (true, Some(l)) => {
-                b.locked = false;
+        // Out of the LEDs' reach (LockParams::no_led_handover_s): not tracked, whatever the state.
+        if b.no_led_in_view && !attempted {
+            let since = *b.no_led_since_s.get_or_insert(t_s);
+            if t_s - since >= lock.no_led_handover_s && b.state != LockState::NotTracked {
+                if b.state == LockState::Locked {
+                    b.lost_lock += 1;
+                    stats.lost_lock += 1;
+                    stats.lost_lock_no_led += 1;
+                }
+                b.state = LockState::NotTracked;
+                b.loss = Some(LockLoss::NoLedInView);
+                b.monitor.reset_probation();
+                return;
+            }
+        } else {
+            b.no_led_since_s = None;
+        }
+        match (b.state, loss) {
+            (LockState::Locked, Some(l)) => {
+                b.state = LockState::Lost;
                 b.loss = Some(l);
                 b.lost_lock += 1;
                 stats.lost_lock += 1;
@@ -987,22 +646,21 @@ impl Tracker {
                 b.monitor.reset_probation();
                 // Lost to uncertainty alone: follow the filter (degraded) instead of re-acquiring.
                 if matches!(l, LockLoss::Coasting | LockLoss::Uncertain | LockLoss::Geometry) && std <= lock.degraded_max_position_std_m {
-                    b.degraded = true;
+                    b.state = LockState::Degraded;
                     b.loss = Some(LockLoss::Degraded);
                 }
             }
-            (true, None) => {}
-            (false, loss) if b.fresh => {
+            (LockState::Locked, None) => {}
+            (LockState::Fresh, loss) => {
                 // A fresh filter: given up when it is lost for real (to acquisition, or to the
                 // probation below without it); locked once it has passed the probation with
                 // every criterion clear, the geometry judged over a whole window.
                 if b.monitor.lost_for_real(lock) || !std.is_finite() {
-                    b.fresh = false;
+                    b.state = LockState::Lost;
                     b.loss = loss.or(Some(LockLoss::Uncertain));
                     b.monitor.reset_probation();
                 } else if loss.is_none() && t_s >= b.geometry_from_s && levelled && b.monitor.probation_passed(lock) {
-                    b.fresh = false;
-                    b.locked = true;
+                    b.state = LockState::Locked;
                     b.loss = None;
                 } else {
                     if loss.is_some() {
@@ -1011,17 +669,16 @@ impl Tracker {
                     b.loss = Some(LockLoss::Recovering);
                 }
             }
-            (false, loss) if b.degraded => {
+            (LockState::Degraded, loss) => {
                 // Degraded: given up (to acquisition) when the filter is lost for real; locked
                 // again after the probation once it is certain enough.
                 let diverged = b.monitor.lost_for_real(lock) || std > lock.degraded_max_position_std_m || !std.is_finite();
                 if diverged {
-                    b.degraded = false;
+                    b.state = LockState::Lost;
                     b.loss = loss.or(Some(LockLoss::Uncertain));
                     b.monitor.reset_probation();
                 } else if loss.is_none() && levelled && (!b.relock_by_acquisition || std <= lock.relock_max_position_std_m) && b.monitor.probation_passed(lock) {
-                    b.degraded = false;
-                    b.locked = true;
+                    b.state = LockState::Locked;
                     b.loss = None;
                     stats.relocked_by_probation += 1;
                 } else {
@@ -1031,20 +688,21 @@ impl Tracker {
                     b.loss = Some(LockLoss::Degraded);
                 }
             }
-            (false, Some(l)) => {
-                if b.loss != Some(LockLoss::NotAcquired) {
+            (state, Some(l)) => {
+                // Lost or not tracked: a not-tracked ball keeps its reason.
+                if state == LockState::Lost {
                     b.loss = Some(l);
                 }
                 b.monitor.reset_probation();
             }
-            (false, None) => {
+            (state, None) => {
                 // With acquisition in use, lock once lost comes back only through acquisition
                 // (or, degraded, after the probation above); without it, only after the probation.
                 if !b.relock_by_acquisition && levelled && b.monitor.probation_passed(lock) {
-                    b.locked = true;
+                    b.state = LockState::Locked;
                     b.loss = None;
                     stats.relocked_by_probation += 1;
-                } else if b.loss != Some(LockLoss::NotAcquired) {
+                } else if state == LockState::Lost {
                     b.loss = Some(LockLoss::Recovering);
                 }
             }
@@ -1065,7 +723,7 @@ impl Tracker {
     }
 
     fn estimate(b: &BallTracker, ball: usize, t_s: f64, kind: StepKind, choice: Option<Choice>, mahalanobis2: Option<f64>) -> Estimate {
-        Estimate { t_s, ball: ball as u8, world_from_ball: b.filter.world_from_ball(), kind, choice, locked: b.locked, position_std_m: Self::position_std(&b.filter), lock_loss: b.loss, geometry_position_std_m: b.geometry_std_m, mahalanobis2 }
+        Estimate { t_s, ball: ball as u8, world_from_ball: b.filter.world_from_ball(), kind, choice, locked: b.state == LockState::Locked, state: b.state, position_std_m: Self::position_std(&b.filter), lock_loss: b.loss, geometry_position_std_m: b.geometry_std_m, mahalanobis2 }
     }
 }
 
@@ -1073,81 +731,6 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::ball::HiBall;
-
-    /// A cycle with no candidate LED measures nothing: a long run of them is not a run of misses
-    /// (the coasting σ growth still bounds it); the same number of measured failures is.
-    #[test]
-    fn no_candidate_cycles_are_not_misses() {
-        let p = LockParams::default();
-        let gate = FilterParams::default().gate_chi2;
-        let mut m = LockMonitor::new(&p, 1e-3);
-        for _ in 0..(3 * p.max_failures_in_a_row) {
-            m.record(&p, gate, false, None, None, 1e-3, 1e-3);
-        }
-        assert_eq!(m.loss(&p, 1e-3, 1e-3, 0.0), None);
-        for _ in 0..p.max_failures_in_a_row {
-            m.record(&p, gate, true, None, None, 1e-3, 1e-3);
-        }
-        assert_eq!(m.loss(&p, 1e-3, 1e-3, 0.0), Some(LockLoss::Misses));
-        // Weak geometry trips on its own, and an infinite (undetermined) one too; off at 0.
-        let m = LockMonitor::new(&p, 1e-3);
-        assert_eq!(m.loss(&p, 1e-3, 1e-3, 0.5 * p.max_geometry_position_std_m), None);
-        assert_eq!(m.loss(&p, 1e-3, 1e-3, 2.0 * p.max_geometry_position_std_m), Some(LockLoss::Geometry));
-        assert_eq!(m.loss(&p, 1e-3, 1e-3, f64::INFINITY), Some(LockLoss::Geometry));
-        let off = LockParams { max_geometry_position_std_m: 0.0, ..p.clone() };
-        assert_eq!(m.loss(&off, 1e-3, 1e-3, f64::INFINITY), None);
-        // Coasting still trips without any measured cycle.
-        let mut m = LockMonitor::new(&p, 1e-3);
-        m.record(&p, gate, false, None, None, 3e-3, 3e-3);
-        assert_eq!(m.loss(&p, 3e-3, 3e-3, 0.0), Some(LockLoss::Coasting));
-    }
-
-    /// The levelled-off rule of [`LockParams::relock_max_std_rise`]: a probation over which σ rose
-    /// more than the tolerance is not levelled, a flat or falling one is, judged from the first
-    /// to the last of the last `relock_min_updates` updates (the ring wraps), and a reset
-    /// forgets them.
-    #[test]
-    fn a_rising_sigma_is_not_levelled_off() {
-        let p = LockParams::default();
-        let gate = FilterParams::default().gate_chi2;
-        let n = p.relock_min_updates as usize;
-        let run = |stds: &[f64]| {
-            let mut m = LockMonitor::new(&p, stds[0]);
-            for &s in stds {
-                m.record(&p, gate, true, Some(0), Some(1.0), s, s);
-            }
-            m
-        };
-        let rising: Vec<f64> = (0..n).map(|k| 1e-3 * (1.0 + 0.3 * k as f64 / n as f64)).collect();
-        let falling: Vec<f64> = rising.iter().rev().copied().collect();
-        assert!(!run(&rising).std_levelled(&p));
-        assert!(run(&falling).std_levelled(&p));
-        assert!(run(&vec![1e-3; n]).std_levelled(&p));
-        // Within the tolerance: levelled.
-        let slight: Vec<f64> = (0..n).map(|k| 1e-3 * (1.0 + 0.5 * p.relock_max_std_rise * k as f64 / n as f64)).collect();
-        assert!(run(&slight).std_levelled(&p));
-        // Wrapped: a rise long ago, then 2 n flat updates.
-        let mut m = run(&rising);
-        for _ in 0..2 * n {
-            m.record(&p, gate, true, Some(0), Some(1.0), 1.3e-3, 1.3e-3);
-        }
-        assert!(m.std_levelled(&p));
-        // ... and a rise within the last n after a wrap.
-        for k in 0..n {
-            let s = 1.3e-3 * (1.0 + 0.3 * k as f64 / n as f64);
-            m.record(&p, gate, true, Some(0), Some(1.0), s, s);
-        }
-        assert!(!m.std_levelled(&p));
-        m.reset_probation();
-        assert!(!m.std_levelled(&p), "nothing to judge after a reset");
-        let off = LockParams { relock_max_std_rise: f64::INFINITY, ..p.clone() };
-        let mut m = LockMonitor::new(&off, 1e-3);
-        for &s in &rising {
-            m.record(&off, gate, true, Some(0), Some(1.0), s, s);
-        }
-        assert!(m.std_levelled(&off));
-    }
-
     /// Views in the skip mask are never chosen; with every view masked there is no choice.
     #[test]
     fn skipped_views_are_passed_over() {
