@@ -33,7 +33,7 @@ def test_notebook_tracker_steps_one_measurement_at_a_time(tmp_path):
         assert e["kind"] in ("updated", "not_seen", "saturated", "no_candidate") or e["kind"].startswith("rejected:")
         # Every report says whether it is locked, and if not, why.
         assert (e["lock_loss"] is None) == e["locked"]
-        assert e["lock_loss"] in (None, "not_acquired", "coasting", "uncertain", "geometry", "innovations", "misses", "recovering", "degraded")
+        assert e["lock_loss"] in (None, "not_acquired", "coasting", "uncertain", "geometry", "innovations", "misses", "recovering", "degraded", "no_led_in_view")
         # ... and how well the LEDs read in the last 20 ms pin the position by themselves.
         assert e["geometry_position_std_m"] >= 0.0
     assert np.all(np.diff(times) > 0)

@@ -2,8 +2,10 @@
 //! largest locked error, the first lock, the relock after each time the LEDs came back (for
 //! `walk-in`: the time to lock after each entry into the LEDs' reach) and any failed check.
 //! `cargo run --release -p hiball-core --example scenario_seeds -- NAMES FROM-TO`
-//! (NAMES comma-separated scenario names or `all`; e.g. `walk-in 1-20`).
-use hiball::sim::{run_scenario, scenario_names};
+//! (NAMES comma-separated scenario names or `all`; e.g. `walk-in 1-20`). Environment: `DETAIL`
+//! prints every check, the locked estimates over 5 mm off and every acquisition; `ACQ_MAX_S=s`
+//! overrides `AcquireParams::max_duration_s`.
+use hiball::sim::{scenario_names, Scenario};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -17,9 +19,13 @@ fn main() {
         let mut failed = 0;
         let mut relocks: Vec<f64> = Vec::new();
         for seed in from..=to {
-            let run = run_scenario(name, seed).expect("scenario");
+            let mut scenario = Scenario::build(name, seed).expect("scenario");
+            if let Some(v) = std::env::var("ACQ_MAX_S").ok().and_then(|v| v.parse().ok()) {
+                scenario.run_options.acquire.max_duration_s = v;
+            }
+            let run = scenario.run().expect("scenario");
             let r = &run.report;
-            let first = r.checks.iter().find(|c| c.what.starts_with("first lock")).and_then(|c| c.value);
+            let first = r.checks.iter().find(|c| c.what.starts_with("first lock after")).and_then(|c| c.value);
             let fails: Vec<String> = r.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {:?}", c.what, c.value)).collect();
             let back: Vec<String> = r.relock_after_s.iter().map(|x| x.map_or("never".to_string(), |v| format!("{v:.3}"))).collect();
             relocks.extend(r.relock_after_s.iter().flatten());

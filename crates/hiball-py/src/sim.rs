@@ -404,6 +404,7 @@ fn stats_dict<'py>(py: Python<'py>, tracker: &Tracker) -> PyResult<Bound<'py, Py
     why.set_item("geometry", s.lost_lock_geometry)?;
     why.set_item("innovations", s.lost_lock_innovations)?;
     why.set_item("misses", s.lost_lock_misses)?;
+    why.set_item("no_led_in_view", s.lost_lock_no_led)?;
     d.set_item("lost_lock_by_reason", why)?;
     d.set_item("acquisitions", s.acquisitions)?;
     d.set_item("acquisitions_locked", s.acquisitions_locked)?;
@@ -452,6 +453,7 @@ fn log_dict<'py>(py: Python<'py>, log: RunLog) -> PyResult<Bound<'py, PyDict>> {
     d.set_item("ball", Array1::from(log.ball).into_pyarray(py))?;
     d.set_item("kind", Array1::from(log.kind).into_pyarray(py))?;
     d.set_item("locked", Array1::from(log.locked).into_pyarray(py))?;
+    d.set_item("state", Array1::from(log.state).into_pyarray(py))?;
     d.set_item("position_std_m", Array1::from(log.position_std_m).into_pyarray(py))?;
     d.set_item("geometry_std_m", Array1::from(log.geometry_std_m).into_pyarray(py))?;
     d.set_item("view", Array1::from(log.view).into_pyarray(py))?;
@@ -463,7 +465,7 @@ fn log_dict<'py>(py: Python<'py>, log: RunLog) -> PyResult<Bound<'py, PyDict>> {
 /// Run a whole closed-loop simulation in Rust (paper §6.2.2): the tracker drives `lab` for
 /// `run_options.duration_s` simulated seconds. Returns a dict: the log arrays (`t_s`, `ball`,
 /// `position_m`, `quat_xyzw`, `true_position_m`, `true_quat_xyzw`, `kind`, `locked`,
-/// `position_std_m`, `geometry_std_m`, `view`, `led`, `innovation_mahalanobis2`), `stats`, the final LED database (`led_positions_m`,
+/// `state` (0 fresh, 1 locked, 2 degraded, 3 lost, 4 not tracked), `position_std_m`, `geometry_std_m`, `view`, `led`, `innovation_mahalanobis2`), `stats`, the final LED database (`led_positions_m`,
 /// `led_updates`, `led_database_json`) and `wall_seconds`.
 ///
 /// `led_database_json`, when given, is an LED database saved by an earlier run (what a restarted
@@ -547,16 +549,19 @@ fn lock_loss_name(l: hiball::tracker::LockLoss) -> &'static str {
         LockLoss::Recovering => "recovering",
         LockLoss::Degraded => "degraded",
         LockLoss::Geometry => "geometry",
+        LockLoss::NoLedInView => "no_led_in_view",
     }
 }
 
 /// The tracker, driven one measurement at a time (for notebooks): ``Tracker(lab,
-/// tracker_config_json=None, run_options_json=None)`` starts every ball of `lab` from its true
-/// pose plus the run options' initial error (until acquisition exists); `step(lab)` runs one
-/// measurement cycle and returns the estimate as a dict.
+/// tracker_config_json=None, run_options_json=None)`` starts as the run options say — from
+/// nothing by default (each ball is acquired, §5.5, before it is tracked), or from the true
+/// poses plus error with `start_from_truth`; `step(lab)` first (re)acquires any ball that needs
+/// it, as `simulate` does, then runs one measurement cycle and returns the estimate as a dict.
 #[pyclass(name = "Tracker", module = "hiball._hiball")]
 pub struct PyTracker {
     inner: Tracker,
+    acquire: hiball::acquire::AcquireParams,
 }
 
 #[pymethods]
@@ -565,18 +570,24 @@ impl PyTracker {
     #[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None))]
     fn new(lab: &PyLab, tracker_config_json: Option<&str>, run_options_json: Option<&str>) -> PyResult<Self> {
         let (config, opts) = configs(tracker_config_json, run_options_json)?;
-        Ok(PyTracker { inner: py_result(sim::start_tracker(&lab.inner, config, &opts))? })
+        Ok(PyTracker { inner: py_result(sim::start_for_run(&lab.inner, config, &opts, None))?, acquire: opts.acquire })
     }
 
     /// One measurement cycle against `lab`. Returns a dict: `t_s`, `ball`, `position_m`,
     /// `quat_xyzw`, `kind` ('updated', 'rejected:<reason>', 'not_seen', 'saturated',
     /// 'no_candidate'), `view`, `led` (None when no candidate), `locked`, `lock_loss` (why not
     /// in lock: 'not_acquired', 'coasting', 'uncertain', 'geometry', 'innovations', 'misses',
-    /// 'recovering' or 'degraded' — still tracking, too uncertain to claim lock; None while
-    /// locked), `position_std_m`, `geometry_position_std_m` (what the LEDs read in the last
+    /// 'recovering', 'degraded' — still tracking, too uncertain to claim lock — or
+    /// 'no_led_in_view'; None while locked), `state` ('fresh', 'locked', 'degraded', 'lost',
+    /// 'not-tracked'), `position_std_m`, `geometry_position_std_m` (what the LEDs read in the last
     /// 20 ms pin by themselves; infinite when they do not), `innovation_mahalanobis2` (NaN
     /// unless updated).
     fn step<'py>(&mut self, py: Python<'py>, lab: &mut PyLab) -> PyResult<Bound<'py, PyDict>> {
+        for b in 0..self.inner.num_balls() {
+            if self.inner.needs_acquisition(b) {
+                py_result(self.inner.acquire(&mut lab.inner, b, &self.acquire))?;
+            }
+        }
         let e = py_result(self.inner.step(&mut lab.inner))?;
         let d = PyDict::new(py);
         d.set_item("t_s", e.t_s)?;
@@ -591,6 +602,7 @@ impl PyTracker {
         d.set_item("led", e.choice.map(|c| c.led.0))?;
         d.set_item("locked", e.locked)?;
         d.set_item("lock_loss", e.lock_loss.map(lock_loss_name))?;
+        d.set_item("state", e.state.name())?;
         d.set_item("position_std_m", e.position_std_m)?;
         d.set_item("geometry_position_std_m", e.geometry_position_std_m)?;
         d.set_item("innovation_mahalanobis2", e.mahalanobis2.unwrap_or(f64::NAN))?;

@@ -113,6 +113,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tuning", default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE)")
     p.add_argument("--metric-distance-m", type=positive_float, default=metrics.DEFAULT_POINT_DISTANCE_M, metavar="M", help="distance of the error-metric points from the ball, m (default: 1)")
     p.add_argument("--leds", default=None, metavar="FILE", help="start from an LED database saved by an earlier run (its --out DIR/leds.json; same lab and seed) instead of the design positions")
+    p.add_argument("--start-from-truth", action="store_true", help="start the tracker from the simulator's true pose (plus a small error) instead of acquiring each ball from nothing (§5.5): the privileged start, for studies of the filter")
     p.add_argument("--out", default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
@@ -139,6 +140,7 @@ def run_path(
     camera_file: str | None = None,
     tuning: dict[str, Any] | str | None = None,
     single_model: bool = False,
+    start_from_truth: bool = False,
 ) -> tuple[dict[str, Any], dict[str, Any], Any]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
@@ -146,7 +148,10 @@ def run_path(
     tracker from what that run learned instead of the design positions. ``camera_file`` is a
     camera model file (:mod:`hiball.calibrate`) used instead of ``camera``; ``tuning`` a tuning
     file (:mod:`hiball.tune`) or dict of tracker-configuration overrides. ``single_model`` tracks
-    with the paper's single SCAAT filter instead of the default multiple-model filter."""
+    with the paper's single SCAAT filter instead of the default multiple-model filter. The run starts
+    from nothing (each ball acquired, §5.5, before it is tracked) unless ``start_from_truth``
+    gives the tracker the simulator's true start pose (a study of the filter, not of a real
+    start)."""
     the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, led_error_mm=led_error_mm)
     sim_s = min(float(duration_s), float(the_lab.duration_s))
     tracker: dict[str, Any] = {}
@@ -162,7 +167,8 @@ def run_path(
         from ..ball import CameraModel
 
         model = CameraModel.read_json(camera_file)
-    run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), camera=camera)
+    start = {"start_from_truth": True} if start_from_truth else {}
+    run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), camera=camera, **start)
     stationary = is_stationary(info)
     summary = metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m)
     lab_cfg = json.loads(the_lab.config_json())
@@ -189,6 +195,7 @@ def run_path(
         "camera": camera if camera_file is None else f"file:{camera_file}",
         "led_database": led_database,
         "tuning": tuning if isinstance(tuning, str) or tuning is None else "given",
+        "start": "truth" if start_from_truth else "acquisition",
     }
     return summary, run, the_lab
 
@@ -259,7 +266,7 @@ def table(s: dict[str, Any]) -> str:
     if "drop_outs" in p:
         rows.append(("drop-outs", p["drop_outs"]))
     rows += [
-        ("lab", f"seed {c['seed']}, LED error {_fmt(c['led_error_mm'], 2)} mm/axis, camera {c['camera']}, autocal {'on' if c['use_autocal'] else 'off'}, filter {'single' if len(c.get('filter_models', [1])) == 1 else 'multiple-model x' + '/'.join(f'{s:g}' for s in c['filter_models'])}"),
+        ("lab", f"seed {c['seed']}, LED error {_fmt(c['led_error_mm'], 2)} mm/axis, camera {c['camera']}, start from {c.get('start', 'acquisition')}, autocal {'on' if c['use_autocal'] else 'off'}, filter {'single' if len(c.get('filter_models', [1])) == 1 else 'multiple-model x' + '/'.join(f'{s:g}' for s in c['filter_models'])}"),
         ("estimates/s", f"{_fmt(s['estimates_per_second'], 0)} (updates; {_fmt(s['cycles_per_second'], 0)} cycles/s)"),
         ("updates", f"{_fmt(s['updates'])} of {_fmt(s['measurements'])} measurements; rejected {_fmt(s['rejected'])} ({reasons}); not seen {_fmt(s['not_seen'])}, saturated {_fmt(s['saturated'])}, no candidate {_fmt(s['no_candidate'])}"),
         ("lost lock", f"{s['lost_lock']} (locked {100 * s['locked_fraction']:.1f} % of estimates)"),
@@ -342,7 +349,7 @@ def run(args: argparse.Namespace) -> int:
         return run_scenario_command(args)
     summary, result, _ = run_path(
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, args.camera, args.metric_distance_m, args.leds,
-        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model,
+        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, start_from_truth=args.start_from_truth,
     )
     summary.pop("series", None)
     if args.out:
