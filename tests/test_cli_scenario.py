@@ -11,7 +11,7 @@ import pytest
 
 from hiball import cli, lab
 
-NAMES = ["occlusion", "table-edge", "crawl", "lean", "dead-leds", "panel-bump", "outliers", "cold-start", "blackout"]
+NAMES = ["occlusion", "table-edge", "crawl", "lean", "dead-leds", "panel-bump", "outliers", "cold-start", "blackout", "walk-in"]
 LOCK_FIELDS = ["acquisitions", "time_to_lock_s", "time_unlocked_s", "max_error_while_locked_mm"]
 
 
@@ -92,6 +92,18 @@ def test_normal_runs_carry_the_lock_figures(capsys):
     rc = cli.main(["simulate", "--path", "stationary", "--duration", "1", "--json"])
     s = json.loads(capsys.readouterr().out)
     assert rc == 0
+    assert s["config"]["start"] == "acquisition"
+    assert s["acquisitions"] == 1  # started from nothing: acquired, then never lost
+    assert 0.0 < s["time_to_lock_s"]["max"] < 1.0
+    assert s["time_unlocked_s"] == pytest.approx(s["time_to_lock_s"]["max"])
+    assert 0 < s["max_error_while_locked_mm"] < 5.0
+
+
+def test_the_privileged_start_is_asked_for_by_name(capsys):
+    rc = cli.main(["simulate", "--path", "stationary", "--duration", "1", "--start-from-truth", "--json"])
+    s = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert s["config"]["start"] == "truth"
     assert s["acquisitions"] == 0  # started from the (perturbed) true pose
     # ... which is reported locked once its readings confirm it (the probation and one
     # geometry window, about 20-30 ms), and never lost after that

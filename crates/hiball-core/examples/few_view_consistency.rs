@@ -46,15 +46,12 @@ fn main() {
         let normal = Normal::new(0.0, map_sigma.max(1e-12)).unwrap();
         let map: Vec<nalgebra::Point3<f64>> = truth_leds.iter().map(|p| p + Vector3::new(normal.sample(&mut rng), normal.sample(&mut rng), normal.sample(&mut rng))).collect();
         let db = LedDatabase::from_design(&map, 0.5e-3).unwrap();
-        let mut tracker = hiball::sim::start_tracker(&lab, s.tracker.clone(), &s.run_options).unwrap();
+        let mut tracker = hiball::sim::start_for_run(&lab, s.tracker.clone(), &s.run_options, None).unwrap();
         tracker.set_led_database(db).unwrap();
-        if s.run_options.use_acquisition {
-            tracker.set_relock_by_acquisition();
-        }
         let mut next = 0usize;
         let mut worst_locked = (0.0f64, 0.0f64, 0.0f64);
         loop {
-            if s.run_options.use_acquisition && tracker.needs_acquisition(0) {
+            if tracker.needs_acquisition(0) {
                 tracker.acquire(&mut lab, 0, &s.run_options.acquire).unwrap();
             }
             let e = tracker.step(&mut lab).unwrap();

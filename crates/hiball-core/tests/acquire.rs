@@ -135,7 +135,15 @@ fn cold_start(pose: Isometry3<f64>, seed: u64, track_s: f64, map: LedMap) -> Col
         let db = hiball::filter::LedDatabase::from_design(lab.truth().led_positions_m(), 0.5e-3).unwrap();
         tracker.set_led_database(db).unwrap();
     }
-    let summary = tracker.acquire(&mut lab, 0, &AcquireParams::default()).unwrap();
+    // As the tracking loop does: attempt after bounded attempt (AcquireParams::max_duration_s),
+    // one tracking step between, for up to 5 s; the summary spans them all.
+    let first = tracker.acquire(&mut lab, 0, &AcquireParams::default()).unwrap();
+    let mut summary = first;
+    while !summary.locked && hiball::device::Hardware::now_s(&lab) < first.started_s + 5.0 {
+        tracker.step(&mut lab).unwrap();
+        let next = tracker.acquire(&mut lab, 0, &AcquireParams::default()).unwrap();
+        summary = AcquireSummary { started_s: first.started_s, measurements: summary.measurements + next.measurements, hits: summary.hits + next.hits, hypotheses_verified: summary.hypotheses_verified + next.hypotheses_verified, patch_measurements: summary.patch_measurements + next.patch_measurements, verify_measurements: summary.verify_measurements + next.verify_measurements, ..next };
+    }
     let mut error_at_lock_m = f64::NAN;
     let mut max_locked_error_m = 0.0f64;
     let mut time_to_lock_s = None;
@@ -471,8 +479,8 @@ fn cold_start_from_200_random_poses() {
     }
 }
 
-/// The closed-loop runner with `use_acquisition`: the tracker starts from nothing, acquires, and
-/// every logged estimate marked locked is within 5 mm of the truth.
+/// The closed-loop runner by default: the tracker starts from nothing, acquires, and every
+/// logged estimate marked locked is within 5 mm of the truth.
 #[test]
 fn closed_loop_runner_acquires_from_nothing() {
     use hiball::sim::{run_closed_loop_with, RunOptions};
@@ -481,7 +489,8 @@ fn closed_loop_runner_acquires_from_nothing() {
     let path = generated_path("stationary", 2.0, 1, &room).unwrap();
     let mut lab = Lab::new(ceiling, vec![path], LabConfig { seed: 5, ..LabConfig::default() }).unwrap();
     let db = hiball::filter::LedDatabase::from_design(lab.truth().led_positions_m(), 0.5e-3).unwrap();
-    let opts = RunOptions { duration_s: 1.0, use_acquisition: true, ..RunOptions::default() };
+    let opts = RunOptions { duration_s: 1.0, ..RunOptions::default() };
+    assert!(!opts.start_from_truth, "a run starts from nothing unless a study asks otherwise");
     let (tracker, log) = run_closed_loop_with(&mut lab, TrackerConfig::default(), &opts, Some(db)).unwrap();
     let acq = tracker.acquisitions();
     assert!(!acq.is_empty() && acq[0].locked, "{acq:?}");
@@ -661,4 +670,65 @@ fn a_start_pose_is_confirmed_before_it_is_reported_locked() {
     assert!(e.t_s >= TrackerConfig::default().lock.geometry_window_s, "locked at {} s, before a whole geometry window", e.t_s);
     assert!(err < 5e-3, "first locked estimate {:.2} mm off", err * 1e3);
     assert_eq!(tracker.stats().lost_lock, 0, "a start that is not yet confirmed is not a loss of lock");
+}
+
+// --- out of the LEDs' reach (walk-in and walk-out) ---------------------------------------------
+
+/// A lab whose one ball stands still at `(x, y, 1.7)`, top lens up.
+fn standing_lab(x: f64, y: f64, seed: u64) -> Lab {
+    let pose = nalgebra::Isometry3::translation(x, y, 1.7);
+    let path = hiball::motion::Trajectory::new(vec![0.0, 10.0], vec![pose, pose]).unwrap();
+    Lab::new(Ceiling::unc_default(), vec![path], LabConfig { seed, ..LabConfig::default() }).unwrap()
+}
+
+/// A ball started from its true pose 4 m outside the ceiling's footprint, where no view sees an
+/// LED, meets only no-candidate cycles. It is not left a fresh filter forever: within
+/// `LockParams::no_led_handover_s` it is reported not tracked, with the reason, and handed to
+/// acquisition, whose bounded attempts (`AcquireParams::max_duration_s`) fail cheaply and say
+/// so. Never an estimate marked locked.
+#[test]
+fn a_fresh_filter_with_no_led_in_view_is_not_tracked_and_handed_to_acquisition() {
+    use hiball::sim::{run_closed_loop, RunOptions};
+    use hiball::tracker::{LockLoss, LockState};
+    let probe = standing_lab(0.0, 0.0, 1);
+    let lo = probe.ceiling().bounds_xy().0;
+    let mut lab = standing_lab(2.8, lo[1] - 4.0, 1);
+    let opts = RunOptions { duration_s: 2.0, start_from_truth: true, ..RunOptions::default() };
+    let (tracker, log) = run_closed_loop(&mut lab, TrackerConfig::default(), &opts).unwrap();
+    assert!(log.locked.iter().all(|&l| !l), "marked locked with no LED in view");
+    let acq = tracker.acquisitions();
+    // 2 s of 0.5 s attempts: about 4, each bounded, none found anything.
+    assert!((3..=5).contains(&acq.len()), "{} acquisitions", acq.len());
+    let limit = AcquireParams::default().max_duration_s;
+    for a in acq {
+        assert!(!a.locked && a.hits == 0, "{a:?}");
+        assert!(a.duration_s() <= limit + 0.01, "an attempt took {} s", a.duration_s());
+    }
+    // The handover came within the limit, and the ball is reported not tracked, for the reason.
+    let handover = LockParams::default().no_led_handover_s;
+    assert!(acq[0].started_s <= handover + 0.01, "first acquisition at {} s", acq[0].started_s);
+    assert_eq!(tracker.lock_state(0), Some(LockState::NotTracked));
+    let last = *log.state.last().unwrap();
+    assert_eq!(last, LockState::NotTracked.code());
+    // The no-candidate cycles until the handover and one estimate between attempts: not the
+    // thousands a second a fresh filter used to log while waiting for LEDs that never came.
+    assert!(log.len() < 1000, "{} estimates logged", log.len());
+    let mut hw = lab;
+    let mut t = tracker;
+    let e = t.step(&mut hw).unwrap();
+    assert_eq!((e.locked, e.state, e.lock_loss), (false, LockState::NotTracked, Some(LockLoss::NoLedInView)));
+}
+
+/// The same ball started from nothing gives the same answer: not tracked, no LED in view.
+#[test]
+fn a_ball_out_of_reach_from_the_start_is_reported_not_tracked() {
+    use hiball::sim::{run_closed_loop, RunOptions};
+    use hiball::tracker::LockState;
+    let probe = standing_lab(0.0, 0.0, 2);
+    let lo = probe.ceiling().bounds_xy().0;
+    let mut lab = standing_lab(2.8, lo[1] - 4.0, 2);
+    let (tracker, log) = run_closed_loop(&mut lab, TrackerConfig::default(), &RunOptions { duration_s: 1.5, ..RunOptions::default() }).unwrap();
+    assert!(log.locked.iter().all(|&l| !l));
+    assert!(log.state.iter().all(|&s| s == LockState::NotTracked.code()), "{:?}", log.state);
+    assert!(tracker.acquisitions().iter().all(|a| !a.locked && a.hits == 0));
 }

@@ -547,7 +547,8 @@ fn covariance_stays_symmetric_positive_definite_over_a_long_vigorous_run() {
 fn walk_run(lab_seed: u64, run_seed: u64, tracker_seed: u64) -> (RunLog, String) {
     let mut lab = lab_on_path("walk", 3.0, 1, LabConfig { seed: lab_seed, ..LabConfig::default() });
     let config = TrackerConfig { seed: tracker_seed, ..TrackerConfig::default() };
-    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: 3.0, seed: run_seed, ..RunOptions::default() }).unwrap();
+    // The privileged start, whose initial error `run_seed` draws (a start from nothing has none).
+    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: 3.0, seed: run_seed, start_from_truth: true, ..RunOptions::default() }).unwrap();
     (log, tracker.led_database().to_json())
 }
 

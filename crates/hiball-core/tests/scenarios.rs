@@ -124,7 +124,7 @@ fn table_edge_keeps_the_ball_and_says_how_well_it_knows_it() {
         eprintln!("table-edge seed {seed}: {:?}", r.checks.iter().map(|c| (c.what.as_str(), c.value)).collect::<Vec<_>>());
         let failed: Vec<String> = r.checks.iter().filter(|c| !c.passed).map(|c| format!("{}: {:?}", c.what, c.value)).collect();
         assert!(failed.is_empty(), "seed {seed}: {}", failed.join("; "));
-        assert_eq!(r.metrics.acquisitions, 0);
+        assert_eq!(r.metrics.acquisitions, 1, "seed {seed}: the start's acquisition only");
         assert!(r.checks.iter().any(|c| c.what.starts_with("back in lock after")), "the pick-up's relock is checked");
         let stats = run.tracker.stats();
         assert!(stats.lost_lock_geometry >= 1, "seed {seed}: lock was not dropped for the geometry: {stats:?}");
@@ -194,11 +194,13 @@ fn cold_start() {
 #[test]
 fn blackout() {
     let r = run("blackout");
-    assert!(r.metrics.acquisitions >= 1, "the blackout must cost lock and be reacquired");
+    assert!(r.metrics.acquisitions >= 2, "the start, and the blackout must cost lock and be reacquired");
     assert_passes(&r);
 }
 
-/// Every scenario over seeds 1-5 (the tests above use seed 1, each scenario's default): prints
+/// Every scenario over seeds 1-5 (the tests above use seed 1, each scenario's default), started
+/// from nothing (acquisition) since the start became honest; until then each but cold-start
+/// started from the true pose plus a small error. Prints
 /// one line per run and asserts that all pass. Measured before work-acq:
 /// - occlusion fails on seeds 2-5: estimates marked locked 7.7, 5.3, 8.6, 5.2 mm off during
 ///   occlusions (seed 4 also lost lock once, back in 0.49 s);
@@ -246,10 +248,25 @@ fn every_scenario_on_every_seed() {
     assert!(failed.is_empty(), "failed: {}", failed.join(", "));
 }
 
+/// Walking in from 2 m outside the ceiling's footprint, out 3.5 m beyond it and in again
+/// (seed 1): locked within 1 s of each entry into the LEDs' reach, never more than 5 mm off,
+/// never marked locked while no view sees an LED, and reported not tracked there. Every scenario
+/// starts so now: from nothing.
+/// `cargo run --release -p hiball-core --example scenario_seeds -- walk-in 1-20` prints the time
+/// to lock after each entry.
+#[test]
+fn walk_in() {
+    let r = run("walk-in");
+    assert_eq!(r.relock_after_s.len(), 2, "two entries into the LEDs' reach: {:?}", r.relock_after_s);
+    assert!(r.checks.iter().any(|c| c.what.starts_with("estimates marked locked while no view sees an LED")));
+    assert!(r.metrics.acquisitions >= 3, "attempts while out of reach, bounded: {}", r.metrics.acquisitions);
+    assert_passes(&r);
+}
+
 #[test]
 fn every_scenario_is_named_as_the_issue_says() {
     let names: Vec<&str> = SCENARIOS.iter().map(|s| s.name).collect();
-    assert_eq!(names, ["occlusion", "table-edge", "crawl", "lean", "dead-leds", "panel-bump", "outliers", "cold-start", "blackout"]);
+    assert_eq!(names, ["occlusion", "table-edge", "crawl", "lean", "dead-leds", "panel-bump", "outliers", "cold-start", "blackout", "walk-in"]);
     assert!(run_scenario("nonesuch", 1).err().unwrap().to_string().contains("table-edge"));
 }
 
@@ -389,6 +406,7 @@ fn run_metrics_come_from_the_locked_flags() {
         true_quat_xyzw: vec![[0.0, 0.0, 0.0, 1.0]; n],
         kind: vec![0; n],
         locked: locked.to_vec(),
+        state: locked.iter().map(|&l| if l { 1 } else { 3 }).collect(),
         position_std_m: vec![1e-3; n],
         geometry_std_m: vec![1e-3; n],
         view: vec![0; n],

@@ -139,7 +139,8 @@ fn random_churn_during_a_served_run_changes_nothing_and_stays_bounded() {
     };
     let server = VrpnServer::bind_with(Ipv4Addr::LOCALHOST, 0, config).unwrap();
     let port = server.port();
-    let opts = RunOptions { duration_s, ..RunOptions::default() };
+    // (The served loop starts from the true pose; the reference must too.)
+    let opts = RunOptions { duration_s, start_from_truth: true, ..RunOptions::default() };
 
     // The same run without a server: what the served run must reproduce.
     let (_, reference) = run_closed_loop(&mut lab(), TrackerConfig::default(), &opts).unwrap();
