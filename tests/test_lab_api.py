@@ -34,10 +34,14 @@ def test_notebook_tracker_steps_one_measurement_at_a_time(tmp_path):
         # Every report says whether it is locked, and if not, why.
         assert (e["lock_loss"] is None) == e["locked"]
         assert e["lock_loss"] in (None, "not_acquired", "coasting", "uncertain", "geometry", "innovations", "misses", "recovering", "degraded", "no_led_in_view")
+        # ... and which of the five states it is in.
+        assert e["state"] in ("fresh", "locked", "degraded", "lost", "not-tracked")
+        assert (e["state"] == "locked") == e["locked"]
         # ... and how well the LEDs read in the last 20 ms pin the position by themselves.
         assert e["geometry_position_std_m"] >= 0.0
     assert np.all(np.diff(times) > 0)
     assert t.stats()["measurements"] == 500
+    assert t.stats()["acquisitions"] == 1, "the notebook tracker starts from nothing, as every run does"
     pos, quat = t.pose()
     true_pos, _ = the_lab.true_pose(times[-1])
     assert np.linalg.norm(np.array(pos) - np.array(true_pos)) < 0.01
@@ -57,3 +61,13 @@ def test_unknown_config_key_names_itself():
     the_lab, _ = lab.build_lab("stationary", duration_s=1.0)
     with pytest.raises(ValueError, match="filter"):
         lab.simulate(the_lab, tracker={"filter": {"no_such_field": 1}}, duration_s=0.5)
+
+
+def test_notebook_tracker_takes_the_privileged_start_only_when_asked():
+    the_lab, _ = lab.build_lab("stationary", duration_s=1.0, seed=2)
+    t = lab.Tracker(the_lab, start_from_truth=True)
+    first = t.step()
+    assert first["state"] == "fresh" and not first["locked"], "a given start pose is confirmed before it is locked"
+    for _ in range(200):
+        t.step()
+    assert t.stats()["acquisitions"] == 0
