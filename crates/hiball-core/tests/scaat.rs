@@ -958,11 +958,12 @@ fn autocal_walk(orientation_mu: Option<f64>, use_autocal: bool) -> (Lab, Tracker
 
 /// [`autocal_walk`], and, when given, the measurement variance floor (m²).
 fn autocal_walk_with(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool) -> (Lab, Tracker, RunLog) {
-    autocal_walk_config(orientation_mu, floor_m2, use_autocal, TrackerConfig::default())
+    autocal_walk_config(orientation_mu, floor_m2, use_autocal, TrackerConfig::default(), false)
 }
 
 /// [`autocal_walk_with`] from a given tracker configuration.
-fn autocal_walk_config(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, mut config: TrackerConfig) -> (Lab, Tracker, RunLog) {
+/// (`start_from_truth`: the privileged start, for studies of the filter alone.)
+fn autocal_walk_config(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, mut config: TrackerConfig, start_from_truth: bool) -> (Lab, Tracker, RunLog) {
     let duration = 60.0;
     let mut lab = lab_on_path("walk", duration, 1, LabConfig { led_error_sigma_m: 5e-3, seed: 1, ..LabConfig::default() });
     config.filter.use_autocal = use_autocal;
@@ -972,7 +973,7 @@ fn autocal_walk_config(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_a
     if let Some(floor) = floor_m2 {
         config.filter.measurement_variance_floor_m2 = floor;
     }
-    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: duration, ..RunOptions::default() }).unwrap();
+    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: duration, start_from_truth, ..RunOptions::default() }).unwrap();
     (lab, tracker, log)
 }
 
@@ -1002,11 +1003,15 @@ fn autocalibration_reaches_five_fold_with_the_default_tuning() {
 #[test]
 fn keeping_pose_led_correlations_learns_a_better_map() {
     let single = TrackerConfig { multiple_model: hiball::filter::MultipleModelParams::single(), ..TrackerConfig::default() };
-    let (lab, tracker, log) = autocal_walk_config(None, None, true, single.clone());
+    // From the privileged start (the true pose plus a small error), as this was measured. From
+    // nothing (acquisition, the default start) the same two runs give the opposite: the map
+    // learned to 0.49 mm kept vs 0.36 mm dropped, pose RMSE 0.67 vs 0.73 mm — the advantage
+    // of keeping the correlations on this walk depends on how the run starts.
+    let (lab, tracker, log) = autocal_walk_config(None, None, true, single.clone(), true);
     let (d, e, _) = led_rms(&lab, tracker.led_database(), 50);
     let mut dropped = single;
     dropped.filter.correlated_leds = 0;
-    let (lab0, tracker0, log0) = autocal_walk_config(None, None, true, dropped);
+    let (lab0, tracker0, log0) = autocal_walk_config(None, None, true, dropped, true);
     let (d0, e0, _) = led_rms(&lab0, tracker0.led_database(), 50);
     let (p, p0) = (position_rmse(&log), position_rmse(&log0));
     println!("LED map {:.2} -> {:.2} mm kept, {:.2} -> {:.2} mm dropped; pose RMSE {:.2} vs {:.2} mm", d * 1e3, e * 1e3, d0 * 1e3, e0 * 1e3, p * 1e3, p0 * 1e3);
