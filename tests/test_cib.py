@@ -31,7 +31,7 @@ def test_tracking_through_a_device_thread_is_bit_identical_to_simulate():
     assert host.caps["ports"] == 4 and host.caps["tethers"] == 2 and host.caps["balls"] == 1
     run = cib.track(twin, host, duration_s=0.3)
     reference_lab, _ = lab.build_lab("walk", duration_s=0.6, seed=3)
-    ref = lab.simulate(reference_lab, duration_s=0.3)
+    ref = lab.simulate(reference_lab, duration_s=0.3, start_from_truth=True)  # cib.track starts from the true pose
     assert len(run["t_s"]) > 500
     assert np.array_equal(run["t_s"], ref["t_s"])
     assert np.array_equal(run["position_m"], ref["position_m"])
@@ -123,7 +123,7 @@ def test_cib_device_command_runs_as_its_own_process():
         assert host.caps["balls"] == 2
         run = cib.track(twin, host, duration_s=0.25)
         ref_lab, _ = lab.build_lab(["walk", "slow"], duration_s=0.25, seed=2)
-        ref = lab.simulate(ref_lab, duration_s=0.25)
+        ref = lab.simulate(ref_lab, duration_s=0.25, start_from_truth=True)  # as cib.track does
         assert np.array_equal(run["position_m"], ref["position_m"])
         assert set(np.unique(run["ball"])) == {0, 1}
         out, err = proc.communicate(timeout=30)
