@@ -86,8 +86,12 @@ def tracker_config(**overrides: Any) -> dict[str, Any]:
 
 
 def run_options(**overrides: Any) -> dict[str, Any]:
-    """Run options (``duration_s``, ``initial_position_sigma_m``, ``initial_orientation_sigma_rad``,
-    ``seed``, ``camera``: 'calibrated' | 'fitted-pinhole' | 'design-pinhole')."""
+    """Run options (defaults from the Rust core, documented there): ``duration_s``, ``camera``
+    ('calibrated' | 'fitted-pinhole' | 'design-pinhole'), ``acquire`` (the acquisition tunables,
+    §5.5), ``start_from_truth`` (default off: every run starts from nothing and acquires each
+    ball; on, the tracker is given the simulator's true start pose plus the error of
+    ``initial_position_sigma_m``, ``initial_orientation_sigma_rad``, ... drawn with ``seed``: the
+    privileged start, for studies of the filter)."""
     return _merge(json.loads(run_options_default_json()), overrides, "run options")
 
 

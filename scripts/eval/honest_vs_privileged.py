@@ -9,7 +9,7 @@
 
 For each: pose noise of a still ball (stationary path) and of a moving one (walk, 2 Hz high-pass,
 §6.1.2), the walk's position RMSE, the LED map's error after the walk (LEDs measured at least 50
-times, from the lab's 3 mm installation error), and the time from the start to the first
+times; the lab's LEDs are off their design positions by 3 mm per axis), and the time from the start to the first
 estimate in lock. Not a test: it prints a table.
 
     python scripts/eval/honest_vs_privileged.py [--duration 60] [--seed 1]
