@@ -25,7 +25,7 @@ run. The optimizer makes a small adjustment to the parameters and the process is
   LED choice — a different parameter sends the tracker down a different sequence of LEDs, so
   the measurement noise it draws (one stream) differs from there on — and one run's metric
   changes by up to ±30 % between neighbouring parameter points. Powell's line searches and its
-  "keep the lowest" then chase noise: session 1's tuning with 4–12 runs of two paths improved
+  "keep the lowest" then chase noise: an earlier tuning with 4–12 runs of two paths improved
   its training runs by 11–21 % and made held-out runs 9–10 % worse. Averaging 12 runs (four
   built-in paths × three seeds) brings the objective's jitter to ~2–8 % (e.g. 1.344 vs 1.455 mm
   at points 0.017 decades apart), below the effects worth finding (a decade of orientation μ
@@ -75,9 +75,11 @@ __all__ = [
     "SHIPPED_TUNING",
     "SPACES",
     "aggregate",
+    "check_paths",
     "default_vector",
     "evaluate",
     "expand",
+    "holdout_warnings",
     "load_tuning",
     "run_metric",
     "tracker_fragment",
@@ -264,8 +266,10 @@ def tune(
     ``holdout_duration_s`` (default: ``duration_s``) but never seen by the optimiser.
     ``progress(evals, value, best)`` is called after each evaluation. ``scheduler`` is the
     address of a Dask scheduler (``tcp://host:8786``): the runs then go to its workers (which
-    need this package installed) instead of local processes. Returns a JSON-ready dict (see
-    :func:`write_tuning`)."""
+    need this package installed) instead of local processes; ``workers`` (at least 1; default all
+    local cores) the local processes. Every path is checked first (:func:`check_paths`), before
+    any run. Returns a JSON-ready dict (see :func:`write_tuning`) whose ``warnings`` say what the
+    user must hear (:func:`holdout_warnings`: the held-out metric got worse)."""
     from scipy.optimize import minimize
 
     if not paths:
@@ -296,6 +300,9 @@ def tune(
     def full(x: np.ndarray) -> np.ndarray:
         return expand(space, x, x_start)
 
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1):
+        raise ValueError(f"workers must be a whole number >= 1 (or None: all local cores), got {workers!r}")
+    check_paths(list(paths) + list(holdout))
     n_workers = workers or os.cpu_count() or 1
     history: list[dict[str, Any]] = []
     best = [math.inf]
@@ -307,9 +314,11 @@ def tune(
         n_workers = sum(client.nthreads().values())
         pool_cm: Any = client.get_executor()
     else:
-        pool_cm = ProcessPoolExecutor(max_workers=max(1, min(n_workers, max(len(paths) * len(seeds), len(holdout) * len(hold_seeds)))))
+        pool_cm = ProcessPoolExecutor(
+            max_workers=max(1, min(n_workers, max(len(paths) * len(seeds), len(holdout) * len(hold_seeds)))), initializer=_worker_ignores_sigint
+        )
     try:
-        with pool_cm as pool:
+        with _stopped_on_interrupt(pool_cm) as pool:
 
             def objective(x: np.ndarray) -> float:
                 x7 = full(x)
@@ -338,9 +347,11 @@ def tune(
     finally:
         if client is not None:
             client.close()
+    warnings = holdout_warnings(before_hold[0], after_hold[0])
     return {
         "format": FORMAT,
         "version": 1,
+        "warnings": warnings,
         "tracker": tracker_fragment(x_best),
         "parameters": dict(zip(PARAMETER_NAMES, [10.0**v for v in x_best])),
         "x_log10": [float(v) for v in x_best],
@@ -365,6 +376,62 @@ def tune(
         "scheduler": scheduler,
         "wall_seconds": time.perf_counter() - started,
     }
+
+
+def holdout_warnings(before_mm: float, after_mm: float) -> list[str]:
+    """What a tuning result must say about its held-out score: a warning when the held-out
+    metric got worse (``after_mm > before_mm``; NaN, no held-out paths, gives none)."""
+    if math.isfinite(before_mm) and math.isfinite(after_mm) and after_mm <= before_mm:
+        return []
+    if not math.isfinite(before_mm):
+        return []
+    return [
+        f"the held-out metric got worse ({before_mm:.4f} mm -> {after_mm:.4f} mm): the result fits its training runs "
+        "but not the held-out ones; train on more paths or seeds before using it"
+    ]
+
+
+def check_paths(paths: Sequence[str]) -> None:
+    """Refuse, before any run starts, a path that is neither a built-in name nor a readable TUM
+    file with at least two poses (the error names the file, and for a malformed one the line)."""
+    from . import motion
+
+    for p in paths:
+        name = os.fspath(p)
+        if name in motion.GENERATED_PATH_NAMES:
+            continue
+        if not os.path.isfile(name):
+            raise FileNotFoundError(f"{name}: no such motion file, and not a built-in path ({', '.join(motion.GENERATED_PATH_NAMES)})")
+        traj = motion.read_tum(name)
+        if len(traj.t) < 2:
+            raise ValueError(f"{name}: holds one pose; a motion path needs at least two, at different times")
+
+
+def _worker_ignores_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent, which stops them (:func:`_stopped_on_interrupt`):
+    a worker interrupted on its own would print a traceback of its idle loop."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class _stopped_on_interrupt:
+    """``with`` an executor; on :class:`KeyboardInterrupt` the local pool's worker processes are
+    terminated at once (leaving the block would otherwise wait for their runs to finish)."""
+
+    def __init__(self, pool: Any) -> None:
+        self.pool = pool
+
+    def __enter__(self) -> Any:
+        return self.pool.__enter__()
+
+    def __exit__(self, kind: Any, value: Any, tb: Any) -> Any:
+        if kind is not None and issubclass(kind, KeyboardInterrupt) and isinstance(self.pool, ProcessPoolExecutor):
+            for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
+                proc.terminate()
+            self.pool.shutdown(wait=False, cancel_futures=True)
+            return False
+        return self.pool.__exit__(kind, value, tb)
 
 
 def write_tuning(path: str | os.PathLike[str], result: dict[str, Any]) -> None:
