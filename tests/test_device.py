@@ -192,7 +192,7 @@ def test_cib_run_needs_no_lab_and_matches_the_in_process_cold_start(tmp_path):
     # In-process, the same cold start with the same camera model: the same estimates, bit for bit.
     ref_lab, _ = lab.build_lab("walk", duration_s=1.0, seed=3)
     model = ball.CameraModel.from_json(camera.read_text(), str(camera))
-    ref = lab.simulate(ref_lab, camera_model=model, duration_s=0.6, seed=3, use_acquisition=True, acquire_at_start=True)
+    ref = lab.simulate(ref_lab, camera_model=model, duration_s=0.6, seed=3)
     assert np.array_equal(got["estimates"]["position_m"], ref["position_m"])
     assert np.array_equal(got["estimates"]["locked"], ref["locked"])
 

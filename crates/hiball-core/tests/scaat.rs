@@ -547,7 +547,8 @@ fn covariance_stays_symmetric_positive_definite_over_a_long_vigorous_run() {
 fn walk_run(lab_seed: u64, run_seed: u64, tracker_seed: u64) -> (RunLog, String) {
     let mut lab = lab_on_path("walk", 3.0, 1, LabConfig { seed: lab_seed, ..LabConfig::default() });
     let config = TrackerConfig { seed: tracker_seed, ..TrackerConfig::default() };
-    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: 3.0, seed: run_seed, ..RunOptions::default() }).unwrap();
+    // The privileged start, whose initial error `run_seed` draws (a start from nothing has none).
+    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: 3.0, seed: run_seed, start_from_truth: true, ..RunOptions::default() }).unwrap();
     (log, tracker.led_database().to_json())
 }
 
@@ -957,16 +958,17 @@ fn autocal_walk(orientation_mu: Option<f64>, use_autocal: bool) -> (Lab, Tracker
 
 /// [`autocal_walk`], and, when given, the measurement variance floor (m²).
 fn autocal_walk_with(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool) -> (Lab, Tracker, RunLog) {
-    autocal_walk_config(orientation_mu, floor_m2, use_autocal, TrackerConfig::default())
+    autocal_walk_config(orientation_mu, floor_m2, use_autocal, TrackerConfig::default(), false)
 }
 
 /// [`autocal_walk_with`] from a given tracker configuration.
-fn autocal_walk_config(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, config: TrackerConfig) -> (Lab, Tracker, RunLog) {
-    autocal_walk_camera(orientation_mu, floor_m2, use_autocal, config, RunOptions::default().camera)
+/// (`start_from_truth`: the privileged start, for studies of the filter alone.)
+fn autocal_walk_config(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, config: TrackerConfig, start_from_truth: bool) -> (Lab, Tracker, RunLog) {
+    autocal_walk_camera(orientation_mu, floor_m2, use_autocal, config, RunOptions::default().camera, start_from_truth)
 }
 
 /// [`autocal_walk_config`] with a given camera model.
-fn autocal_walk_camera(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, mut config: TrackerConfig, camera: CameraChoice) -> (Lab, Tracker, RunLog) {
+fn autocal_walk_camera(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_autocal: bool, mut config: TrackerConfig, camera: CameraChoice, start_from_truth: bool) -> (Lab, Tracker, RunLog) {
     let duration = 60.0;
     let mut lab = lab_on_path("walk", duration, 1, LabConfig { led_error_sigma_m: 5e-3, seed: 1, ..LabConfig::default() });
     config.filter.use_autocal = use_autocal;
@@ -976,7 +978,7 @@ fn autocal_walk_camera(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_a
     if let Some(floor) = floor_m2 {
         config.filter.measurement_variance_floor_m2 = floor;
     }
-    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: duration, camera, ..RunOptions::default() }).unwrap();
+    let (tracker, log) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: duration, camera, start_from_truth, ..RunOptions::default() }).unwrap();
     (lab, tracker, log)
 }
 
@@ -1010,11 +1012,15 @@ fn autocalibration_reaches_five_fold_with_the_default_tuning() {
 #[test]
 fn keeping_pose_led_correlations_learns_a_better_map() {
     let single = TrackerConfig { multiple_model: hiball::filter::MultipleModelParams::single(), ..TrackerConfig::default() };
-    let (lab, tracker, log) = autocal_walk_camera(None, None, true, single.clone(), CameraChoice::TrueOptics);
+    // From the privileged start (the true pose plus a small error), as this was measured. From
+    // nothing (acquisition, the default start) the same two runs give the opposite: the map
+    // learned to 0.49 mm kept vs 0.36 mm dropped, pose RMSE 0.67 vs 0.73 mm — the advantage
+    // of keeping the correlations on this walk depends on how the run starts.
+    let (lab, tracker, log) = autocal_walk_camera(None, None, true, single.clone(), CameraChoice::TrueOptics, true);
     let (d, e, _) = led_rms(&lab, tracker.led_database(), 50);
     let mut dropped = single;
     dropped.filter.correlated_leds = 0;
-    let (lab0, tracker0, log0) = autocal_walk_camera(None, None, true, dropped, CameraChoice::TrueOptics);
+    let (lab0, tracker0, log0) = autocal_walk_camera(None, None, true, dropped, CameraChoice::TrueOptics, true);
     let (d0, e0, _) = led_rms(&lab0, tracker0.led_database(), 50);
     let (p, p0) = (position_rmse(&log), position_rmse(&log0));
     println!("LED map {:.2} -> {:.2} mm kept, {:.2} -> {:.2} mm dropped; pose RMSE {:.2} vs {:.2} mm", d * 1e3, e * 1e3, d0 * 1e3, e0 * 1e3, p * 1e3, p0 * 1e3);

@@ -206,7 +206,7 @@ fn sigkill_during_saves_never_loses_the_map() {
 #[test]
 fn serve_loop_loads_the_site_map_and_saves_it_from_balls_in_lock() {
     use hiball::motion::{generated_path, Room};
-    use hiball::server::{serve_simulation_to, EstimateSink, LedStoreSink};
+    use hiball::server::{EstimateSink, LedStoreSink};
     use hiball::sim::{Lab, LabConfig, RunOptions};
     use std::sync::atomic::AtomicBool;
 
@@ -229,7 +229,9 @@ fn serve_loop_loads_the_site_map_and_saves_it_from_balls_in_lock() {
     let stop = AtomicBool::new(false);
     {
         let mut sinks: Vec<&mut dyn EstimateSink> = vec![&mut sink];
-        serve_simulation_to(&mut lab, hiball::tracker::TrackerConfig::default(), &run, &mut sinks, &stop).unwrap();
+        let mut tracker = hiball::sim::start_for_run(&lab, hiball::tracker::TrackerConfig::default(), &run, None).unwrap();
+        let session = hiball::sim::session_options(&lab, &run, false);
+        hiball::session::run_scored(&mut lab, &mut tracker, &session, &mut sinks, &stop, &serde_json::Value::Null).unwrap();
     }
     let r = sink.report().clone();
     assert!(r.saved >= 2, "{r:?}");

@@ -967,7 +967,7 @@ fn simulation_served_in_real_time_reaches_a_client_near_the_truth() {
     use hiball::ceiling::Ceiling;
     use hiball::motion::{generated_path, Room};
     use hiball::server::serve;
-    use hiball::sim::{session_options, start_run, Lab, LabConfig, RunOptions};
+    use hiball::sim::{session_options, start_for_run, Lab, LabConfig, RunOptions};
     use hiball::tracker::TrackerConfig;
     use std::sync::atomic::AtomicBool;
 
@@ -984,7 +984,7 @@ fn simulation_served_in_real_time_reaches_a_client_near_the_truth() {
     let (summary, lab) = std::thread::scope(|s| {
         let run = s.spawn(|| {
             let mut lab = lab;
-            let mut tracker = start_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
+            let mut tracker = start_for_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
             let session = session_options(&lab, &opts, true);
             let summary = serve(&mut lab, &mut tracker, &session, &server, &stop).unwrap();
             (summary, lab)

@@ -316,7 +316,7 @@ fn serve_simulation<'py>(
     };
     let out = Outputs { vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz, record, keep_estimates: false };
     let lab = &mut lab.inner;
-    let mut tracker = py_result(sim::start_run(lab, config, &opts, None))?;
+    let mut tracker = py_result(sim::start_for_run(lab, config, &opts, None))?;
     let session = sim::session_options(lab, &opts, true);
     let ceiling = tracker.ceiling().clone();
     let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);

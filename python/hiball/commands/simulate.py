@@ -123,6 +123,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tuning", type=input_file, default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE)")
     p.add_argument("--metric-distance-m", type=positive_float, default=metrics.DEFAULT_POINT_DISTANCE_M, metavar="M", help="distance of the error-metric points from the ball, m (default: 1)")
     p.add_argument("--leds", type=input_file, default=None, metavar="FILE", help="start from an LED database saved by an earlier run (its --out DIR/leds.json; same lab and seed) instead of the design positions")
+    p.add_argument("--start-from-truth", action="store_true", help="start the tracker from the simulator's true pose (plus a small error) instead of acquiring each ball from nothing (§5.5): the privileged start, for studies of the filter")
     p.add_argument("--out", type=output_folder, default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
@@ -214,6 +215,7 @@ def run_path(
     layout: str | None = None,
     up_axis: str | None = None,
     ceiling: Any = None,
+    start_from_truth: bool = False,
 ) -> tuple[dict[str, Any], dict[str, Any], Any]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
@@ -224,7 +226,9 @@ def run_path(
     with the paper's single SCAAT filter instead of the default multiple-model filter; ``layout``
     a ceiling layout file instead of the built-in UNC lab (``ceiling`` a ceiling object instead).
     ``up_axis`` is a trajectory file's up axis (default +z). ``camera`` None is the default
-    camera (the bench calibration); it may not be given with ``camera_file``."""
+    camera (the bench calibration); it may not be given with ``camera_file``. The run starts from
+    nothing (each ball acquired, §5.5, before it is tracked) unless ``start_from_truth`` gives the
+    tracker the simulator's true start pose (a study of the filter, not of a real start)."""
     if camera is not None and camera_file is not None:
         raise ValueError(f"camera {camera!r} and camera_file {camera_file!r}: give one or the other")
     if ceiling is None and layout is not None:
@@ -256,7 +260,7 @@ def run_path(
         from ..site import identity_warnings
 
         file_warnings += identity_warnings(camera_file, _hiball.identity_for_unit(_hiball.simulated_unit(int(seed), 0), int(seed)), "camera model")
-    run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), **({} if camera is None else {"camera": camera}))
+    run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), **({} if camera is None else {"camera": camera}), **({"start_from_truth": True} if start_from_truth else {}))
     file_warnings += list(run.get("led_database_warnings", []))
     stationary = is_stationary(info)
     summary = metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m)
@@ -291,6 +295,7 @@ def run_path(
         "camera": (camera or lab_mod.run_options()["camera"]) if camera_file is None else f"file:{camera_file}",
         "led_database": led_database,
         "tuning": tuning if isinstance(tuning, str) or tuning is None else "given",
+        "start": "truth" if start_from_truth else "acquisition",
     }
     return summary, run, the_lab
 
@@ -368,7 +373,7 @@ def table(s: dict[str, Any]) -> str:
     if "drop_outs" in p:
         rows.append(("drop-outs", p["drop_outs"]))
     rows += [
-        ("lab", f"seed {c['seed']}, LED error {_fmt(c['led_error_mm'], 2)} mm/axis, camera {c['camera']}, autocal {'on' if c['use_autocal'] else 'off'}, filter {'single' if len(c.get('filter_models', [1])) == 1 else 'multiple-model x' + '/'.join(f'{s:g}' for s in c['filter_models'])}"),
+        ("lab", f"seed {c['seed']}, LED error {_fmt(c['led_error_mm'], 2)} mm/axis, camera {c['camera']}, start from {c.get('start', 'acquisition')}, autocal {'on' if c['use_autocal'] else 'off'}, filter {'single' if len(c.get('filter_models', [1])) == 1 else 'multiple-model x' + '/'.join(f'{s:g}' for s in c['filter_models'])}"),
         ("estimates/s", f"{_fmt(s['estimates_per_second'], 0)} (updates; {_fmt(s['cycles_per_second'], 0)} cycles/s)"),
         ("updates", f"{_fmt(s['updates'])} of {_fmt(s['measurements'])} measurements; rejected {_fmt(s['rejected'])} ({reasons}); not seen {_fmt(s['not_seen'])}, saturated {_fmt(s['saturated'])}, no candidate {_fmt(s['no_candidate'])}"),
         ("lost lock", f"{s['lost_lock']} (locked {100 * s['locked_fraction']:.1f} % of estimates)"),
@@ -546,6 +551,7 @@ def run(args: argparse.Namespace) -> int:
         run_path,
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, camera_choice(args), args.metric_distance_m, args.leds,
         camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, layout=args.layout, up_axis=args.up_axis, ceiling=ceiling,
+        start_from_truth=args.start_from_truth,
     )
     for w in summary.get("warnings", []):
         print(f"hiball simulate: warning: {w}", file=sys.stderr)
