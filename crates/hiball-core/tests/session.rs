@@ -24,7 +24,7 @@ fn lab(seed: u64, duration_s: f64) -> Lab {
 }
 
 fn cold(seed: u64, duration_s: f64) -> RunOptions {
-    RunOptions { duration_s, seed, use_acquisition: true, acquire_at_start: true, ..RunOptions::default() }
+    RunOptions { duration_s, seed, ..RunOptions::default() }
 }
 
 fn quiet() -> LogFn {
