@@ -65,7 +65,12 @@ BAD_INPUT = [
     ("serve", ["--record", "nodir/r.mcap", "--vrpn-port", "0", "--http-port", "0"], ["--record", "nodir"]),
     ("serve", ["--layout", "missing.toml"], ["--layout", "missing.toml"]),
     ("serve", ["--vrpn-port", "70000"], ["--vrpn-port"]),
+    ("serve", ["--device", "tcp://127.0.0.1:9", "--vrpn-port", "0", "--http-port", "0"], ["--device", "--site", "--camera-file"]),
+    ("serve", ["--site", "missing", "--vrpn-port", "0", "--http-port", "0"], ["missing"]),
     ("replay", ["missing.mcap"], ["missing.mcap"]),
+    ("site", ["show", "missing"], ["missing", "does not exist"]),
+    ("site", ["init", "afile"], ["afile", "not a directory"]),
+    ("cib-device", ["--site", "missing"], ["missing"]),
     ("cib-device", ["--fault-rate", "2"], ["--fault-rate"]),
     ("calibrate", ["--out", "nodir/cam.json"], ["--out", "nodir"]),
     ("calibrate", ["--out", "sub"], ["--out", "sub", "is a folder"]),
@@ -95,6 +100,7 @@ INTERRUPT = [
     ("tune", ["--out", "t.json", "--paths", "walk", "--seeds", "1", "--duration", "600", "--workers", "1"], (130,)),
     ("coupon", [], (130,)),
     ("report", ["--out", "report-out", "--duration", "600"], (130,)),
+    ("site", ["init", "site-out", "--balls", "4", "--seed", "4242"], (130,)),
 ]
 #: Sub-commands not interrupted above, and why.
 NOT_INTERRUPTED = {
@@ -190,6 +196,8 @@ def test_ctrl_c_is_one_line_and_exit_130(tmp_path, cmd, args, statuses):
         assert not (tmp_path / "demo-out").exists(), "an interrupted demo leaves no empty folder"
     if cmd == "report":
         assert not (tmp_path / "report-out").exists()
+    if cmd == "site":
+        assert not (tmp_path / "site-out").exists(), "an interrupted site init makes no site"
 
 
 @pytest.mark.parametrize("cmd,args", CLOSED_PIPE, ids=[f"{c} {' '.join(a)}" for c, a in CLOSED_PIPE])

@@ -201,7 +201,8 @@ def test_the_notebook_tracker_drives_a_replayed_recording(tmp_path, capsys):
     from hiball import lab
 
     record = tmp_path / "r.mcap"
-    assert cli.main(["serve", "--path", "walk", "--duration", "0.3", "--vrpn-port", "0", "--no-viewer", "--record", str(record), "--json"]) == 0
+    # Long enough for the cold start's acquisition and then 200 steps of tracking.
+    assert cli.main(["serve", "--path", "walk", "--duration", "1.0", "--vrpn-port", "0", "--no-viewer", "--record", str(record), "--json"]) == 0
     capsys.readouterr()
     t = lab.Tracker(device=f"replay:{record}")
     got = [t.step() for _ in range(200)]
@@ -209,3 +210,35 @@ def test_the_notebook_tracker_drives_a_replayed_recording(tmp_path, capsys):
     assert got[-1]["t_s"] > got[0]["t_s"]
     with pytest.raises(ValueError, match="either a lab or a device"):
         lab.Tracker()
+
+
+def test_a_site_served_from_a_board_over_tcp_publishes_from_a_cold_start_and_keeps_its_map(tmp_path):
+    # The installation's path end to end: a site made once, the board simulating the site's lab
+    # as its own process, the server tracking it over TCP with the site's calibration and
+    # saving the site's LED database from balls in lock.
+    site = tmp_path / "mysite"
+    assert cli.main(["site", "init", str(site), "--seed", "5", "--repeats", "10"]) == 0
+    toml = (site / "site.toml").read_text()
+    toml = toml.replace("[server]\n", "[server]\nvrpn_port = 0\nviewer = false\n").replace("[leds]\n", "[leds]\nsave_interval_s = 1.0\n")
+    (site / "site.toml").write_text(toml)
+    device = start(["cib-device", "--site", str(site), "--listen", "127.0.0.1:0", "--duration", "60"])
+    try:
+        port = int(wait_line(device, r"listening on 127\.0\.0\.1:(\d+)").group(1))
+        serve = start(["serve", "--site", str(site), "--device", f"tcp://127.0.0.1:{port}", "--duration", "4", "--json"])
+        m = wait_line(serve, r"VRPN Tracker0@127\.0\.0\.1:(\d+) from tcp://")
+        started = time.monotonic()
+        arrived, sensor, pos = first_pose(int(m.group(1)))
+        print(f"site over TCP: time to first pose from a cold start {arrived - started:.3f} s")
+        assert arrived - started < 1.0
+        assert sensor == 0 and 0.5 < pos[2] < 2.5, pos
+        out, err = serve.communicate(timeout=60)
+        assert serve.returncode == 0, err
+        s = json.loads(out)
+        assert s["truth"] is False and s["balls"][0]["name"] == "ball0"
+        leds = s["leds"]
+        assert leds["saved"] >= 2 and leds["rejected"] == 0, leds
+    finally:
+        device.send_signal(signal.SIGTERM)
+        device.communicate(timeout=20)
+    assert (site / "leds.json").exists()
+    assert cli.main(["site", "show", str(site)]) == 0

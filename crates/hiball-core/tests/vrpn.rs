@@ -978,7 +978,8 @@ fn simulation_served_in_real_time_reaches_a_client_near_the_truth() {
     let room = Room::centred([2.7, 1.9], [4.4, 3.0], ceiling.height_m());
     let path = generated_path("walk", 2.0, 3, &room).unwrap();
     let lab = Lab::new(ceiling, vec![path], LabConfig::default()).unwrap();
-    let opts = RunOptions { duration_s: 0.3, ..RunOptions::default() };
+    // From nothing (acquisition, then the probation): ≈ 0.25 s before the first pose in lock.
+    let opts = RunOptions { duration_s: 1.0, ..RunOptions::default() };
     let stop = AtomicBool::new(false);
     let started = Instant::now();
     let (summary, lab) = std::thread::scope(|s| {
@@ -996,9 +997,9 @@ fn simulation_served_in_real_time_reaches_a_client_near_the_truth() {
     });
     // Paced by the simulated clock: it cannot finish before the simulated time has passed.
     assert!(started.elapsed().as_secs_f64() >= 0.9 * summary.sim_duration_s, "{summary:?}");
-    assert!(summary.sim_duration_s > 0.25, "{summary:?}");
-    // Every estimate in lock is published; the ones before the start pose is confirmed (the
-    // tracker's probation and geometry window, ≈ 20-30 ms of the 0.3 s) are not.
+    assert!(summary.sim_duration_s > 0.9, "{summary:?}");
+    // Every estimate in lock is published; the ones before acquisition's pose is confirmed (the
+    // tracker's probation and geometry window) are not.
     assert_eq!(summary.published + summary.unlocked, summary.steps, "{summary:?}");
     assert!(summary.unlocked > 0 && summary.unlocked * 5 < summary.steps, "{summary:?}");
     let published = summary.published as usize;

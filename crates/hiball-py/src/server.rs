@@ -342,6 +342,7 @@ impl Device {
 
 /// Open the device of `spec` (`tcp://HOST:PORT` or `replay:FILE.mcap`) and build its tracker and
 /// session options (see `run_device`).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn open_device(
     py: Python<'_>,
     spec: &str,
@@ -350,11 +351,18 @@ pub(crate) fn open_device(
     camera_file: Option<&str>,
     real_time: bool,
     connect_timeout_s: f64,
+    site: Option<&hiball::site::Site>,
 ) -> PyResult<(Device, Tracker, SessionOptions)> {
     let (kind, target) = py_result(parse_device(spec))?;
     Ok(match kind {
         "tcp" => {
-            let ceiling = Ceiling::unc_default();
+            if site.is_none() && camera_file.is_none() {
+                return Err(to_py(hiball::Error::invalid(
+                    "--device",
+                    format!("{spec}: a board's HiBalls need their bench calibrations (§5.1): give --site DIR (hiball site init) or --camera-file FILE (hiball calibrate)"),
+                )));
+            }
+            let ceiling = site.map(|s| s.ceiling.clone()).unwrap_or_else(Ceiling::unc_default);
             let sensor = SensorParams::default();
             let connector = py_result(TcpConnector::new(target, connect_timeout_s))?;
             let host = py_result(py.detach(|| CibHost::connect(connector, &ceiling, sensor.clone(), HostConfig::default())))?;
@@ -362,17 +370,34 @@ pub(crate) fn open_device(
             if balls == 0 {
                 return Err(to_py(hiball::Error::invalid("--device", format!("{spec}: the board announces no HiBall"))));
             }
-            let camera = match camera_file {
-                Some(path) => py_result(CameraModel::read_json(path))?,
-                None => CameraModel::pinhole(&HiBall::design()),
+            let cameras = match (site, camera_file) {
+                (Some(site), _) => {
+                    if site.balls.len() != balls {
+                        return Err(to_py(hiball::Error::invalid(
+                            "--site",
+                            format!("{} lists {} HiBall(s) but the board at {spec} announces {balls}", site.file.display(), site.balls.len()),
+                        )));
+                    }
+                    site.balls.iter().map(|b| b.camera_model.clone()).collect()
+                }
+                (None, Some(path)) => vec![py_result(CameraModel::read_json(path))?; balls],
+                (None, None) => vec![CameraModel::pinhole(&HiBall::design()); balls],
             };
-            let tracker = py_result(Tracker::new_unlocked(ceiling, sensor, vec![camera; balls], host.now_s(), config.unwrap_or_default()))?;
-            let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: true, acquire: opts.acquire.clone() };
+            let config = match site {
+                Some(site) => site.tracker.clone(),
+                None => config.unwrap_or_default(),
+            };
+            let acquire = site.map(|s| s.acquire.clone()).unwrap_or_else(|| opts.acquire.clone());
+            let tracker = py_result(Tracker::new_unlocked(ceiling, sensor, cameras, host.now_s(), config))?;
+            let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: true, acquire };
             (Device::Tcp(Box::new(host)), tracker, session)
         }
         _ => {
             if camera_file.is_some() {
                 return Err(to_py(hiball::Error::invalid("--camera-file", "a replay uses the recorded camera models")));
+            }
+            if site.is_some() {
+                return Err(to_py(hiball::Error::invalid("--site", "a replay uses the recorded site: its ceiling, camera models and tuning")));
             }
             let rec = py_result(py.detach(|| Recording::read(target, true)))?;
             let tracker = py_result(rec.start_tracker(config, None))?;
@@ -404,15 +429,16 @@ fn parse_device(spec: &str) -> hiball::Result<(&'static str, &str)> {
 /// `tcp://HOST:PORT` (an interface board speaking the CIB protocol, e.g. `hiball cib-device`)
 /// or `replay:FILE.mcap` (a recording served again in its recorded timing). Over TCP the
 /// tracker knows the built-in lab's ceiling and sensor electronics, one HiBall per ball the
-/// board announces (CAPS), each with the camera model of `camera_file` (else the design
-/// pinhole), and starts from nothing (acquisition, §5.5); a replay rebuilds the tracker from
+/// board announces (CAPS), each with its bench calibration: the site's (`site`, a site
+/// directory, which also gives the ceiling, the tracker's options and the LED database store)
+/// or `camera_file`'s (one or the other is needed), and starts from nothing (acquisition, §5.5); a replay rebuilds the tracker from
 /// the recording's metadata (its tuning unless `tracker_config_json` is given) and starts as
 /// it did. There is no truth: no error is scored. Outputs as for `serve_simulation`;
 /// `real_time=False` runs as fast as the device answers; `keep_estimates` returns every
 /// estimate's arrays under `estimates`. The summary also holds `balls`, `device`, and `link`
 /// (TCP counters) or `replay` (measurements served, requests that differed).
 #[pyfunction]
-#[pyo3(signature = (device, tracker_config_json=None, run_options_json=None, server=None, web=None, ball_names=None, display_rate_hz=60.0, record=None, camera_file=None, real_time=true, keep_estimates=false, connect_timeout_s=2.0))]
+#[pyo3(signature = (device, tracker_config_json=None, run_options_json=None, server=None, web=None, ball_names=None, display_rate_hz=60.0, record=None, camera_file=None, real_time=true, keep_estimates=false, connect_timeout_s=2.0, site=None))]
 #[allow(clippy::too_many_arguments)]
 fn run_device<'py>(
     py: Python<'py>,
@@ -428,20 +454,28 @@ fn run_device<'py>(
     real_time: bool,
     keep_estimates: bool,
     connect_timeout_s: f64,
+    site: Option<std::path::PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
     if opts.duration_s.is_nan() || opts.duration_s <= 0.0 {
         return Err(to_py(hiball::Error::invalid("duration_s", format!("must be > 0, got {}", opts.duration_s))));
     }
     let config = if device.starts_with("replay:") { tracker_config_json.map(|_| config) } else { Some(config) };
-    let (mut dev, mut tracker, session) = open_device(py, device, config, &opts, camera_file, real_time, connect_timeout_s)?;
+    // With a site: its ceiling, calibrations and options; its LED database store loads the map
+    // at start and saves it while tracking, from balls in lock.
+    let site = site.map(|dir| py_result(hiball::site::Site::load(&dir))).transpose()?;
+    let (mut dev, mut tracker, session) = open_device(py, device, config, &opts, camera_file, real_time, connect_timeout_s, site.as_ref())?;
+    let site_sinks = match &site {
+        Some(s) => Some((hiball::server::LedStoreSink::new(py_result(s.led_store())?), hiball::server::SiteCamerasSink::new(s.balls.iter().map(|b| b.camera_model.clone()).collect()))),
+        None => None,
+    };
     let out = Outputs { vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz, record, keep_estimates };
     let notes = serde_json::json!({ "device": device, "run_options": opts });
     let ceiling = tracker.ceiling().clone();
     let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);
     let t = &mut tracker;
     let d = &mut dev;
-    let ran = drive(py, info, false, &out, None, |sinks, stop| {
+    let ran = drive(py, info, false, &out, site_sinks, |sinks, stop| {
         session::run(d.hardware(), t, &session, sinks, stop, &notes)
     })?;
     let dict = summary_dict(py, &ran, false)?;

@@ -15,6 +15,7 @@ or on Ctrl-C, SIGTERM or SIGHUP — each prints the summary and exits with statu
 from __future__ import annotations
 
 import argparse
+from typing import Any
 import json
 import sys
 
@@ -69,13 +70,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab (default: 1); a host's twin lab must use the same")
     p.add_argument("--window", type=window_int, default=16, metavar="N", help="requests accepted outstanding, 1..64 (default: 16)")
     p.add_argument("--fault-rate", type=fault_rate, default=0.0, metavar="P", help="inject each fault (corrupt, truncate, duplicate, reorder, drop) into this fraction of frames (default: 0)")
+    p.add_argument("--site", default=None, metavar="DIR", help="simulate the lab of the site in DIR (hiball site init): its ceiling, seed, HiBalls and their paths (instead of --path and --seed)")
     p.add_argument("--json", action="store_true", help="print the final counters as one JSON object")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    paths = [s for s in args.path.split(",") if s] if "," in args.path else args.path
-    the_lab, _ = lab_mod.build_lab(path=paths, duration_s=args.duration, seed=args.seed)
+    paths: Any = [s for s in args.path.split(",") if s] if "," in args.path else args.path
+    lab_kw: dict[str, Any] = {}
+    if args.site is not None:
+        # The site's simulated lab: its ceiling, seed, balls and their paths.
+        from .. import site as site_mod
+        from .._hiball import Ceiling
+
+        s = site_mod.load(args.site)
+        if s["simulation"] is None:
+            print(f"hiball cib-device: error: --site {args.site}: the site is for real hardware; there is no lab to simulate", file=sys.stderr)
+            return 2
+        args.seed = int(s["simulation"]["seed"])
+        paths = [b["path"] or "walk" for b in s["balls"]]
+        if s["layout_file"]:
+            lab_kw["ceiling"] = Ceiling.from_file(s["layout_file"])
+        if s["simulation"].get("led_error_sigma_m") is not None:
+            lab_kw["led_error_sigma_m"] = s["simulation"]["led_error_sigma_m"]
+    the_lab, _ = lab_mod.build_lab(path=paths, duration_s=args.duration, seed=args.seed, **lab_kw)
     host, port = args.listen
     duration = min(float(args.duration), float(the_lab.duration_s))
     device = CibDevice(the_lab, host, port, window=args.window, fault_rate=args.fault_rate, fault_seed=args.seed, until_s=duration)

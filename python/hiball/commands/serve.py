@@ -80,9 +80,9 @@ def device_spec(text: str) -> str:
     raise argparse.ArgumentTypeError(f"{text!r} is not sim, tcp://HOST:PORT or replay:FILE.mcap")
 
 
-NO_CAMERA_WARNING = (
-    "warning: no --camera-file: every HiBall is tracked with the design pinhole, which knows nothing of the unit's "
-    "manufacturing errors; acquisition seldom succeeds without the unit's bench calibration (hiball calibrate --out FILE)"
+NO_CAMERA_ERROR = (
+    "--device {device}: a board's HiBalls need their bench calibrations (§5.1): give --site DIR (hiball site init) "
+    "or --camera-file FILE (hiball calibrate --out FILE)"
 )
 
 
@@ -198,7 +198,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def apply_site(args: argparse.Namespace) -> tuple[dict, object]:
+def apply_site(args: argparse.Namespace, simulated: bool = True) -> tuple[dict, object]:
     """Translate ``--site DIR`` into the options ``serve`` takes; returns the site's summary and
     its ceiling."""
     from .. import site as site_mod
@@ -207,13 +207,14 @@ def apply_site(args: argparse.Namespace) -> tuple[dict, object]:
     s = site_mod.load(args.site)
     for w in s["warnings"]:
         print(f"hiball serve: warning: {w}", file=sys.stderr)
-    if s["simulation"] is None:
-        raise ValueError(f"--site {args.site}: the site is for real hardware; this server runs the simulated lab")
+    if simulated and s["simulation"] is None:
+        raise ValueError(f"--site {args.site}: the site is for real hardware; serve it with --device tcp://HOST:PORT")
     srv = s["server"]
     args.host, args.vrpn_port, args.http_port, args.vrpn_device = srv["host"], srv["vrpn_port"], srv["http_port"], srv["vrpn_device"]
     args.viewer = bool(args.viewer and srv["viewer"])
     args.display_rate = srv["display_rate_hz"]
-    args.seed = int(s["simulation"]["seed"])
+    if s["simulation"] is not None:
+        args.seed = int(s["simulation"]["seed"])
     args.path = ",".join(f"{b['name']}={b['path'] or 'walk'}" for b in s["balls"])
     args.balls = None
     ceiling = Ceiling.from_file(s["layout_file"]) if s["layout_file"] else Ceiling.unc_default()
@@ -223,10 +224,13 @@ def apply_site(args: argparse.Namespace) -> tuple[dict, object]:
 def run(args: argparse.Namespace) -> int:
     args.site_info = args.site_ceiling = None
     if getattr(args, "site", None) is not None:
-        if args.device != "sim":
-            print("hiball serve: error: --site: serves the site's simulated lab; give --device sim (the default)", file=sys.stderr)
+        if args.device.startswith("replay:"):
+            print("hiball serve: error: --site: a replay uses the recorded site; give --device sim or tcp://HOST:PORT", file=sys.stderr)
             return 2
-        args.site_info, args.site_ceiling = apply_site(args)
+        args.site_info, args.site_ceiling = apply_site(args, simulated=args.device == "sim")
+    if args.device.startswith("tcp://") and args.camera_file is None and args.site_info is None:
+        print(f"hiball serve: error: {NO_CAMERA_ERROR.format(device=args.device)}", file=sys.stderr)
+        return 2
     try:
         with stop_on_terminate():
             return _run(args)
@@ -238,8 +242,6 @@ def run(args: argparse.Namespace) -> int:
 def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer | None) -> dict[str, Any]:
     """Serve a non-simulated device (``--device tcp://`` or ``replay:``)."""
     names = None
-    if args.device.startswith("tcp://") and args.camera_file is None:
-        print(NO_CAMERA_WARNING, file=sys.stderr)
     print(
         f"hiball serve: VRPN {args.vrpn_device}@{args.host}:{server.port} from {args.device}"
         + (f"; viewer {web.url}" if web is not None else "")
@@ -259,8 +261,12 @@ def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer |
         record=args.record,
         camera_file=args.camera_file,
         real_time=True,
+        **({"site": args.site_info["dir"]} if args.site_info is not None else {}),
     )
-    summary["balls"] = [{"sensor": i, "name": f"ball{i}", "path": None} for i in range(int(summary["balls"]))]
+    site_balls = args.site_info["balls"] if args.site_info is not None else None
+    summary["balls"] = [
+        {"sensor": i, "name": site_balls[i]["name"] if site_balls else f"ball{i}", "path": None} for i in range(int(summary["balls"]))
+    ]
     return summary
 
 

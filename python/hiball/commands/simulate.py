@@ -482,9 +482,12 @@ def run_on_device(args: argparse.Namespace) -> int:
         return 2
     tracker = None
     if args.device.startswith("tcp://") and args.camera_file is None:
-        from .serve import NO_CAMERA_WARNING
-
-        print(NO_CAMERA_WARNING, file=sys.stderr)
+        print(
+            f"hiball simulate: error: --device {args.device}: a board's HiBalls need their bench calibrations (§5.1): "
+            "give --camera-file FILE (hiball calibrate --out FILE)",
+            file=sys.stderr,
+        )
+        return 2
     if not args.device.startswith("replay:"):
         overrides: dict[str, Any] = {}
         if args.tuning:

@@ -95,7 +95,11 @@ def run_init(args: argparse.Namespace) -> int:
         from tqdm import tqdm
 
         progress = lambda it: tqdm(it, total=26, desc="bench views", unit="view", file=sys.stderr)  # noqa: E731
-    summary = site_mod.init(args.dir, layout=args.layout, balls=args.balls, seed=args.seed, force=args.force, bench=bench, progress=progress)
+    from ._checks import interruptible
+
+    # On a helper thread, so that Ctrl-C stops the calibrations at once (nothing is made current:
+    # the site is built in a temporary directory and renamed into place only when complete).
+    summary = interruptible(site_mod.init, args.dir, layout=args.layout, balls=args.balls, seed=args.seed, force=args.force, bench=bench, progress=progress)
     _print_summary(summary, args.json)
     if not args.json:
         print(f"{'wrote':<12}  {summary['dir']}")
