@@ -474,14 +474,14 @@ LED_MAPS = ("learned", "design")
 WARMUP_S = 30.0
 
 
-def learn_led_map(seed: int, path: str, led_error_mm: float | None = None, duration_s: float = WARMUP_S, ceiling: Any = None) -> dict[str, Any]:
+def learn_led_map(seed: int, path: str, led_error_mm: float | None = None, duration_s: float = WARMUP_S, ceiling: Any = None, run_options: dict[str, Any] | None = None) -> dict[str, Any]:
     """Walk the built-in ``walk`` path in the lab of ``seed`` (the same true LEDs as the coupon's)
     and write the LED database it learned to ``path``. Returns the walk's LED figures."""
     from . import lab as lab_mod
     from .fileio import write_text_atomic
 
     the_lab, _ = lab_mod.build_lab(path="walk", duration_s=duration_s, seed=seed, ceiling=ceiling, led_error_mm=led_error_mm)
-    run = lab_mod.simulate(the_lab, {"seed": int(seed)}, duration_s=min(duration_s, float(the_lab.duration_s)), seed=int(seed))
+    run = lab_mod.simulate(the_lab, {"seed": int(seed)}, duration_s=min(duration_s, float(the_lab.duration_s)), seed=int(seed), **(run_options or {}))
     write_text_atomic(path, run["led_database_json"])
     s = metrics.summarize(run, the_lab, False)
     return {"duration_s": float(duration_s), "led_error_rms_mm_initial": s["led_error_rms_mm_initial"], "led_error_rms_mm_final": s["led_error_rms_mm_final"], "leds_measured": s["leds_measured"]}
@@ -498,6 +498,7 @@ def run_coupon(
     ceiling: Any = None,
     table_height_m: float = TABLE_HEIGHT_M,
     session: Session | None = None,
+    run_options: dict[str, Any] | None = None,
     **session_options: Any,
 ) -> dict[str, Any]:
     """Track a coupon session (:func:`coupon_session`, placed at the middle of the room's floor)
@@ -505,7 +506,8 @@ def run_coupon(
     (:data:`LED_MAPS`), unless ``led_database`` (a file an earlier run saved, ``hiball simulate
     --out``) is given; ``led_error_mm`` sets the true LEDs' installation error per axis (default:
     the lab's); ``hold_s`` how long each press lasts (:data:`PRESS_HOLD_S`); ``tracker``
-    overrides the tracker configuration.
+    overrides the tracker configuration; ``run_options`` the run options of the warm-up and the
+    session (e.g. ``{"start_from_truth": True}``, the privileged start of studies).
 
     Returns ``mean_error_mm``, ``max_error_mm``, ``rms_error_mm`` and ``errors_mm`` (per dimple,
     with ``holes``) of the fit with the calibrated tip offset; ``pivot`` (the calibration:
@@ -539,8 +541,8 @@ def run_coupon(
         db = led_database
         if db is None and led_map == "learned":
             db = os.path.join(tmp, "leds.json")
-            warmup = learn_led_map(seed, db, led_error_mm, ceiling=ceiling)
-        run = lab_mod.simulate(the_lab, cfg, led_database=db, duration_s=duration, seed=int(seed))
+            warmup = learn_led_map(seed, db, led_error_mm, ceiling=ceiling, run_options=run_options)
+        run = lab_mod.simulate(the_lab, cfg, led_database=db, duration_s=duration, seed=int(seed), **(run_options or {}))
     t = np.asarray(run["t_s"], float)
     p, q = np.asarray(run["position_m"], float), np.asarray(run["quat_xyzw"], float)
     pt, qt = np.asarray(run["true_position_m"], float), np.asarray(run["true_quat_xyzw"], float)

@@ -5,7 +5,7 @@
   with the default camera model (whatever the Rust run options say it is).
 * **privileged** — the study start: the tracker is given the simulator's true start pose plus a
   small error (``start_from_truth``), and the camera model fitted to the unit's true optics
-  (``--privileged-camera``, default ``calibrated``).
+  (``--privileged-camera``, default ``true-optics``).
 
 For each: pose noise of a still ball (stationary path) and of a moving one (walk, 2 Hz high-pass,
 §6.1.2), the walk's position RMSE, the LED map's error after the walk (LEDs measured at least 50
@@ -62,12 +62,18 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--duration", type=float, default=60.0, help="simulated seconds per path (default: 60)")
     p.add_argument("--seed", type=int, default=1, help="seed of the lab, paths and tracker (default: 1)")
-    p.add_argument("--privileged-camera", default="calibrated", help="camera choice of the privileged runs (default: calibrated, the fit to the true optics)")
+    p.add_argument("--privileged-camera", default="true-optics", help="camera choice of the privileged runs (default: true-optics, the fit to the true optics)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     args = p.parse_args()
     started = time.perf_counter()
     honest = figures(args.duration, args.seed, False, args.privileged_camera)
     privileged = figures(args.duration, args.seed, True, args.privileged_camera)
+    # The coupon (§6.1.3): the probe's tip in the 26 dimples, on the learned LED map.
+    from hiball.probe import run_coupon
+
+    for d, opts in ((honest, {}), (privileged, {"start_from_truth": True, "camera": args.privileged_camera})):
+        c = run_coupon(seed=args.seed, run_options=opts)
+        d["coupon_mean_mm"], d["coupon_max_mm"] = c["mean_error_mm"], c["max_error_mm"]
     if args.json:
         print(json.dumps({"duration_s": args.duration, "seed": args.seed, "honest": honest, "privileged": privileged}))
         return 0
@@ -82,6 +88,7 @@ def main() -> int:
         ("first lock after the start, still (s)", "first_lock_still_s", "{:.3f}"),
         ("first lock after the start, walking (s)", "first_lock_walk_s", "{:.3f}"),
         ("acquisitions on the walk", "acquisitions_walk", "{}"),
+        ("coupon tip error, mean / max (mm)", ("coupon_mean_mm", "coupon_max_mm"), "{:.3f} / {:.3f}"),
     ]
 
     def cell(d: dict[str, Any], key: Any, fmt: str) -> str:

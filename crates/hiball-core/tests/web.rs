@@ -304,7 +304,9 @@ fn served_simulation_feeds_the_viewer() {
     assert_eq!((leds0["type"].as_str(), leds0["refined"].as_u64()), (Some("leds"), Some(0)));
     wait_for("the client", || web.stats().ws_clients == 1);
 
-    let opts = RunOptions { duration_s: 1.0, ..RunOptions::default() };
+    // From nothing: each ball is acquired (≈ 0.1-0.3 s each, one after the other) before the
+    // feed has estimates to show.
+    let opts = RunOptions { duration_s: 1.5, ..RunOptions::default() };
     let stop = AtomicBool::new(false);
     let mut messages: Vec<serde_json::Value> = Vec::new();
     let summary = std::thread::scope(|s| {
@@ -330,13 +332,14 @@ fn served_simulation_feeds_the_viewer() {
     });
     assert_eq!(messages.last().unwrap()["steps"].as_u64(), Some(summary.steps));
     let poses: Vec<&serde_json::Value> = messages.iter().filter(|m| m["type"] == "pose").collect();
-    // At most the display rate per ball (60 Hz over 1 s, two balls), and not far below it.
-    assert!((100..=124).contains(&poses.len()), "{} pose messages", poses.len());
+    // At most the display rate per ball (60 Hz over 1.5 s, two balls), and not far below it once
+    // both are tracked (at most 0.6 s of the run spent acquiring).
+    assert!((108..=184).contains(&poses.len()), "{} pose messages", poses.len());
     for b in 0..2u64 {
         let mine: Vec<_> = poses.iter().filter(|m| m["ball"].as_u64() == Some(b)).collect();
         let last = mine.last().unwrap();
-        // Counters of all estimates: ~1,000 per ball per second, far more than were sent.
-        assert!(last["estimates"].as_u64().unwrap() > 800, "{last}");
+        // Counters of all estimates: ~1,000 per ball per second once tracked, far more than were sent.
+        assert!(last["estimates"].as_u64().unwrap() > 600, "{last}");
         assert_eq!(last["sent"].as_u64().unwrap() as usize, mine.len());
         assert!(last["locked"].as_bool().unwrap());
         // Near the truth (simulation only, labelled) with small noise figures.
@@ -357,7 +360,7 @@ fn served_simulation_feeds_the_viewer() {
     assert!(poses.last().unwrap()["estimates_all"].as_u64().unwrap() <= summary.steps);
     // LED-confidence updates every 0.25 s, autocalibration under way.
     let leds: Vec<_> = messages.iter().filter(|m| m["type"] == "leds").collect();
-    assert!((3..=5).contains(&leds.len()), "{} leds messages", leds.len());
+    assert!((5..=7).contains(&leds.len()), "{} leds messages", leds.len());
     assert_eq!(vrpn.stats().reports_published, summary.published);
 }
 
