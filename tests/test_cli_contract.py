@@ -13,6 +13,7 @@ Each case runs ``python -m hiball.cli`` as a child process.
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import signal
@@ -228,7 +229,17 @@ def _readme_mentions() -> list[tuple[str, str]]:
 def _parser_options() -> dict[str, set[str]]:
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
-    return {name: {s for a in p._actions for s in a.option_strings} for name, p in sub.choices.items()}
+
+    def options(p: argparse.ArgumentParser) -> set[str]:
+        # A command's options and those of its own sub-commands (``site init --seed``).
+        found = {s for a in p._actions for s in a.option_strings}
+        for a in p._actions:
+            if a.__class__.__name__ == "_SubParsersAction":
+                for q in a.choices.values():
+                    found |= options(q)
+        return found
+
+    return {name: options(p) for name, p in sub.choices.items()}
 
 
 def test_every_option_the_readme_mentions_exists():

@@ -54,7 +54,7 @@ def test_serve_publishes_to_a_tcp_client():
 
 
 def test_serve_command_reports(capsys):
-    assert cli.main(["serve", "--path", "stationary", "--duration", "0.3", "--vrpn-port", "0", "--http-port", "0", "--json"]) == 0
+    assert cli.main(["serve", "--path", "stationary", "--duration", "1.0", "--vrpn-port", "0", "--http-port", "0", "--json"]) == 0
     captured = capsys.readouterr()
     s = json.loads(captured.out)
     assert s["published"] > 300 and s["vrpn_port"] > 0 and s["http_port"] > 0
@@ -100,7 +100,7 @@ def test_bad_ball_flags_are_clear_errors(capsys):
 
 
 def test_two_balls_feed_the_viewer_websocket():
-    the_lab, _ = lab.build_lab(["stationary", "slow"], duration_s=1.0, seed=3)
+    the_lab, _ = lab.build_lab(["stationary", "slow"], duration_s=2.0, seed=3)
     server = VrpnServer("127.0.0.1", 0)
     web = WebServer("127.0.0.1", 0)
     assert web.url == f"http://127.0.0.1:{web.port}/"
@@ -110,7 +110,7 @@ def test_two_balls_feed_the_viewer_websocket():
     def run():
         started.wait(10)
         out["summary"] = serve_simulation(
-            the_lab, server, None, json.dumps(lab.run_options(duration_s=1.0)), web=web, ball_names=["head", "hand"], display_rate_hz=30.0
+            the_lab, server, None, json.dumps(lab.run_options(duration_s=2.0)), web=web, ball_names=["head", "hand"], display_rate_hz=30.0
         )
 
     t = threading.Thread(target=run)
@@ -133,8 +133,10 @@ def test_two_balls_feed_the_viewer_websocket():
     poses = [m for m in messages if m["type"] == "pose"]
     for ball, name in [(0, "head"), (1, "hand")]:
         mine = [m for m in poses if m["ball"] == ball]
-        # 30 Hz per ball over 1 s (within a message), with counters of every estimate.
-        assert 25 <= len(mine) <= 32, len(mine)
+        # 30 Hz per ball while it is tracked (within a message; both balls are acquired from
+        # nothing first), with counters of every estimate.
+        span_s = mine[-1]["t_s"] - mine[0]["t_s"]
+        assert span_s > 1.0 and abs(len(mine) - 1 - 30.0 * span_s) <= 3, (len(mine), span_s)
         last = mine[-1]
         assert last["name"] == name and last["locked"] and last["estimates"] > 500
         assert last["estimates"] > 10 * last["sent"]

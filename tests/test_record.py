@@ -16,7 +16,8 @@ TOPICS = {"/hiball/metadata", "/hiball/measurement", "/hiball/estimate", "/hibal
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     path = tmp_path_factory.mktemp("rec") / "session.mcap"
-    argv = ["serve", "--path", "walk", "--duration", "0.5", "--vrpn-port", "0", "--record", str(path), "--json"]
+    # From nothing: acquisition first (≈ 0.3 s), then tracking.
+    argv = ["serve", "--path", "walk", "--duration", "1.5", "--vrpn-port", "0", "--record", str(path), "--json"]
     assert cli.main(argv) == 0
     return path
 
@@ -61,7 +62,24 @@ def test_replay_with_the_recorded_tuning_is_bit_for_bit(recording, capsys):
     assert r["position_rms_m"] == 0.0 and not r["config_changed"]
 
 
-def test_replay_with_another_tuning_reports_the_difference(recording, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def privileged_recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rec") / "privileged.mcap"
+    argv = ["serve", "--path", "walk", "--duration", "0.5", "--start-from-truth", "--vrpn-port", "0", "--record", str(path), "--json"]
+    assert cli.main(argv) == 0
+    return path
+
+
+def test_another_tuning_is_refused_on_a_session_acquired_from_nothing(recording, tmp_path, capsys):
+    tuning = tmp_path / "tuning.json"
+    tuning.write_text(json.dumps({"format": "hiball-tuning", "version": 1, "tracker": {"filter": {"gate_chi2": 4.0}}}))
+    assert cli.main(["replay", str(recording), "--tuning", str(tuning)]) == 2
+    err = capsys.readouterr().err
+    assert "acquired from nothing" in err and "--start-from-truth" in err and str(recording) in err
+
+
+def test_replay_with_another_tuning_reports_the_difference(privileged_recording, tmp_path, capsys):
+    recording = privileged_recording
     tuning = tmp_path / "tuning.json"
     tuning.write_text(json.dumps({"format": "hiball-tuning", "version": 1, "tracker": {"filter": {"gate_chi2": 4.0, "position_noise_m2_per_s3": [40.0, 40.0, 40.0]}}}))
     assert cli.main(["replay", str(recording), "--tuning", str(tuning)]) == 0
@@ -108,10 +126,11 @@ def test_a_killed_server_leaves_a_recording_that_replays(tmp_path):
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 60
-        # wait until well past the metadata and the first LED snapshot (~0.7 MB)
-        while time.time() < deadline and (not path.exists() or path.stat().st_size < 2_000_000):
+        # wait until well past the metadata, the first LED snapshot (~0.7 MB) and acquisition's
+        # measurements (the run starts from nothing)
+        while time.time() < deadline and (not path.exists() or path.stat().st_size < 3_000_000):
             time.sleep(0.05)
-        assert path.exists() and path.stat().st_size >= 2_000_000, "the recording did not grow"
+        assert path.exists() and path.stat().st_size >= 3_000_000, "the recording did not grow"
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)

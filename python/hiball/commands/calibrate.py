@@ -57,7 +57,9 @@ def run(args: argparse.Namespace) -> int:
     cfg = cal.BenchConfig(seed=cal.lab_bench_config(args.seed).seed, **kw)
     if args.progress and sys.stderr.isatty():
         print("calibrating 26 views on the simulated bench ...", file=sys.stderr, flush=True)
-    result = cal.calibrate(optics, cfg, ball)
+    from ._checks import interruptible
+
+    result = interruptible(cal.calibrate, optics, cfg, ball)  # on a helper thread: Ctrl-C stops it at once
     # The file records what it belongs to: this lab seed's ball 0.
     from .. import _hiball
     from ..fileio import write_text_atomic

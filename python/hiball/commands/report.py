@@ -37,7 +37,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    data = report.build_report(args.out, duration_s=args.duration, seed=args.seed, coupon=args.coupon, grid_step_m=args.grid_step)
+    from ._checks import interruptible
+
+    # On a helper thread, so that Ctrl-C stops the runs at once (the folder is made only when
+    # the report is written).
+    data = interruptible(report.build_report, args.out, duration_s=args.duration, seed=args.seed, coupon=args.coupon, grid_step_m=args.grid_step)
     if args.json:
         out = {k: v for k, v in data.items() if k not in ("figures", "html")}
         out["figures"] = sorted(data["figures"])

@@ -190,6 +190,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--http-port", type=port_int, default=8080, metavar="PORT", help="the live viewer's HTTP/WebSocket port (default: 8080; 0 picks a free one, printed at start-up)")
     p.add_argument("--no-viewer", dest="viewer", action="store_false", help="serve VRPN only, no HTTP port")
     p.add_argument("--display-rate", type=positive_float, default=60.0, metavar="HZ", help="viewer pose messages per ball per second (default: 60)")
+    p.add_argument("--start-from-truth", action="store_true", help="with the simulated lab: start each tracker from the simulator's true pose (plus a small error) instead of acquiring it from nothing (§5.5), the privileged start for studies (a recording of it can be replayed with another tuning)")
     p.add_argument("--vrpn-device", default="Tracker0", metavar="NAME", help="VRPN device name (default: Tracker0)")
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--record", type=output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
@@ -228,6 +229,9 @@ def run(args: argparse.Namespace) -> int:
             print("hiball serve: error: --site: a replay uses the recorded site; give --device sim or tcp://HOST:PORT", file=sys.stderr)
             return 2
         args.site_info, args.site_ceiling = apply_site(args, simulated=args.device == "sim")
+    if args.start_from_truth and args.device != "sim":
+        print("hiball serve: error: --start-from-truth: only the simulated lab (--device sim) knows the true pose", file=sys.stderr)
+        return 2
     if args.device.startswith("tcp://") and args.camera_file is None and args.site_info is None:
         print(f"hiball serve: error: {NO_CAMERA_ERROR.format(device=args.device)}", file=sys.stderr)
         return 2
@@ -358,7 +362,7 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
         the_lab,
         server,
         json.dumps(lab_mod.tracker_config(**dict(site["tracker"] if site is not None else {}, seed=int(args.seed)))),
-        json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed), **({"camera": args.camera} if args.camera else {}))),
+        json.dumps(lab_mod.run_options(duration_s=duration, seed=int(args.seed), **({"camera": args.camera} if args.camera else {}), **({"start_from_truth": True} if args.start_from_truth else {}))),
         record=args.record,
         web=web,
         ball_names=names,

@@ -289,7 +289,7 @@ def run_path(
         "seed": int(seed),
         "led_error_mm": float(lab_cfg["led_error_sigma_m"]) * 1e3,
         "use_autocal": bool(use_autocal),
-        "autocal_min_baseline_m": tracker.get("autocal_min_baseline_m"),
+        "autocal_min_baseline_m": lab_mod.tracker_config(**tracker)["autocal_min_baseline_m"],
         "layout": layout,
         "filter_models": list(lab_mod.tracker_config(**tracker)["multiple_model"]["noise_scales"]),
         "camera": (camera or lab_mod.run_options()["camera"]) if camera_file is None else f"file:{camera_file}",

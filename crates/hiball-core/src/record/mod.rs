@@ -767,6 +767,19 @@ pub fn replay(rec: &Recording, config: Option<TrackerConfig>, ceiling: Option<Ce
     let mut report = ReplayReport { config_changed, truncated: rec.truncated.clone(), ..ReplayReport::default() };
     let acquired = rec.metadata.cold_start || rec.metadata.acquire.is_some() || rec.events.iter().any(|e| matches!(e, Event::Measurement(m) if m.acquisition));
     if acquired {
+        if config_changed {
+            // Acquisition chose its measurements with the recorded filter (its verification is a
+            // SCAAT filter too), so under another tuning the recorded answers stop matching the
+            // requests and the comparison would be of different runs, not of two tunings.
+            return Err(Error::invalid(
+                "tuning",
+                format!(
+                    "{}: this session was acquired from nothing (§5.5), and acquisition's measurements depend on the filter, so another tuning cannot be replayed on it; \
+                     record with `hiball serve --start-from-truth` to compare tunings on the same measurements",
+                    rec.source
+                ),
+            ));
+        }
         // Acquisition's cycles have no estimate of their own: only the whole loop, served the
         // recorded measurements as a device, reproduces them.
         let (measurements, out) = replay_as_device(rec, &mut tracker)?;
