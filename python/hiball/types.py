@@ -1,0 +1,541 @@
+"""The types of the Python API's results, for editors, notebooks and ``mypy --strict``.
+
+Every result that the extension (``hiball._hiball``) or the Python layer returns as a dict is one
+of these :class:`~typing.TypedDict` classes: still a plain ``dict`` at run time (``run["t_s"]``,
+``json.dumps(run)`` and ``dict(run)`` work as before), but an editor knows its keys and the type
+of each value. Arrays are ``numpy`` arrays typed with :mod:`numpy.typing`: ``F64Array`` is
+``NDArray[np.float64]``, and so on. Shapes are in each key's comment (N estimates, L LEDs).
+
+Units follow the names: ``_m`` metres, ``_s`` seconds, ``_rad`` radians, ``_mm`` millimetres.
+Quaternions are Hamilton, written ``x y z w`` (w last).
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NotRequired, TypeAlias, TypedDict, Union
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "AcquireResult",
+    "AgcFactors",
+    "BoolArray",
+    "CameraKind",
+    "CibCaps",
+    "CibDeviceStats",
+    "CibTrackResult",
+    "F64Array",
+    "GapInfo",
+    "GapReport",
+    "I8Array",
+    "I64Array",
+    "JsonValue",
+    "MeanMax",
+    "Measurement",
+    "MeasurementBatch",
+    "MotionStats",
+    "NoiseBudget",
+    "Placement",
+    "RawReadings",
+    "Recording",
+    "RecordingRaw",
+    "RecordSummary",
+    "RejectedByReason",
+    "ReplayReport",
+    "RunLog",
+    "RunMetrics",
+    "ScenarioCheck",
+    "ScenarioReport",
+    "ScenarioRun",
+    "ScenarioRunRaw",
+    "ServeSummary",
+    "SimulationRun",
+    "SimulationRunRaw",
+    "StepEstimate",
+    "LostLockByReason",
+    "TrackerStats",
+    "U8Array",
+    "U32Array",
+    "VarianceParts",
+    "ViewInfo",
+    "VrpnStats",
+    "WebStats",
+]
+
+F64Array: TypeAlias = NDArray[np.float64]
+I8Array: TypeAlias = NDArray[np.int8]
+I64Array: TypeAlias = NDArray[np.int64]
+U8Array: TypeAlias = NDArray[np.uint8]
+U32Array: TypeAlias = NDArray[np.uint32]
+BoolArray: TypeAlias = NDArray[np.bool_]
+AgcFactors: TypeAlias = F64Array
+
+#: Any value a JSON document holds (parsed by :func:`json.loads`).
+JsonValue: TypeAlias = Union[None, bool, int, float, str, list["JsonValue"], dict[str, "JsonValue"]]
+
+#: The runtime camera model a simulated tracker uses.
+CameraKind: TypeAlias = Literal["calibrated", "fitted-pinhole", "design-pinhole"]
+
+
+# --- the ball -------------------------------------------------------------------------------------
+
+
+class ViewInfo(TypedDict):
+    """One of the 26 views (``HiBall.views``, §4.1)."""
+
+    id: int
+    lens: int
+    lepd: int
+    primary: bool
+
+
+# --- the sensor -----------------------------------------------------------------------------------
+
+
+class RawReadings(TypedDict):
+    """Accumulated dark-light-dark counts (``sensor_simulate_readings``, §5.2): (N, 4) int64 per
+    phase (channels x+, x−, y+, y−) and the integrations per row (N,)."""
+
+    dark_before: I64Array
+    light: I64Array
+    dark_after: I64Array
+    integrations: U32Array
+
+
+class VarianceParts(TypedDict):
+    """The parts of one coordinate's predicted variance, m² (§6.2.1)."""
+
+    shot_signal_m2: float
+    shot_background_m2: float
+    sheet_johnson_m2: float
+    amp_voltage_m2: float
+    feedback_johnson_m2: float
+    quantisation_m2: float
+    flicker_residual_m2: float
+    total_m2: float
+
+
+class NoiseBudget(TypedDict):
+    """The noise budget of one spot (``sensor_noise_budget``)."""
+
+    u: VarianceParts
+    v: VarianceParts
+    strength: float
+    snr: list[float]
+
+
+# --- measurements ---------------------------------------------------------------------------------
+
+
+class Measurement(TypedDict):
+    """One measurement (``Lab.measure``, ``CibHost.measure``, §5.3): ``uv_m`` and ``var_uv_m2``
+    are ``None`` unless the outcome is ``"seen"``."""
+
+    t_s: float
+    duration_s: float
+    outcome: Literal["seen", "not_seen", "saturated"]
+    uv_m: list[float] | None
+    var_uv_m2: list[float] | None
+    strength: float
+    dark_before: list[int]
+    light: list[int]
+    dark_after: list[int]
+    integrations: int
+
+
+class MeasurementBatch(TypedDict):
+    """Many measurements as arrays (``measure_many``): ``outcome`` 0 seen, 1 not seen,
+    2 saturated; ``uv_m`` and ``var_uv_m2`` (N, 2), NaN unless seen. ``wall_seconds`` only over
+    the CIB."""
+
+    t_s: F64Array
+    outcome: I8Array
+    uv_m: F64Array
+    var_uv_m2: F64Array
+    strength: F64Array
+    wall_seconds: NotRequired[float]
+
+
+# --- motion ---------------------------------------------------------------------------------------
+
+
+class GapInfo(TypedDict):
+    """One capture drop-out."""
+
+    start_s: float
+    end_s: float
+    duration_s: float
+    action: Literal["bridged", "split"]
+
+
+class GapReport(TypedDict):
+    """What was done with a path's drop-outs (``detect_gaps``, ``handle_gaps``)."""
+
+    median_dt_s: float
+    threshold_s: float
+    gaps: list[GapInfo]
+    segments: list[tuple[float, float]]
+    kept_segment: int | None
+    samples_inserted: int
+    bridged: int
+    split: int
+    longest_gap_s: float
+    summary: str
+
+
+class Placement(TypedDict):
+    """How a recorded path was placed in the lab (``place_in_lab``)."""
+
+    up_axis: str
+    world_rotation_xyzw: list[float]
+    translation_m: list[float]
+    body_from_ball_xyzw: list[float]
+    body_from_ball_angle_deg: float
+    source_centre_xy_m: list[float]
+    ceiling_shift_m: float
+    mean_tilt_deg: float
+    max_tilt_deg: float
+    height_range_m: list[float]
+
+
+class MotionStats(TypedDict):
+    """Speed and turn-rate statistics of a path (``motion_stats``)."""
+
+    duration_s: float
+    rate_hz: float
+    speed_rms_m_s: float
+    speed_max_m_s: float
+    turn_rate_rms_deg_s: float
+    turn_rate_max_deg_s: float
+    height_min_m: float
+    height_max_m: float
+    drop_outs: int
+
+
+# --- tracking -------------------------------------------------------------------------------------
+
+
+class LostLockByReason(TypedDict):
+    """Lock losses by the lock monitor's reason."""
+
+    coasting: int
+    uncertain: int
+    geometry: int
+    innovations: int
+    misses: int
+
+
+class RejectedByReason(TypedDict):
+    """Readings the filter refused, by reason."""
+
+    invalid: int
+    out_of_range: int
+    behind_view: int
+    gate: int
+    numerical: int
+
+
+class TrackerStats(TypedDict):
+    """The tracker's counters (``Tracker.stats``, a run's ``stats``)."""
+
+    measurements: int
+    not_seen: int
+    saturated: int
+    no_candidate: int
+    lost_lock: int
+    lost_lock_by_reason: LostLockByReason
+    acquisitions: int
+    acquisitions_locked: int
+    relocked_by_probation: int
+    tracker_time_unlocked_s: float
+    updates: int
+    rejected_by_reason: RejectedByReason
+    rejected: int
+
+
+class StepEstimate(TypedDict):
+    """The estimate after one measurement cycle (``Tracker.step``, §5.3)."""
+
+    t_s: float
+    ball: int
+    position_m: list[float]
+    quat_xyzw: list[float]
+    kind: str
+    kind_code: int
+    view: int | None
+    led: int | None
+    locked: bool
+    lock_loss: str | None
+    position_std_m: float
+    geometry_position_std_m: float
+    innovation_mahalanobis2: float
+
+
+class RunLog(TypedDict):
+    """Every estimate of a closed-loop run beside the simulator's truth, N rows. ``kind``: 0
+    updated, 1 rejected, 2 not seen, 3 saturated, 4 no candidate."""
+
+    t_s: F64Array
+    ball: U8Array
+    position_m: F64Array  # (N, 3)
+    quat_xyzw: F64Array  # (N, 4)
+    true_position_m: F64Array  # (N, 3)
+    true_quat_xyzw: F64Array  # (N, 4)
+    kind: U8Array
+    locked: BoolArray
+    position_std_m: F64Array
+    geometry_std_m: F64Array
+    view: U8Array
+    led: U32Array
+    innovation_mahalanobis2: F64Array
+
+
+class MeanMax(TypedDict):
+    """A mean and a largest value (``None`` when there was nothing to average)."""
+
+    mean: float | None
+    max: float | None
+
+
+class RunMetrics(TypedDict):
+    """The lock figures of a run, from its ``locked`` flags."""
+
+    acquisitions: int
+    acquisitions_locked: int
+    time_to_lock_s: MeanMax
+    unlocked_intervals: int
+    time_unlocked_s: float
+    unlocked_at_end: int
+    max_error_while_locked_mm: float | None
+    locked_fraction: float
+
+
+class SimulationRunRaw(RunLog):
+    """What the extension's ``simulate`` returns: the log, the final LED database (L LEDs) and
+    the run's lock figures as JSON text."""
+
+    run_metrics_json: str
+    stats: TrackerStats
+    led_positions_m: F64Array  # (L, 3)
+    led_updates: U32Array  # (L,)
+    led_database_json: str
+    wall_seconds: float
+
+
+class SimulationRun(RunLog):
+    """A whole closed-loop run (:func:`hiball.lab.simulate`, §6.2.2)."""
+
+    run_metrics: RunMetrics
+    stats: TrackerStats
+    led_positions_m: F64Array  # (L, 3)
+    led_updates: U32Array  # (L,)
+    led_database_json: str
+    wall_seconds: float
+
+
+class ScenarioCheck(TypedDict):
+    """One pass criterion of a fault scenario."""
+
+    what: str
+    value: float | None
+    limit: float
+    passed: bool
+
+
+class ScenarioReport(TypedDict):
+    """A fault scenario's report: its faults, lock figures, checks and verdict."""
+
+    name: str
+    seed: int
+    summary: str
+    criterion: str
+    path: str
+    duration_s: float
+    faults: dict[str, JsonValue]
+    metrics: RunMetrics
+    position_rmse_locked_mm: float | None
+    relock_after_s: list[float | None]
+    checks: list[ScenarioCheck]
+    passed: bool
+
+
+class ScenarioRunRaw(RunLog):
+    """What the extension's ``run_scenario`` returns (the report as JSON text)."""
+
+    report_json: str
+    stats: TrackerStats
+    led_positions_m: F64Array
+    led_updates: U32Array
+    true_led_positions_m: F64Array
+    wall_seconds: float
+
+
+class ScenarioRun(RunLog):
+    """A fault scenario's run (:func:`hiball.lab.run_scenario`)."""
+
+    report: ScenarioReport
+    stats: TrackerStats
+    led_positions_m: F64Array
+    led_updates: U32Array
+    true_led_positions_m: F64Array
+    wall_seconds: float
+
+
+class AcquireResult(TypedDict):
+    """An acquisition from nothing (``acquire``, §5.5); the pose keys only when ``locked``."""
+
+    ball: int
+    started_s: float
+    ended_s: float
+    duration_s: float
+    measurements: int
+    hits: int
+    hypotheses_verified: int
+    patch_measurements: int
+    verify_measurements: int
+    local: bool
+    locked: bool
+    position_m: NotRequired[list[float]]
+    quat_xyzw: NotRequired[list[float]]
+    position_std_m: NotRequired[float]
+    true_position_m: NotRequired[list[float]]
+    true_quat_xyzw: NotRequired[list[float]]
+    position_error_m: NotRequired[float]
+
+
+# --- the interface board --------------------------------------------------------------------------
+
+
+class CibCaps(TypedDict):
+    """An interface board's capabilities (``CibHost.caps``, §4.3)."""
+
+    version: int
+    ports: int
+    tethers: int
+    units_per_tether: int
+    balls: int
+    window: int
+    max_integrations: int
+    num_leds: int
+
+
+#: A simulated board's counters (``CibDevice.stats``): counts, per-port counts and the receive
+#: counters.
+CibDeviceStats: TypeAlias = dict[str, int | list[int] | dict[str, int]]
+
+
+class CibTrackResult(TypedDict):
+    """A closed loop over the CIB (``cib_track``): estimates beside the truth and the link's
+    counters."""
+
+    t_s: F64Array
+    ball: U8Array
+    position_m: F64Array
+    quat_xyzw: F64Array
+    true_position_m: F64Array
+    kind: U8Array
+    locked: BoolArray
+    link: dict[str, int]
+
+
+# --- servers --------------------------------------------------------------------------------------
+
+
+class VrpnStats(TypedDict):
+    """A VRPN server's counters."""
+
+    clients: int
+    clients_total: int
+    clients_dropped: int
+    reports_published: int
+    reports_dropped: int
+    bad_requests: int
+
+
+class WebStats(TypedDict):
+    """The live viewer's server's counters."""
+
+    http_requests: int
+    http_errors: int
+    ws_clients: int
+    ws_clients_total: int
+    ws_clients_dropped: int
+    messages_broadcast: int
+    messages_sent: int
+
+
+class RecordSummary(TypedDict):
+    """What a recorder wrote."""
+
+    measurements: int
+    estimates: int
+    led_snapshots: int
+    bytes: int
+
+
+class ServeSummary(TypedDict):
+    """A real-time serving session (``serve_simulation``)."""
+
+    steps: int
+    published: int
+    unlocked: int
+    sim_duration_s: float
+    max_lag_s: float
+    stopped: bool
+    record: NotRequired[RecordSummary]
+
+
+# --- recordings -----------------------------------------------------------------------------------
+
+
+class _RecordedEstimates(TypedDict):
+    t_s: F64Array
+    ball: U8Array
+    position_m: F64Array  # (N, 3)
+    quat_xyzw: F64Array  # (N, 4)
+    kind: U8Array
+    locked: BoolArray
+
+
+class RecordingRaw(_RecordedEstimates):
+    """A recording as the extension reads it (``read_recording``): metadata as JSON text."""
+
+    metadata: str
+    measurements: int
+    led_snapshots: int
+    truncated: str | None
+
+
+class Recording(_RecordedEstimates):
+    """A recording (:func:`hiball.record.read`), its metadata parsed."""
+
+    metadata: dict[str, JsonValue]
+    measurements: int
+    led_snapshots: int
+    truncated: str | None
+
+
+class ReplayReport(TypedDict):
+    """A recording replayed through the filter (``replay_recording``), compared with the
+    recorded estimates, and the replayed estimates."""
+
+    measurements: int
+    estimates: int
+    identical: int
+    first_difference_t_s: float | None
+    position_rms_m: float
+    position_max_m: float
+    orientation_rms_rad: float
+    orientation_max_rad: float
+    kind_changed: int
+    locked_recorded: int
+    locked_replayed: int
+    config_changed: bool
+    truncated: str | None
+    replayed_t_s: F64Array
+    replayed_ball: U8Array
+    replayed_position_m: F64Array
+    replayed_quat_xyzw: F64Array
+    replayed_kind: U8Array
+    replayed_locked: BoolArray
