@@ -153,7 +153,8 @@ def view_directions(ball: HiBall, view: int, spacing_rad: float, half_width_fov:
     x = np.arange(-n, n + 1) * step
     gx, gy = np.meshgrid(x, x, indexing="ij")
     d = axis[None, :] + gx.reshape(-1, 1) * e1 + gy.reshape(-1, 1) * e2
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
+    result: np.ndarray = d / np.linalg.norm(d, axis=1, keepdims=True)
+    return result
 
 
 def measure_view(
@@ -230,7 +231,8 @@ def fit_dlt(points: np.ndarray, uv: np.ndarray) -> np.ndarray:
         if not s[-2] > 1e-12 * s[0]:
             raise ValueError("DLT is degenerate (rank-deficient design)")
         m = vt[-1].reshape(3, 4)
-        return np.linalg.inv(t2) @ m @ t3
+        result: np.ndarray = np.linalg.inv(t2) @ m @ t3
+        return result
 
     v = solve(np.ones(len(x)))
     for _ in range(2):
@@ -240,7 +242,8 @@ def fit_dlt(points: np.ndarray, uv: np.ndarray) -> np.ndarray:
     cz = np.c_[p, np.ones(len(p))] @ v[2]
     if np.median(cz) < 0:
         v = -v
-    return v
+    result: np.ndarray = v
+    return result
 
 
 def fit_with_centre(points: np.ndarray, uv: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -285,7 +288,8 @@ def fit_with_centre(points: np.ndarray, uv: np.ndarray, centre: np.ndarray) -> n
         _, s, vt = np.linalg.svd(a, full_matrices=False)
         if not s[-2] > 1e-12 * s[0]:
             raise ValueError("the fit is degenerate (rank-deficient design)")
-        return np.linalg.inv(t2) @ vt[-1].reshape(3, 3) @ t3
+        result: np.ndarray = np.linalg.inv(t2) @ vt[-1].reshape(3, 3) @ t3
+        return result
 
     m = solve(np.ones(len(qn)))
     m = solve(1.0 / np.abs(q @ m[2]))
@@ -293,13 +297,15 @@ def fit_with_centre(points: np.ndarray, uv: np.ndarray, centre: np.ndarray) -> n
     v = v / np.linalg.norm(v[2, :3])
     if np.median(np.c_[p, np.ones(len(p))] @ v[2]) < 0:
         v = -v
-    return v
+    result: np.ndarray = v
+    return result
 
 
 def project(v: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Ideal sensor coordinates (N, 2) of points (N, 3) through the 3×4 matrix ``v``."""
     c = np.c_[points, np.ones(len(points))] @ v.T
-    return c[:, :2] / c[:, 2:3]
+    result: np.ndarray = c[:, :2] / c[:, 2:3]
+    return result
 
 
 def scan_convert(uv_measured: np.ndarray, deviation: np.ndarray, active_side_m: float) -> np.ndarray:

@@ -26,11 +26,12 @@ from typing import Any
 
 from ._hiball import CibDevice, CibHost, cib_track
 from .lab import Lab, run_options, tracker_config
+from .types import CibTrackResult
 
 __all__ = ["CibDevice", "CibHost", "track"]
 
 
-def track(the_lab: Lab, host: CibHost, tracker: dict[str, Any] | None = None, **options: Any) -> dict[str, Any]:
+def track(the_lab: Lab, host: CibHost, tracker: dict[str, Any] | None = None, **options: Any) -> CibTrackResult:
     """Run the closed loop through ``host`` for ``duration_s`` seconds of device time, the
     tracker built from ``the_lab`` exactly as :func:`hiball.lab.simulate` builds it (start pose,
     camera models); ``the_lab`` is never measured, its truth only scores the estimates.

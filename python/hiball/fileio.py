@@ -38,7 +38,10 @@ def write_atomic(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     data = text.encode("utf-8")
-    write_atomic(path, lambda f: f.write(data))
+    def write(f: IO[bytes]) -> None:
+        f.write(data)
+
+    write_atomic(path, write)
 
 
 def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int = 150) -> None:

@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from . import motion
+from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
 from ._hiball import (
     Ceiling,
     Lab,
@@ -117,7 +118,8 @@ def default_room(
     def step(a: np.ndarray, grow: bool) -> np.ndarray:
         p = np.pad(a, 1, constant_values=not grow)
         nb = [p[1:-1, 1:-1], p[:-2, 1:-1], p[2:, 1:-1], p[1:-1, :-2], p[1:-1, 2:]]
-        return np.logical_or.reduce(nb) if grow else np.logical_and.reduce(nb)
+        out: np.ndarray = np.logical_or.reduce(nb) if grow else np.logical_and.reduce(nb)
+        return out
 
     grown = covered
     for _ in range(k):
@@ -225,7 +227,7 @@ def simulate(
     led_database: str | os.PathLike[str] | None = None,
     camera_model: Any = None,
     **options: Any,
-) -> dict[str, Any]:
+) -> SimulationRun:
     """Run the whole closed loop in Rust (one call): the tracker drives ``the_lab`` for
     ``duration_s`` simulated seconds. ``tracker`` is a (partial) :func:`tracker_config`;
     ``led_database`` a file saved by an earlier run (``--out``/``leds.json``) to start from what
@@ -246,9 +248,9 @@ def simulate(
     if led_database is not None:
         with open(led_database, encoding="utf-8") as f:
             db_json = f.read()
-    out = _simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model)
+    out: dict[str, Any] = dict(_simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model))
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
-    return out
+    return cast(SimulationRun, out)
 
 
 def set_faults(
@@ -280,7 +282,7 @@ def scenarios() -> dict[str, dict[str, str]]:
     return {name: {"summary": summary, "criterion": criterion} for name, summary, criterion in scenario_list()}
 
 
-def run_scenario(name: str, seed: int = 1) -> dict[str, Any]:
+def run_scenario(name: str, seed: int = 1) -> ScenarioRun:
     """Run the fault scenario ``name`` (see :func:`scenarios`) with ``seed``, in Rust: the
     simulated lab acts out the scenario's faults (occlusions, dead LEDs, a bumped panel, wild
     readings, a blackout) and the tracker, with acquisition on, must cope. Returns the log arrays
@@ -290,9 +292,9 @@ def run_scenario(name: str, seed: int = 1) -> dict[str, Any]:
     ``ValueError`` listing the names."""
     if not isinstance(seed, int) or not 0 <= seed < 2**64:
         raise ValueError(f"seed must be an integer in [0, 2^64), got {seed!r}")
-    out = _run_scenario(str(name), int(seed))
+    out: dict[str, Any] = dict(_run_scenario(str(name), int(seed)))
     out["report"] = json.loads(out.pop("report_json"))
-    return out
+    return cast(ScenarioRun, out)
 
 
 def acquire(
@@ -301,7 +303,7 @@ def acquire(
     led_database: str | os.PathLike[str] | None = None,
     ball: int = 0,
     **options: Any,
-) -> dict[str, Any]:
+) -> AcquireResult:
     """Acquire ``ball`` of ``the_lab`` from nothing (paper §5.5), in Rust, on the lab's clock from
     its current time. ``tracker`` is a (partial) :func:`tracker_config`, ``led_database`` an LED
     map saved by an earlier run, other keyword arguments :func:`run_options` (``acquire`` holds
@@ -329,11 +331,11 @@ class Tracker:
         self._lab = the_lab
         self._inner = _Tracker(the_lab, json.dumps(tracker_config(**(tracker or {}))), json.dumps(run_options(**options)))
 
-    def step(self, the_lab: Lab | None = None) -> dict[str, Any]:
+    def step(self, the_lab: Lab | None = None) -> StepEstimate:
         """One measurement cycle; returns the estimate after it."""
         return self._inner.step(the_lab if the_lab is not None else self._lab)
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self) -> TrackerStats:
         """Counters so far."""
         return self._inner.stats()
 
@@ -341,7 +343,7 @@ class Tracker:
         """Current ``(position, quat_xyzw)`` estimate."""
         return self._inner.pose(ball)
 
-    def led_estimates(self) -> tuple[np.ndarray, np.ndarray]:
+    def led_estimates(self) -> tuple[F64Array, U32Array]:
         """Estimated LED positions (N, 3) and update counts (N,)."""
         return self._inner.led_estimates()
 

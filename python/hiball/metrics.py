@@ -137,14 +137,16 @@ def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
 
 def position_error_m(p_est: np.ndarray, p_true: np.ndarray) -> np.ndarray:
     """Euclidean position error per estimate, metres, shape (N,)."""
-    return np.linalg.norm(np.asarray(p_est, float) - np.asarray(p_true, float), axis=-1)
+    result: np.ndarray = np.linalg.norm(np.asarray(p_est, float) - np.asarray(p_true, float), axis=-1)
+    return result
 
 
 def orientation_error_rad(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
     """Geodesic angle between estimated and true orientation per estimate, radians in
     ``[0, pi]``: ``2 atan2(|v|, |w|)`` of ``q_true^-1 q_est`` (stable near zero, unlike acos)."""
     d = quat_mul(quat_conj(q_true), q_est)
-    return 2.0 * np.arctan2(np.linalg.norm(d[..., :3], axis=-1), np.abs(d[..., 3]))
+    result: np.ndarray = 2.0 * np.arctan2(np.linalg.norm(d[..., :3], axis=-1), np.abs(d[..., 3]))
+    return result
 
 
 def cube_points(distance_m: float = DEFAULT_POINT_DISTANCE_M) -> np.ndarray:
@@ -166,7 +168,8 @@ def error_metric_distances(
     qt = np.asarray(q_true, float)[:, None, :]
     est = quat_rotate(qe, c) + np.asarray(p_est, float)[:, None, :]
     tru = quat_rotate(qt, c) + np.asarray(p_true, float)[:, None, :]
-    return np.linalg.norm(est - tru, axis=-1)
+    result: np.ndarray = np.linalg.norm(est - tru, axis=-1)
+    return result
 
 
 def error_metric(

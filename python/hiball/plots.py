@@ -90,8 +90,10 @@ def _centroid(poly: np.ndarray) -> np.ndarray:
     cross = x * yn - xn * y
     area = cross.sum() / 2
     if abs(area) < 1e-12:
-        return poly.mean(axis=0)
-    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6 * area)
+        result: np.ndarray = poly.mean(axis=0)
+        return result
+    result: np.ndarray = np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6 * area)
+    return result
 
 
 def draw_view_footprints(

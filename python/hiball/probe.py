@@ -131,7 +131,8 @@ def _rotation_matrices(quat_xyzw: np.ndarray) -> np.ndarray:
 
 def tip_in_world(position_m: np.ndarray, quat_xyzw: np.ndarray, tip_in_ball_m: np.ndarray = TIP_IN_BALL_M) -> np.ndarray:
     """The tip ``world_from_ball * tip_in_ball`` for poses ``(N, 3)``, ``(N, 4)`` xyzw, metres."""
-    return np.asarray(position_m, float) + metrics.quat_rotate(np.asarray(quat_xyzw, float), np.broadcast_to(np.asarray(tip_in_ball_m, float), np.shape(position_m)))
+    result: np.ndarray = np.asarray(position_m, float) + metrics.quat_rotate(np.asarray(quat_xyzw, float), np.broadcast_to(np.asarray(tip_in_ball_m, float), np.shape(position_m)))
+    return result
 
 
 # --- pivot calibration --------------------------------------------------------------------------
@@ -217,7 +218,8 @@ def _min_jerk(s: np.ndarray) -> np.ndarray:
     """The minimum-jerk profile from 0 to 1 over ``s`` in [0, 1] (zero velocity and acceleration
     at both ends; Flash & Hogan 1985, the shape of a human reach)."""
     s = np.clip(s, 0.0, 1.0)
-    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+    result: np.ndarray = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+    return result
 
 
 def _band_noise(n: int, dims: int, band_hz: tuple[float, float], std: float, rng: np.random.Generator, rate_hz: float = RATE_HZ) -> np.ndarray:
@@ -323,7 +325,8 @@ class Session:
     @property
     def holes_in_world_m(self) -> np.ndarray:
         """The ideal holes in the world (27, 3), metres."""
-        return self.holes_in_coupon_m @ self.world_from_coupon_R.T + self.world_from_coupon_t
+        result: np.ndarray = self.holes_in_coupon_m @ self.world_from_coupon_R.T + self.world_from_coupon_t
+        return result
 
     def trajectory(self) -> Any:
         """The path as a :class:`hiball.motion.Trajectory` (what :class:`hiball.lab.Lab` takes)."""

@@ -21,19 +21,20 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any
+from typing import Any, cast
 
 from ._hiball import read_recording, replay_recording
+from .types import Recording, ReplayReport
 
 __all__ = ["read", "read_recording", "replay", "replay_recording", "tracker_config_with"]
 
 
-def read(path: str | os.PathLike[str], allow_truncated: bool = False) -> dict[str, Any]:
+def read(path: str | os.PathLike[str], allow_truncated: bool = False) -> Recording:
     """The recording at ``path`` (see :func:`hiball._hiball.read_recording`), with its
     ``metadata`` parsed into a dict."""
-    rec = read_recording(os.fspath(path), allow_truncated)
+    rec: dict[str, Any] = dict(read_recording(os.fspath(path), allow_truncated))
     rec["metadata"] = json.loads(rec["metadata"])
-    return rec
+    return cast(Recording, rec)
 
 
 def tracker_config_with(recorded: dict[str, Any], tuning: dict[str, Any]) -> dict[str, Any]:
@@ -48,7 +49,7 @@ def replay(
     path: str | os.PathLike[str],
     tuning: dict[str, Any] | str | os.PathLike[str] | None = None,
     allow_truncated: bool = True,
-) -> dict[str, Any]:
+) -> ReplayReport:
     """Replay the recording at ``path`` through the filter, with its own configuration or with
     ``tuning`` (a fragment, or a tuning file) applied over it, and compare the estimates."""
     path = os.fspath(path)

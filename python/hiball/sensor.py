@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._hiball import (
     SENSOR_CHANNELS as CHANNELS,
@@ -37,6 +38,7 @@ from ._hiball import sensor_interpret as _interpret
 from ._hiball import sensor_led_on_time_s as _led_on_time_s
 from ._hiball import sensor_noise_budget as _noise_budget
 from ._hiball import sensor_simulate_readings as _simulate_readings
+from .types import F64Array, I8Array, I64Array, NoiseBudget, RawReadings
 
 __all__ = [
     "CHANNELS",
@@ -54,7 +56,7 @@ __all__ = [
 ]
 
 
-def default_params() -> dict[str, Any]:
+def default_params() -> dict[str, float]:
     """The default sensor parameters as a ``{name: value}`` dict (units in the names)."""
     return SensorParams().to_dict()
 
@@ -67,7 +69,7 @@ def simulate_readings(
     led_current_a: float = 2.0,
     integrations: int = 4,
     seed: int = 0,
-) -> dict[str, np.ndarray]:
+) -> RawReadings:
     """Simulate one dark-light-dark reading per row.
 
     ``uv``: (N, 2) spot centroids on the LEPD, metres from the centre of the active area.
@@ -90,8 +92,8 @@ def simulate_readings(
 
 
 def interpret(
-    raw: dict[str, Any], params: SensorParams | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    raw: RawReadings, params: SensorParams | None = None
+) -> tuple[F64Array, F64Array, F64Array, I8Array]:
     """The host's chain over a batch of raw readings (as from :func:`simulate_readings`).
 
     Returns ``(strength, uv, var_uv, outcome)``: strength (N,) net counts per integration over
@@ -99,11 +101,11 @@ def interpret(
     :data:`OUTCOME_SEEN`, :data:`OUTCOME_NOT_SEEN` or :data:`OUTCOME_SATURATED`.
     """
 
-    def counts(name: str) -> np.ndarray:
-        return np.ascontiguousarray(np.asarray(raw[name], dtype=np.int64).reshape(-1, CHANNELS))
+    def counts(a: ArrayLike) -> I64Array:
+        return np.ascontiguousarray(np.asarray(a, dtype=np.int64).reshape(-1, CHANNELS))
 
     ints = np.ascontiguousarray(np.asarray(raw["integrations"], dtype=np.uint32).reshape(-1))
-    return _interpret(params, counts("dark_before"), counts("light"), counts("dark_after"), ints)
+    return _interpret(params, counts(raw["dark_before"]), counts(raw["light"]), counts(raw["dark_after"]), ints)
 
 
 def noise_budget(
@@ -112,7 +114,7 @@ def noise_budget(
     current_a: float,
     background_a: float | None = None,
     integrations: int = 4,
-) -> dict[str, Any]:
+) -> NoiseBudget:
     """Predicted variance of u and v split by noise source for one spot (m² per part)."""
     p = params if params is not None else SensorParams()
     if background_a is None:

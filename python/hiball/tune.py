@@ -153,7 +153,8 @@ def default_vector(tracker: dict[str, Any] | None = None) -> np.ndarray:
     shipped defaults), 7 entries."""
     f = lab_mod.tracker_config(**(tracker or {}))["filter"]
     vals = list(f["position_noise_m2_per_s3"]) + list(f["orientation_noise_rad2_per_s3"]) + [f["measurement_variance_floor_m2"]]
-    return np.log10(np.asarray(vals, float))
+    result: np.ndarray = np.log10(np.asarray(vals, float))
+    return result
 
 
 def expand(space: str, x_search: Sequence[float], x_base: Sequence[float]) -> np.ndarray:

@@ -12,7 +12,7 @@ Quaternions are Hamilton, written ``x y z w`` (w last).
 
 from __future__ import annotations
 
-from typing import Literal, NotRequired, TypeAlias, TypedDict, Union
+from typing import Any, Literal, NotRequired, TypeAlias, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,13 +24,14 @@ __all__ = [
     "CameraKind",
     "CibCaps",
     "CibDeviceStats",
+    "CibRxCounters",
     "CibTrackResult",
     "F64Array",
     "GapInfo",
     "GapReport",
     "I8Array",
     "I64Array",
-    "JsonValue",
+    "JsonObject",
     "MeanMax",
     "Measurement",
     "MeasurementBatch",
@@ -71,8 +72,8 @@ U32Array: TypeAlias = NDArray[np.uint32]
 BoolArray: TypeAlias = NDArray[np.bool_]
 AgcFactors: TypeAlias = F64Array
 
-#: Any value a JSON document holds (parsed by :func:`json.loads`).
-JsonValue: TypeAlias = Union[None, bool, int, float, str, list["JsonValue"], dict[str, "JsonValue"]]
+#: A JSON object parsed by :func:`json.loads` (its values are whatever the document holds).
+JsonObject: TypeAlias = dict[str, Any]
 
 #: The runtime camera model a simulated tracker uses.
 CameraKind: TypeAlias = Literal["calibrated", "fitted-pinhole", "design-pinhole"]
@@ -352,7 +353,7 @@ class ScenarioReport(TypedDict):
     criterion: str
     path: str
     duration_s: float
-    faults: dict[str, JsonValue]
+    faults: JsonObject
     metrics: RunMetrics
     position_rmse_locked_mm: float | None
     relock_after_s: list[float | None]
@@ -420,9 +421,31 @@ class CibCaps(TypedDict):
     num_leds: int
 
 
-#: A simulated board's counters (``CibDevice.stats``): counts, per-port counts and the receive
-#: counters.
-CibDeviceStats: TypeAlias = dict[str, int | list[int] | dict[str, int]]
+class CibRxCounters(TypedDict):
+    """A board's receive counters (also sent to the host in PONG)."""
+
+    rx_frames: int
+    rx_crc_errors: int
+    rx_malformed: int
+    rx_out_of_order: int
+    rx_duplicates: int
+
+
+class CibDeviceStats(TypedDict):
+    """A simulated board's counters (``CibDevice.stats``, ``CibDevice.serve``)."""
+
+    connections: int
+    sessions: int
+    rx: CibRxCounters
+    frames_sent: int
+    bytes_received: int
+    bytes_sent: int
+    measurements: int
+    per_port: list[int]
+    waits: int
+    resent: int
+    naks_sent: int
+    errors_sent: int
 
 
 class CibTrackResult(TypedDict):
@@ -510,7 +533,7 @@ class RecordingRaw(_RecordedEstimates):
 class Recording(_RecordedEstimates):
     """A recording (:func:`hiball.record.read`), its metadata parsed."""
 
-    metadata: dict[str, JsonValue]
+    metadata: JsonObject
     measurements: int
     led_snapshots: int
     truncated: str | None

@@ -188,7 +188,8 @@ def panel_rectangles(positions_xy: np.ndarray, panel_of: np.ndarray) -> np.ndarr
     np.minimum.at(out[:, 1], panel_of, cells[:, 1])
     np.maximum.at(out[:, 2], panel_of, cells[:, 2])
     np.maximum.at(out[:, 3], panel_of, cells[:, 3])
-    return out[np.isfinite(out).all(axis=1)]
+    result: np.ndarray = out[np.isfinite(out).all(axis=1)]
+    return result
 
 
 # --------------------------------------------------------------------------------------- the lab

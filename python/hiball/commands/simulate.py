@@ -126,7 +126,7 @@ def is_stationary(info: dict[str, Any]) -> bool:
     if info.get("source") == "built-in":
         return info.get("name") == "stationary"
     st = info.get("stats", {})
-    return st.get("speed_max_m_s", 1.0) == 0.0 and st.get("turn_rate_max_deg_s", 1.0) == 0.0
+    return bool(st.get("speed_max_m_s", 1.0) == 0.0 and st.get("turn_rate_max_deg_s", 1.0) == 0.0)
 
 
 def run_path(
