@@ -124,11 +124,12 @@ def analyze(
     settle, edge = metrics.windows(span, settle_s, edge_s)
     keep = t >= t[0] + settle
     t, p, q = t[keep], p[keep], q[keep]
-    pr = qr = None
+    pr: np.ndarray | None = None
+    qr: np.ndarray | None = None
     if truth is not None:
         pr, qr = _at(truth, t)
     if stationary is None:
-        stationary = is_stationary(t, pr, qr, cutoff_hz) if pr is not None else is_stationary(t, p, q, cutoff_hz)
+        stationary = is_stationary(t, pr, qr, cutoff_hz) if pr is not None and qr is not None else is_stationary(t, p, q, cutoff_hz)
     out: dict[str, Any] = {"samples": int(len(t)), "duration_s": float(t[-1] - t[0]), "settle_s": settle, "stationary": bool(stationary), "truth": truth is not None}
     out["rate_hz"] = float((len(t) - 1) / (t[-1] - t[0]))
     # The plain standard deviation, position and orientation against the same reference: with
@@ -157,7 +158,7 @@ def analyze(
     # The figure that applies (§6.1.2): the plain std when still, the high-pass while moving.
     out["noise_position_std_mm"] = out["stationary_std_position_mm"] if stationary else out["highpass_position_mm"]
     out["noise_orientation_std_deg"] = out["stationary_std_orientation_deg"] if stationary else out["highpass_orientation_deg"]
-    if pr is not None:
+    if pr is not None and qr is not None:
         out["position_rmse_mm"] = float(np.sqrt(np.mean(metrics.position_error_m(p, pr) ** 2)) * 1e3)
         out["orientation_rmse_deg"] = math.degrees(float(np.sqrt(np.mean(metrics.orientation_error_rad(q, qr) ** 2))))
     xp, xr = noise_series(t, p, q, pr, qr, bool(stationary), cutoff_hz)

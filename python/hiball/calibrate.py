@@ -493,5 +493,8 @@ def ray_errors_arcsec(
             errs.append(np.arctan2(sinang, cosang) / ARCSEC_RAD)
             kinds.append(np.full(len(p), primary[view]))
     e, k = np.concatenate(errs), np.concatenate(kinds)
-    rms = lambda x: float(np.sqrt(np.mean(x**2)))  # noqa: E731
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(x**2)))
+
     return {"rms": rms(e), "max": float(e.max()), "rms_primary": rms(e[k]), "rms_secondary": rms(e[~k]), "rays": int(len(e))}

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from typing import Any, cast
 
 import numpy as np
@@ -194,7 +195,7 @@ def _check_seed(seed: Any) -> None:
 
 
 def build_lab(
-    path: str | os.PathLike[str] | list[str | os.PathLike[str]] = "stationary",
+    path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] = "stationary",
     duration_s: float = 10.0,
     seed: int = 1,
     ceiling: Ceiling | None = None,
@@ -209,7 +210,7 @@ def build_lab(
     the first ball's path with ``info["balls"]`` listing every ball's."""
     _check_seed(seed)
     ceiling = ceiling if ceiling is not None else Ceiling.unc_default()
-    paths = list(path) if isinstance(path, (list, tuple)) else [path]
+    paths: list[str | os.PathLike[str]] = list(path) if isinstance(path, (list, tuple)) else [cast("str | os.PathLike[str]", path)]
     if not 1 <= len(paths) <= 4:
         raise ValueError(f"path: a CIB serves 1 to 4 HiBalls (§4.3), got {len(paths)}")
     made = [make_path(p, duration_s, int(seed) + i, ceiling) for i, p in enumerate(paths)]

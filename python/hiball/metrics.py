@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from .motion import filtfilt
+from .types import SimulationRun
 
 __all__ = [
     "DEFAULT_POINT_DISTANCE_M",
@@ -407,7 +408,7 @@ def windows(span_s: float, settle_s: float = 1.0, edge_s: float = 1.0) -> tuple[
 
 
 def summarize(
-    run: dict[str, Any],
+    run: SimulationRun | dict[str, Any],
     lab: Any,
     path_is_stationary: bool,
     *,

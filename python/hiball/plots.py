@@ -90,8 +90,8 @@ def _centroid(poly: np.ndarray) -> np.ndarray:
     cross = x * yn - xn * y
     area = cross.sum() / 2
     if abs(area) < 1e-12:
-        result: np.ndarray = poly.mean(axis=0)
-        return result
+        mean: np.ndarray = poly.mean(axis=0)
+        return mean
     result: np.ndarray = np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6 * area)
     return result
 
@@ -104,7 +104,7 @@ def draw_view_footprints(
     primary: Sequence[bool],
     seen: Sequence[np.ndarray],
     ball_xy: Sequence[float],
-    heading_xy: Sequence[float],
+    heading_xy: Sequence[float] | np.ndarray,
     title: str,
     subtitle: str = "",
     panel_rects: np.ndarray | None = None,
@@ -216,7 +216,7 @@ def draw_view_footprints(
             edge = centre + (spot - centre) * (radius / max(float(np.linalg.norm(spot - centre)), 1e-9))
             ax.plot([edge[0], spot[0] - 0.35 * (spot[0] - edge[0])], [edge[1], spot[1] - 0.35 * (spot[1] - edge[1])], color=col, linewidth=0.7, zorder=5)
         taken.append(spot)
-        ax.text(*spot, str(v), ha="center", va="center", fontsize=8.5 if primary[v] else 7.5, fontweight="bold", color=dark, zorder=7, path_effects=outline)
+        ax.text(float(spot[0]), float(spot[1]), str(v), ha="center", va="center", fontsize=8.5 if primary[v] else 7.5, fontweight="bold", color=dark, zorder=7, path_effects=outline)
 
     # The ball: a ring (drawn under the footprints, so the overhead view stays visible inside
     # it) and an arrow along its x axis.

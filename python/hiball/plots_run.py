@@ -134,11 +134,14 @@ def plot_led_error(s: dict[str, Any], path: str, title: str = "", min_updates: i
         c = s.get("led_final_error_rigid_mm", np.full(len(sel), np.nan))[sel]
         hi = float(max(a.max(), b.max()))
         bins = np.linspace(0.0, hi * 1.02 + 1e-9, 50)
-        rms = lambda v: float(np.sqrt(np.mean(v * v)))  # noqa: E731
-        ax.hist(a, bins=bins, alpha=0.55, label=f"initial (design): RMS {rms(a):.2f} mm")
-        ax.hist(b, bins=bins, alpha=0.55, label=f"final (autocalibrated): RMS {rms(b):.2f} mm")
+
+        def rms(v: np.ndarray) -> float:
+            return float(np.sqrt(np.mean(v * v)))
+
+        ax.hist(a, bins=bins.tolist(), alpha=0.55, label=f"initial (design): RMS {rms(a):.2f} mm")
+        ax.hist(b, bins=bins.tolist(), alpha=0.55, label=f"final (autocalibrated): RMS {rms(b):.2f} mm")
         if np.all(np.isfinite(c)):
-            ax.hist(c, bins=bins, histtype="step", color="k", lw=1.0, label=f"final after best-fit rigid motion of the map: RMS {rms(c):.2f} mm")
+            ax.hist(c, bins=bins.tolist(), histtype="step", color="k", lw=1.0, label=f"final after best-fit rigid motion of the map: RMS {rms(c):.2f} mm")
         ax.legend(fontsize=8)
     else:
         ax.text(0.5, 0.5, f"no LED measured {min_updates} times", ha="center", va="center", transform=ax.transAxes)
@@ -184,7 +187,10 @@ def write_run_plots(s: dict[str, Any], out_dir: str, prefix: str = "", label: st
     """All run plots into ``out_dir`` as ``{prefix}position-error.png``,
     ``{prefix}orientation-error.png``, ``{prefix}noise-spectrum.png``, ``{prefix}led-error.png``
     and ``{prefix}top-view.png``. Returns the paths written."""
-    j = lambda name: os.path.join(out_dir, f"{prefix}{name}.png")  # noqa: E731
+
+    def j(name: str) -> str:
+        return os.path.join(out_dir, f"{prefix}{name}.png")
+
     tag = f" — {label}" if label else ""
     files = [
         plot_position_error(s, j("position-error"), f"Position error against the simulator's truth{tag}"),

@@ -562,8 +562,13 @@ def run_coupon(
     ori_err = metrics.orientation_error_rad(q[first], qt[first])
     # The tip's error straight against the truth (before the rigid fit takes out what is common).
     tip_abs = np.linalg.norm(main["measured_m"] - session.holes_in_world_m[session.press_hole - 1], axis=1)
-    mm = lambda v: float(v) * 1e3  # noqa: E731
-    pair = lambda r: {"mean_error_mm": mm(r["mean_error_m"]), "max_error_mm": mm(r["max_error_m"])}  # noqa: E731
+
+    def mm(v: float | np.floating[Any]) -> float:
+        return float(v) * 1e3
+
+    def pair(r: dict[str, Any]) -> dict[str, float]:
+        return {"mean_error_mm": mm(r["mean_error_m"]), "max_error_mm": mm(r["max_error_m"])}
+
     lab_cfg = json.loads(the_lab.config_json())
     return {
         "mean_error_mm": mm(main["mean_error_m"]),

@@ -34,6 +34,7 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Mapping
 from typing import Any, Callable
 
 import numpy as np
@@ -184,7 +185,7 @@ def _plot_innovations(runs: dict[str, np.ndarray]) -> bytes:
     for k, (name, d2) in enumerate(runs.items()):
         d2 = d2[np.isfinite(d2)]
         mean = float(d2.mean()) if len(d2) else float("nan")
-        ax.hist(np.minimum(d2, hi), bins=bins, density=True, histtype="step", lw=1.3, color=f"C{k}", label=f"{name}: {len(d2):,} updates, mean {mean:.2f} (consistent: 2)")
+        ax.hist(np.minimum(d2, hi), bins=bins.tolist(), density=True, histtype="step", lw=1.3, color=f"C{k}", label=f"{name}: {len(d2):,} updates, mean {mean:.2f} (consistent: 2)")
     x = np.linspace(0.0, hi, 400)
     ax.plot(x, 0.5 * np.exp(-x / 2), "k--", lw=1.0, label="chi-square, 2 degrees of freedom")
     ax.set_yscale("log")
@@ -235,7 +236,7 @@ def _plot_psd(report: dict[str, Any]) -> bytes:
 # --- the runs ----------------------------------------------------------------------------------
 
 
-def _traj(run: dict[str, Any], key: str, qkey: str) -> Any:
+def _traj(run: Mapping[str, Any], key: str, qkey: str) -> Any:
     sel = np.asarray(run["ball"]) == 0
     return motion.Trajectory(np.asarray(run["t_s"], float)[sel], np.asarray(run[key], float)[sel], np.asarray(run[qkey], float)[sel])
 

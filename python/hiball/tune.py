@@ -68,6 +68,7 @@ import numpy as np
 
 from . import lab as lab_mod
 from . import metrics
+from .types import TuneEvaluation, TuneResult, TuneRun
 
 __all__ = [
     "LOG10_BOUNDS",
@@ -135,7 +136,7 @@ DEFAULT_SEEDS = (1, 2, 3)
 DEFAULT_DURATION_S = 20.0
 
 
-def tracker_fragment(x_log10: Sequence[float]) -> dict[str, Any]:
+def tracker_fragment(x_log10: Sequence[float] | np.ndarray) -> dict[str, Any]:
     """The :func:`hiball.lab.tracker_config` fragment of a parameter vector (``log10`` of the
     :data:`PARAMETER_NAMES`: 6 entries, the μ only, or 7, the μ and the floor)."""
     x = [float(v) for v in x_log10]
@@ -157,7 +158,7 @@ def default_vector(tracker: dict[str, Any] | None = None) -> np.ndarray:
     return result
 
 
-def expand(space: str, x_search: Sequence[float], x_base: Sequence[float]) -> np.ndarray:
+def expand(space: str, x_search: Sequence[float] | np.ndarray, x_base: Sequence[float] | np.ndarray) -> np.ndarray:
     """The full 7-entry ``log10`` vector of a point ``x_search`` of ``space`` (one value per
     group of :data:`SPACES`, given to every entry of its group); entries no group names keep
     their value in ``x_base``."""
@@ -173,7 +174,7 @@ def expand(space: str, x_search: Sequence[float], x_base: Sequence[float]) -> np
     return out
 
 
-def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any]) -> dict[str, Any]:
+def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any]) -> TuneRun:
     """One whole run of ``path`` with a (partial) tracker configuration; returns its error
     metric (``rms``, ``peak``, mm), position and orientation RMSE, lock losses and wall time."""
     started = time.perf_counter()
@@ -202,7 +203,7 @@ def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any])
     }
 
 
-def _run_metric_args(args: tuple[str, float, int, dict[str, Any]]) -> dict[str, Any]:
+def _run_metric_args(args: tuple[str, float, int, dict[str, Any]]) -> TuneRun:
     return run_metric(*args)
 
 
@@ -225,7 +226,7 @@ def evaluate(
     tracker: dict[str, Any],
     pool: Executor | None = None,
     how: str = "geometric",
-) -> tuple[float, list[dict[str, Any]]]:
+) -> tuple[float, list[TuneRun]]:
     """The objective: the error-metric RMS (mm) of every run of ``paths`` × seeds (``seed``: one
     or several), combined by :func:`aggregate` (``how``), each run in ``pool`` (in this process
     if ``None``). The same seeds at every call are the common random numbers: lab, LED errors,
@@ -256,7 +257,7 @@ def tune(
     space: str = DEFAULT_SPACE,
     how: str = "geometric",
     holdout_duration_s: float | None = None,
-) -> dict[str, Any]:
+) -> TuneResult:
     """Minimise the objective (:func:`evaluate`) over ``log10`` of the parameters of ``space``
     (:data:`SPACES`) with Powell's method (``scipy.optimize.minimize(method="Powell")``, bounded
     by :data:`LOG10_BOUNDS`, initial directions ``step_decades`` along each axis, stopping at
@@ -305,15 +306,15 @@ def tune(
         raise ValueError(f"workers must be a whole number >= 1 (or None: all local cores), got {workers!r}")
     check_paths(list(paths) + list(holdout))
     n_workers = workers or os.cpu_count() or 1
-    history: list[dict[str, Any]] = []
+    history: list[TuneEvaluation] = []
     best = [math.inf]
     client = None
     if scheduler is not None:
         from distributed import Client
 
-        client = Client(scheduler)
-        n_workers = sum(client.nthreads().values())
-        pool_cm: Any = client.get_executor()
+        client = Client(scheduler)  # type: ignore[no-untyped-call]
+        n_workers = sum(client.nthreads().values())  # type: ignore[no-untyped-call]
+        pool_cm: Any = client.get_executor()  # type: ignore[no-untyped-call]
     else:
         pool_cm = ProcessPoolExecutor(
             max_workers=max(1, min(n_workers, max(len(paths) * len(seeds), len(holdout) * len(hold_seeds)))), initializer=_worker_ignores_sigint
@@ -330,7 +331,7 @@ def tune(
                     progress(len(history), value, best[0])
                 return value
 
-            def score(x7: np.ndarray) -> tuple[tuple[float, list], tuple[float, list]]:
+            def score(x7: np.ndarray) -> tuple[tuple[float, list[TuneRun]], tuple[float, list[TuneRun]]]:
                 train = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how)
                 hold = evaluate(holdout, hold_s, hold_seeds, tracker_fragment(x7), pool, how) if holdout else (float("nan"), [])
                 return train, hold
@@ -347,7 +348,7 @@ def tune(
             after_train, after_hold = score(x_best)
     finally:
         if client is not None:
-            client.close()
+            client.close()  # type: ignore[no-untyped-call]
     warnings = holdout_warnings(before_hold[0], after_hold[0])
     return {
         "format": FORMAT,
@@ -435,9 +436,10 @@ class _stopped_on_interrupt:
         return self.pool.__exit__(kind, value, tb)
 
 
-def write_tuning(path: str | os.PathLike[str], result: dict[str, Any]) -> None:
+def write_tuning(path: str | os.PathLike[str], result: TuneResult | dict[str, Any]) -> None:
     """Write a tuning result (:func:`tune`) atomically as JSON."""
-    from .commands.simulate import jsonable, write_text_atomic
+    from .commands.simulate import jsonable
+    from .fileio import write_text_atomic
 
     write_text_atomic(os.fspath(path), json.dumps(jsonable(result), indent=1, allow_nan=False) + "\n")
 

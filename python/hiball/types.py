@@ -56,6 +56,11 @@ __all__ = [
     "StepEstimate",
     "LostLockByReason",
     "TrackerStats",
+    "TuneEvaluation",
+    "TuneOptimizer",
+    "TuneResult",
+    "TuneRun",
+    "TuneScores",
     "U8Array",
     "U32Array",
     "VarianceParts",
@@ -562,3 +567,77 @@ class ReplayReport(TypedDict):
     replayed_quat_xyzw: F64Array
     replayed_kind: U8Array
     replayed_locked: BoolArray
+
+
+# --- tuning ---------------------------------------------------------------------------------------
+
+
+class TuneRun(TypedDict):
+    """One run of a tuning evaluation (:func:`hiball.tune.run_metric`): its error metric (mm);
+    a run that failed has ``error`` and scores as the failed-run value instead of the figures."""
+
+    path: str
+    rms: float
+    peak: float
+    wall_seconds: float
+    position_rmse_mm: NotRequired[float]
+    orientation_rmse_deg: NotRequired[float]
+    lost_lock: NotRequired[int]
+    error: NotRequired[str]
+    seed: NotRequired[int]
+
+
+class TuneScores(TypedDict):
+    """The objective over the training and the held-out paths, with every run."""
+
+    training: float
+    training_runs: list[TuneRun]
+    holdout: float
+    holdout_runs: list[TuneRun]
+
+
+class TuneEvaluation(TypedDict):
+    """One evaluation of the optimiser: the full ``log10`` vector and the objective, mm."""
+
+    x_log10: list[float]
+    value: float
+
+
+class TuneOptimizer(TypedDict):
+    """How Powell's method ended."""
+
+    method: str
+    success: bool
+    message: str
+    iterations: int
+
+
+class TuneResult(TypedDict):
+    """A tuning (:func:`hiball.tune.tune`, §6.2.3), as written to a tuning file."""
+
+    format: str
+    version: int
+    warnings: list[str]
+    tracker: JsonObject
+    parameters: dict[str, float]
+    x_log10: list[float]
+    x0_log10: list[float]
+    space: str
+    searched: list[list[str]]
+    aggregate: str
+    objective: str
+    training_paths: list[str]
+    holdout_paths: list[str]
+    duration_s: float
+    holdout_duration_s: float
+    seeds: list[int]
+    holdout_seeds: list[int]
+    before: TuneScores
+    after: TuneScores
+    evaluations: int
+    optimizer: TuneOptimizer
+    history: list[TuneEvaluation]
+    workers: int
+    cpu_count: int | None
+    scheduler: str | None
+    wall_seconds: float

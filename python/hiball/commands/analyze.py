@@ -18,7 +18,7 @@ from ._checks import input_file, output_file
 from .simulate import _fmt, jsonable, positive_float
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "analyze",
         help="noise of a TUM estimate: stationary std, 2 Hz high-pass, Welch PSD",

@@ -16,6 +16,7 @@ import argparse
 import json
 import sys
 import time
+from typing import Any
 
 from ._checks import output_file
 from .. import calibrate as cal
@@ -24,7 +25,7 @@ from ..ball import CameraModel, HiBall
 from .simulate import _fmt, jsonable, positive_float, seed_int
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "calibrate",
         help="bench-top calibration of the HiBall's 26 views on a simulated goniometer (§5.1)",
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     the_lab, _ = lab_mod.build_lab(path="stationary", duration_s=1.0, seed=args.seed)
     optics = the_lab.true_optics(0)
     ball = HiBall.design()
-    kw = {} if args.led_distance_m is None else {"led_distances_m": tuple(args.led_distance_m)}
+    kw: dict[str, Any] = {} if args.led_distance_m is None else {"led_distances_m": tuple(args.led_distance_m)}
     cfg = cal.BenchConfig(repeats=args.repeats, spacing_arcmin=args.spacing_arcmin, goniometer_sigma_arcsec=args.goniometer_arcsec, seed=args.seed, **kw)
     progress = None
     if args.progress:

@@ -51,7 +51,7 @@ def window_int(text: str) -> int:
     return v
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("cib-device", help="a simulated CIB serving the CIB protocol on a TCP port")
     p.add_argument("--listen", type=listen_address, default=("127.0.0.1", 0), metavar="HOST:PORT", help="address to listen on (default: 127.0.0.1:0, a free port, printed at start-up)")
     p.add_argument("--path", default="walk", metavar="NAME[,NAME...]|FILE.tum", help="each HiBall's motion, comma-separated, up to four (default: walk)")

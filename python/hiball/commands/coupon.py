@@ -17,13 +17,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from .. import probe
 from ._checks import input_file
 from .simulate import _fmt, jsonable, nonnegative_float, seed_int
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "coupon",
         help="the probe's accuracy experiment: pivot calibration and the Boeing coupon's 26 dimples (§6.1.3)",
@@ -43,11 +44,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _pair(r: dict) -> str:
+def _pair(r: dict[str, Any]) -> str:
     return f"mean {_fmt(r['mean_error_mm'])} mm, max {_fmt(r['max_error_mm'])} mm"
 
 
-def table(r: dict) -> str:
+def table(r: dict[str, Any]) -> str:
     """A human summary of :func:`hiball.probe.run_coupon`'s result."""
     pv, tr, s, c = r["pivot"], r["tracking"], r["session"], r["config"]
     tip = ", ".join(f"{v:.2f}" for v in pv["tip_in_ball_mm"])

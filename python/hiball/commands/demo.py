@@ -24,7 +24,8 @@ from typing import Any
 
 from .. import metrics, motion
 from ._checks import interruptible, output_folder, progress_bar
-from .simulate import jsonable, positive_float, run_path, seed_int, write_text_atomic
+from ..fileio import write_text_atomic
+from .simulate import jsonable, positive_float, run_path, seed_int
 
 #: Widest line of the printed tables, characters: longer notes go under a table as footnotes.
 TABLE_WIDTH = 100
@@ -35,7 +36,7 @@ TABLE_WIDTH = 100
 DEMO_PATHS = ("walk", "slow", "vigorous", "stationary")
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "demo",
         help="track every built-in path, compare with the paper, write plots",

@@ -26,7 +26,7 @@ import math
 import os
 import sys
 import time
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -106,7 +106,7 @@ def _grid_step(text: str) -> float:
     return v
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "lab",
         help="summarise the simulated lab (ceiling, HiBall, coverage, view footprints)",
@@ -446,6 +446,10 @@ def _range(lo: float, hi: float, fmt: str, unit: str) -> str:
     return f"{lo:{fmt}}{unit}" if abs(hi - lo) < 1e-12 else f"{lo:{fmt}} .. {hi:{fmt}}{unit}"
 
 
+def _span(lo_hi: Sequence[float], fmt: str, unit: str) -> str:
+    return _range(lo_hi[0], lo_hi[1], fmt, unit)
+
+
 def format_summary(s: dict[str, Any]) -> str:
     c, h, room, sen = s["ceiling"], s["hiball"], s["room"], s["sensor"]
     mm = 1e3
@@ -465,12 +469,12 @@ def format_summary(s: dict[str, Any]) -> str:
         "HiBall (§4.1)",
         f"  views             {h['views']}: {h['primary_views']} primary, {h['secondary_views']} secondary "
         f"({h['secondary_views_top_lens']} through the top lens, {'/'.join(map(str, h['secondary_views_per_other_lens']))} through each other lens)",
-        f"  field of view     {h['min_view_fov_deg']:.2f}° .. {h['max_view_fov_deg']:.2f}° per view (primary {_range(*h['primary_fov_deg'], '.2f', '°')}, "
-        f"secondary {_range(*h['secondary_fov_deg'], '.2f', '°')}); max {'under' if h['max_view_fov_deg'] < 6 else 'NOT under'} 6°",
-        f"  primary spacing   {_range(*h['primary_separation_deg'], '.1f', '°')} between neighbouring primary axes (paper: 57°)",
+        f"  field of view     {h['min_view_fov_deg']:.2f}° .. {h['max_view_fov_deg']:.2f}° per view (primary {_span(h['primary_fov_deg'], '.2f', '°')}, "
+        f"secondary {_span(h['secondary_fov_deg'], '.2f', '°')}); max {'under' if h['max_view_fov_deg'] < 6 else 'NOT under'} 6°",
+        f"  primary spacing   {_span(h['primary_separation_deg'], '.1f', '°')} between neighbouring primary axes (paper: 57°)",
         f"  lenses            {h['lenses']}, aperture {h['lens_aperture_diameter_m'] * mm:.1f} mm across, centres {h['lens_centre_radius_m'] * mm:.1f} mm from the ball centre",
         f"  LEPDs             {h['lepds']}, active area {h['lepd_active_side_m'] * mm:.1f} mm square; lens to LEPD "
-        f"{_range(*[v * mm for v in h['primary_lens_to_lepd_m']], '.1f', ' mm')} (primary), {_range(*[v * mm for v in h['secondary_lens_to_lepd_m']], '.1f', ' mm')} (secondary)",
+        f"{_span([v * mm for v in h['primary_lens_to_lepd_m']], '.1f', ' mm')} (primary), {_span([v * mm for v in h['secondary_lens_to_lepd_m']], '.1f', ' mm')} (secondary)",
         "",
         "Floor of the built-in motion paths",
         (

@@ -8,11 +8,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from typing import Any
 
 from .. import record
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("replay", help="re-run the filter on a recording (hiball serve --record) and compare the estimates")
     p.add_argument("file", metavar="FILE.mcap", help="the recording")
     p.add_argument("--tuning", default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE), applied over the recorded configuration")
@@ -23,7 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     report = record.replay(args.file, tuning=args.tuning, allow_truncated=not args.strict)
-    summary = {k: v for k, v in report.items() if not k.startswith("replayed_")}
+    summary: dict[str, Any] = {k: v for k, v in report.items() if not k.startswith("replayed_")}
     summary["file"] = args.file
     summary["tuning"] = args.tuning
     n, same = summary["estimates"], summary["identical"]

@@ -19,7 +19,7 @@ from ._checks import output_folder
 from .simulate import jsonable, positive_float, seed_int
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "report",
         help="a self-contained HTML report: error, noise spectra, autocalibration, coverage, innovations, the coupon",

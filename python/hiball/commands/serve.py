@@ -22,6 +22,7 @@ import json
 import os
 import re
 import sys
+from typing import Any
 
 from .. import lab as lab_mod
 from .._hiball import VrpnServer, WebServer, serve_simulation
@@ -76,8 +77,8 @@ def parse_balls(path_arg: str, balls: int | None) -> list[tuple[str, str]]:
     if balls is not None:
         if len(pairs) == 1 and balls > 1:
             # One path for every ball: a given name gets the ball's number appended.
-            name, path = pairs[0]
-            pairs = [(None if name is None else f"{name}{i}", path) for i in range(balls)]
+            first, path = pairs[0]
+            pairs = [(None if first is None else f"{first}{i}", path) for i in range(balls)]
         elif len(pairs) > 1 and len(pairs) != balls:
             raise ValueError(f"--balls {balls} but --path lists {len(pairs)} paths")
     if not 1 <= len(pairs) <= MAX_BALLS:
@@ -90,7 +91,7 @@ def parse_balls(path_arg: str, balls: int | None) -> list[tuple[str, str]]:
     return out
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("serve", help="track in real time; publish over VRPN and to a live view in the browser")
     p.add_argument(
         "--path",
@@ -136,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-        summary = serve_simulation(
+        summary: dict[str, Any] = dict(serve_simulation(
             the_lab,
             server,
             json.dumps(lab_mod.tracker_config(seed=int(args.seed))),
@@ -145,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
             web=web,
             ball_names=names,
             display_rate_hz=float(args.display_rate),
-        )
+        ))
         summary["server"] = server.stats()
         if web is not None:
             summary["web"] = web.stats()

@@ -30,6 +30,7 @@ import math
 import os
 import sys
 import textwrap
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -37,6 +38,8 @@ import numpy as np
 from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import write_text_atomic
+from .._hiball import Lab
+from ..types import RunMetrics, SimulationRun
 from ._checks import input_file, interruptible, output_folder
 
 CAMERAS = ("calibrated", "fitted-pinhole", "design-pinhole")
@@ -87,7 +90,7 @@ def scenario_listing() -> str:
     return "\n".join(f"  {n:<{w}}  {r['summary']}" for n, r in rows.items())
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     names = ", ".join(motion.GENERATED_PATH_NAMES)
     p = sub.add_parser(
         "simulate",
@@ -142,7 +145,7 @@ def run_path(
     tuning: dict[str, Any] | str | None = None,
     single_model: bool = False,
     layout: str | None = None,
-) -> tuple[dict[str, Any], dict[str, Any], Any]:
+) -> tuple[dict[str, Any], SimulationRun, Lab]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
     ``led_database`` (a ``leds.json`` saved by an earlier run on the same lab and seed) starts the
@@ -200,7 +203,7 @@ def run_path(
     return summary, run, the_lab
 
 
-def lock_fields(run_metrics: dict[str, Any]) -> dict[str, Any]:
+def lock_fields(run_metrics: Mapping[str, Any]) -> dict[str, Any]:
     """The four lock figures from a run's ``run_metrics``."""
     return {k: run_metrics[k] for k in LOCK_FIELDS}
 
@@ -223,7 +226,7 @@ def jsonable(x: Any) -> Any:
     return x
 
 
-def write_outputs(out_dir: str, run: dict[str, Any], ball: int = 0) -> dict[str, str]:
+def write_outputs(out_dir: str, run: SimulationRun | dict[str, Any], ball: int = 0) -> dict[str, str]:
     """Write ``estimate.tum``, ``truth.tum`` and ``leds.json`` for ball ``ball`` into
     ``out_dir`` (created if needed), each atomically. Returns their paths."""
     os.makedirs(out_dir, exist_ok=True)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from .. import motion
 from .. import tune as tune_mod
@@ -45,7 +46,7 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "tune",
         help="tune the filter's process noise (and measurement-variance floor) with Powell's method over motion paths (§6.2.3)",
@@ -95,9 +96,9 @@ def run(args: argparse.Namespace) -> int:
     tune_mod.write_tuning(args.out, result)
     for warning in result["warnings"]:
         print(f"hiball tune: warning: {warning}", file=sys.stderr)
-    result["out"] = args.out
     if args.json:
-        summary = {k: v for k, v in result.items() if k != "history"}
+        summary: dict[str, Any] = {k: v for k, v in result.items() if k != "history"}
+        summary["out"] = args.out
         print(json.dumps(jsonable(summary), allow_nan=False))
     else:
         b, a = result["before"], result["after"]
