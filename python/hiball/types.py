@@ -10,7 +10,6 @@ Units follow the names: ``_m`` metres, ``_s`` seconds, ``_rad`` radians, ``_mm``
 Quaternions are Hamilton, written ``x y z w`` (w last).
 """
 
-from __future__ import annotations
 
 from typing import Any, Literal, NotRequired, TypeAlias, TypedDict
 
