@@ -31,10 +31,12 @@ from numpy.typing import ArrayLike
 
 from hiball.types import (
     AcquireResult,
+    BenchCalibration,
     BoolArray,
     CibCaps,
     CibDeviceStats,
     CibTrackResult,
+    DeviceRunSummary,
     F64Array,
     GapReport,
     I8Array,
@@ -116,7 +118,7 @@ TYPES: dict[str, str] = {
     "CibDevice.__init__": "(self, lab: Lab, host: str = ..., port: int = ..., window: int = ..., fault_rate: float = ..., fault_seed: int = ..., until_s: float | None = ...) -> None",
     "CibDevice.now_s": "float",
     "CibDevice.port": "int",
-    "CibDevice.serve": "(self) -> CibDeviceStats",
+    "CibDevice.serve": "(self, wall_s: float | None = ...) -> CibDeviceStats",
     "CibDevice.stats": "(self) -> CibDeviceStats",
     # --- CibHost
     "CibHost.__init__": "(self, address: str, ceiling: Ceiling, sensor: SensorParams | None = ..., window: int = ..., response_timeout_s: float = ..., connect_timeout_s: float = ...) -> None",
@@ -179,6 +181,7 @@ TYPES: dict[str, str] = {
     "SENSOR_OUTCOME_NOT_SEEN": "int",
     "SENSOR_OUTCOME_SATURATED": "int",
     "SENSOR_OUTCOME_SEEN": "int",
+    "STANDING_HEAD_HEIGHT_M": "float",
     # --- SensorParams
     "SensorParams.__init__": "(self, **overrides: float) -> None",
     "SensorParams.__eq__": "(self, value: object, /) -> bool",
@@ -193,7 +196,7 @@ TYPES: dict[str, str] = {
     "SensorParams.to_dict": "(self) -> dict[str, float]",
     "SensorParams.to_toml": "(self) -> str",
     # --- Tracker
-    "Tracker.__init__": "(self, lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ...) -> None",
+    "Tracker.__init__": "(self, lab: Lab | None = ..., tracker_config_json: str | None = ..., run_options_json: str | None = ..., device: str | None = ..., camera_file: str | None = ...) -> None",
     "Tracker.led_database_json": "(self) -> str",
     "Tracker.led_estimates": "(self) -> tuple[F64Array, U32Array]",
     "Tracker.load_led_database": "(self, path: StrPath) -> None",
@@ -201,6 +204,7 @@ TYPES: dict[str, str] = {
     "Tracker.save_led_database": "(self, path: StrPath) -> None",
     "Tracker.stats": "(self) -> TrackerStats",
     "Tracker.step": "(self, lab: Lab) -> StepEstimate",
+    "Tracker.step_device": "(self) -> StepEstimate",
     # --- Trajectory
     "Trajectory.__init__": "(self, t: ArrayLike, pos: ArrayLike, quat_xyzw: ArrayLike) -> None",
     "Trajectory.__eq__": "(self, value: object, /) -> bool",
@@ -233,23 +237,30 @@ TYPES: dict[str, str] = {
     "WebServer.url": "str",
     # --- module functions
     "__version__": "str",
+    "bench_calibrate": "(optics: TrueOptics, config_json: str | None = ..., sensor: SensorParams | None = ..., ball: HiBall | None = ...) -> BenchCalibration",
+    "bench_config_default_json": "(lab_seed: int | None = ..., ball: int = ...) -> str",
+    "bench_measure_view": "(optics: TrueOptics, view: int, distance_m: float, config_json: str | None = ..., seed: int = ..., sensor: SensorParams | None = ..., ball: HiBall | None = ...) -> tuple[F64Array, F64Array, F64Array]",
+    "camera_fit_table": "(uv_measured_m: ArrayLike, deviation_m: ArrayLike, active_side_m: float, method: str, smoothing: float | None = ...) -> F64Array",
+    "camera_fit_view_matrix": "(points_in_ball: ArrayLike, uv_m: ArrayLike, centre: Vec3 | None = ...) -> F64Array",
+    "camera_model_from_parts": "(matrices: Sequence[ArrayLike], tables: Sequence[ArrayLike], active_side_m: float) -> CameraModel",
     "acquire": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., ball: int = ...) -> AcquireResult",
     "cib_track": "(lab: Lab, host: CibHost, tracker_config_json: str | None = ..., run_options_json: str | None = ...) -> CibTrackResult",
-    "detect_gaps": "(traj: Trajectory, gap_factor: float = ..., min_gap_s: float = ..., max_bridge_s: float = ..., keep: str = ...) -> GapReport",
+    "detect_gaps": "(traj: Trajectory, gap_factor: float | None = ..., min_gap_s: float | None = ..., max_bridge_s: float | None = ..., keep: str = ...) -> GapReport",
     "filtfilt": "(x: ArrayLike, cutoff_hz: float, rate_hz: float, order: int = ...) -> F64Array",
     "format_tum": "(traj: Trajectory) -> str",
     "generated_path": "(name: str, duration_s: float, seed: int, *, centre_xy: Vec2, floor_min_xy: Vec2, floor_max_xy: Vec2, ceiling_height_m: float) -> Trajectory",
-    "handle_gaps": "(traj: Trajectory, max_bridge_s: float = ..., keep: str = ..., gap_factor: float = ..., min_gap_s: float = ...) -> tuple[list[Trajectory], GapReport]",
+    "handle_gaps": "(traj: Trajectory, max_bridge_s: float | None = ..., keep: str = ..., gap_factor: float | None = ..., min_gap_s: float | None = ...) -> tuple[list[Trajectory], GapReport]",
     "lab_config_default_json": "() -> str",
     "led_radiant_intensity_w_per_sr": "(current_a: float, emission_angle_rad: float) -> float",
     "motion_stats": "(traj: Trajectory) -> MotionStats",
     "parse_tum": "(text: str, source_name: str = ...) -> Trajectory",
     "place_in_lab": "(traj: Trajectory, centre_xy: Vec2 = ..., up_axis: str = ..., centring: str = ..., head_height_m: float | None = ..., mounting: str | Vec4 | None = ..., ceiling_height_m: float | None = ..., ceiling_margin_m: float = ...) -> tuple[Trajectory, Placement]",
-    "preprocess": "(traj: Trajectory, cutoff_hz: float = ..., rate_hz: float = ..., order: int = ..., rebase_time: bool = ..., gap_factor: float = ..., min_gap_s: float = ..., max_bridge_s: float = ...) -> Trajectory",
-    "preprocess_with_report": "(traj: Trajectory, cutoff_hz: float = ..., rate_hz: float = ..., order: int = ..., rebase_time: bool = ..., gap_factor: float = ..., min_gap_s: float = ..., max_bridge_s: float = ...) -> tuple[Trajectory, GapReport]",
+    "preprocess": "(traj: Trajectory, cutoff_hz: float | None = ..., rate_hz: float | None = ..., order: int | None = ..., rebase_time: bool | None = ..., gap_factor: float | None = ..., min_gap_s: float | None = ..., max_bridge_s: float | None = ...) -> Trajectory",
+    "preprocess_with_report": "(traj: Trajectory, cutoff_hz: float | None = ..., rate_hz: float | None = ..., order: int | None = ..., rebase_time: bool | None = ..., gap_factor: float | None = ..., min_gap_s: float | None = ..., max_bridge_s: float | None = ...) -> tuple[Trajectory, GapReport]",
     "read_recording": "(path: str, allow_truncated: bool = ...) -> RecordingRaw",
     "read_tum": "(path: StrPath) -> Trajectory",
     "replay_recording": "(path: str, tracker_config_json: str | None = ..., allow_truncated: bool = ..., ceiling: Ceiling | None = ...) -> ReplayReport",
+    "run_device": "(device: str, tracker_config_json: str | None = ..., run_options_json: str | None = ..., server: VrpnServer | None = ..., web: WebServer | None = ..., ball_names: Sequence[str] | None = ..., display_rate_hz: float = ..., record: str | None = ..., camera_file: str | None = ..., real_time: bool = ..., keep_estimates: bool = ..., connect_timeout_s: float = ...) -> DeviceRunSummary",
     "run_options_default_json": "() -> str",
     "run_scenario": "(name: str, seed: int = ...) -> ScenarioRunRaw",
     "scenario_list": "() -> list[tuple[str, str, str]]",
@@ -259,6 +270,7 @@ TYPES: dict[str, str] = {
     "sensor_noise_budget": "(params: SensorParams | None, uv: Vec2, current_a: float, background_a: float, integrations: int) -> NoiseBudget",
     "sensor_simulate_readings": "(params: SensorParams | None, uv: ArrayLike, current_a: ArrayLike, background_a: float, led_current_a: float, integrations: int, seed: int) -> RawReadings",
     "serve_simulation": "(lab: Lab, server: VrpnServer, tracker_config_json: str | None = ..., run_options_json: str | None = ..., web: WebServer | None = ..., ball_names: Sequence[str] | None = ..., display_rate_hz: float = ..., record: str | None = ...) -> ServeSummary",
+    "shipped_tuning_json": "() -> str",
     "simulate": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., camera: CameraModel | None = ...) -> SimulationRunRaw",
     "tracker_config_default_json": "() -> str",
     "view_footprints": "(camera: CameraModel, position: Vec3, quat_xyzw: Vec4, height_m: float) -> F64Array",
@@ -288,6 +300,25 @@ def _params(sig: str) -> list[tuple[str, str, bool]]:
     if a.kwarg:
         out.append((a.kwarg.arg, "**", False))
     return [p for p in out if p[0] not in ("self", "cls")]
+
+
+def _none_defaults(sig: str) -> set[str]:
+    """The parameters whose default in a signature text is ``None``."""
+    text = sig.replace("$self", "self").replace("$cls", "cls").replace("($module, ", "(").replace("($module)", "()")
+    fn = ast.parse(f"def f{text.split('->')[0].strip()}: ...").body[0]
+    assert isinstance(fn, ast.FunctionDef)
+    a = fn.args
+    positional = a.posonlyargs + a.args
+    pairs = list(zip(positional[len(positional) - len(a.defaults) :], a.defaults)) + list(zip(a.kwonlyargs, a.kw_defaults))
+    return {p.arg for p, d in pairs if isinstance(d, ast.Constant) and d.value is None}
+
+
+def _annotations(sig: str) -> dict[str, str]:
+    fn = ast.parse(f"def f{sig.split('->')[0].strip()}: ...").body[0]
+    assert isinstance(fn, ast.FunctionDef)
+    a = fn.args
+    every = a.posonlyargs + a.args + a.kwonlyargs + [x for x in (a.vararg, a.kwarg) if x]
+    return {p.arg: ast.unparse(p.annotation) if p.annotation else "" for p in every}
 
 
 def _untyped(params: list[tuple[str, str, bool]], method: bool) -> str:
@@ -320,6 +351,10 @@ class _Gen:
                     f"{key}: TYPES says {sig!r} but the binding's parameters are {text_sig}; "
                     f"update its entry in scripts/gen_stubs.py (e.g. {_untyped(binding, method)!r})"
                 )
+            notes = _annotations(sig)
+            for name in sorted(_none_defaults(text_sig)):
+                if name in notes and "None" not in notes[name]:
+                    self.errors.append(f"{key}: parameter {name!r} defaults to None in the binding; its type in TYPES must admit None ({notes[name]} | None)")
         return sig
 
     def prop(self, key: str) -> str:

@@ -158,3 +158,6 @@ def test_a_recording_and_its_replay(tmp_path, capsys):
     check(rec, T.Recording, "record.read(...)")
     check(_hiball.read_recording(str(path)), T.RecordingRaw, "read_recording(...)")
     check(record.replay(path), T.ReplayReport, "record.replay(...)")
+    served = _hiball.run_device(f"replay:{path}", run_options_json=json.dumps({"duration_s": 0.3}), real_time=False, keep_estimates=True)
+    assert "estimates" in served and "replay" in served, "every optional key is present, so every key is checked"
+    check(served, T.DeviceRunSummary, "run_device('replay:...')")

@@ -16,13 +16,19 @@ from typing import Any, Literal, NotRequired, TypeAlias, TypedDict
 import numpy as np
 from numpy.typing import NDArray
 
+from ._hiball import CameraModel
+
 __all__ = [
     "AcquireResult",
     "AgcFactors",
     "BoolArray",
     "CameraKind",
     "CibCaps",
+    "BenchCalibration",
     "CibDeviceStats",
+    "DeviceRunSummary",
+    "ReplayServed",
+    "SessionEstimates",
     "CibRxCounters",
     "CibTrackResult",
     "F64Array",
@@ -501,16 +507,67 @@ class RecordSummary(TypedDict):
     bytes: int
 
 
+class SessionEstimates(TypedDict):
+    """Every estimate of a session, N rows (``keep_estimates=True``)."""
+
+    t_s: F64Array
+    ball: U8Array
+    position_m: F64Array  # (N, 3)
+    quat_xyzw: F64Array  # (N, 4)
+    kind: U8Array
+    locked: BoolArray
+    position_std_m: F64Array
+
+
 class ServeSummary(TypedDict):
-    """A real-time serving session (``serve_simulation``)."""
+    """A session of the product loop (``serve_simulation``, ``run_device``): steps, estimates
+    published and withheld, the clocks, acquisitions, and whether it stopped early."""
 
     steps: int
     published: int
     unlocked: int
     sim_duration_s: float
+    start_s: float
+    end_s: float
+    unix_from_sim_offset_s: float
     max_lag_s: float
+    acquisitions: int
+    acquisitions_locked: int
+    first_locked_s: float | None
+    first_locked_wall_s: float | None
     stopped: bool
+    exhausted: bool
+    truth: bool
     record: NotRequired[RecordSummary]
+    estimates: NotRequired[SessionEstimates]
+
+
+class ReplayServed(TypedDict):
+    """A recording served again as a device: its measurements, those served, requests that
+    differed from the recorded ones."""
+
+    measurements: int
+    served: int
+    mismatched: int
+
+
+class DeviceRunSummary(ServeSummary):
+    """A session on a device other than the simulated lab (``run_device``): ``link`` over TCP,
+    ``replay`` for a recording."""
+
+    device: str
+    balls: int
+    link: NotRequired[dict[str, int]]
+    replay: NotRequired[ReplayServed]
+
+
+class BenchCalibration(TypedDict):
+    """A unit calibrated on the simulated bench (``bench_calibrate``, §5.1)."""
+
+    model: CameraModel
+    rays_per_view: list[int]
+    sensor_std_arcsec: list[float]
+    config_json: str
 
 
 # --- recordings -----------------------------------------------------------------------------------

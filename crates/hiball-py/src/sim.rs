@@ -46,12 +46,9 @@ fn pose_from(pos: [f64; 3], quat_xyzw: [f64; 4]) -> PyResult<Isometry3<f64>> {
 }
 
 fn camera_choice(name: &str) -> PyResult<CameraChoice> {
-    match name {
-        "calibrated" => Ok(CameraChoice::Calibrated),
-        "fitted-pinhole" => Ok(CameraChoice::FittedPinhole),
-        "design-pinhole" => Ok(CameraChoice::DesignPinhole),
-        other => Err(invalid("camera", format!("{other:?} is not one of 'calibrated', 'fitted-pinhole', 'design-pinhole'"))),
-    }
+    serde_json::from_value(serde_json::Value::String(name.to_owned())).map_err(|_| {
+        invalid("camera", format!("{name:?} is not one of 'bench', 'true-optics', 'fitted-pinhole', 'design-pinhole'"))
+    })
 }
 
 fn outcome_name(o: &Outcome) -> &'static str {
@@ -159,6 +156,13 @@ fn lab_config_default_json() -> String {
 #[pyfunction]
 fn tracker_config_default_json() -> String {
     to_json(&TrackerConfig::default())
+}
+
+/// The shipped tuning file (``hiball::filter::SHIPPED_TUNING_JSON``), whose values are the
+/// filter's default process noise and measurement-variance floor.
+#[pyfunction]
+fn shipped_tuning_json() -> &'static str {
+    hiball::filter::SHIPPED_TUNING_JSON
 }
 
 /// The default run options as JSON.
@@ -307,10 +311,11 @@ impl PyLab {
         Ok(PyTrueOptics { inner: self.inner.truth().optics(ball).clone() })
     }
 
-    /// The runtime camera model a tracker would use for ball `ball`: 'calibrated' (3×4 + 25×25
-    /// tables built from the unit's true optics, standing in for bench calibration),
-    /// 'fitted-pinhole' (the same 3×4 matrices, no tables) or 'design-pinhole'.
-    #[pyo3(signature = (kind="calibrated", ball=0))]
+    /// The runtime camera model a tracker would use for ball `ball`: 'bench' (the unit's bench
+    /// calibration on the simulated goniometer, cached), 'true-optics' (3×4 + 25×25 tables fitted
+    /// to the unit's true optics, a study option), 'fitted-pinhole' (those 3×4 matrices, no
+    /// tables) or 'design-pinhole'.
+    #[pyo3(signature = (kind="bench", ball=0))]
     fn camera_model(&self, kind: &str, ball: u8) -> PyResult<PyCameraModel> {
         if ball as usize >= self.inner.num_balls() {
             return Err(invalid("ball", format!("{ball} out of range")));
@@ -554,18 +559,51 @@ fn lock_loss_name(l: hiball::tracker::LockLoss) -> &'static str {
 /// tracker_config_json=None, run_options_json=None)`` starts every ball of `lab` from its true
 /// pose plus the run options' initial error (until acquisition exists); `step(lab)` runs one
 /// measurement cycle and returns the estimate as a dict.
+///
+/// With `device` (``tcp://HOST:PORT`` or ``replay:FILE.mcap``) instead of `lab`, the tracker
+/// drives that device (no Lab: built as ``run_device`` builds it, from a cold start, `camera_file`
+/// the bench calibration over TCP) and `step()` takes no lab; every ball that needs it is
+/// acquired before a step.
 #[pyclass(name = "Tracker", module = "hiball._hiball")]
 pub struct PyTracker {
     inner: Tracker,
+    device: Option<(crate::server::Device, hiball::session::SessionOptions)>,
 }
 
 #[pymethods]
 impl PyTracker {
     #[new]
-    #[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None))]
-    fn new(lab: &PyLab, tracker_config_json: Option<&str>, run_options_json: Option<&str>) -> PyResult<Self> {
+    #[pyo3(signature = (lab=None, tracker_config_json=None, run_options_json=None, device=None, camera_file=None))]
+    fn new(py: Python<'_>, lab: Option<&PyLab>, tracker_config_json: Option<&str>, run_options_json: Option<&str>, device: Option<&str>, camera_file: Option<&str>) -> PyResult<Self> {
         let (config, opts) = configs(tracker_config_json, run_options_json)?;
-        Ok(PyTracker { inner: py_result(sim::start_tracker(&lab.inner, config, &opts))? })
+        match (lab, device) {
+            (Some(lab), None) => Ok(PyTracker { inner: py_result(sim::start_tracker(&lab.inner, config, &opts))?, device: None }),
+            (None, Some(spec)) => {
+                let config = if spec.starts_with("replay:") { tracker_config_json.map(|_| config) } else { Some(config) };
+                let (dev, mut tracker, session) = crate::server::open_device(py, spec, config, &opts, camera_file, false, 2.0)?;
+                if session.use_acquisition {
+                    tracker.set_relock_by_acquisition();
+                }
+                Ok(PyTracker { inner: tracker, device: Some((dev, session)) })
+            }
+            _ => Err(invalid("Tracker", "give either a lab or a device")),
+        }
+    }
+
+    /// One measurement cycle on the tracker's device (made with `device=`): acquisition first
+    /// for every ball that needs it. The same dict as `step(lab)`.
+    fn step_device<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let Some((dev, session)) = self.device.as_mut() else { return Err(invalid("Tracker", "made with a lab: call step(lab)")) };
+        let hw = dev.hardware();
+        if session.use_acquisition {
+            for b in 0..self.inner.num_balls() {
+                if self.inner.needs_acquisition(b) {
+                    py_result(self.inner.acquire(hw, b, &session.acquire))?;
+                }
+            }
+        }
+        let e = py_result(self.inner.step(hw))?;
+        estimate_dict(py, &e)
     }
 
     /// One measurement cycle against `lab`. Returns a dict: `t_s`, `ball`, `position_m`,
@@ -577,24 +615,11 @@ impl PyTracker {
     /// 20 ms pin by themselves; infinite when they do not), `innovation_mahalanobis2` (NaN
     /// unless updated).
     fn step<'py>(&mut self, py: Python<'py>, lab: &mut PyLab) -> PyResult<Bound<'py, PyDict>> {
+        if self.device.is_some() {
+            return Err(invalid("Tracker", "made with a device: call step_device()"));
+        }
         let e = py_result(self.inner.step(&mut lab.inner))?;
-        let d = PyDict::new(py);
-        d.set_item("t_s", e.t_s)?;
-        d.set_item("ball", e.ball)?;
-        let p = e.world_from_ball.translation.vector;
-        d.set_item("position_m", vec![p.x, p.y, p.z])?;
-        let q = e.world_from_ball.rotation;
-        d.set_item("quat_xyzw", vec![q.i, q.j, q.k, q.w])?;
-        d.set_item("kind", kind_name(&e.kind))?;
-        d.set_item("kind_code", e.kind.code())?;
-        d.set_item("view", e.choice.map(|c| c.view.0))?;
-        d.set_item("led", e.choice.map(|c| c.led.0))?;
-        d.set_item("locked", e.locked)?;
-        d.set_item("lock_loss", e.lock_loss.map(lock_loss_name))?;
-        d.set_item("position_std_m", e.position_std_m)?;
-        d.set_item("geometry_position_std_m", e.geometry_position_std_m)?;
-        d.set_item("innovation_mahalanobis2", e.mahalanobis2.unwrap_or(f64::NAN))?;
-        Ok(d)
+        estimate_dict(py, &e)
     }
 
     /// Counters so far (measurements, updates, rejections by reason, lock losses).
@@ -644,6 +669,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(view_footprints, m)?)?;
     m.add_function(wrap_pyfunction!(lab_config_default_json, m)?)?;
     m.add_function(wrap_pyfunction!(tracker_config_default_json, m)?)?;
+    m.add_function(wrap_pyfunction!(shipped_tuning_json, m)?)?;
     m.add_function(wrap_pyfunction!(run_options_default_json, m)?)?;
     register_acquisition(m)?;
     Ok(())
@@ -715,3 +741,24 @@ fn register_acquisition(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(acquire, m)?)?;
     Ok(())
 }
+
+fn estimate_dict<'py>(py: Python<'py>, e: &hiball::tracker::Estimate) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("t_s", e.t_s)?;
+    d.set_item("ball", e.ball)?;
+    let p = e.world_from_ball.translation.vector;
+    d.set_item("position_m", vec![p.x, p.y, p.z])?;
+    let q = e.world_from_ball.rotation;
+    d.set_item("quat_xyzw", vec![q.i, q.j, q.k, q.w])?;
+    d.set_item("kind", kind_name(&e.kind))?;
+    d.set_item("kind_code", e.kind.code())?;
+    d.set_item("view", e.choice.map(|c| c.view.0))?;
+    d.set_item("led", e.choice.map(|c| c.led.0))?;
+    d.set_item("locked", e.locked)?;
+    d.set_item("lock_loss", e.lock_loss.map(lock_loss_name))?;
+    d.set_item("position_std_m", e.position_std_m)?;
+    d.set_item("geometry_position_std_m", e.geometry_position_std_m)?;
+    d.set_item("innovation_mahalanobis2", e.mahalanobis2.unwrap_or(f64::NAN))?;
+    Ok(d)
+}
+

@@ -39,10 +39,12 @@ from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import write_text_atomic
 from .._hiball import Lab
-from ..types import RunMetrics, SimulationRun
+from ..types import SimulationRun
 from ._checks import input_file, interruptible, output_folder
 
-CAMERAS = ("calibrated", "fitted-pinhole", "design-pinhole")
+CAMERAS = ("bench", "true-optics", "fitted-pinhole", "design-pinhole")
+#: The up axes a trajectory file may have (--up-axis).
+UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
 def positive_float(text: str) -> float:
@@ -106,14 +108,21 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--scenario", default=None, metavar="NAME", help="run a fault scenario (listed below; 'list' prints them) instead of --path; --seed picks the variant")
+    p.add_argument(
+        "--device",
+        type=_device_spec,
+        default="sim",
+        metavar="SPEC",
+        help="where measurements come from: sim (the simulated lab, default, scored against its truth), tcp://HOST:PORT (an interface board, e.g. hiball cib-device; from a cold start) or replay:FILE.mcap (a recording); only sim has a truth to score",
+    )
     p.add_argument("--path", default="stationary", metavar="NAME|FILE.tum", help=f"built-in path ({names}) or a TUM file (default: stationary)")
     p.add_argument("--duration", type=positive_float, default=10.0, metavar="SECONDS", help="simulated seconds (default: 10; at most a file's length)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab, the path and the tracker (default: 1)")
     p.add_argument("--led-error-mm", type=nonnegative_float, default=None, metavar="X", help="true LED installation error per axis, mm (default: the lab's, 3 mm)")
     p.add_argument("--no-autocal", dest="use_autocal", action="store_false", help="do not refine the LED positions while tracking (§5.4)")
     p.add_argument("--single-model", action="store_true", help="track with the paper's single SCAAT filter instead of the default multiple-model filter (§7's future work: models x1, x0.1 and x0.01 of the process noise)")
-    p.add_argument("--camera", choices=CAMERAS, default="calibrated", help="the tracker's camera model (default: calibrated)")
-    p.add_argument("--camera-file", type=input_file, default=None, metavar="FILE", help="the tracker's camera model from a calibration file (hiball calibrate --out FILE; same --seed), instead of --camera")
+    add_camera_arguments(p)
+    add_up_axis_argument(p)
     p.add_argument("--tuning", type=input_file, default=None, metavar="FILE", help="tracker configuration overrides from a tuning file (hiball tune --out FILE)")
     p.add_argument("--metric-distance-m", type=positive_float, default=metrics.DEFAULT_POINT_DISTANCE_M, metavar="M", help="distance of the error-metric points from the ball, m (default: 1)")
     p.add_argument("--leds", type=input_file, default=None, metavar="FILE", help="start from an LED database saved by an earlier run (its --out DIR/leds.json; same lab and seed) instead of the design positions")
@@ -121,6 +130,42 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
+
+
+def add_camera_arguments(p: argparse.ArgumentParser) -> None:
+    """``--camera`` and ``--camera-file`` (one or the other)."""
+    p.add_argument(
+        "--camera", choices=CAMERAS, default=None,
+        help="the tracker's camera model: the unit's bench calibration on the simulated goniometer (bench, the default), "
+        "or for studies a fit to the unit's true optics (true-optics), that fit's 3x4 matrices alone (fitted-pinhole), "
+        "or the design pinhole (design-pinhole)",
+    )
+    p.add_argument("--camera-file", default=None, metavar="FILE", help="the tracker's camera model from a calibration file (hiball calibrate --out FILE; same --seed), instead of --camera")
+
+
+def camera_choice(args: argparse.Namespace) -> str | None:
+    """The ``--camera`` name to pass on (None: the default), refusing it beside ``--camera-file``."""
+    if args.camera is not None and getattr(args, "camera_file", None) is not None:
+        raise ValueError(f"--camera {args.camera} and --camera-file {args.camera_file}: give one or the other")
+    camera: str | None = args.camera
+    return camera
+
+
+def add_up_axis_argument(p: argparse.ArgumentParser) -> None:
+    """``--up-axis`` for trajectory files."""
+    p.add_argument(
+        "--up-axis", choices=UP_AXES, default=None, metavar="AXIS",
+        help="which axis of a trajectory file points up ({}; default: +z); built-in paths ignore it".format(", ".join(UP_AXES)),
+    )
+
+
+def placement_warnings(info: dict[str, Any]) -> list[str]:
+    """Warning lines for a placed trajectory file that looks wrongly placed (see
+    :func:`hiball.lab.make_path`'s ``info["placement_check"]``)."""
+    out = []
+    for ball in info.get("balls", [info]):
+        out.extend(ball.get("warnings", []))
+    return out
 
 
 def is_stationary(info: dict[str, Any]) -> bool:
@@ -138,13 +183,14 @@ def run_path(
     seed: int,
     led_error_mm: float | None = None,
     use_autocal: bool = True,
-    camera: str = "calibrated",
+    camera: str | None = None,
     metric_distance_m: float = metrics.DEFAULT_POINT_DISTANCE_M,
     led_database: str | None = None,
     camera_file: str | None = None,
     tuning: dict[str, Any] | str | None = None,
     single_model: bool = False,
     layout: str | None = None,
+    up_axis: str | None = None,
 ) -> tuple[dict[str, Any], SimulationRun, Lab]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
@@ -153,24 +199,34 @@ def run_path(
     camera model file (:mod:`hiball.calibrate`) used instead of ``camera``; ``tuning`` a tuning
     file (:mod:`hiball.tune`) or dict of tracker-configuration overrides. ``single_model`` tracks
     with the paper's single SCAAT filter instead of the default multiple-model filter; ``layout``
-    a ceiling layout file instead of the built-in UNC lab."""
+    a ceiling layout file instead of the built-in UNC lab.
+    ``up_axis`` is a trajectory file's up axis (default +z). ``camera`` None is the default
+    camera (the bench calibration); it may not be given with ``camera_file``."""
+    if camera is not None and camera_file is not None:
+        raise ValueError(f"camera {camera!r} and camera_file {camera_file!r}: give one or the other")
     ceiling = lab_mod.Ceiling.from_file(layout) if layout is not None else None
-    the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, ceiling=ceiling, led_error_mm=led_error_mm)
+    the_lab, info = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, ceiling=ceiling, led_error_mm=led_error_mm, up_axis=up_axis)
+    for line in placement_warnings(info):
+        print(f"warning: {line}", file=sys.stderr)
     sim_s = min(float(duration_s), float(the_lab.duration_s))
     tracker: dict[str, Any] = {}
     if tuning is not None:
         from ..tune import load_tuning
 
         tracker = load_tuning(tuning) if isinstance(tuning, str) else dict(tuning)
-    tracker = lab_mod._merge(lab_mod.tracker_config(**tracker), {"filter": {"use_autocal": bool(use_autocal)}, "seed": int(seed)}, "tracker config")
+    # Only what this run sets goes to Rust; every other value is the Rust default.
+    tracker = dict(tracker)
+    tracker["filter"] = dict(tracker.get("filter", {}), use_autocal=bool(use_autocal))
+    tracker["seed"] = int(seed)
     if single_model:
-        tracker = lab_mod._merge(tracker, {"multiple_model": {"noise_scales": [1.0]}}, "tracker config")
+        tracker["multiple_model"] = dict(tracker.get("multiple_model", {}), noise_scales=[1.0])
     model = None
     if camera_file is not None:
         from ..ball import CameraModel
 
         model = CameraModel.read_json(camera_file)
-    run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), camera=camera)
+    cam_opt = {} if camera is None else {"camera": camera}
+    run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), **cam_opt)
     stationary = is_stationary(info)
     summary = metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m)
     lab_cfg = json.loads(the_lab.config_json())
@@ -182,6 +238,8 @@ def run_path(
         "duration_requested_s": float(duration_s),
         "path_duration_s": float(the_lab.duration_s),
         "stats": info.get("stats"),
+        "up_axis": info.get("up_axis"),
+        "fraction_under_ceiling": info.get("fraction_under_ceiling"),
     }
     if info.get("source") == "file":
         path_info["drop_outs"] = info["gaps"]["summary"]
@@ -189,14 +247,16 @@ def run_path(
         path_info["placement"] = info.get("placement")
     summary.update(lock_fields(run["run_metrics"]))
     summary["path"] = path_info
+    summary["up_axis"] = info.get("up_axis")
+    summary["fraction_under_ceiling"] = info.get("fraction_under_ceiling")
     summary["config"] = {
         "seed": int(seed),
         "led_error_mm": float(lab_cfg["led_error_sigma_m"]) * 1e3,
         "use_autocal": bool(use_autocal),
         "autocal_min_baseline_m": tracker.get("autocal_min_baseline_m"),
         "layout": layout,
-        "filter_models": list(tracker["multiple_model"]["noise_scales"]),
-        "camera": camera if camera_file is None else f"file:{camera_file}",
+        "filter_models": list(lab_mod.tracker_config(**tracker)["multiple_model"]["noise_scales"]),
+        "camera": (camera or lab_mod.run_options()["camera"]) if camera_file is None else f"file:{camera_file}",
         "led_database": led_database,
         "tuning": tuning if isinstance(tuning, str) or tuning is None else "given",
     }
@@ -363,14 +423,87 @@ def run_scenario_command(args: argparse.Namespace) -> int:
     return 0 if summary["passed"] else 1
 
 
+def _device_spec(text: str) -> str:
+    from .serve import device_spec
+
+    return device_spec(text)
+
+
+def run_on_device(args: argparse.Namespace) -> int:
+    """``--device tcp://`` or ``replay:``: run as fast as the device answers; no truth, so no error."""
+    from .._hiball import run_device
+
+    if args.scenario is not None:
+        print("hiball simulate: error: --scenario: only with --device sim (a scenario scripts the simulator)", file=sys.stderr)
+        return 2
+    tracker = None
+    if args.device.startswith("tcp://") and args.camera_file is None:
+        from .serve import NO_CAMERA_WARNING
+
+        print(NO_CAMERA_WARNING, file=sys.stderr)
+    if not args.device.startswith("replay:"):
+        overrides: dict[str, Any] = {}
+        if args.tuning:
+            from ..tune import load_tuning
+
+            overrides = load_tuning(args.tuning)
+        tracker = lab_mod.tracker_config(**overrides)
+        tracker = lab_mod._merge(tracker, {"filter": {"use_autocal": bool(args.use_autocal)}, "seed": int(args.seed)}, "tracker config")
+        if args.single_model:
+            tracker = lab_mod._merge(tracker, {"multiple_model": {"noise_scales": [1.0]}}, "tracker config")
+    s = run_device(
+        args.device,
+        json.dumps(tracker) if tracker is not None else None,
+        json.dumps(lab_mod.run_options(duration_s=float(args.duration), seed=int(args.seed))),
+        camera_file=args.camera_file if args.device.startswith("tcp://") else None,
+        real_time=False,
+        keep_estimates=True,
+    )
+    est = s.pop("estimates", None)
+    n = int(s["steps"])
+    locked = int(s["published"])
+    summary = {
+        "device": args.device,
+        "truth": False,
+        "balls": s["balls"],
+        "estimates": n,
+        "locked_fraction": locked / n if n else 0.0,
+        "first_locked_s": s["first_locked_s"],
+        "acquisitions": s["acquisitions"],
+        "acquisitions_locked": s["acquisitions_locked"],
+        "duration_s": s["sim_duration_s"],
+        "exhausted": s["exhausted"],
+        "link": s.get("link"),
+        "replay": s.get("replay"),
+    }
+    if est is not None and args.out:
+        os.makedirs(args.out, exist_ok=True)
+        path = os.path.join(args.out, "estimate.tum")
+        rows = [f"{t:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}" for t, p, q in zip(est["t_s"], est["position_m"], est["quat_xyzw"])]
+        write_text_atomic(path, "\n".join(rows) + "\n")
+        summary["files"] = {"estimate": path}
+    if args.json:
+        print(json.dumps(jsonable(summary), allow_nan=False))
+    else:
+        first = summary["first_locked_s"]
+        print(f"{'device':<18}  {args.device} ({summary['balls']} HiBall(s))")
+        print(f"{'estimates':<18}  {n:,} over {summary['duration_s']:.3f} s, {100 * summary['locked_fraction']:.1f} % in lock")
+        print(f"{'acquisitions':<18}  {summary['acquisitions']} ({summary['acquisitions_locked']} found a pose); first in lock " + (f"{first:.3f} s after the start" if first is not None else "never"))
+        print(f"{'truth':<18}  none on this device: no error, RMSE or error metric is scored")
+    sys.stdout.flush()
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.device != "sim":
+        return run_on_device(args)
     if args.scenario is not None:
         return run_scenario_command(args)
     # On a helper thread, so that Ctrl-C stops the run at once (see _checks.interruptible).
     summary, result, _ = interruptible(
         run_path,
-        args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, args.camera, args.metric_distance_m, args.leds,
-        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, layout=args.layout,
+        args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, camera_choice(args), args.metric_distance_m, args.leds,
+        camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, layout=args.layout, up_axis=args.up_axis,
     )
     summary.pop("series", None)
     if args.out:

@@ -15,8 +15,9 @@
 //!    the measured point; outside the active area the coordinates are clamped to its edge.
 //!
 //! [`CameraModel::from_true_optics`] builds both parts from the simulator's [`TrueOptics`] the way
-//! §5.1's bench calibration does from goniometer measurements (a later module fits from simulated
-//! bench data instead).
+//! §5.1's bench calibration does from goniometer measurements — a study shortcut; the bench's own
+//! fit from measured rays is [`CameraModel::from_bench`] (`ball::calibrate`), and the simulated
+//! goniometer that measures them is `sim::bench`.
 
 // `!(x > 0.0)` is meant: it is also true for NaN, which must be rejected too.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -48,6 +49,12 @@ struct ViewCamera {
 
 impl ViewCamera {
     fn new(view_matrix: Matrix3x4<f64>, active_side_m: f64, deviation_m: Box<DeviationTable>) -> std::result::Result<ViewCamera, String> {
+        Self::with_matrix(view_matrix, active_side_m, deviation_m, false)
+    }
+
+    /// [`ViewCamera::new`]; `stored`: the matrix was read from a file, and is kept as it is when
+    /// already normalised.
+    fn with_matrix(view_matrix: Matrix3x4<f64>, active_side_m: f64, deviation_m: Box<DeviationTable>, stored: bool) -> std::result::Result<ViewCamera, String> {
         if !view_matrix.iter().all(|x| x.is_finite()) {
             return Err("view_matrix has a non-finite entry".into());
         }
@@ -62,7 +69,11 @@ impl ViewCamera {
         if !(row3_norm > 0.0) {
             return Err("view_matrix third row is zero".into());
         }
-        v /= row3_norm;
+        // A stored matrix (already normalised, to within rounding) is kept bit for bit, so that a
+        // model written with `to_json` and read back is the same model (a replay depends on it).
+        if !(stored && (row3_norm - 1.0).abs() <= 1e-12) {
+            v /= row3_norm;
+        }
         let m = v.fixed_view::<3, 3>(0, 0).into_owned();
         let scale = m.norm();
         let m_inv = match m.try_inverse() {
@@ -345,7 +356,7 @@ impl CameraModel {
                 return Err(Error::parse(source, line_of_view(i), format!("views[{i}]: view must be {i}, got {}", f.view)));
             }
             let m = Matrix3x4::from_fn(|r, k| f.view_matrix[r][k]);
-            let cam = ViewCamera::new(m, f.active_side_m, f.deviation_m)
+            let cam = ViewCamera::with_matrix(m, f.active_side_m, f.deviation_m, true)
                 .map_err(|msg| Error::parse(source, line_of_view(i), format!("view {i}: {msg}")))?;
             views.push(cam);
         }
@@ -362,6 +373,21 @@ impl CameraModel {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         CameraModel::from_json(&text, &path.display().to_string())
+    }
+
+    /// A model from each view's `(matrix, active side, table)`, validated as
+    /// [`CameraModel::from_json`] does (errors name the view).
+    pub(crate) fn from_view_parts(parts: Vec<(Matrix3x4<f64>, f64, Box<DeviationTable>)>) -> Result<CameraModel> {
+        let views = parts
+            .into_iter()
+            .enumerate()
+            .map(|(i, (m, side, t))| {
+                let named = |msg: String| Error::invalid("camera model", format!("view {i}: {msg}"));
+                let cam = ViewCamera::new(m, side, t).map_err(named)?;
+                Ok(cam)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(CameraModel { views })
     }
 }
 
@@ -443,6 +469,16 @@ fn sample_view(optics: &TrueOptics, ball: &HiBall, v: ViewId, s: &FitSampling) -
 /// Normalised DLT (see [`CameraModel::from_true_optics_with`]); returns `V` with the convention
 /// of the module docs, or `None` if degenerate.
 fn fit_dlt(samples: &[Sample]) -> Option<Matrix3x4<f64>> {
+    fit_dlt_points(samples.iter().map(|s| (s.p, s.uv)))
+}
+
+/// [`fit_dlt`] over `(point in ball, measured uv)` pairs (also `ball::calibrate`'s DLT).
+pub(crate) fn fit_dlt_points(pairs: impl Iterator<Item = (Point3<f64>, [f64; 2])>) -> Option<Matrix3x4<f64>> {
+    let samples: Vec<Sample> = pairs.map(|(p, uv)| Sample { p, uv }).collect();
+    let samples = &samples[..];
+    if samples.is_empty() {
+        return None;
+    }
     let n = samples.len() as f64;
     let c3 = samples.iter().fold(Vector3::zeros(), |acc, s| acc + s.p.coords) / n;
     let c2 = samples.iter().fold([0.0; 2], |acc, s| [acc[0] + s.uv[0], acc[1] + s.uv[1]]);
@@ -529,7 +565,16 @@ fn fit_dlt(samples: &[Sample]) -> Option<Matrix3x4<f64>> {
 /// Scan-convert the deviations of `samples` from `cam`'s pinhole into a 25×25 table (see
 /// [`CameraModel::from_true_optics_with`]).
 fn scan_convert(cam: &ViewCamera, samples: &[Sample]) -> Box<DeviationTable> {
-    let a = cam.active_side_m;
+    let pairs = samples.iter().filter_map(|s| {
+        let pred = cam.project(&s.p)?;
+        Some((s.uv, [s.uv[0] - pred[0], s.uv[1] - pred[1]]))
+    });
+    scan_convert_deviations(pairs, cam.active_side_m)
+}
+
+/// The scan conversion of [`scan_convert`] over `(measured uv, deviation)` pairs on an active
+/// area of side `a` (also `ball::calibrate::scan_convert`).
+pub(crate) fn scan_convert_deviations(pairs: impl Iterator<Item = ([f64; 2], [f64; 2])>, a: f64) -> Box<DeviationTable> {
     let step = a / (TABLE_NODES - 1) as f64;
     // Per bin: normal equations of dev ≈ c + g·δ (δ = position − node, in steps), for Δu and Δv.
     #[derive(Clone, Copy, Default)]
@@ -540,11 +585,9 @@ fn scan_convert(cam: &ViewCamera, samples: &[Sample]) -> Box<DeviationTable> {
         sum: [f64; 2],
     }
     let mut bins = vec![Bin::default(); TABLE_NODES * TABLE_NODES];
-    for s in samples {
-        let Some(pred) = cam.project(&s.p) else { continue };
-        let dev = [s.uv[0] - pred[0], s.uv[1] - pred[1]];
-        let fu = (s.uv[0] + 0.5 * a) / step;
-        let fv = (s.uv[1] + 0.5 * a) / step;
+    for (uv, dev) in pairs {
+        let fu = (uv[0] + 0.5 * a) / step;
+        let fv = (uv[1] + 0.5 * a) / step;
         let i = (fu.round().max(0.0) as usize).min(TABLE_NODES - 1);
         let j = (fv.round().max(0.0) as usize).min(TABLE_NODES - 1);
         let basis = [1.0, fu - i as f64, fv - j as f64];
@@ -571,8 +614,9 @@ fn scan_convert(cam: &ViewCamera, samples: &[Sample]) -> Box<DeviationTable> {
             }
             let mean = [b.sum[0] / b.n as f64, b.sum[1] / b.n as f64];
             let m = Matrix3::from_fn(|r, c| b.ata[r][c]);
-            // Local linear fit when the bin's samples span it well; else the plain average.
-            let well_spread = b.n >= 6 && m.determinant() > 1e-6 * (b.n as f64).powi(3);
+            // Local linear fit when the bin's samples (at least 4) span it well; else the plain
+            // average (biased where the field curves, as in a corner bin).
+            let well_spread = b.n >= 4 && m.determinant() > 1e-6 * (b.n as f64).powi(3);
             table[i][j] = match (well_spread, m.try_inverse()) {
                 (true, Some(inv)) => {
                     let cu = (inv * Vector3::from(b.atb[0]))[0];

@@ -22,6 +22,11 @@ use crate::device::{Hardware, MeasureRequest};
 use crate::sensor::LedDrive;
 use crate::{Error, Result};
 
+/// Longest `WAIT` the device executes, seconds: an hour (chosen; a host waits a cycle, an LED's
+/// off-time or, after a reconnection, the clocks' difference — never this long). A longer, a
+/// negative or a non-finite `dt_s` is refused with `ERROR` (invalid), never ACKed.
+pub const MAX_WAIT_S: f64 = 3600.0;
+
 /// Answers kept for retransmitted requests (a power of two above [`MAX_WINDOW`]).
 pub const CACHE: usize = 128;
 
@@ -382,6 +387,11 @@ impl<H: Hardware> CibDevice<H> {
                     Packet { seq: p.seq, msg: Message::Error { code, text: &text } }.encode(&mut wire)
                 }
             },
+            Message::Wait { dt_s } if !(dt_s.is_finite() && (0.0..=MAX_WAIT_S).contains(&dt_s)) => {
+                self.stats.errors_sent += 1;
+                let text = format!("WAIT dt_s {dt_s} must be finite and in [0, {MAX_WAIT_S}] s");
+                Packet { seq: p.seq, msg: Message::Error { code: ErrorCode::Invalid, text: &text } }.encode(&mut wire)
+            }
             Message::Wait { dt_s } => {
                 self.hw.wait(dt_s);
                 self.stats.waits += 1;
@@ -478,10 +488,21 @@ impl<H: Hardware> CibDevice<H> {
     /// logged when it opens and when it ends. With [`DeviceConfig::faults`] set, every
     /// connection's frames pass through a [`FaultyStream`].
     pub fn serve_tcp(&mut self, listener: &TcpListener, stop: &mut dyn FnMut() -> bool) -> Result<DeviceStats> {
+        self.serve_tcp_until(listener, stop, f64::INFINITY)
+    }
+
+    /// [`CibDevice::serve_tcp`], also stopping once `idle_wall_s` seconds of wall time have
+    /// passed since it began while no host is connected: a device alone, whose clock moves only
+    /// with requests, still ends (a session in progress is never cut by it).
+    pub fn serve_tcp_until(&mut self, listener: &TcpListener, stop: &mut dyn FnMut() -> bool, idle_wall_s: f64) -> Result<DeviceStats> {
+        if idle_wall_s.is_nan() || idle_wall_s <= 0.0 {
+            return Err(Error::invalid("idle_wall_s", format!("must be > 0 (infinity: never), got {idle_wall_s}")));
+        }
+        let started = Instant::now();
         let name = listener.local_addr().map(|a| a.to_string()).unwrap_or_else(|_| "?".into());
         listener.set_nonblocking(true).map_err(|e| Error::io(format!("cib listener {name}"), e))?;
         let poll = Duration::from_secs_f64(self.config.poll_s);
-        while !stop() && !self.done() {
+        while !stop() && !self.done() && started.elapsed().as_secs_f64() < idle_wall_s {
             match listener.accept() {
                 Ok((mut s, peer)) => {
                     let setup = s.set_nonblocking(false).and_then(|_| s.set_nodelay(true)).and_then(|_| s.set_read_timeout(Some(poll)));

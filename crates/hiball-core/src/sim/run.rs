@@ -12,19 +12,38 @@ use crate::acquire::{AcquireParams, AcquireSummary};
 use crate::ball::CameraModel;
 use crate::filter::{LedDatabase, ScaatFilter};
 use crate::tracker::{Estimate, Tracker, TrackerConfig};
+use crate::session::{self, EstimateSink, SessionOptions, Step, Truth};
 use crate::{Error, Result};
+use std::sync::atomic::AtomicBool;
 
 /// Which runtime camera model the tracker uses for each ball.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum CameraChoice {
-    /// The two-part model (3×4 + 25×25 table) built from the unit's true optics — the stand-in
-    /// for bench-top calibration (§5.1) until that tool exists.
-    Calibrated,
-    /// The same fit without its deviation tables (the 3×4 matrices alone).
+    /// The unit's bench calibration (§5.1): the simulated goniometer's measurements of that ball
+    /// fitted to the two-part model (`sim::bench::bench_camera`, cached), as a real unit ships.
+    /// The default.
+    Bench,
+    /// A study option: the two-part model (3×4 + 25×25 table) fitted to noise-free rays of the
+    /// unit's true optics (`CameraModel::from_true_optics`), what no real bench can measure.
+    #[serde(alias = "calibrated")]
+    TrueOptics,
+    /// The true-optics fit without its deviation tables (the 3×4 matrices alone).
     FittedPinhole,
     /// The design pinhole: knows nothing of the unit's manufacturing errors.
     DesignPinhole,
+}
+
+#[allow(non_upper_case_globals)]
+impl CameraChoice {
+    /// The former name of [`CameraChoice::TrueOptics`].
+    pub const Calibrated: CameraChoice = CameraChoice::TrueOptics;
+
+    /// The bench configuration [`CameraChoice::Bench`] uses for ball `ball` of a lab seeded
+    /// `lab_seed`: the §5.1 defaults, the bench's noise seeded from both.
+    pub fn bench_config(lab_seed: u64, ball: u8) -> super::bench::BenchConfig {
+        super::bench::BenchConfig { seed: lab_seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (ball as u64 + 1), ..Default::default() }
+    }
 }
 
 /// How a closed-loop run starts and how long it lasts.
@@ -68,7 +87,7 @@ impl Default for RunOptions {
             initial_velocity_sigma_m_per_s: 0.5,
             initial_angular_velocity_sigma_rad_per_s: 1.0,
             seed: 1,
-            camera: CameraChoice::Calibrated,
+            camera: CameraChoice::Bench,
             use_acquisition: false,
             acquire_at_start: true,
             acquire: AcquireParams::default(),
@@ -261,7 +280,13 @@ impl RunLog {
 pub fn camera_for(lab: &Lab, ball: u8, choice: CameraChoice) -> Result<CameraModel> {
     let design = lab.design(ball);
     Ok(match choice {
-        CameraChoice::Calibrated => CameraModel::from_true_optics(lab.truth().optics(ball), design)?,
+        CameraChoice::Bench => super::bench::bench_camera(
+            lab.truth().optics(ball),
+            design,
+            &lab.config().sensor,
+            &CameraChoice::bench_config(lab.config().seed, ball),
+        )?,
+        CameraChoice::TrueOptics => CameraModel::from_true_optics(lab.truth().optics(ball), design)?,
         CameraChoice::FittedPinhole => CameraModel::from_true_optics(lab.truth().optics(ball), design)?.without_tables(),
         CameraChoice::DesignPinhole => CameraModel::pinhole(design),
     })
@@ -325,6 +350,43 @@ pub fn start_unlocked_with_cameras(lab: &Lab, config: TrackerConfig, opts: &RunO
     Tracker::new_unlocked(lab.ceiling().clone(), lab.config().sensor.clone(), cameras, lab.now_s_internal(), config)
 }
 
+/// The product loop's options for a run of `opts` on `lab` (`opts.duration_s`, at most the
+/// lab's paths; acquisition as `opts` say), paced by the wall clock when `real_time`.
+pub fn session_options(lab: &Lab, opts: &RunOptions, real_time: bool) -> SessionOptions {
+    SessionOptions { duration_s: opts.duration_s.min(lab.duration_s()), real_time, use_acquisition: opts.use_acquisition, acquire: opts.acquire.clone() }
+}
+
+/// The tracker a run of `opts` on `lab` starts with: from nothing when `opts` acquire at the
+/// start, else from the perturbed true pose ([`start_tracker_with_cameras`]).
+pub fn start_run(lab: &Lab, config: TrackerConfig, opts: &RunOptions, cameras: Option<Vec<CameraModel>>) -> Result<Tracker> {
+    if opts.use_acquisition && opts.acquire_at_start {
+        start_unlocked_with_cameras(lab, config, opts, cameras)
+    } else {
+        start_tracker_with_cameras(lab, config, opts, cameras)
+    }
+}
+
+/// The simulator knows the truth: it scores the product loop's estimates
+/// ([`crate::session::run_scored`]).
+impl Truth for Lab {
+    fn world_from_ball(&self, ball: crate::device::BallIndex, t_s: f64) -> Isometry3<f64> {
+        self.truth().world_from_ball(ball, t_s)
+    }
+}
+
+/// Logs every estimate beside the step's truth (a [`RunLog`]).
+struct LogSink<'a> {
+    log: &'a mut RunLog,
+}
+
+impl EstimateSink for LogSink<'_> {
+    fn publish(&mut self, step: &Step<'_>) -> Result<()> {
+        let truth = step.truth.ok_or_else(|| Error::invalid("run log", "a closed-loop run needs the simulator's truth"))?;
+        self.log.push(step.estimate, &truth);
+        Ok(())
+    }
+}
+
 /// Run the closed loop for `opts.duration_s` simulated seconds: one estimate per measurement
 /// cycle, each logged beside the truth.
 pub fn run_closed_loop(lab: &mut Lab, config: TrackerConfig, opts: &RunOptions) -> Result<(Tracker, RunLog)> {
@@ -349,12 +411,8 @@ pub fn run_closed_loop_with_cameras(
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
         return Err(Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s)));
     }
-    let duration = opts.duration_s.min(lab.duration_s());
-    let mut tracker = if opts.use_acquisition && opts.acquire_at_start {
-        start_unlocked_with_cameras(lab, config, opts, cameras)?
-    } else {
-        start_tracker_with_cameras(lab, config, opts, cameras)?
-    };
+    let session = session_options(lab, opts, false);
+    let mut tracker = start_run(lab, config, opts, cameras)?;
     if let Some(db) = leds {
         tracker.set_led_database(db)?;
     }
@@ -363,20 +421,8 @@ pub fn run_closed_loop_with_cameras(
     }
     let mut log = RunLog { start_s: lab.now_s_internal(), ..RunLog::default() };
     log.started_locked = (0..tracker.num_balls()).map(|b| tracker.is_locked(b)).collect();
-    let end = lab.now_s_internal() + duration;
-    while crate::device::Hardware::now_s(lab) < end {
-        // --- acquisition (issue 4): a ball without lock is (re)acquired before it is tracked.
-        if opts.use_acquisition {
-            for b in 0..tracker.num_balls() {
-                if tracker.needs_acquisition(b) && crate::device::Hardware::now_s(lab) < end {
-                    tracker.acquire(lab, b, &opts.acquire)?;
-                }
-            }
-        }
-        let e = tracker.step(lab)?;
-        let truth = lab.truth().world_from_ball(e.ball, e.t_s);
-        log.push(&e, &truth);
-    }
+    let stop = AtomicBool::new(false);
+    session::run_scored(lab, &mut tracker, &session, &mut [&mut LogSink { log: &mut log }], &stop, &serde_json::Value::Null)?;
     log.end_s = lab.now_s_internal();
     log.acquisitions = tracker.acquisitions().to_vec();
     Ok((tracker, log))
