@@ -102,6 +102,20 @@ def test_a_simulation_run(run):
     check(run, T.SimulationRun, "lab.simulate(...)")
 
 
+def test_the_metrics_of_a_run(run):
+    from hiball import metrics
+
+    the_lab, _ = lab.build_lab(path="walk", duration_s=1.0, seed=1)
+    fresh = lab.simulate(the_lab, duration_s=1.0)
+    summary = dict(metrics.summarize(fresh, the_lab, False))
+    dynamic = [k for k in summary if k.startswith("leds_measured_")]
+    assert dynamic == [f"leds_measured_{metrics.MIN_LED_UPDATES}"], "the one key RunSummary documents but cannot name"
+    del summary[dynamic[0]]
+    check(summary, T.RunSummary, "metrics.summarize(...)")
+    p, q = run["position_m"], run["quat_xyzw"]
+    check(metrics.error_metric(p, q, run["true_position_m"], run["true_quat_xyzw"]), T.ErrorMetric, "metrics.error_metric(...)")
+
+
 def test_a_scenario_run():
     check(lab.run_scenario("outliers", seed=1), T.ScenarioRun, "lab.run_scenario('outliers')")
 

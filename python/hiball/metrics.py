@@ -43,12 +43,12 @@ what is available, so that short runs still give figures.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from .motion import filtfilt
-from .types import SimulationRun
+from .types import ErrorMetric, RunSummary, SimulationRun
 
 __all__ = [
     "DEFAULT_POINT_DISTANCE_M",
@@ -135,7 +135,7 @@ def error_metric(
     q_true: np.ndarray,
     point_distance_m: float = DEFAULT_POINT_DISTANCE_M,
     points_in_ball: np.ndarray | None = None,
-) -> dict[str, float]:
+) -> ErrorMetric:
     """The §6.2.2 error metric over a run (see the module doc), in mm: ``rss`` =
     ``sqrt(sum_kj d_kj^2)``, ``peak`` = ``max_kj d_kj``, ``rms`` = ``sqrt(mean_kj d_kj^2)``,
     ``sum_mean`` / ``sum_peak`` = mean / peak over estimates of ``sum_j d_kj``. Points default
@@ -374,7 +374,7 @@ def summarize(
     edge_s: float = 1.0,
     cutoff_hz: float = HIGHPASS_CUTOFF_HZ,
     min_led_updates: int = MIN_LED_UPDATES,
-) -> dict[str, Any]:
+) -> RunSummary:
     """Every figure of a run from :func:`hiball.lab.simulate` on ``lab`` (see the module doc
     for the definitions) as a flat, JSON-ready dict; arrays for plots are under ``"series"``
     (pop it before printing). ``duration_s`` is the simulated time (default: the log's span).
@@ -490,4 +490,4 @@ def summarize(
         "settle_s": settle,
         "stationary": bool(path_is_stationary),
     }
-    return out
+    return cast(RunSummary, out)

@@ -27,6 +27,7 @@ __all__ = [
     "BenchCalibration",
     "CibDeviceStats",
     "DeviceRunSummary",
+    "ErrorMetric",
     "ReplayServed",
     "SessionEstimates",
     "CibRxCounters",
@@ -51,6 +52,8 @@ __all__ = [
     "ReplayReport",
     "RunLog",
     "RunMetrics",
+    "RunSeries",
+    "RunSummary",
     "ScenarioCheck",
     "ScenarioReport",
     "ScenarioRun",
@@ -697,3 +700,90 @@ class TuneResult(TypedDict):
     cpu_count: int | None
     scheduler: str | None
     wall_seconds: float
+
+
+# --- metrics --------------------------------------------------------------------------------------
+
+
+class ErrorMetric(TypedDict):
+    """The §6.2.2 error metric over a run, mm (:func:`hiball.metrics.error_metric`), and the
+    number of points fixed in the ball frame it uses."""
+
+    rss: float
+    peak: float
+    rms: float
+    sum_mean: float
+    sum_peak: float
+    points: int
+
+
+class RunSeries(TypedDict):
+    """The arrays behind a run's plots (``summary["series"]``), N estimates of ball 0, L LEDs."""
+
+    t_s: F64Array
+    position_error_mm: F64Array
+    position_error_xyz_mm: F64Array  # (N, 3)
+    orientation_error_deg: F64Array
+    position_m: F64Array  # (N, 3)
+    true_position_m: F64Array  # (N, 3)
+    led_initial_error_mm: F64Array  # (L,)
+    led_final_error_mm: F64Array  # (L,)
+    led_final_error_rigid_mm: F64Array  # (L,)
+    led_measured: I64Array  # (L,) updates per LED
+    settle_s: float
+    stationary: bool
+
+
+class RunSummary(TypedDict):
+    """Every figure of a run (:func:`hiball.metrics.summarize`), JSON-ready but for ``series``.
+    It also holds ``leds_measured_<N>``: the LEDs updated at least N times (N the
+    ``min_led_updates`` argument), a key a TypedDict cannot name."""
+
+    duration_s: float
+    estimates: int
+    estimates_per_second: float
+    cycles_per_second: float
+    measurements: int
+    updates: int
+    rejected: int
+    rejected_by_reason: dict[str, int]
+    not_seen: int
+    saturated: int
+    no_candidate: int
+    lost_lock: int
+    lost_lock_by_reason: dict[str, int]
+    locked_fraction: float
+    settle_s: float
+    noise_edge_s: float
+    position_rmse_mm: float
+    position_peak_mm: float
+    orientation_rmse_deg: float
+    orientation_peak_deg: float
+    error_metric_rss: float
+    error_metric_peak: float
+    error_metric_rms: float
+    error_metric_sum_mean: float
+    error_metric_sum_peak: float
+    error_metric_units: str
+    error_metric_points: int
+    error_metric_point_distance_m: float
+    noise_position_std_mm: float
+    noise_orientation_std_deg: float
+    noise_position_std_mm_per_axis: list[float]
+    noise_orientation_std_deg_per_axis: list[float]
+    noise_method: str
+    led_error_rms_mm_initial: float
+    led_error_rms_mm_final: float
+    led_error_rms_mm_initial_all_measured: float
+    led_error_rms_mm_final_all_measured: float
+    led_error_rms_mm_initial_rigid: float
+    led_error_rms_mm_final_rigid: float
+    led_map_rotation_deg: float
+    led_map_translation_mm: float
+    leds_measured: int
+    wall_seconds: float
+    compute_us_per_update: float
+    compute_us_per_estimate: float
+    noise_position_std_mm_truth_free: NotRequired[float]
+    noise_orientation_std_deg_truth_free: NotRequired[float]
+    series: RunSeries

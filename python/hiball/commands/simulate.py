@@ -228,7 +228,7 @@ def run_path(
     cam_opt = {} if camera is None else {"camera": camera}
     run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), **cam_opt)
     stationary = is_stationary(info)
-    summary = metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m)
+    summary: dict[str, Any] = dict(metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m))
     lab_cfg = json.loads(the_lab.config_json())
     path_info: dict[str, Any] = {
         "name": info.get("name"),
