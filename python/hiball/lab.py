@@ -25,7 +25,11 @@ import numpy as np
 
 from . import motion
 from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
+from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
+from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
 from ._hiball import (
+    CameraModel,
+    CameraModel,
     Ceiling,
     Lab,
     Tracker as _Tracker,
@@ -307,7 +311,7 @@ def simulate(
     the_lab: Lab,
     tracker: dict[str, Any] | None = None,
     led_database: str | os.PathLike[str] | None = None,
-    camera_model: Any = None,
+    camera_model: CameraModel | None = None,
     **options: Any,
 ) -> SimulationRun:
     """Run the whole closed loop in Rust (one call): the tracker drives ``the_lab`` for

@@ -9,6 +9,8 @@ import argparse
 import json
 import math
 from typing import Any
+from typing import Any
+from typing import Any
 
 from .. import record
 
