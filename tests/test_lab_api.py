@@ -33,11 +33,15 @@ def test_notebook_tracker_steps_one_measurement_at_a_time(tmp_path):
         assert e["kind"] in ("updated", "not_seen", "saturated", "no_candidate") or e["kind"].startswith("rejected:")
         # Every report says whether it is locked, and if not, why.
         assert (e["lock_loss"] is None) == e["locked"]
-        assert e["lock_loss"] in (None, "not_acquired", "coasting", "uncertain", "geometry", "innovations", "misses", "recovering", "degraded")
+        assert e["lock_loss"] in (None, "not_acquired", "coasting", "uncertain", "geometry", "innovations", "misses", "recovering", "degraded", "no_led_in_view")
+        # ... and which of the five states it is in.
+        assert e["state"] in ("fresh", "locked", "degraded", "lost", "not-tracked")
+        assert (e["state"] == "locked") == e["locked"]
         # ... and how well the LEDs read in the last 20 ms pin the position by themselves.
         assert e["geometry_position_std_m"] >= 0.0
     assert np.all(np.diff(times) > 0)
     assert t.stats()["measurements"] == 500
+    assert t.stats()["acquisitions"] == 1, "the notebook tracker starts from nothing, as every run does"
     pos, quat = t.pose()
     true_pos, _ = the_lab.true_pose(times[-1])
     assert np.linalg.norm(np.array(pos) - np.array(true_pos)) < 0.01
@@ -113,3 +117,13 @@ def test_bad_up_axis_is_refused():
         lab.build_lab(str(_BVH), duration_s=1.0, up_axis="y-up")
     with pytest.raises(ValueError, match="2 axes for 1 paths"):
         lab.build_lab(str(_BVH), duration_s=1.0, up_axis=["+y", "+z"])
+
+
+def test_notebook_tracker_takes_the_privileged_start_only_when_asked():
+    the_lab, _ = lab.build_lab("stationary", duration_s=1.0, seed=2)
+    t = lab.Tracker(the_lab, start_from_truth=True)
+    first = t.step()
+    assert first["state"] == "fresh" and not first["locked"], "a given start pose is confirmed before it is locked"
+    for _ in range(200):
+        t.step()
+    assert t.stats()["acquisitions"] == 0

@@ -27,7 +27,11 @@ from . import motion
 from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
 from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
 from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
+from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
+from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
 from ._hiball import (
+    CameraModel,
+    CameraModel,
     CameraModel,
     CameraModel,
     Ceiling,
@@ -101,9 +105,13 @@ def tracker_config(**overrides: Any) -> dict[str, Any]:
 
 
 def run_options(**overrides: Any) -> dict[str, Any]:
-    """Run options (``duration_s``, ``initial_position_sigma_m``, ``initial_orientation_sigma_rad``,
-    ``seed``, ``camera``: 'bench' (the default: the unit's bench calibration on the simulated
-    goniometer) | 'true-optics' | 'fitted-pinhole' | 'design-pinhole')."""
+    """Run options (defaults from the Rust core, documented there): ``duration_s``, ``camera``
+    ('bench', the default: the unit's bench calibration on the simulated goniometer | 'true-optics' |
+    'fitted-pinhole' | 'design-pinhole'), ``acquire`` (the acquisition tunables,
+    §5.5), ``start_from_truth`` (default off: every run starts from nothing and acquires each
+    ball; on, the tracker is given the simulator's true start pose plus the error of
+    ``initial_position_sigma_m``, ``initial_orientation_sigma_rad``, ... drawn with ``seed``: the
+    privileged start, for studies of the filter)."""
     return _merge(json.loads(run_options_default_json()), overrides, "run options")
 
 
@@ -334,7 +342,8 @@ def simulate(
     if led_database is not None:
         with open(led_database, encoding="utf-8") as f:
             db_json = f.read()
-    out: dict[str, Any] = dict(_simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model))
+    source = os.fspath(led_database) if led_database is not None else None
+    out: dict[str, Any] = dict(_simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source))
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
     return cast(SimulationRun, out)
 

@@ -73,6 +73,8 @@ from . import metrics
 from .types import TuneEvaluation, TuneResult, TuneRun
 from .types import TuneEvaluation, TuneResult, TuneRun
 from .types import TuneEvaluation, TuneResult, TuneRun
+from .types import TuneEvaluation, TuneResult, TuneRun
+from .types import TuneEvaluation, TuneResult, TuneRun
 from ._hiball import shipped_tuning_json as _shipped_tuning_json
 
 __all__ = [

@@ -334,6 +334,7 @@ class SimulationRunRaw(RunLog):
     led_positions_m: F64Array  # (L, 3)
     led_updates: U32Array  # (L,)
     led_database_json: str
+    led_database_warnings: list[str]
     wall_seconds: float
 
 
@@ -345,6 +346,7 @@ class SimulationRun(RunLog):
     led_positions_m: F64Array  # (L, 3)
     led_updates: U32Array  # (L,)
     led_database_json: str
+    led_database_warnings: list[str]
     wall_seconds: float
 
 
@@ -543,6 +545,7 @@ class ServeSummary(TypedDict):
     truth: bool
     record: NotRequired[RecordSummary]
     estimates: NotRequired[SessionEstimates]
+    leds: NotRequired[str]  # with a site: the LED store's report (saved, rejected, ...) as JSON
 
 
 class ReplayServed(TypedDict):

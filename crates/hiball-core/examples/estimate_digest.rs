@@ -32,12 +32,12 @@ fn main() {
     let path = args.get(1).map(String::as_str).unwrap_or("walk");
     let seconds: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(2.0);
     let seed: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1);
-    for (name, use_acquisition) in [("perturbed-truth start", false), ("cold start", true)] {
+    for (name, start_from_truth) in [("perturbed-truth start", true), ("cold start", false)] {
         let ceiling = Ceiling::unc_default();
         let room = Room::centred([2.7, 1.9], [4.4, 3.0], ceiling.height_m());
         let p = generated_path(path, seconds + 0.5, seed, &room).expect("path");
         let mut lab = Lab::new(ceiling, vec![p], LabConfig { seed, ..LabConfig::default() }).expect("lab");
-        let opts = RunOptions { duration_s: seconds, seed, use_acquisition, acquire_at_start: true, ..RunOptions::default() };
+        let opts = RunOptions { duration_s: seconds, seed, start_from_truth, ..RunOptions::default() };
         let (_, log) = run_closed_loop(&mut lab, TrackerConfig { seed, ..TrackerConfig::default() }, &opts).expect("run");
         println!("{path} {seconds} s seed {seed}, {name}: {} estimates, {} acquisitions, digest {:016x}", log.len(), log.acquisitions.len(), digest(&log));
     }

@@ -62,6 +62,7 @@ pub mod cib;
 pub mod device;
 pub mod error;
 pub mod filter;
+pub mod identity;
 pub mod motion;
 pub mod record;
 pub mod select;
@@ -69,6 +70,7 @@ pub mod sensor;
 pub mod server;
 pub mod session;
 pub mod sim;
+pub mod site;
 pub mod tracker;
 
 pub use error::{Error, Result};

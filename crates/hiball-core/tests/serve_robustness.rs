@@ -18,7 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use hiball::ceiling::Ceiling;
 use hiball::motion::{generated_path, Room};
 use hiball::server::{serve, wire, VrpnConfig, VrpnServer};
-use hiball::sim::{run_closed_loop, session_options, start_run, Lab, LabConfig, RunOptions};
+use hiball::sim::{run_closed_loop, session_options, start_for_run, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
 
 fn lab() -> Lab {
@@ -139,7 +139,8 @@ fn random_churn_during_a_served_run_changes_nothing_and_stays_bounded() {
     };
     let server = VrpnServer::bind_with(Ipv4Addr::LOCALHOST, 0, config).unwrap();
     let port = server.port();
-    let opts = RunOptions { duration_s, ..RunOptions::default() };
+    // (The served loop starts from the true pose; the reference must too.)
+    let opts = RunOptions { duration_s, start_from_truth: true, ..RunOptions::default() };
 
     // The same run without a server: what the served run must reproduce.
     let (_, reference) = run_closed_loop(&mut lab(), TrackerConfig::default(), &opts).unwrap();
@@ -152,7 +153,7 @@ fn random_churn_during_a_served_run_changes_nothing_and_stays_bounded() {
     let summary = std::thread::scope(|scope| {
         let run = scope.spawn(|| {
             let mut lab = lab();
-            let mut tracker = start_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
+            let mut tracker = start_for_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
             let session = session_options(&lab, &opts, true);
             let s = serve(&mut lab, &mut tracker, &session, &server, &stop);
             running.store(false, Ordering::SeqCst);

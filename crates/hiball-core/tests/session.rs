@@ -13,7 +13,7 @@ use hiball::motion::{generated_path, Room};
 use hiball::record::{replay, EstimateRecord, Recorder, RecorderOptions, Recording, ReplayDevice};
 use hiball::server::RecorderSink;
 use hiball::session::{self, EstimateSink, SessionOptions, Step};
-use hiball::sim::{session_options, start_run, Lab, LabConfig, RunOptions};
+use hiball::sim::{session_options, start_for_run, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
 
 fn lab(seed: u64, duration_s: f64) -> Lab {
@@ -24,7 +24,7 @@ fn lab(seed: u64, duration_s: f64) -> Lab {
 }
 
 fn cold(seed: u64, duration_s: f64) -> RunOptions {
-    RunOptions { duration_s, seed, use_acquisition: true, acquire_at_start: true, ..RunOptions::default() }
+    RunOptions { duration_s, seed, ..RunOptions::default() }
 }
 
 fn quiet() -> LogFn {
@@ -65,7 +65,7 @@ fn in_process_tcp_and_replay_give_the_same_estimates_from_a_cold_start() {
 
     // 1. In-process, recorded.
     let mut sim = lab(seed, duration);
-    let mut tracker = start_run(&sim, config.clone(), &opts, None).unwrap();
+    let mut tracker = start_for_run(&sim, config.clone(), &opts, None).unwrap();
     let session = session_options(&sim, &opts, false);
     let mut recorder = Recorder::new(Vec::new(), "memory.mcap", RecorderOptions::default()).unwrap();
     let mut reference = Keep::default();
@@ -94,7 +94,7 @@ fn in_process_tcp_and_replay_give_the_same_estimates_from_a_cold_start() {
     let mut host = CibHost::connect(TcpConnector::new(addr, 1.0).unwrap(), &ceiling, LabConfig::default().sensor, HostConfig { log: quiet(), ..HostConfig::default() }).unwrap();
     assert_eq!(host.caps().balls, 2, "CAPS carries the number of balls");
     let twin = lab(seed, duration); // only for the camera models, as a bench calibration would give them
-    let mut tracker = start_run(&twin, config.clone(), &opts, None).unwrap();
+    let mut tracker = start_for_run(&twin, config.clone(), &opts, None).unwrap();
     let mut over_tcp = Keep::default();
     session::run(&mut host, &mut tracker, &session, &mut [&mut over_tcp], &stop, &serde_json::Value::Null).unwrap();
     device_stop.store(true, Ordering::Relaxed);
@@ -116,7 +116,7 @@ fn in_process_tcp_and_replay_give_the_same_estimates_from_a_cold_start() {
     assert_eq!(rec.metadata.acquire.as_ref(), Some(&opts.acquire));
     let mut tracker = rec.start_tracker(None, None).unwrap();
     assert_eq!(tracker.sensor(), &twin.config().sensor);
-    let live = start_run(&twin, config.clone(), &opts, None).unwrap();
+    let live = start_for_run(&twin, config.clone(), &opts, None).unwrap();
     for b in 0..2 {
         assert!(tracker.camera(b).unwrap() == live.camera(b).unwrap(), "camera {b}: the recorded model, bit for bit");
     }
@@ -141,7 +141,7 @@ fn another_tuning_replayed_as_a_device_gives_other_estimates() {
     let opts = cold(seed, duration);
     let stop = AtomicBool::new(false);
     let mut sim = lab(seed, duration);
-    let mut tracker = start_run(&sim, config.clone(), &opts, None).unwrap();
+    let mut tracker = start_for_run(&sim, config.clone(), &opts, None).unwrap();
     let session = session_options(&sim, &opts, false);
     let mut recorder = Recorder::new(Vec::new(), "memory.mcap", RecorderOptions::default()).unwrap();
     session::run_scored(&mut sim, &mut tracker, &session, &mut [&mut RecorderSink::new(&mut recorder, "test")], &stop, &serde_json::Value::Null).unwrap();
@@ -158,7 +158,7 @@ fn another_tuning_replayed_as_a_device_gives_other_estimates() {
 fn a_stop_flag_ends_the_session_at_once() {
     let mut sim = lab(7, 1.0);
     let opts = cold(7, 1.0);
-    let mut tracker = start_run(&sim, TrackerConfig::default(), &opts, None).unwrap();
+    let mut tracker = start_for_run(&sim, TrackerConfig::default(), &opts, None).unwrap();
     let stop = AtomicBool::new(true);
     let session = session_options(&sim, &opts, false);
     let s = session::run_scored(&mut sim, &mut tracker, &session, &mut [], &stop, &serde_json::Value::Null).unwrap();

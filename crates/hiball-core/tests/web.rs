@@ -281,7 +281,7 @@ fn served_simulation_feeds_the_viewer() {
     use hiball::ceiling::Ceiling;
     use hiball::motion::{generated_path, Room};
     use hiball::server::{EstimateSink, VrpnServer, VrpnSink};
-    use hiball::sim::{session_options, start_run, Lab, LabConfig, RunOptions};
+    use hiball::sim::{session_options, start_for_run, Lab, LabConfig, RunOptions};
     use hiball::tracker::TrackerConfig;
 
     let (web, _) = server_with_log(WebConfig::default());
@@ -311,7 +311,7 @@ fn served_simulation_feeds_the_viewer() {
         let run = s.spawn(|| {
             let mut vrpn_sink = VrpnSink::new(&vrpn);
             let sinks: &mut [&mut dyn EstimateSink] = &mut [&mut vrpn_sink, &mut feed];
-            let mut tracker = start_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
+            let mut tracker = start_for_run(&lab, TrackerConfig::default(), &opts, None).unwrap();
             let session = session_options(&lab, &opts, true);
             hiball::session::run_scored(&mut lab, &mut tracker, &session, sinks, &stop, &serde_json::Value::Null).unwrap()
         });

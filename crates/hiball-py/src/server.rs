@@ -157,7 +157,7 @@ impl EstimateSink for KeepSink {
     }
 }
 
-type Ran = (SessionSummary, Option<RecordSummary>, Vec<EstimateRecord>);
+type Ran = (SessionSummary, Option<RecordSummary>, Vec<EstimateRecord>, Option<hiball::server::LedStoreReport>);
 
 /// Run `run` (the product loop with the sinks it is given) on its own thread, so that this one
 /// can watch for Ctrl-C and other signals whose Python handlers raise (they stop it cleanly
@@ -167,6 +167,7 @@ fn drive<'py>(
     (ceiling, num_balls, led_sigma_m): (&Ceiling, usize, f64),
     has_truth: bool,
     out: &Outputs<'_>,
+    mut site_sinks: Option<(hiball::server::LedStoreSink, hiball::server::SiteCamerasSink)>,
     run: impl FnOnce(&mut [&mut dyn EstimateSink], &AtomicBool) -> hiball::Result<SessionSummary> + Send,
 ) -> PyResult<Ran> {
     let mut feed = match out.web {
@@ -201,12 +202,17 @@ fn drive<'py>(
             if keep {
                 sinks.push(&mut kept);
             }
+            if let Some((leds, cameras)) = site_sinks.as_mut() {
+                sinks.push(leds);
+                sinks.push(cameras);
+            }
             let served = run(&mut sinks, &stop);
             drop(sinks);
             drop(record_sink);
             // Close the recording even when serving failed: what it holds is valid.
             let written = recorder.as_mut().map(|r| r.finish(None)).transpose();
-            Ok::<_, hiball::Error>((served?, written?, kept.0))
+            let leds = site_sinks.map(|(l, _)| l.report().clone());
+            Ok::<_, hiball::Error>((served?, written?, kept.0, leds))
         });
         while !handle.is_finished() {
             py.detach(|| std::thread::sleep(Duration::from_millis(20)));
@@ -223,7 +229,7 @@ fn drive<'py>(
 }
 
 fn summary_dict<'py>(py: Python<'py>, ran: &Ran, has_truth: bool) -> PyResult<Bound<'py, PyDict>> {
-    let (s, written, kept) = ran;
+    let (s, written, kept, leds) = ran;
     let text = serde_json::to_string(s).map_err(|e| to_py(hiball::Error::invalid("summary", e.to_string())))?;
     let d: Bound<'py, PyDict> = py.import("json")?.call_method1("loads", (text,))?.cast_into()?;
     if let Some(w) = written {
@@ -235,6 +241,9 @@ fn summary_dict<'py>(py: Python<'py>, ran: &Ran, has_truth: bool) -> PyResult<Bo
         d.set_item("record", r)?;
     }
     d.set_item("truth", has_truth)?;
+    if let Some(l) = leds {
+        d.set_item("leds", serde_json::to_string(l).map_err(|e| to_py(hiball::Error::invalid("leds", e.to_string())))?)?;
+    }
     if !kept.is_empty() {
         let n = kept.len();
         let (mut t, mut ball, mut kind, mut locked) = (Array1::<f64>::zeros(n), Array1::<u8>::zeros(n), Array1::<u8>::zeros(n), Array1::<bool>::from_elem(n, false));
@@ -274,7 +283,7 @@ fn summary_dict<'py>(py: Python<'py>, ran: &Ran, has_truth: bool) -> PyResult<Bo
 /// `sim_duration_s`, `max_lag_s`, `stopped`, `first_locked_s`, ... (and `record`: counts and
 /// bytes, when recording).
 #[pyfunction]
-#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=60.0, record=None))]
+#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=60.0, record=None, site=None))]
 #[allow(clippy::too_many_arguments)]
 fn serve_simulation<'py>(
     py: Python<'py>,
@@ -286,19 +295,33 @@ fn serve_simulation<'py>(
     ball_names: Option<Vec<String>>,
     display_rate_hz: f64,
     record: Option<&str>,
+    site: Option<std::path::PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
         return Err(to_py(hiball::Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s))));
     }
+    // With a site: its LED database store loads the map at start and saves it while serving, and
+    // each ball gets the site's bench calibration.
+    let site_sinks = match site {
+        Some(dir) => {
+            let site = py_result(hiball::site::Site::load(&dir))?;
+            if site.balls.len() != lab.inner.num_balls() {
+                return Err(to_py(hiball::Error::invalid("site", format!("{} has {} balls but the lab {}", dir.display(), site.balls.len(), lab.inner.num_balls()))));
+            }
+            let cameras = site.balls.iter().map(|b| b.camera_model.clone()).collect();
+            Some((hiball::server::LedStoreSink::new(py_result(site.led_store())?), hiball::server::SiteCamerasSink::new(cameras)))
+        }
+        None => None,
+    };
     let out = Outputs { vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz, record, keep_estimates: false };
     let lab = &mut lab.inner;
-    let mut tracker = py_result(sim::start_run(lab, config, &opts, None))?;
+    let mut tracker = py_result(sim::start_for_run(lab, config, &opts, None))?;
     let session = sim::session_options(lab, &opts, true);
     let ceiling = tracker.ceiling().clone();
     let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);
     let t = &mut tracker;
-    let ran = drive(py, info, true, &out, |sinks, stop| session::run_scored(lab, t, &session, sinks, stop, &serde_json::json!({ "run_options": opts })))?;
+    let ran = drive(py, info, true, &out, site_sinks, |sinks, stop| session::run_scored(lab, t, &session, sinks, stop, &serde_json::json!({ "run_options": opts })))?;
     summary_dict(py, &ran, true)
 }
 
@@ -418,7 +441,7 @@ fn run_device<'py>(
     let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);
     let t = &mut tracker;
     let d = &mut dev;
-    let ran = drive(py, info, false, &out, |sinks, stop| {
+    let ran = drive(py, info, false, &out, None, |sinks, stop| {
         session::run(d.hardware(), t, &session, sinks, stop, &notes)
     })?;
     let dict = summary_dict(py, &ran, false)?;

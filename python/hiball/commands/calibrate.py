@@ -58,7 +58,12 @@ def run(args: argparse.Namespace) -> int:
     if args.progress and sys.stderr.isatty():
         print("calibrating 26 views on the simulated bench ...", file=sys.stderr, flush=True)
     result = cal.calibrate(optics, cfg, ball)
-    result.model.write_json(args.out)
+    # The file records what it belongs to: this lab seed's ball 0.
+    from .. import _hiball
+    from ..fileio import write_text_atomic
+    from ..site import stamp_identity
+
+    write_text_atomic(args.out, stamp_identity(result.model.to_json(), _hiball.identity_for_unit(_hiball.simulated_unit(int(args.seed), 0), int(args.seed)), args.out))
     truth_fit = CameraModel.from_true_optics(optics)
     errs = {
         "bench_pinhole": cal.ray_errors_arcsec(result.model.without_tables(), optics, ball),

@@ -11,6 +11,8 @@ import math
 from typing import Any
 from typing import Any
 from typing import Any
+from typing import Any
+from typing import Any
 
 from .. import record
 
