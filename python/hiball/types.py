@@ -238,6 +238,7 @@ class LostLockByReason(TypedDict):
     geometry: int
     innovations: int
     misses: int
+    no_led_in_view: int
 
 
 class RejectedByReason(TypedDict):
@@ -280,7 +281,8 @@ class StepEstimate(TypedDict):
     view: int | None
     led: int | None
     locked: bool
-    lock_loss: str | None
+    lock_loss: Literal["not_acquired", "coasting", "uncertain", "geometry", "innovations", "misses", "recovering", "degraded", "no_led_in_view"] | None
+    state: Literal["fresh", "locked", "degraded", "lost", "not-tracked"]
     position_std_m: float
     geometry_position_std_m: float
     innovation_mahalanobis2: float
@@ -298,6 +300,7 @@ class RunLog(TypedDict):
     true_quat_xyzw: F64Array  # (N, 4)
     kind: U8Array
     locked: BoolArray
+    state: U8Array  # the lock state after the step: 0 fresh, 1 locked, 2 degraded, 3 lost, 4 not tracked
     position_std_m: F64Array
     geometry_std_m: F64Array
     view: U8Array
