@@ -25,14 +25,7 @@ import numpy as np
 
 from . import motion
 from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
-from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
-from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
-from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
-from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
 from ._hiball import (
-    CameraModel,
-    CameraModel,
-    CameraModel,
     CameraModel,
     Ceiling,
     Lab,

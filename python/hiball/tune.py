@@ -71,10 +71,6 @@ import numpy as np
 from . import lab as lab_mod
 from . import metrics
 from .types import TuneEvaluation, TuneResult, TuneRun
-from .types import TuneEvaluation, TuneResult, TuneRun
-from .types import TuneEvaluation, TuneResult, TuneRun
-from .types import TuneEvaluation, TuneResult, TuneRun
-from .types import TuneEvaluation, TuneResult, TuneRun
 from ._hiball import shipped_tuning_json as _shipped_tuning_json
 
 __all__ = [

@@ -9,10 +9,6 @@ import argparse
 import json
 import math
 from typing import Any
-from typing import Any
-from typing import Any
-from typing import Any
-from typing import Any
 
 from .. import record
 

@@ -31,10 +31,6 @@ import os
 import sys
 import textwrap
 from collections.abc import Mapping
-from collections.abc import Mapping
-from collections.abc import Mapping
-from collections.abc import Mapping
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -42,14 +38,6 @@ import numpy as np
 from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import write_text_atomic
-from .._hiball import Lab
-from ..types import SimulationRun
-from .._hiball import Lab
-from ..types import SimulationRun
-from .._hiball import Lab
-from ..types import SimulationRun
-from .._hiball import Lab
-from ..types import SimulationRun
 from .._hiball import Lab
 from ..types import SimulationRun
 from ._checks import input_file, interruptible, output_folder
