@@ -17,6 +17,7 @@ paper's parts (Welch et al., Presence 10(1), 2001):
 - :mod:`hiball.report` — the self-contained HTML report (``hiball report``)
 - :mod:`hiball.cib` — the Ceiling-HiBall Interface Board protocol: simulated board and host (§4.3)
 - :mod:`hiball.record` — MCAP recordings and replay through the filter
+- :mod:`hiball.types` — the types of every result (TypedDicts, numpy array aliases), for editors and mypy
 - :mod:`hiball.site` — sites: the directory an installation keeps (layout, calibrations, LED database, tuning, options)
 
 Conventions: SI units, world z up, ball z up through the top lens, Hamilton quaternions written
