@@ -270,7 +270,7 @@ TYPES: dict[str, str] = {
     "read_recording": "(path: str, allow_truncated: bool = ...) -> RecordingRaw",
     "read_tum": "(path: StrPath) -> Trajectory",
     "replay_recording": "(path: str, tracker_config_json: str | None = ..., allow_truncated: bool = ..., ceiling: Ceiling | None = ...) -> ReplayReport",
-    "run_device": "(device: str, tracker_config_json: str | None = ..., run_options_json: str | None = ..., server: VrpnServer | None = ..., web: WebServer | None = ..., ball_names: Sequence[str] | None = ..., display_rate_hz: float = ..., record: str | None = ..., camera_file: str | None = ..., real_time: bool = ..., keep_estimates: bool = ..., connect_timeout_s: float = ...) -> DeviceRunSummary",
+    "run_device": "(device: str, tracker_config_json: str | None = ..., run_options_json: str | None = ..., server: VrpnServer | None = ..., web: WebServer | None = ..., ball_names: Sequence[str] | None = ..., display_rate_hz: float = ..., record: str | None = ..., camera_file: str | None = ..., real_time: bool = ..., keep_estimates: bool = ..., connect_timeout_s: float = ..., site: StrPath | None = ...) -> DeviceRunSummary",
     "run_options_default_json": "() -> str",
     "run_scenario": "(name: str, seed: int = ...) -> ScenarioRunRaw",
     "scenario_list": "() -> list[tuple[str, str, str]]",
