@@ -89,3 +89,17 @@ def test_a_changed_signature_fails_naming_the_entry():
 def test_entries_for_names_the_module_lost_are_reported():
     msg = _errors(_gen(), _fake_module())
     assert "Lab.measure: in TYPES but not in the built module; remove it" in msg
+
+
+def test_a_none_default_needs_a_type_that_admits_none():
+    gen = _gen()
+
+    def read_tum(path=None):  # the table says `path: StrPath`; a binding default of None must show
+        return None
+
+    read_tum.__text_signature__ = "(path=None)"
+    msg = _errors(gen, _fake_module(read_tum=read_tum))
+    assert "read_tum: TYPES says" in msg  # the default appeared: the parameters differ
+    gen.TYPES = dict(gen.TYPES, read_tum="(path: StrPath = ...) -> Trajectory")
+    msg = _errors(gen, _fake_module(read_tum=read_tum))
+    assert "read_tum: parameter 'path' defaults to None in the binding; its type in TYPES must admit None" in msg
