@@ -214,7 +214,8 @@ def fit_with_centre(points: np.ndarray, uv: np.ndarray, centre: np.ndarray) -> n
 def project(v: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Ideal sensor coordinates (N, 2) of points (N, 3) through the 3×4 matrix ``v``."""
     c = np.c_[points, np.ones(len(points))] @ np.asarray(v, float).T
-    return c[:, :2] / c[:, 2:3]
+    result: np.ndarray = c[:, :2] / c[:, 2:3]
+    return result
 
 
 def scan_convert(uv_measured: np.ndarray, deviation: np.ndarray, active_side_m: float) -> np.ndarray:
@@ -293,5 +294,8 @@ def ray_errors_arcsec(
             errs.append(np.arctan2(sinang, cosang) / ARCSEC_RAD)
             kinds.append(np.full(len(p), primary[view]))
     e, k = np.concatenate(errs), np.concatenate(kinds)
-    rms = lambda x: float(np.sqrt(np.mean(x**2)))  # noqa: E731
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(x**2)))
+
     return {"rms": rms(e), "max": float(e.max()), "rms_primary": rms(e[k]), "rms_secondary": rms(e[~k]), "rays": int(len(e))}

@@ -30,11 +30,12 @@ import os
 
 from ._hiball import CibDevice, CibHost, cib_track, run_device
 from .lab import Lab, run_options, tracker_config
+from .types import CibTrackResult, DeviceRunSummary
 
 __all__ = ["CibDevice", "CibHost", "run", "track"]
 
 
-def run(address: str, tracker: dict[str, Any] | None = None, camera_file: str | os.PathLike[str] | None = None, real_time: bool = False, **options: Any) -> dict[str, Any]:
+def run(address: str, tracker: dict[str, Any] | None = None, camera_file: str | os.PathLike[str] | None = None, real_time: bool = False, **options: Any) -> DeviceRunSummary:
     """Run the product loop on the interface board at ``address`` (``HOST:PORT``) for
     ``duration_s`` seconds of device time: one HiBall per ball the board announces, each with
     the camera model of ``camera_file`` (a bench calibration; else the design pinhole), the
@@ -49,7 +50,7 @@ def run(address: str, tracker: dict[str, Any] | None = None, camera_file: str | 
     return run_device(f"tcp://{address}", json.dumps(cfg), json.dumps(opts), camera_file=path, real_time=real_time, keep_estimates=True)
 
 
-def track(the_lab: Lab, host: CibHost, tracker: dict[str, Any] | None = None, **options: Any) -> dict[str, Any]:
+def track(the_lab: Lab, host: CibHost, tracker: dict[str, Any] | None = None, **options: Any) -> CibTrackResult:
     """A study: run the closed loop through ``host`` for ``duration_s`` seconds of device time,
     the tracker built from ``the_lab`` exactly as :func:`hiball.lab.simulate` builds it (start
     pose, camera models); ``the_lab`` is never measured, its truth only scores the estimates.

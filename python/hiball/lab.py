@@ -18,12 +18,15 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, cast
 
 import numpy as np
 
 from . import motion
+from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
 from ._hiball import (
+    CameraModel,
     Ceiling,
     Lab,
     Tracker as _Tracker,
@@ -124,7 +127,8 @@ def _covered_cells(ceiling: Ceiling, cell_m: float = 0.1, reach_m: float = 0.35)
     def step(a: np.ndarray, grow: bool) -> np.ndarray:
         p = np.pad(a, 1, constant_values=not grow)
         nb = [p[1:-1, 1:-1], p[:-2, 1:-1], p[2:, 1:-1], p[1:-1, :-2], p[1:-1, 2:]]
-        return np.logical_or.reduce(nb) if grow else np.logical_and.reduce(nb)
+        out: np.ndarray = np.logical_or.reduce(nb) if grow else np.logical_and.reduce(nb)
+        return out
 
     grown = covered
     for _ in range(k):
@@ -267,7 +271,7 @@ def _check_seed(seed: Any) -> None:
 
 
 def build_lab(
-    path: str | os.PathLike[str] | list[str | os.PathLike[str]] = "stationary",
+    path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] = "stationary",
     duration_s: float | None = None,
     seed: int | None = None,
     ceiling: Ceiling | None = None,
@@ -289,7 +293,7 @@ def build_lab(
     _check_seed(seed)
     if duration_s is None:
         duration_s = float(json.loads(run_options_default_json())["duration_s"])
-    paths = list(path) if isinstance(path, (list, tuple)) else [path]
+    paths: list[str | os.PathLike[str]] = list(path) if isinstance(path, (list, tuple)) else [cast("str | os.PathLike[str]", path)]
     if not 1 <= len(paths) <= 4:
         raise ValueError(f"path: a CIB serves 1 to 4 HiBalls (§4.3), got {len(paths)}")
     ups = list(up_axis) if isinstance(up_axis, (list, tuple)) else [up_axis] * len(paths)
@@ -308,9 +312,9 @@ def simulate(
     the_lab: Lab,
     tracker: dict[str, Any] | None = None,
     led_database: str | os.PathLike[str] | None = None,
-    camera_model: Any = None,
+    camera_model: CameraModel | None = None,
     **options: Any,
-) -> dict[str, Any]:
+) -> SimulationRun:
     """Run the whole closed loop in Rust (one call): the tracker drives ``the_lab`` for
     ``duration_s`` simulated seconds. ``tracker`` is a (partial) :func:`tracker_config`;
     ``led_database`` a file saved by an earlier run (``--out``/``leds.json``) to start from what
@@ -332,9 +336,9 @@ def simulate(
         with open(led_database, encoding="utf-8") as f:
             db_json = f.read()
     source = os.fspath(led_database) if led_database is not None else None
-    out = _simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source)
+    out: dict[str, Any] = dict(_simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source))
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
-    return out
+    return cast(SimulationRun, out)
 
 
 def set_faults(
@@ -366,7 +370,7 @@ def scenarios() -> dict[str, dict[str, str]]:
     return {name: {"summary": summary, "criterion": criterion} for name, summary, criterion in scenario_list()}
 
 
-def run_scenario(name: str, seed: int = 1) -> dict[str, Any]:
+def run_scenario(name: str, seed: int = 1) -> ScenarioRun:
     """Run the fault scenario ``name`` (see :func:`scenarios`) with ``seed``, in Rust: the
     simulated lab acts out the scenario's faults (occlusions, dead LEDs, a bumped panel, wild
     readings, a blackout) and the tracker, with acquisition on, must cope. Returns the log arrays
@@ -376,9 +380,9 @@ def run_scenario(name: str, seed: int = 1) -> dict[str, Any]:
     ``ValueError`` listing the names."""
     if not isinstance(seed, int) or not 0 <= seed < 2**64:
         raise ValueError(f"seed must be an integer in [0, 2^64), got {seed!r}")
-    out = _run_scenario(str(name), int(seed))
+    out: dict[str, Any] = dict(_run_scenario(str(name), int(seed)))
     out["report"] = json.loads(out.pop("report_json"))
-    return out
+    return cast(ScenarioRun, out)
 
 
 def acquire(
@@ -387,7 +391,7 @@ def acquire(
     led_database: str | os.PathLike[str] | None = None,
     ball: int = 0,
     **options: Any,
-) -> dict[str, Any]:
+) -> AcquireResult:
     """Acquire ``ball`` of ``the_lab`` from nothing (paper §5.5), in Rust, on the lab's clock from
     its current time. ``tracker`` is a (partial) :func:`tracker_config`, ``led_database`` an LED
     map saved by an earlier run, other keyword arguments :func:`run_options` (``acquire`` holds
@@ -432,13 +436,13 @@ class Tracker:
         cam = os.fspath(camera_file) if camera_file is not None else None
         self._inner = _Tracker(the_lab, cfg, json.dumps(opts), device=device, camera_file=cam)
 
-    def step(self, the_lab: Lab | None = None) -> dict[str, Any]:
+    def step(self, the_lab: Lab | None = None) -> StepEstimate:
         """One measurement cycle; returns the estimate after it."""
         if self._lab is None:
             return self._inner.step_device()
         return self._inner.step(the_lab if the_lab is not None else self._lab)
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self) -> TrackerStats:
         """Counters so far."""
         return self._inner.stats()
 
@@ -446,7 +450,7 @@ class Tracker:
         """Current ``(position, quat_xyzw)`` estimate."""
         return self._inner.pose(ball)
 
-    def led_estimates(self) -> tuple[np.ndarray, np.ndarray]:
+    def led_estimates(self) -> tuple[F64Array, U32Array]:
         """Estimated LED positions (N, 3) and update counts (N,)."""
         return self._inner.led_estimates()
 

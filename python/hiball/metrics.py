@@ -43,11 +43,12 @@ what is available, so that short runs still give figures.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from .motion import filtfilt
+from .types import ErrorMetric, RunSummary, SimulationRun
 
 __all__ = [
     "DEFAULT_POINT_DISTANCE_M",
@@ -92,14 +93,16 @@ from .quat import quat_conj, quat_mul, quat_rotate, quat_to_rotvec, rotvec_to_qu
 
 def position_error_m(p_est: np.ndarray, p_true: np.ndarray) -> np.ndarray:
     """Euclidean position error per estimate, metres, shape (N,)."""
-    return np.linalg.norm(np.asarray(p_est, float) - np.asarray(p_true, float), axis=-1)
+    result: np.ndarray = np.linalg.norm(np.asarray(p_est, float) - np.asarray(p_true, float), axis=-1)
+    return result
 
 
 def orientation_error_rad(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
     """Geodesic angle between estimated and true orientation per estimate, radians in
     ``[0, pi]``: ``2 atan2(|v|, |w|)`` of ``q_true^-1 q_est`` (stable near zero, unlike acos)."""
     d = quat_mul(quat_conj(q_true), q_est)
-    return 2.0 * np.arctan2(np.linalg.norm(d[..., :3], axis=-1), np.abs(d[..., 3]))
+    result: np.ndarray = 2.0 * np.arctan2(np.linalg.norm(d[..., :3], axis=-1), np.abs(d[..., 3]))
+    return result
 
 
 def cube_points(distance_m: float = DEFAULT_POINT_DISTANCE_M) -> np.ndarray:
@@ -121,7 +124,8 @@ def error_metric_distances(
     qt = np.asarray(q_true, float)[:, None, :]
     est = quat_rotate(qe, c) + np.asarray(p_est, float)[:, None, :]
     tru = quat_rotate(qt, c) + np.asarray(p_true, float)[:, None, :]
-    return np.linalg.norm(est - tru, axis=-1)
+    result: np.ndarray = np.linalg.norm(est - tru, axis=-1)
+    return result
 
 
 def error_metric(
@@ -131,7 +135,7 @@ def error_metric(
     q_true: np.ndarray,
     point_distance_m: float = DEFAULT_POINT_DISTANCE_M,
     points_in_ball: np.ndarray | None = None,
-) -> dict[str, float]:
+) -> ErrorMetric:
     """The §6.2.2 error metric over a run (see the module doc), in mm: ``rss`` =
     ``sqrt(sum_kj d_kj^2)``, ``peak`` = ``max_kj d_kj``, ``rms`` = ``sqrt(mean_kj d_kj^2)``,
     ``sum_mean`` / ``sum_peak`` = mean / peak over estimates of ``sum_j d_kj``. Points default
@@ -359,7 +363,7 @@ def windows(span_s: float, settle_s: float = 1.0, edge_s: float = 1.0) -> tuple[
 
 
 def summarize(
-    run: dict[str, Any],
+    run: SimulationRun | dict[str, Any],
     lab: Any,
     path_is_stationary: bool,
     *,
@@ -370,7 +374,7 @@ def summarize(
     edge_s: float = 1.0,
     cutoff_hz: float = HIGHPASS_CUTOFF_HZ,
     min_led_updates: int = MIN_LED_UPDATES,
-) -> dict[str, Any]:
+) -> RunSummary:
     """Every figure of a run from :func:`hiball.lab.simulate` on ``lab`` (see the module doc
     for the definitions) as a flat, JSON-ready dict; arrays for plots are under ``"series"``
     (pop it before printing). ``duration_s`` is the simulated time (default: the log's span).
@@ -486,4 +490,4 @@ def summarize(
         "settle_s": settle,
         "stationary": bool(path_is_stationary),
     }
-    return out
+    return cast(RunSummary, out)

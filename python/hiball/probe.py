@@ -132,7 +132,8 @@ def _rotation_matrices(quat_xyzw: np.ndarray) -> np.ndarray:
 
 def tip_in_world(position_m: np.ndarray, quat_xyzw: np.ndarray, tip_in_ball_m: np.ndarray = TIP_IN_BALL_M) -> np.ndarray:
     """The tip ``world_from_ball * tip_in_ball`` for poses ``(N, 3)``, ``(N, 4)`` xyzw, metres."""
-    return np.asarray(position_m, float) + metrics.quat_rotate(np.asarray(quat_xyzw, float), np.broadcast_to(np.asarray(tip_in_ball_m, float), np.shape(position_m)))
+    result: np.ndarray = np.asarray(position_m, float) + metrics.quat_rotate(np.asarray(quat_xyzw, float), np.broadcast_to(np.asarray(tip_in_ball_m, float), np.shape(position_m)))
+    return result
 
 
 # --- pivot calibration --------------------------------------------------------------------------
@@ -218,7 +219,8 @@ def _min_jerk(s: np.ndarray) -> np.ndarray:
     """The minimum-jerk profile from 0 to 1 over ``s`` in [0, 1] (zero velocity and acceleration
     at both ends; Flash & Hogan 1985, the shape of a human reach)."""
     s = np.clip(s, 0.0, 1.0)
-    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+    result: np.ndarray = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+    return result
 
 
 def _band_noise(n: int, dims: int, band_hz: tuple[float, float], std: float, rng: np.random.Generator, rate_hz: float = RATE_HZ) -> np.ndarray:
@@ -324,7 +326,8 @@ class Session:
     @property
     def holes_in_world_m(self) -> np.ndarray:
         """The ideal holes in the world (27, 3), metres."""
-        return self.holes_in_coupon_m @ self.world_from_coupon_R.T + self.world_from_coupon_t
+        result: np.ndarray = self.holes_in_coupon_m @ self.world_from_coupon_R.T + self.world_from_coupon_t
+        return result
 
     def trajectory(self) -> Any:
         """The path as a :class:`hiball.motion.Trajectory` (what :class:`hiball.lab.Lab` takes)."""
@@ -562,8 +565,13 @@ def run_coupon(
     ori_err = metrics.orientation_error_rad(q[first], qt[first])
     # The tip's error straight against the truth (before the rigid fit takes out what is common).
     tip_abs = np.linalg.norm(main["measured_m"] - session.holes_in_world_m[session.press_hole - 1], axis=1)
-    mm = lambda v: float(v) * 1e3  # noqa: E731
-    pair = lambda r: {"mean_error_mm": mm(r["mean_error_m"]), "max_error_mm": mm(r["max_error_m"])}  # noqa: E731
+
+    def mm(v: float | np.floating[Any]) -> float:
+        return float(v) * 1e3
+
+    def pair(r: dict[str, Any]) -> dict[str, float]:
+        return {"mean_error_mm": mm(r["mean_error_m"]), "max_error_mm": mm(r["max_error_m"])}
+
     lab_cfg = json.loads(the_lab.config_json())
     return {
         "mean_error_mm": mm(main["mean_error_m"]),

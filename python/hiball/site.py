@@ -40,7 +40,8 @@ def load(directory: str | os.PathLike[str]) -> dict[str, Any]:
     ``balls`` with resolved ``camera`` files, ``tuning``, ``tracker`` (the resolved tracker
     configuration), ``acquire``, ``server``, ``leds``, ``simulation``, ``identity``,
     ``warnings``). Raises ``ValueError`` naming the file, line and key, or ``OSError``."""
-    return json.loads(_hiball.site_load(os.fspath(directory)))
+    summary: dict[str, Any] = json.loads(_hiball.site_load(os.fspath(directory)))
+    return summary
 
 
 def stamp_identity(text: str, identity_json: str, name: str) -> str:

@@ -25,7 +25,7 @@ from ..ball import CameraModel, HiBall
 from .simulate import _fmt, jsonable, positive_float, seed_int
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "calibrate",
         help="bench-top calibration of the HiBall's 26 views on a simulated goniometer (§5.1)",

@@ -54,7 +54,7 @@ def window_int(text: str) -> int:
     return v
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "cib-device",
         help="a simulated CIB serving the CIB protocol on a TCP port",

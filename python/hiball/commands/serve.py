@@ -140,8 +140,8 @@ def parse_balls(path_arg: str, balls: int | None) -> list[tuple[str, str]]:
     if balls is not None:
         if len(pairs) == 1 and balls > 1:
             # One path for every ball: a given name gets the ball's number appended.
-            name, path = pairs[0]
-            pairs = [(None if name is None else f"{name}{i}", path) for i in range(balls)]
+            first, path = pairs[0]
+            pairs = [(None if first is None else f"{first}{i}", path) for i in range(balls)]
         elif len(pairs) > 1 and len(pairs) != balls:
             raise ValueError(f"--balls {balls} but --path lists {len(pairs)} paths")
     if not 1 <= len(pairs) <= MAX_BALLS:
@@ -154,7 +154,7 @@ def parse_balls(path_arg: str, balls: int | None) -> list[tuple[str, str]]:
     return out
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "serve",
         help="track in real time; publish over VRPN and to a live view in the browser",
@@ -199,7 +199,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def apply_site(args: argparse.Namespace, simulated: bool = True) -> tuple[dict, object]:
+def apply_site(args: argparse.Namespace, simulated: bool = True) -> tuple[dict[str, Any], object]:
     """Translate ``--site DIR`` into the options ``serve`` takes; returns the site's summary and
     its ceiling."""
     from .. import site as site_mod
@@ -254,7 +254,7 @@ def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer |
         flush=True,
     )
     tracker = json.dumps(lab_mod.tracker_config(seed=int(args.seed))) if not args.device.startswith("replay:") else None
-    summary: dict[str, Any] = run_device(
+    summary: dict[str, Any] = dict(run_device(
         args.device,
         tracker,
         json.dumps(lab_mod.run_options(duration_s=float(args.duration), seed=int(args.seed))),
@@ -266,7 +266,7 @@ def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer |
         camera_file=args.camera_file,
         real_time=True,
         **({"site": args.site_info["dir"]} if args.site_info is not None else {}),
-    )
+    ))
     site_balls = args.site_info["balls"] if args.site_info is not None else None
     summary["balls"] = [
         {"sensor": i, "name": site_balls[i]["name"] if site_balls else f"ball{i}", "path": None} for i in range(int(summary["balls"]))
@@ -358,7 +358,7 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
         file=sys.stderr,
         flush=True,
     )
-    summary: dict[str, Any] = serve_simulation(
+    summary: dict[str, Any] = dict(serve_simulation(
         the_lab,
         server,
         json.dumps(lab_mod.tracker_config(**dict(site["tracker"] if site is not None else {}, seed=int(args.seed)))),
@@ -368,6 +368,6 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
         ball_names=names,
         display_rate_hz=float(args.display_rate),
         **({"site": site["dir"]} if site is not None else {}),
-    )
+    ))
     summary["balls"] = [{"sensor": i, "name": n, "path": p} for i, (n, p) in enumerate(balls)]
     return summary

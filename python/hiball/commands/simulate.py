@@ -30,6 +30,7 @@ import math
 import os
 import sys
 import textwrap
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -37,6 +38,8 @@ import numpy as np
 from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import write_text_atomic
+from .._hiball import Lab
+from ..types import SimulationRun
 from ._checks import input_file, interruptible, output_folder
 
 CAMERAS = ("bench", "true-optics", "fitted-pinhole", "design-pinhole")
@@ -89,7 +92,7 @@ def scenario_listing() -> str:
     return "\n".join(f"  {n:<{w}}  {r['summary']}" for n, r in rows.items())
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     names = ", ".join(motion.GENERATED_PATH_NAMES)
     p = sub.add_parser(
         "simulate",
@@ -146,7 +149,8 @@ def camera_choice(args: argparse.Namespace) -> str | None:
     """The ``--camera`` name to pass on (None: the default), refusing it beside ``--camera-file``."""
     if args.camera is not None and getattr(args, "camera_file", None) is not None:
         raise ValueError(f"--camera {args.camera} and --camera-file {args.camera_file}: give one or the other")
-    return args.camera
+    camera: str | None = args.camera
+    return camera
 
 
 def add_up_axis_argument(p: argparse.ArgumentParser) -> None:
@@ -197,7 +201,7 @@ def is_stationary(info: dict[str, Any]) -> bool:
     if info.get("source") == "built-in":
         return info.get("name") == "stationary"
     st = info.get("stats", {})
-    return st.get("speed_max_m_s", 1.0) == 0.0 and st.get("turn_rate_max_deg_s", 1.0) == 0.0
+    return bool(st.get("speed_max_m_s", 1.0) == 0.0 and st.get("turn_rate_max_deg_s", 1.0) == 0.0)
 
 
 def run_path(
@@ -216,7 +220,7 @@ def run_path(
     up_axis: str | None = None,
     ceiling: Any = None,
     start_from_truth: bool = False,
-) -> tuple[dict[str, Any], dict[str, Any], Any]:
+) -> tuple[dict[str, Any], SimulationRun, Lab]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
     ``led_database`` (a ``leds.json`` saved by an earlier run on the same lab and seed) starts the
@@ -263,7 +267,7 @@ def run_path(
     run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), **({} if camera is None else {"camera": camera}), **({"start_from_truth": True} if start_from_truth else {}))
     file_warnings += list(run.get("led_database_warnings", []))
     stationary = is_stationary(info)
-    summary = metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m)
+    summary: dict[str, Any] = dict(metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m))
     lab_cfg = json.loads(the_lab.config_json())
     path_info: dict[str, Any] = {
         "name": info.get("name"),
@@ -300,7 +304,7 @@ def run_path(
     return summary, run, the_lab
 
 
-def lock_fields(run_metrics: dict[str, Any]) -> dict[str, Any]:
+def lock_fields(run_metrics: Mapping[str, Any]) -> dict[str, Any]:
     """The four lock figures from a run's ``run_metrics``."""
     return {k: run_metrics[k] for k in LOCK_FIELDS}
 
@@ -323,7 +327,7 @@ def jsonable(x: Any) -> Any:
     return x
 
 
-def write_outputs(out_dir: str, run: dict[str, Any], ball: int = 0) -> dict[str, str]:
+def write_outputs(out_dir: str, run: Mapping[str, Any], ball: int = 0) -> dict[str, str]:
     """Write ``estimate.tum``, ``truth.tum`` and ``leds.json`` for ball ``ball`` into
     ``out_dir`` (created if needed), each atomically. Returns their paths."""
     os.makedirs(out_dir, exist_ok=True)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from .. import site as site_mod
 from .simulate import seed_int
@@ -41,7 +42,7 @@ def _repeats(text: str) -> int:
     return v
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("site", help="make or check a site: the directory an installation keeps (layout, calibrations, LED database, tuning, options)", description=__doc__.split("\n\n")[0])
     ssub = p.add_subparsers(dest="site_command", required=True, metavar="SUBCOMMAND")
     i = ssub.add_parser("init", help="make a site for the simulated lab, calibrating each ball on the simulated bench")
@@ -60,7 +61,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=run_show)
 
 
-def _print_summary(s: dict, out_json: bool) -> None:
+def _print_summary(s: dict[str, Any], out_json: bool) -> None:
     for w in s.get("warnings", []):
         print(f"hiball site: warning: {w}", file=sys.stderr)
     if out_json:
