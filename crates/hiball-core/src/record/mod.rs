@@ -765,7 +765,9 @@ pub fn replay(rec: &Recording, config: Option<TrackerConfig>, ceiling: Option<Ce
     let config_changed = config.as_ref().is_some_and(|c| *c != rec.metadata.tracker);
     let mut tracker = rec.start_tracker(config, ceiling)?;
     let mut report = ReplayReport { config_changed, truncated: rec.truncated.clone(), ..ReplayReport::default() };
-    let acquired = rec.metadata.cold_start || rec.metadata.acquire.is_some() || rec.events.iter().any(|e| matches!(e, Event::Measurement(m) if m.acquisition));
+    // A session that acquired (at the start, or again after a loss of lock) has measurements
+    // without estimates of their own; one that was only ready to reacquire has none.
+    let acquired = rec.metadata.cold_start || rec.events.iter().any(|e| matches!(e, Event::Measurement(m) if m.acquisition));
     if acquired {
         if config_changed {
             // Acquisition chose its measurements with the recorded filter (its verification is a
@@ -795,7 +797,7 @@ pub fn replay(rec: &Recording, config: Option<TrackerConfig>, ceiling: Option<Ce
         return Ok((report, out));
     }
     let mut out = Vec::new();
-    let (mut sum_p2, mut sum_a2) = (0.0, 0.0);
+    let mut wanted: Vec<&EstimateRecord> = Vec::new();
     let mut pending: Option<&MeasurementRecord> = None;
     for (k, ev) in rec.events.iter().enumerate() {
         match ev {
@@ -814,30 +816,12 @@ pub fn replay(rec: &Recording, config: Option<TrackerConfig>, ceiling: Option<Ce
                     None if want.kind == StepKind::NoCandidate.code() => tracker.apply_no_candidate(want.ball as usize, want.t_s)?,
                     None => return Err(Error::parse(&rec.source, 0, format!("event {k}: an estimate of kind {} at t = {} s without its measurement", want.kind, want.t_s))),
                 };
-                let got = EstimateRecord::of(&e, &tracker);
-                report.estimates += 1;
-                if got.bits_eq(want) {
-                    report.identical += 1;
-                } else if report.first_difference_t_s.is_none() {
-                    report.first_difference_t_s = Some(want.t_s);
-                }
-                let dp = (0..3).map(|i| (got.position_m[i] - want.position_m[i]).powi(2)).sum::<f64>().sqrt();
-                let da = rotation_between_rad(&got.quat_xyzw, &want.quat_xyzw);
-                sum_p2 += dp * dp;
-                sum_a2 += da * da;
-                report.position_max_m = report.position_max_m.max(dp);
-                report.orientation_max_rad = report.orientation_max_rad.max(da);
-                report.kind_changed += (got.kind != want.kind) as u64;
-                report.locked_recorded += want.locked as u64;
-                report.locked_replayed += got.locked as u64;
-                out.push(got);
+                wanted.push(want);
+                out.push(EstimateRecord::of(&e, &tracker));
             }
         }
     }
-    if report.estimates > 0 {
-        report.position_rms_m = (sum_p2 / report.estimates as f64).sqrt();
-        report.orientation_rms_rad = (sum_a2 / report.estimates as f64).sqrt();
-    }
+    compare(&mut report, wanted.into_iter().zip(out.iter()));
     Ok((report, out))
 }
 
