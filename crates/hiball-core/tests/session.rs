@@ -135,7 +135,7 @@ fn in_process_tcp_and_replay_give_the_same_estimates_from_a_cold_start() {
 }
 
 #[test]
-fn another_tuning_replayed_as_a_device_gives_other_estimates() {
+fn another_tuning_is_refused_on_a_session_acquired_from_nothing() {
     let (seed, duration) = (6, 0.6);
     let config = TrackerConfig { seed, ..TrackerConfig::default() };
     let opts = cold(seed, duration);
@@ -149,6 +149,18 @@ fn another_tuning_replayed_as_a_device_gives_other_estimates() {
     let rec = Recording::from_bytes(recorder.into_inner(), "memory.mcap", false).unwrap();
     let mut other = rec.metadata.tracker.clone();
     other.filter.measurement_variance_floor_m2 *= 4.0; // another tuning of the filter
+    // Acquisition chose its measurements with the recorded filter: under another tuning the
+    // recorded answers would stop matching the requests, so the comparison is refused, saying why.
+    let err = replay(&rec, Some(other.clone()), None).unwrap_err().to_string();
+    assert!(err.contains("memory.mcap") && err.contains("acquired from nothing") && err.contains("--start-from-truth"), "{err}");
+    // The same session from the privileged start replays another tuning measurement by measurement.
+    let mut sim = lab(seed, duration);
+    let opts = RunOptions { start_from_truth: true, ..opts };
+    let mut tracker = start_for_run(&sim, config, &opts, None).unwrap();
+    let mut recorder = Recorder::new(Vec::new(), "memory.mcap", RecorderOptions::default()).unwrap();
+    session::run_scored(&mut sim, &mut tracker, &session, &mut [&mut RecorderSink::new(&mut recorder, "test")], &stop, &serde_json::Value::Null).unwrap();
+    recorder.finish(Some(&tracker)).unwrap();
+    let rec = Recording::from_bytes(recorder.into_inner(), "memory.mcap", false).unwrap();
     let (report, _) = replay(&rec, Some(other), None).unwrap();
     assert!(report.config_changed);
     assert!(report.identical < report.estimates, "{report:?}");
