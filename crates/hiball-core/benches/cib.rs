@@ -1,4 +1,4 @@
-//! Measurements per second through the CIB protocol over TCP loopback (issue 6 item 1), with a
+//! Measurements per second through the CIB protocol over TCP loopback, with a
 //! window of 1, 4 and 16 requests outstanding, beside the in-process simulator on the same
 //! request stream. The paper's system makes "more than 2,000 pose estimates per second" (§1.3),
 //! one per measurement.

@@ -1,4 +1,4 @@
-//! Latency of the real-time server (issue 6 item 5): from a measurement's arrival at the host
+//! Latency of the real-time server: from a measurement's arrival at the host
 //! (the moment `Hardware::measure` returns) to its estimate's bytes being written to each VRPN
 //! client's socket, on loopback with 1, 4 and 16 real TCP clients reading in threads. The paper
 //! (§6.1) reports under 1 ms.

@@ -1,5 +1,5 @@
 //! How well can a ball that sees only a few LEDs know its pose? For development of the
-//! `table-edge` scenario (issue 4): `cargo run --release --example few_led_geometry -p
+//! `table-edge` scenario: `cargo run --release --example few_led_geometry -p
 //! hiball-core -- [seed]`.
 //!
 //! For candidate still poses it lists the (view, LED) pairs the selection could use (as

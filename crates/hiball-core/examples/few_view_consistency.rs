@@ -1,4 +1,4 @@
-//! Is the filter's covariance honest when hands leave one lens in view (issue 4)? For each
+//! Is the filter's covariance honest when hands leave one lens in view? For each
 //! trial, the `blackout` scenario's standing, swaying path (seed = trial), but instead of the
 //! blackout every lens except one is blocked from 2.0 s to 2.3 s. Prints the mean position NEES
 //! `eᵀ P⁻¹ e` (3 when the covariance is honest) of the combined estimate at lags after the

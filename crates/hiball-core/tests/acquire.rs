@@ -1,4 +1,4 @@
-//! Integration tests of acquisition and reacquisition (issue 4, paper §5.5): cold starts from
+//! Integration tests of acquisition and reacquisition (paper §5.5): cold starts from
 //! random poses in the default lab, loss of lock and recovery, and the promise that an estimate
 //! marked locked is never wrong by more than 5 mm.
 //!
@@ -200,7 +200,7 @@ fn cold_start_upright_in_the_middle() {
     assert!(r.max_locked_error_m < 5e-3);
 }
 
-/// The cold-start experiment (issue 4 acceptance): 200 random poses, standing and crouching,
+/// The cold-start experiment : 200 random poses, standing and crouching,
 /// random yaw, tilt up to 30°, over the default lab's floor. Returns one result per pose.
 fn cold_start_experiment(n: usize, track_s: f64, map: LedMap) -> Vec<(Isometry3<f64>, ColdStart)> {
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
@@ -403,7 +403,7 @@ fn short_occlusion_is_recovered() {
     assert!(r.max_locked_error_m < 5e-3, "max locked error {:.2} mm", r.max_locked_error_m * 1e3);
 }
 
-/// Blackouts while the user moves (issue 4: back in lock within 0.5 s of the LEDs becoming
+/// Blackouts while the user moves (back in lock within 0.5 s of the LEDs becoming
 /// visible): `slow` and `walk`, blackouts of 0.5 s and 2 s from t = 1.5 s, five path seeds each.
 /// Printed; [`moving_ball_is_reacquired_within_half_a_second`] asserts a subset.
 #[test]
@@ -437,7 +437,7 @@ fn blackout_while_moving_figure() {
     println!("relocked within 0.5 s: {ok} of {}", all.len());
 }
 
-/// A moving ball (issue 4): after blackouts of 0.5 s on `slow` and 2 s on `walk`, the tracker
+/// A moving ball: after blackouts of 0.5 s on `slow` and 2 s on `walk`, the tracker
 /// says "not locked" throughout (after the ≈ 12 ms it takes to notice), is back in lock within
 /// 0.5 s of the LEDs becoming visible, and never claims lock with a pose more than 5 mm off.
 #[test]
@@ -628,7 +628,7 @@ fn without_acquisition_lock_returns_only_after_probation() {
     assert!(lost_at > from_s && lost_at < from_s + 0.02, "lock lost at {lost_at} s");
     // Lost once, to whichever of the two notices first that nothing is seen: the coasting σ
     // growth, or the geometry window emptying as each view fails (with the three-model default
-    // of session 5 the geometry, at 1.006 s; with two models the coasting).
+    // of the geometry criterion, at 1.006 s; with two models the coasting).
     assert_eq!(s.lost_lock, 1, "{s:?}");
     assert_eq!(s.lost_lock_coasting + s.lost_lock_geometry, 1, "{s:?}");
     assert!(back_at > to_s && s.relocked_by_probation == 1, "back at {back_at} s; {s:?}");
@@ -638,7 +638,7 @@ fn without_acquisition_lock_returns_only_after_probation() {
 }
 
 /// A start pose given to [`Tracker::new`] is not reported as tracked until the readings confirm
-/// it (issue 4: never report a wrong pose as tracked): started 8 mm off with a claimed σ of
+/// it (never report a wrong pose as tracked): started 8 mm off with a claimed σ of
 /// 3 mm, every estimate says `Recovering` until the probation and the geometry window have
 /// passed, and the first one marked locked is within 5 mm.
 #[test]

@@ -1,4 +1,4 @@
-//! The CIB link (paper §4.3, issue 6 items 1 and 6): the tracker runs unchanged against the
+//! The CIB link (paper §4.3): the tracker runs unchanged against the
 //! in-process simulator or a simulated CIB device behind a socket, with bit-identical estimates
 //! for the same seed — also when frames are corrupted, truncated, duplicated, reordered or lost
 //! on the way. A link that drops and comes back costs some misses, never the run.

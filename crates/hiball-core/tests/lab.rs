@@ -1,4 +1,4 @@
-//! Integration tests of the hardware stand-in (issue 2 item 7, paper §6.2.2): the [`Lab`] behind
+//! Integration tests of the hardware stand-in (paper §6.2.2): the [`Lab`] behind
 //! the [`Hardware`] trait — determinism, what is and is not seen, the LED pulse limits, bad
 //! requests, and that the truth shapes the readings without being handed out.
 

@@ -1,4 +1,4 @@
-//! Recordings (issue 6 item 4): a recorded closed-loop run replays bit for bit with its own
+//! Recordings: a recorded closed-loop run replays bit for bit with its own
 //! tuning, differs (and says by how much) with another, and damaged files give clear errors.
 
 use std::sync::atomic::AtomicBool;

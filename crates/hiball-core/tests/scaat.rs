@@ -1,4 +1,4 @@
-//! Integration tests of the SCAAT filter and the closed loop (issue 3, paper §5.3–§5.4):
+//! Integration tests of the SCAAT filter and the closed loop (paper §5.3–§5.4):
 //! the measurement Jacobian against finite differences, the public update against a dense
 //! textbook EKF, filter consistency (NEES) over many seeds, the quaternion staying unit, the
 //! covariance staying symmetric positive definite, bit-identical runs, rejection of bad input and

@@ -1,4 +1,4 @@
-//! The fault scenarios of issue 4 (`hiball::sim::scenario`), one test each with its pass
+//! The fault scenarios (`hiball::sim::scenario`), one test each with its pass
 //! criterion (the scenario's [`hiball::sim::Criteria`], printed with the figures).
 //!
 //! Run with `cargo test --release -p hiball-core --test scenarios -- --nocapture`.
@@ -43,7 +43,7 @@ fn occlusion() {
 /// the way down the geometry fails from ≈ 0.6 s before the ball comes to rest (8 LEDs, 15 mm).
 /// So the tracker cannot claim lock there; it must keep the ball and say how well it knows it
 /// (`LockLoss::Degraded`), see [`table_edge_keeps_the_ball_and_says_how_well_it_knows_it`].
-/// The lock monitor's geometry criterion (`LockParams::max_geometry_position_std_m`, session 4)
+/// The lock monitor's geometry criterion (`LockParams::max_geometry_position_std_m`)
 /// is what makes it pass: lock is dropped once the (view, LED) pairs read in the last 20 ms would
 /// pin the position only to worse than 2.5 mm by themselves, which happens on the way down,
 /// before the estimate goes wrong.
@@ -58,7 +58,7 @@ fn occlusion() {
 /// among those whose lay-down keeps 3 LEDs in view all the way
 /// ([`the_table_edge_probe_sees_leds_all_the_way_down`]).
 ///
-/// Measured on the final code of session 5 (`scenario_probe table-edge N`): seeds 1-5 (in
+/// Measured (`scenario_probe table-edge N`): seeds 1-5 (in
 /// [`every_scenario_on_every_seed`]) largest locked error 2.00, 2.56, 2.96, 2.64, 3.35 mm;
 /// seeds 1-60 all pass, at most 4.68 mm. (With the two-model filter: 2.98, 3.78, 2.79, 2.59,
 /// 4.46 mm.)
@@ -88,7 +88,7 @@ fn table_edge() {
 /// 4.4/4.4/4.0 mm. Session 3, with the pose–LED cross-covariances kept, the single filter still
 /// fails on seeds 1 and 4 (5.52, 5.43 mm). With the multiple-model filter, now the default
 /// (×1, ×0.1), it passes on seeds 1-5 (see [`every_scenario_on_every_seed`]); on seeds 1-40 all
-/// but seed 24 (5.66 mm), and with session 5's default (×1, ×0.1, ×0.01) all 40, at most
+/// but seed 24 (5.66 mm), and with the default (×1, ×0.1, ×0.01) all 40, at most
 /// 3.74 mm; the three-model
 /// variant too ([`crawl_passes_with_the_multiple_model_filter`]).
 #[test]

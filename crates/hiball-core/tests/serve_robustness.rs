@@ -1,4 +1,4 @@
-//! Robustness of the real-time server (issue 6 item 6) under a served run of a few thousand
+//! Robustness of the real-time server under a served run of a few thousand
 //! estimates: clients connecting and leaving at random (both connection modes), clients that
 //! stop reading, half cookies, random garbage on TCP and UDP. Tracking must go on exactly as
 //! without them (the same estimates), every client queue must stay within its bound, and every

@@ -160,7 +160,7 @@ pub struct AcquireParams {
     /// then stays where it got to). Default 1 s.
     pub local_for_s: f64,
     /// ... and goes on for this long after the last good pose's time, seconds: a ball that was
-    /// blocked — hands over the lenses, a blackout (issue 4: up to 2 s) — is most likely still
+    /// blocked — hands over the lenses, a blackout (up to 2 s) — is most likely still
     /// near it when the LEDs come back, and its local search finds it in a few ms where the
     /// full scan needs up to ≈ 0.5 s. Costs ≈ 1/6 of the scan's cycles while it lasts (20 cycles
     /// per `local_every` flashes when nothing is seen). Default 5 s, chosen: longer than any
@@ -1023,7 +1023,7 @@ pub fn reacquire_near(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, last_
 /// [`reacquire_near`] for a moving ball: each local search starts from the last good pose
 /// `last_good` (device time `last_good_t_s`) moved on at the filter's velocity then,
 /// `velocity_m_per_s` (m/s), to the search's time — where a ball that kept walking is now —
-/// for at most `params.local_for_s` (issue 4: back in lock within 0.5 s).
+/// for at most `params.local_for_s` (back in lock within 0.5 s).
 pub fn reacquire_moving(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, last_good: &Isometry3<f64>, last_good_t_s: f64, velocity_m_per_s: Vector3<f64>, params: &AcquireParams) -> Result<AcquireReport> {
     params.validate()?;
     if !(last_good_t_s.is_finite() && velocity_m_per_s.iter().all(|v| v.is_finite())) {

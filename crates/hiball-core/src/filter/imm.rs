@@ -70,7 +70,7 @@ pub struct MultipleModelParams {
     /// noise 0.154 → 0.129 mm), while the peak error rises (walk 3.26 → 4.20 mm, vigorous
     /// 2.99 → 4.31 mm). The stiff models lag sharp turns.
     ///
-    /// `[1, 0.1]` against `[1]` (session 3,
+    /// `[1, 0.1]` against `[1]` (
     /// `examples/path_compare.rs`, seeds 1-3, 20 s, design map, pose–LED correlations kept):
     /// position RMSE still 1.83 vs 2.16 mm, slow 0.69 vs 0.81, walk 0.76 vs 0.75, vigorous 0.76
     /// vs 0.77 mm; `crawl` passes on seeds 1-5 (the single filter reaches 5.4-5.5 mm on seeds 1
@@ -105,9 +105,9 @@ impl MultipleModelParams {
     }
     /// Three models: the tuned one (×1), slow motion (×0.03), at rest (×1e-4). Not the default:
     /// on the built-in `slow` path its position RMSE is 1.08 mm against 0.68 mm for `[1, 0.1]`
-    /// (session 3),
+    /// (same study),
     /// and while a probe lies with 3-4 LEDs in view its still model is over-confident
-    /// (`table-edge`: errors 4.4-4.9 √3σ, session 3). Its mode probabilities favour the stiffer models even
+    /// (`table-edge`: errors 4.4-4.9 √3σ). Its mode probabilities favour the stiffer models even
     /// while walking at 1 m/s (`examples/mode_probe.rs`): the tuned measurement-variance floor
     /// blunts the likelihoods.
     pub fn moving_slow_still() -> Self {

@@ -1,4 +1,4 @@
-//! Recordings of tracking sessions and their replay (issue 6 item 4), in MCAP
+//! Recordings of tracking sessions and their replay, in MCAP
 //! (<https://mcap.dev>; [`mcap`] is our small writer and reader).
 //!
 //! A recording holds four channels, each message one JSON object (message encoding `json`)

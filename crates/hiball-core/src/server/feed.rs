@@ -1,4 +1,4 @@
-//! The live viewer's feed (issue 6 item 3): an [`EstimateSink`] that turns the tracking loop's
+//! The live viewer's feed: an [`EstimateSink`] that turns the tracking loop's
 //! estimates into the JSON messages the browser page reads from [`WebServer`]'s WebSocket.
 //!
 //! Messages (one JSON object each, `"type"` first):

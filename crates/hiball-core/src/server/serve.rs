@@ -65,7 +65,7 @@ impl EstimateSink for VrpnSink<'_> {
 }
 
 /// Records every step's measurement and estimate, and LED database snapshots, on a
-/// [`Recorder`] (issue 6 item 4): [`Recorder::begin`] is called before the first step and a
+/// [`Recorder`]: [`Recorder::begin`] is called before the first step and a
 /// last snapshot after the last; closing the file ([`Recorder::finish`]) is the caller's.
 pub struct RecorderSink<'a, W: Write> {
     recorder: &'a mut Recorder<W>,

@@ -45,7 +45,7 @@ pub type LogFn = Arc<dyn Fn(&str) + Send + Sync>;
 /// Settings of a [`VrpnServer`].
 #[derive(Clone)]
 pub struct VrpnConfig {
-    /// Device (sender) name clients open as `NAME@host` (§1). Default `Tracker0` (issue 6).
+    /// Device (sender) name clients open as `NAME@host` (§1). Default `Tracker0`.
     pub device: String,
     /// Reports kept per client while its socket is busy; older ones are dropped. Default 256:
     /// chosen, because at the 2 kHz estimate rate that is 0.13 s of poses, more than any
@@ -65,7 +65,7 @@ pub struct VrpnConfig {
     pub use_udp: bool,
     /// Where log lines go. Default: standard error, prefixed `hiball vrpn: `.
     pub log: LogFn,
-    /// Measure latency (issue 6 item 5): for reports given to [`VrpnServer::publish_stamped`],
+    /// Measure latency: for reports given to [`VrpnServer::publish_stamped`],
     /// keep the time from their measurement's arrival to the moment their bytes were handed to
     /// each client's socket (see [`VrpnServer::take_latency_samples_s`]). Default false; when
     /// on it costs one clock read per write batch.

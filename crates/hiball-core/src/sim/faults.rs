@@ -1,4 +1,4 @@
-//! Faults of the simulated hardware (issue 4): what goes wrong in a real lab, acted out inside
+//! Faults of the simulated hardware: what goes wrong in a real lab, acted out inside
 //! the [`super::Lab`] so that the tracker meets it only through what the hardware reports —
 //! never by being told.
 //!

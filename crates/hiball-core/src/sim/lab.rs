@@ -93,7 +93,7 @@ pub struct Lab {
     guard: PulseGuard,
     rng: ChaCha8Rng,
     clock_s: f64,
-    /// Faults acted out by the simulated hardware (issue 4); healthy by default.
+    /// Faults acted out by the simulated hardware; healthy by default.
     faults: FaultState,
 }
 
@@ -162,7 +162,7 @@ impl Lab {
     pub fn truth(&self) -> LabTruth<'_> {
         LabTruth { lab: self }
     }
-    /// Act out `faults` from now on (issue 4): occlusions, dead LEDs, panel shifts and wild
+    /// Act out `faults` from now on: occlusions, dead LEDs, panel shifts and wild
     /// measurements happen inside the simulated hardware, so the tracker meets them only through
     /// its readings. Replaces any faults set before; panel shifts already applied stay applied.
     pub fn set_faults(&mut self, faults: Faults) -> Result<()> {
@@ -250,7 +250,7 @@ impl Lab {
 impl Hardware for Lab {
     fn measure(&mut self, request: &MeasureRequest) -> Result<Measurement> {
         self.check_request(request)?;
-        // A panel bumped by the time of this flash has moved (issue 4's faults).
+        // A panel bumped by the time of this flash has moved (the faults).
         let flash_middle_s = self.clock_s + sensor::flash_middle_offset_s(&self.config.sensor, &request.drive);
         while let Some(shift) = self.faults.faults.panel_shifts.get(self.faults.next_shift).filter(|s| s.at_s <= flash_middle_s).cloned() {
             self.shift_panel(&shift);

@@ -14,7 +14,7 @@
 //! what real hardware would (raw counts, the chain's reading, strength, timing). The truth — true
 //! poses and true LED positions — is only reachable through [`Lab::truth`], for scoring.
 //!
-//! A lab can also act out [`Faults`] (issue 4): lenses occluded for a while (a waved hand, a
+//! A lab can also act out [`Faults`]: lenses occluded for a while (a waved hand, a
 //! blackout), dead LEDs, a ceiling panel that moves during the run, wild readings. They happen
 //! inside the simulated hardware; the tracker meets them only through its readings. The nine
 //! fault scenarios ([`Scenario`], [`SCENARIOS`]) script them, with a pass criterion each, and

@@ -132,7 +132,7 @@ pub struct RunLog {
     pub end_s: f64,
     /// Per ball, whether it was in lock when the run started (`false` for a cold start).
     pub started_locked: Vec<bool>,
-    /// Every acquisition the run made, in order (issue 4, §5.5). No estimate is logged while a
+    /// Every acquisition the run made, in order (§5.5). No estimate is logged while a
     /// ball is being acquired: that time counts as not locked.
     pub acquisitions: Vec<AcquireSummary>,
 }
@@ -156,7 +156,7 @@ impl MeanMax {
     }
 }
 
-/// Lock figures of a run (issue 4), computed from the log's per-estimate `locked` flags and the
+/// Lock figures of a run, computed from the log's per-estimate `locked` flags and the
 /// truth beside them, so that they mean the same whatever the tracker counts internally.
 ///
 /// A ball is *unlocked* from the start of the run (if it started unlocked) or from the first
@@ -247,7 +247,7 @@ impl RunLog {
         out
     }
 
-    /// The run's lock figures (issue 4's `--json` fields).
+    /// The run's lock figures (the `--json` fields).
     pub fn metrics(&self) -> RunMetrics {
         let intervals = self.unlocked_intervals();
         let times: Vec<f64> = intervals.iter().filter(|u| u.relocked).map(|u| u.to_s - u.from_s).collect();
@@ -337,7 +337,7 @@ pub fn start_tracker_with_cameras(lab: &Lab, config: TrackerConfig, opts: &RunOp
     Tracker::new(lab.ceiling().clone(), lab.config().sensor.clone(), cameras, initial, t0, config)
 }
 
-/// Build a tracker for every ball of `lab` that knows no pose (issue 4): each ball must be
+/// Build a tracker for every ball of `lab` that knows no pose: each ball must be
 /// acquired ([`Tracker::acquire`]) before it is in lock.
 pub fn start_unlocked(lab: &Lab, config: TrackerConfig, opts: &RunOptions) -> Result<Tracker> {
     start_unlocked_with_cameras(lab, config, opts, None)

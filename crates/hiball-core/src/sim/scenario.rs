@@ -1,4 +1,4 @@
-//! Fault scenarios (issue 4, paper §5.5 and §6.1.1): scripted runs in the simulated lab in which
+//! Fault scenarios (paper §5.5 and §6.1.1): scripted runs in the simulated lab in which
 //! something goes wrong, each with a pass criterion.
 //!
 //! A [`Scenario`] is a definition — a motion path, the [`Faults`] the simulated hardware acts
@@ -387,8 +387,8 @@ fn pose_geometry_std_m(lab: &Lab, camera: &CameraModel, pose: &Isometry3<f64>, p
 /// hand (`table_edge_hand_pose`, `TABLE_EDGE_PHASES_S`) keeps at least 3 LEDs in view at
 /// every 20 ms of the way: the paper's probe "was still tracking" on 3-4 LEDs, "without it ever
 /// losing lock" — a spot whose LEDs barely fix the pose, or a way down on which the views see
-/// nothing, is another scenario (a blackout, a degenerate geometry), not this one. (Until
-/// session 5 the spot was the one spread over the most views: on seed 12 its views saw nothing
+/// nothing, is another scenario (a blackout, a degenerate geometry), not this one. (An earlier
+/// choice of spot was the one spread over the most views: on seed 12 its views saw nothing
 /// for ≈ 0.5 s on the way down; on seed 14 its 4 LEDs fixed the position only to ≈ 0.23 m.)
 /// Returns the pose and (views, LEDs) seen.
 pub fn table_edge_spot(config: &LabConfig) -> Result<(Isometry3<f64>, usize, u32)> {

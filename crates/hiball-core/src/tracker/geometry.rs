@@ -1,4 +1,4 @@
-//! How well the LEDs the ball has just read pin its pose, by themselves (issue 4).
+//! How well the LEDs the ball has just read pin its pose, by themselves.
 //!
 //! The SCAAT filter's covariance (§5.3) rests on two things: the readings and the motion model.
 //! With many LEDs in many views the readings dominate. With few — a probe laid on its side near

@@ -9,7 +9,7 @@ use crate::{Error, Result};
 /// When a ball is considered to have lost lock, and when the tracker may regain it by itself
 /// (§5.5: "the filter diverges and 'loses lock' as a result of blocked sensor views, for
 /// example"). Lock is lost as soon as the estimate can no longer be trusted to a few
-/// millimetres — before it is wrong (issue 4: never claim lock with a pose error over 5 mm) —
+/// millimetres — before it is wrong (never claim lock with a pose error over 5 mm) —
 /// by any of five signs:
 /// 1. *covariance growth while coasting*: the position standard deviation has grown by more than
 ///    [`LockParams::max_coast_std_m`] (in quadrature) since the last accepted update;
@@ -80,7 +80,7 @@ pub struct LockParams {
     /// position σ (largest axis) is at most this, metres (without acquisition, after the
     /// probation alone, as any ball). Default 2 mm, chosen: a third of
     /// [`LockParams::max_position_std_m`], so that an estimate marked locked again is well
-    /// within the 5 mm issue 4 promises (errors of 2-3 σ are seen as the LEDs leave view).
+    /// within the 5 mm the tracker promises (errors of 2-3 σ are seen as the LEDs leave view).
     pub relock_max_position_std_m: f64,
     /// Lock is lost when the distinct (view, LED) pairs read in the last
     /// [`LockParams::geometry_window_s`] would, by themselves, determine the position only to
@@ -88,11 +88,11 @@ pub struct LockParams {
     /// [`LockParams::geometry_led_sigma_m`]; [`super::GeometryWindow`]). The filter's covariance also
     /// leans on its motion model, which carries the pose alone when few LEDs are in view.
     /// Default 2.5 mm, chosen from the scenarios:
-    /// - session 4 chose 3 mm from seeds 1-5 with the criterion off. While locked, the 99.9th
+    /// - 3 mm was first chosen from seeds 1-5 with the criterion off. While locked, the 99.9th
     ///   percentile of this σ is at most 2.64 mm (cold-start; lean 2.54 mm, crawl 2.25 mm, the
     ///   others under 2.1 mm). On `table-edge`, where estimates marked locked were 7-8 mm off as
     ///   the probe was laid down, it reaches 3.3-9 mm.
-    /// - session 5 lowered it to 2.5 mm from seeds 1-20 (with [`LockParams::relock_max_std_rise`]
+    /// - it was then lowered to 2.5 mm from seeds 1-20 (with [`LockParams::relock_max_std_rise`]
     ///   and the table-edge spot of `sim::table_edge_spot`). At 3 mm, 179 of 180 runs passed; the
     ///   one that failed was table-edge seed 5, 5.02 mm off while locked on the way down, at a
     ///   geometry σ of 2.85 mm and a filter σ of 2.2 mm. At 2.5 mm all 180 pass; the largest
@@ -103,7 +103,7 @@ pub struct LockParams {
     ///   5.66 mm, in a 40 ms spike with 10 views and ≈ 50 LEDs in use, at a geometry σ of 1.7 mm
     ///   and a filter σ of 1.9 mm. That is 3 σ of a ball 2.6 m below the LEDs; no criterion on
     ///   the geometry catches it. The third model of the multiple-model filter
-    ///   (`MultipleModelParams::noise_scales`, ×0.01, session 5) did: with it, and with
+    ///   (`MultipleModelParams::noise_scales`, ×0.01) did: with it, and with
     ///   reacquisition's near scan, all 360 runs of seeds 1-40 pass. Seeds 41-60, used for no
     ///   choice at all, pass too (180 of 180). The largest locked error over seeds 1-60 is
     ///   4.68 mm.
@@ -134,7 +134,7 @@ pub struct LockParams {
     /// 6.19 mm off at σ 2.06 mm while marked locked; with it the largest locked error on that
     /// run is 3.96 mm (4.60 mm with [`LockParams::max_geometry_position_std_m`] at 2.5 mm). 0.2
     /// did not catch it; 0 and 0.05 gave the same results on occlusion seeds 1-20. Seeds 1-20,
-    /// every scenario, with the geometry bound at 3 mm and session 4's table-edge
+    /// every scenario, with the geometry bound at 3 mm and the earlier table-edge
     /// spot: 178 of 180 runs passed without it, 179 with it.
     /// Infinity: off.
     pub relock_max_std_rise: f64,

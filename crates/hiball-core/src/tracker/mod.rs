@@ -150,7 +150,7 @@ struct BallTracker {
     lost_lock: u32,
     /// Device time of this ball's last estimate or acquisition, seconds (for `time_unlocked_s`).
     last_event_s: f64,
-    // --- acquisition (issue 4, §5.5) ---
+    // --- acquisition (§5.5) ---
     /// Lock is regained only through acquisition ([`Tracker::acquire`]), never by the filter
     /// alone, so a diverged pose is never reported as tracked. Set by [`Tracker::new_unlocked`]
     /// and by every successful acquisition.
@@ -167,7 +167,7 @@ struct BallTracker {
     /// ... its device time, s, and the filter's velocity then, m/s (the search extrapolates).
     last_good_t_s: f64,
     last_good_velocity_m_per_s: Vector3<f64>,
-    // --- blocked views (issue 4: hands waved in front of the sensors) ---
+    // --- blocked views (hands waved in front of the sensors) ---
     /// Readings in a row per view that saw nothing of an LED predicted well inside the LEPD.
     view_misses: [u8; NUM_VIEWS],
     /// Device time until which each view is passed over as blocked, seconds.
@@ -199,7 +199,7 @@ pub struct TrackerStats {
     /// Times a ball went from locked to not locked.
     pub lost_lock: u64,
     /// ... of which by covariance growth while coasting, by absolute covariance, by innovation
-    /// statistics, by a run of misses (issue 4; see [`LockParams`]).
+    /// statistics, by a run of misses (see [`LockParams`]).
     pub lost_lock_coasting: u64,
     /// See `lost_lock_coasting`.
     pub lost_lock_uncertain: u64,
@@ -238,7 +238,7 @@ pub struct Tracker {
     led_anchor_m: Vec<Option<nalgebra::Vector3<f64>>>,
     turn: usize,
     stats: TrackerStats,
-    /// Every acquisition run (issue 4).
+    /// Every acquisition run.
     acquisitions: Vec<AcquireSummary>,
 }
 
@@ -276,7 +276,7 @@ impl Tracker {
         Ok(Tracker { config, ceiling, sensor, leds, agc, guard, balls, led_anchor_m, turn: 0, stats: TrackerStats::default(), acquisitions: Vec::new() })
     }
 
-    // --- acquisition (issue 4, §5.5) -----------------------------------------------------------
+    // --- acquisition (§5.5) -----------------------------------------------------------
 
     /// A tracker whose balls have no pose yet: every ball starts unlocked (its estimates say
     /// `locked = false`) until [`Tracker::acquire`] finds it, and after a loss of lock it stays
@@ -436,7 +436,7 @@ impl Tracker {
     ///
     /// It is [`Tracker::choose_request`], then the hardware, then [`Tracker::apply_measurement`]
     /// (or, with no candidate, one nominal cycle of waiting and [`Tracker::apply_no_candidate`]):
-    /// a recording can drive the same filter path without hardware (issue 6, replay).
+    /// a recording can drive the same filter path without hardware (replay).
     pub fn step(&mut self, hw: &mut dyn Hardware) -> Result<Estimate> {
         let ball = self.turn;
         self.turn = (self.turn + 1) % self.balls.len();
