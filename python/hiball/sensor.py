@@ -66,7 +66,7 @@ def simulate_readings(
     uv: Any,
     current_a: Any,
     background_a: float | None = None,
-    led_current_a: float = 2.0,
+    led_current_a: float | None = None,
     integrations: int = 4,
     seed: int = 0,
 ) -> RawReadings:
@@ -75,7 +75,8 @@ def simulate_readings(
     ``uv``: (N, 2) spot centroids on the LEPD, metres from the centre of the active area.
     ``current_a``: (N,) photocurrent of each spot while the LED is on, amperes.
     ``background_a``: constant background photocurrent over the LEPD (default: the parameters'
-    ``typical_background_a``). ``led_current_a``/``integrations``: the LED drive. One RNG seeded
+    ``typical_background_a``). ``led_current_a``/``integrations``: the LED drive (default current:
+    the parameters' ``led_max_current_a``, full drive). One RNG seeded
     with ``seed`` serves the whole batch, so a seed gives identical arrays.
 
     Returns ``{"dark_before", "light", "dark_after"}`` (N, 4) int64 accumulated counts per
@@ -84,6 +85,8 @@ def simulate_readings(
     p = params if params is not None else SensorParams()
     if background_a is None:
         background_a = float(p.get("typical_background_a"))
+    if led_current_a is None:
+        led_current_a = float(p.get("led_max_current_a"))
     uv_arr = np.ascontiguousarray(np.asarray(uv, dtype=np.float64).reshape(-1, 2))
     cur = np.ascontiguousarray(np.asarray(current_a, dtype=np.float64).reshape(-1))
     return _simulate_readings(
@@ -123,11 +126,12 @@ def noise_budget(
     return _noise_budget(p, [float(u), float(v)], float(current_a), float(background_a), int(integrations))
 
 
-def cycle_duration_s(params: SensorParams | None, integrations: int, current_a: float = 2.0) -> float:
-    """Wall time of one dark-light-dark cycle, seconds."""
-    return _cycle_duration_s(params, int(integrations), float(current_a))
+def cycle_duration_s(params: SensorParams | None, integrations: int, current_a: float | None = None) -> float:
+    """Wall time of one dark-light-dark cycle, seconds (default current: full drive)."""
+    return _cycle_duration_s(params, int(integrations), None if current_a is None else float(current_a))
 
 
-def led_on_time_s(params: SensorParams | None, integrations: int, current_a: float = 2.0) -> float:
-    """Time the LED is on during one cycle, seconds (≤ 200 µs for every AGC drive)."""
-    return _led_on_time_s(params, int(integrations), float(current_a))
+def led_on_time_s(params: SensorParams | None, integrations: int, current_a: float | None = None) -> float:
+    """Time the LED is on during one cycle, seconds (≤ 200 µs for every AGC drive; default
+    current: full drive)."""
+    return _led_on_time_s(params, int(integrations), None if current_a is None else float(current_a))

@@ -219,21 +219,23 @@ pub struct PyPulseGuard {
 #[pymethods]
 impl PyPulseGuard {
     #[new]
-    #[pyo3(signature = (ceiling, max_current_a = 2.0, max_on_time_s = 200e-6, min_on_time_s = 1e-6, off_to_on_ratio = 50.0, max_start_s = 1e7))]
+    #[pyo3(signature = (ceiling, max_current_a = None, max_on_time_s = None, min_on_time_s = None, off_to_on_ratio = None, max_start_s = None))]
     fn new(
         ceiling: &PyCeiling,
-        max_current_a: f64,
-        max_on_time_s: f64,
-        min_on_time_s: f64,
-        off_to_on_ratio: f64,
-        max_start_s: f64,
+        max_current_a: Option<f64>,
+        max_on_time_s: Option<f64>,
+        min_on_time_s: Option<f64>,
+        off_to_on_ratio: Option<f64>,
+        max_start_s: Option<f64>,
     ) -> PyResult<Self> {
+        // A limit not given is the core's default (`PulseLimits::default`, the one place it lives).
+        let d = core::PulseLimits::default();
         let limits = core::PulseLimits {
-            max_current_a,
-            max_on_time_s,
-            min_on_time_s,
-            off_to_on_ratio,
-            max_start_s,
+            max_current_a: max_current_a.unwrap_or(d.max_current_a),
+            max_on_time_s: max_on_time_s.unwrap_or(d.max_on_time_s),
+            min_on_time_s: min_on_time_s.unwrap_or(d.min_on_time_s),
+            off_to_on_ratio: off_to_on_ratio.unwrap_or(d.off_to_on_ratio),
+            max_start_s: max_start_s.unwrap_or(d.max_start_s),
         };
         py_result(core::PulseGuard::with_limits(&ceiling.inner, limits))
             .map(|inner| PyPulseGuard { inner })

@@ -31,8 +31,9 @@ fn stats_dict<'py, T: serde::Serialize>(py: Python<'py>, stats: &T) -> PyResult<
 }
 
 /// A simulated Ceiling-HiBall Interface Board (paper §4.3) serving a copy of `lab` over TCP.
-/// ``CibDevice(lab, host="127.0.0.1", port=0, window=16, fault_rate=0.0, fault_seed=1,
-/// until_s=None)``: port 0 picks a free one (read it back from ``port``); ``fault_rate`` injects
+/// ``CibDevice(lab, host="127.0.0.1", port=0, window=None, fault_rate=0.0, fault_seed=None,
+/// until_s=None)`` (``window`` and ``fault_seed`` left out are the device's defaults,
+/// ``cib_config_default_json``): port 0 picks a free one (read it back from ``port``); ``fault_rate`` injects
 /// each of the five faults (corrupt, truncate, duplicate, reorder, drop) into that fraction of
 /// the frames, both directions; ``until_s`` stops serving when the device clock gets there.
 #[pyclass(name = "CibDevice", module = "hiball._hiball", frozen)]
@@ -53,12 +54,19 @@ impl PyCibDevice {
 #[pymethods]
 impl PyCibDevice {
     #[new]
-    #[pyo3(signature = (lab, host="127.0.0.1", port=0, window=16, fault_rate=0.0, fault_seed=1, until_s=None))]
-    fn new(lab: &PyLab, host: &str, port: u16, window: u8, fault_rate: f64, fault_seed: u64, until_s: Option<f64>) -> PyResult<Self> {
+    #[pyo3(signature = (lab, host="127.0.0.1", port=0, window=None, fault_rate=0.0, fault_seed=None, until_s=None))]
+    fn new(lab: &PyLab, host: &str, port: u16, window: Option<u8>, fault_rate: f64, fault_seed: Option<u64>, until_s: Option<f64>) -> PyResult<Self> {
         let l = lab.inner.clone();
         let ceiling = l.ceiling().clone();
         let designs: Vec<_> = (0..l.num_balls() as u8).map(|b| l.design(b).clone()).collect();
-        let config = DeviceConfig { window, faults: FaultRates::uniform(fault_rate), fault_seed, until_s: until_s.unwrap_or(f64::INFINITY), ..DeviceConfig::default() };
+        let d = DeviceConfig::default();
+        let config = DeviceConfig {
+            window: window.unwrap_or(d.window),
+            faults: FaultRates::uniform(fault_rate),
+            fault_seed: fault_seed.unwrap_or(d.fault_seed),
+            until_s: until_s.unwrap_or(d.until_s),
+            ..d
+        };
         let device = py_result(CibDevice::new(l, ceiling, &designs, config))?;
         let listener = TcpListener::bind((host, port)).map_err(|e| to_py(hiball::Error::io(format!("cib-device listen {host}:{port}"), e)))?;
         let port = listener.local_addr().map_err(|e| to_py(hiball::Error::io("cib-device listener", e)))?.port();
@@ -133,8 +141,9 @@ impl PyCibDevice {
 }
 
 /// The host driver: the hardware interface over the CIB protocol to a device at
-/// ``address`` (``HOST:PORT``). ``CibHost(address, ceiling, sensor=None, window=16,
-/// response_timeout_s=0.05, connect_timeout_s=1.0)``; ``ceiling`` is the host's layout and
+/// ``address`` (``HOST:PORT``). ``CibHost(address, ceiling, sensor=None, window=None,
+/// response_timeout_s=None, connect_timeout_s=None)`` (each left out is the driver's default,
+/// ``cib_config_default_json``); ``ceiling`` is the host's layout and
 /// ``sensor`` its knowledge of the HiBall electronics (default: the lab defaults). Raises
 /// ``HiballIOError`` if the device cannot be reached.
 #[pyclass(name = "CibHost", module = "hiball._hiball")]
@@ -145,11 +154,12 @@ pub struct PyCibHost {
 #[pymethods]
 impl PyCibHost {
     #[new]
-    #[pyo3(signature = (address, ceiling, sensor=None, window=16, response_timeout_s=0.05, connect_timeout_s=1.0))]
-    fn new(py: Python<'_>, address: &str, ceiling: &PyCeiling, sensor: Option<&PySensorParams>, window: u8, response_timeout_s: f64, connect_timeout_s: f64) -> PyResult<Self> {
+    #[pyo3(signature = (address, ceiling, sensor=None, window=None, response_timeout_s=None, connect_timeout_s=None))]
+    fn new(py: Python<'_>, address: &str, ceiling: &PyCeiling, sensor: Option<&PySensorParams>, window: Option<u8>, response_timeout_s: Option<f64>, connect_timeout_s: Option<f64>) -> PyResult<Self> {
         let params = sensor.map(|s| s.inner.clone()).unwrap_or_default();
-        let connector = py_result(TcpConnector::new(address, connect_timeout_s))?;
-        let config = HostConfig { window, response_timeout_s, ..HostConfig::default() };
+        let connector = py_result(TcpConnector::new(address, connect_timeout_s.unwrap_or(TcpConnector::DEFAULT_TIMEOUT_S)))?;
+        let d = HostConfig::default();
+        let config = HostConfig { window: window.unwrap_or(d.window), response_timeout_s: response_timeout_s.unwrap_or(d.response_timeout_s), ..d };
         let ceiling = ceiling.inner.clone();
         let inner = py_result(py.detach(|| CibHost::connect(connector, &ceiling, params, config)))?;
         Ok(PyCibHost { inner })
@@ -295,7 +305,23 @@ fn cib_track<'py>(py: Python<'py>, lab: &PyLab, host: &mut PyCibHost, tracker_co
     Ok(d)
 }
 
+/// The interface board's and its host driver's defaults as JSON:
+/// ``{"max_window", "device": {"window", "fault_seed", "idle_timeout_s", "max_integrations"},
+/// "host": {"window", "response_timeout_s", "connect_timeout_s"}}``.
+#[pyfunction]
+fn cib_config_default_json() -> String {
+    let d = DeviceConfig::default();
+    let h = HostConfig::default();
+    serde_json::json!({
+        "max_window": hiball::cib::MAX_WINDOW,
+        "device": {"window": d.window, "fault_seed": d.fault_seed, "idle_timeout_s": d.idle_timeout_s, "max_integrations": d.max_integrations},
+        "host": {"window": h.window, "response_timeout_s": h.response_timeout_s, "connect_timeout_s": TcpConnector::DEFAULT_TIMEOUT_S},
+    })
+    .to_string()
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(cib_config_default_json, m)?)?;
     m.add_class::<PyCibDevice>()?;
     m.add_class::<PyCibHost>()?;
     m.add_function(wrap_pyfunction!(cib_track, m)?)?;

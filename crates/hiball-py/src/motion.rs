@@ -321,15 +321,15 @@ fn preprocess_with_report<'py>(
 /// Zero-phase Butterworth low-pass of a uniformly sampled signal ``x`` (1-D), point-reflected
 /// at the ends: the filter ``preprocess`` uses.
 #[pyfunction]
-#[pyo3(signature = (x, cutoff_hz, rate_hz, order = 4))]
+#[pyo3(signature = (x, cutoff_hz, rate_hz, order = None))]
 fn filtfilt<'py>(
     py: Python<'py>,
     x: PyArrayLike1<'py, f64, AllowTypeChange>,
     cutoff_hz: f64,
     rate_hz: f64,
-    order: usize,
+    order: Option<usize>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let f = py_result(m::butterworth_low_pass(order, cutoff_hz, rate_hz))?;
+    let f = py_result(m::butterworth_low_pass(order.unwrap_or(m::filter::DEFAULT_ORDER), cutoff_hz, rate_hz))?;
     let x = x.as_array().to_vec();
     Ok(m::filtfilt(&f, &x).into_pyarray(py))
 }

@@ -330,14 +330,17 @@ fn noise_budget<'py>(
 
 /// Wall time of one dark-light-dark cycle (s) for a drive.
 #[pyfunction]
-#[pyo3(name = "sensor_cycle_duration_s", signature = (params, integrations, current_a = 2.0))]
+#[pyo3(name = "sensor_cycle_duration_s", signature = (params, integrations, current_a = None))]
 fn cycle_duration_s(
     params: Option<PyRef<'_, PySensorParams>>,
     integrations: u32,
-    current_a: f64,
+    current_a: Option<f64>,
 ) -> f64 {
+    let params = params_or_default(params);
+    // Full drive unless told: the LED's most current (`SensorParams::led_max_current_a`).
+    let current_a = current_a.unwrap_or(params.led_max_current_a);
     s::cycle_duration_s(
-        &params_or_default(params),
+        &params,
         &LedDrive {
             current_a,
             integrations,
@@ -347,14 +350,17 @@ fn cycle_duration_s(
 
 /// Time the LED is on during a cycle (s) for a drive.
 #[pyfunction]
-#[pyo3(name = "sensor_led_on_time_s", signature = (params, integrations, current_a = 2.0))]
+#[pyo3(name = "sensor_led_on_time_s", signature = (params, integrations, current_a = None))]
 fn led_on_time_s(
     params: Option<PyRef<'_, PySensorParams>>,
     integrations: u32,
-    current_a: f64,
+    current_a: Option<f64>,
 ) -> f64 {
+    let params = params_or_default(params);
+    // Full drive unless told: the LED's most current (`SensorParams::led_max_current_a`).
+    let current_a = current_a.unwrap_or(params.led_max_current_a);
     s::led_on_time_s(
-        &params_or_default(params),
+        &params,
         &LedDrive {
             current_a,
             integrations,

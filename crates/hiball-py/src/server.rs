@@ -21,14 +21,16 @@ use hiball::server::{EstimateSink, FeedConfig, RecorderSink, ViewerFeed, VrpnCon
 use hiball::session::{self, SessionOptions, SessionSummary, Step};
 use hiball::sim;
 use hiball::sim::RunOptions;
+use hiball::site::ServerOptions;
 use hiball::tracker::{Tracker, TrackerConfig};
 
 use crate::errors::{py_result, to_py};
 use crate::sim::{configs, PyLab};
 
 /// A VRPN tracker server (TCP and UDP on one port; device ``Tracker0`` by default, one sensor per
-/// HiBall). ``VrpnServer(host="127.0.0.1", port=3883, device="Tracker0")``; port 0 picks a free
-/// one (read it back from ``port``).
+/// HiBall). ``VrpnServer(host=None, port=None, device=None)``, each left out taken from the
+/// server's defaults (``server_options_default_json``: 127.0.0.1, 3883, ``Tracker0``); port 0
+/// picks a free one (read it back from ``port``).
 #[pyclass(name = "VrpnServer", module = "hiball._hiball")]
 pub struct PyVrpnServer {
     inner: Option<VrpnServer>,
@@ -43,10 +45,12 @@ impl PyVrpnServer {
 #[pymethods]
 impl PyVrpnServer {
     #[new]
-    #[pyo3(signature = (host="127.0.0.1", port=3883, device="Tracker0"))]
-    fn new(host: &str, port: u16, device: &str) -> PyResult<Self> {
-        let addr = parse_host(host, "VRPN is IPv4 only")?;
-        let config = VrpnConfig { device: device.to_string(), ..VrpnConfig::default() };
+    #[pyo3(signature = (host=None, port=None, device=None))]
+    fn new(host: Option<&str>, port: Option<u16>, device: Option<&str>) -> PyResult<Self> {
+        let d = ServerOptions::default();
+        let addr = parse_host(host.unwrap_or(&d.host), "VRPN is IPv4 only")?;
+        let port = port.unwrap_or(d.vrpn_port);
+        let config = VrpnConfig { device: device.map_or(d.vrpn_device, str::to_string), ..VrpnConfig::default() };
         Ok(PyVrpnServer { inner: Some(py_result(VrpnServer::bind_with(addr, port, config))?) })
     }
 
@@ -80,8 +84,8 @@ fn parse_host(host: &str, what: &str) -> PyResult<Ipv4Addr> {
 }
 
 /// The live viewer's server: HTTP (the page, compiled in) and its WebSocket feed at ``/ws`` on
-/// one port. ``WebServer(host="127.0.0.1", port=8080)``; port 0 picks a free one (read it back
-/// from ``port``). Pass it to ``serve_simulation(..., web=...)``.
+/// one port. ``WebServer(host=None, port=None)``, each left out taken from the server's defaults
+/// (127.0.0.1, 8080); port 0 picks a free one (read it back from ``port``). Pass it to ``serve_simulation(..., web=...)``.
 #[pyclass(name = "WebServer", module = "hiball._hiball")]
 pub struct PyWebServer {
     inner: Option<WebServer>,
@@ -96,9 +100,11 @@ impl PyWebServer {
 #[pymethods]
 impl PyWebServer {
     #[new]
-    #[pyo3(signature = (host="127.0.0.1", port=8080))]
-    fn new(host: &str, port: u16) -> PyResult<Self> {
-        let addr = parse_host(host, "the viewer binds IPv4")?;
+    #[pyo3(signature = (host=None, port=None))]
+    fn new(host: Option<&str>, port: Option<u16>) -> PyResult<Self> {
+        let d = ServerOptions::default();
+        let addr = parse_host(host.unwrap_or(&d.host), "the viewer binds IPv4")?;
+        let port = port.unwrap_or(d.http_port);
         Ok(PyWebServer { inner: Some(py_result(WebServer::bind(addr, port))?) })
     }
 
@@ -283,7 +289,7 @@ fn summary_dict<'py>(py: Python<'py>, ran: &Ran, has_truth: bool) -> PyResult<Bo
 /// `sim_duration_s`, `max_lag_s`, `stopped`, `first_locked_s`, ... (and `record`: counts and
 /// bytes, when recording).
 #[pyfunction]
-#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=60.0, record=None, site=None))]
+#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=None, record=None, site=None))]
 #[allow(clippy::too_many_arguments)]
 fn serve_simulation<'py>(
     py: Python<'py>,
@@ -293,7 +299,7 @@ fn serve_simulation<'py>(
     run_options_json: Option<&str>,
     web: Option<&PyWebServer>,
     ball_names: Option<Vec<String>>,
-    display_rate_hz: f64,
+    display_rate_hz: Option<f64>,
     record: Option<&str>,
     site: Option<std::path::PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -314,7 +320,7 @@ fn serve_simulation<'py>(
         }
         None => None,
     };
-    let out = Outputs { vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz, record, keep_estimates: false };
+    let out = Outputs { vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates: false };
     let lab = &mut lab.inner;
     let mut tracker = py_result(sim::start_for_run(lab, config, &opts, None))?;
     let session = sim::session_options(lab, &opts, true);
@@ -438,7 +444,7 @@ fn parse_device(spec: &str) -> hiball::Result<(&'static str, &str)> {
 /// estimate's arrays under `estimates`. The summary also holds `balls`, `device`, and `link`
 /// (TCP counters) or `replay` (measurements served, requests that differed).
 #[pyfunction]
-#[pyo3(signature = (device, tracker_config_json=None, run_options_json=None, server=None, web=None, ball_names=None, display_rate_hz=60.0, record=None, camera_file=None, real_time=true, keep_estimates=false, connect_timeout_s=2.0, site=None))]
+#[pyo3(signature = (device, tracker_config_json=None, run_options_json=None, server=None, web=None, ball_names=None, display_rate_hz=None, record=None, camera_file=None, real_time=true, keep_estimates=false, connect_timeout_s=None, site=None))]
 #[allow(clippy::too_many_arguments)]
 fn run_device<'py>(
     py: Python<'py>,
@@ -448,12 +454,12 @@ fn run_device<'py>(
     server: Option<&PyVrpnServer>,
     web: Option<&PyWebServer>,
     ball_names: Option<Vec<String>>,
-    display_rate_hz: f64,
+    display_rate_hz: Option<f64>,
     record: Option<&str>,
     camera_file: Option<&str>,
     real_time: bool,
     keep_estimates: bool,
-    connect_timeout_s: f64,
+    connect_timeout_s: Option<f64>,
     site: Option<std::path::PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
@@ -464,12 +470,12 @@ fn run_device<'py>(
     // With a site: its ceiling, calibrations and options; its LED database store loads the map
     // at start and saves it while tracking, from balls in lock.
     let site = site.map(|dir| py_result(hiball::site::Site::load(&dir))).transpose()?;
-    let (mut dev, mut tracker, session) = open_device(py, device, config, &opts, camera_file, real_time, connect_timeout_s, site.as_ref())?;
+    let (mut dev, mut tracker, session) = open_device(py, device, config, &opts, camera_file, real_time, connect_timeout_s.unwrap_or(TcpConnector::DEFAULT_TIMEOUT_S), site.as_ref())?;
     let site_sinks = match &site {
         Some(s) => Some((hiball::server::LedStoreSink::new(py_result(s.led_store())?), hiball::server::SiteCamerasSink::new(s.balls.iter().map(|b| b.camera_model.clone()).collect()))),
         None => None,
     };
-    let out = Outputs { vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz, record, keep_estimates };
+    let out = Outputs { vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates };
     let notes = serde_json::json!({ "device": device, "run_options": opts });
     let ceiling = tracker.ceiling().clone();
     let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);
@@ -497,7 +503,16 @@ fn run_device<'py>(
     Ok(dict)
 }
 
+/// The server's default options as JSON (``host``, ``vrpn_port``, ``vrpn_device``,
+/// ``http_port``, ``viewer``, ``display_rate_hz``): the values a site's ``[server]`` section and
+/// every command line option of ``hiball serve`` start from.
+#[pyfunction]
+fn server_options_default_json() -> String {
+    serde_json::to_string(&ServerOptions::default()).unwrap_or_default()
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(server_options_default_json, m)?)?;
     m.add_class::<PyVrpnServer>()?;
     m.add_class::<PyWebServer>()?;
     m.add_function(wrap_pyfunction!(serve_simulation, m)?)?;

@@ -324,9 +324,11 @@ impl PyLab {
     }
 
     /// LEDs each of the 26 views sees from a pose, by the true optics and true LED positions of
-    /// ball `ball`: an (26,) int array.
-    #[pyo3(signature = (position, quat_xyzw, ball=0, margin_m=0.05))]
-    fn views_seeing<'py>(&self, py: Python<'py>, position: [f64; 3], quat_xyzw: [f64; 4], ball: u8, margin_m: f64) -> PyResult<Bound<'py, PyArray1<u32>>> {
+    /// ball `ball`: an (26,) int array. ``margin_m`` enlarges each view's footprint in the
+    /// candidate search (default: the coverage map's, ``CoverageOptions``).
+    #[pyo3(signature = (position, quat_xyzw, ball=0, margin_m=None))]
+    fn views_seeing<'py>(&self, py: Python<'py>, position: [f64; 3], quat_xyzw: [f64; 4], ball: u8, margin_m: Option<f64>) -> PyResult<Bound<'py, PyArray1<u32>>> {
+        let margin_m = margin_m.unwrap_or(CoverageOptions::default().margin_m);
         if ball as usize >= self.inner.num_balls() {
             return Err(invalid("ball", format!("{ball} out of range")));
         }
@@ -596,7 +598,7 @@ impl PyTracker {
             (Some(lab), None) => Ok(PyTracker { inner: py_result(sim::start_for_run(&lab.inner, config, &opts, None))?, acquire: opts.acquire, device: None }),
             (None, Some(spec)) => {
                 let config = if spec.starts_with("replay:") { tracker_config_json.map(|_| config) } else { Some(config) };
-                let (dev, mut tracker, session) = crate::server::open_device(py, spec, config, &opts, camera_file, false, 2.0, None)?;
+                let (dev, mut tracker, session) = crate::server::open_device(py, spec, config, &opts, camera_file, false, hiball::cib::TcpConnector::DEFAULT_TIMEOUT_S, None)?;
                 if session.use_acquisition {
                     tracker.set_relock_by_acquisition();
                 }

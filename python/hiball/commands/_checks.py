@@ -11,8 +11,25 @@ import threading
 from typing import Any, Callable, TypeVar
 
 T = TypeVar("T")
+N = TypeVar("N", int, float)
 
-__all__ = ["input_file", "output_file", "output_folder", "check_output_file", "progress_bar", "interruptible"]
+__all__ = ["input_file", "output_file", "output_folder", "check_output_file", "number", "progress_bar", "interruptible"]
+
+
+def number(parse: Callable[[str], N], noun: str, ok: Callable[[N], bool], rule: str) -> Callable[[str], N]:
+    """An argparse ``type`` for a number: ``parse`` reads it (a :class:`ValueError` says the text
+    is not ``noun``), ``ok`` checks it (failing, the message says it ``rule``)."""
+
+    def check(text: str) -> N:
+        try:
+            v = parse(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {noun}") from None
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"{text!r} {rule}")
+        return v
+
+    return check
 
 
 def check_output_file(path: str) -> str:

@@ -20,7 +20,9 @@ import json
 import sys
 
 from .. import lab as lab_mod
+from .._hiball import cib_config_default_json
 from ..cib import CibDevice
+from ._checks import number
 from .serve import Stopped, port_int, stop_on_terminate
 from .simulate import positive_float, seed_int
 
@@ -33,25 +35,10 @@ def listen_address(text: str) -> tuple[str, int]:
     return host, port_int(port)
 
 
-def fault_rate(text: str) -> float:
-    """argparse type: a fault fraction in [0, 0.2]."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0.0 <= v <= 0.2:
-        raise argparse.ArgumentTypeError(f"{text!r} must be in [0, 0.2] (the fraction of frames hit by each of five faults)")
-    return v
-
-
-def window_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 1 <= v <= 64:
-        raise argparse.ArgumentTypeError(f"{v} is not in 1..64")
-    return v
+fault_rate = number(float, "a number", lambda v: 0.0 <= v <= 0.2, "must be in [0, 0.2] (the fraction of frames hit by each of five faults)")
+# The board's defaults and limits are the core's (one place).
+_CIB = json.loads(cib_config_default_json())
+window_int = number(int, "an integer", lambda v: 1 <= v <= int(_CIB["max_window"]), f"must be in 1..{_CIB['max_window']}")
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -68,7 +55,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--path", default="walk", metavar="NAME[,NAME...]|FILE.tum", help="each HiBall's motion, comma-separated, up to four (default: walk)")
     p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="length of the paths; the device stops when its clock gets there, or after that much wall time when no host is connected (default: 60)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab (default: 1); a host's twin lab must use the same")
-    p.add_argument("--window", type=window_int, default=16, metavar="N", help="requests accepted outstanding, 1..64 (default: 16)")
+    p.add_argument("--window", type=window_int, default=None, metavar="N", help=f"requests accepted outstanding, 1..{_CIB['max_window']} (default: {_CIB['device']['window']})")
     p.add_argument("--fault-rate", type=fault_rate, default=0.0, metavar="P", help="inject each fault (corrupt, truncate, duplicate, reorder, drop) into this fraction of frames (default: 0)")
     p.add_argument("--site", default=None, metavar="DIR", help="simulate the lab of the site in DIR (hiball site init): its ceiling, seed, HiBalls and their paths (instead of --path and --seed)")
     p.add_argument("--json", action="store_true", help="print the final counters as one JSON object")

@@ -37,22 +37,17 @@ from collections.abc import Iterator
 from typing import Any
 
 from .. import lab as lab_mod
-from .._hiball import VrpnServer, WebServer, run_device, serve_simulation
-from ._checks import input_file, output_file
+from .._hiball import VrpnServer, WebServer, run_device, serve_simulation, server_options_default_json
+from ._checks import input_file, number, output_file
 from .simulate import positive_float, seed_int
 
 MAX_BALLS = 4
+#: The server's defaults, from the core (a site's ``[server]`` section starts from the same).
+SERVER_DEFAULTS = json.loads(server_options_default_json())
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 
 
-def port_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
-    if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"{v} is not a port number (0..65535; 0 picks a free one)")
-    return v
+port_int = number(int, "a port number", lambda v: 0 <= v <= 65535, "must be in 0..65535 (0 picks a free one)")
 
 
 def device_spec(text: str) -> str:
@@ -185,13 +180,14 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--balls", type=balls_int, default=None, metavar="N", help="serve N HiBalls (1-4) on the one --path, each with its own seed")
     p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="how long to serve, seconds (default: 60; at most the path's length)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab and the tracker (default: 1)")
-    p.add_argument("--host", default="127.0.0.1", help="IPv4 address to bind (default: 127.0.0.1, this machine only)")
-    p.add_argument("--vrpn-port", type=port_int, default=3883, metavar="PORT", help="VRPN TCP and UDP port (default: 3883; 0 picks a free one, printed at start-up)")
-    p.add_argument("--http-port", type=port_int, default=8080, metavar="PORT", help="the live viewer's HTTP/WebSocket port (default: 8080; 0 picks a free one, printed at start-up)")
+    d = SERVER_DEFAULTS
+    p.add_argument("--host", default=d["host"], help=f"IPv4 address to bind (default: {d['host']})")
+    p.add_argument("--vrpn-port", type=port_int, default=d["vrpn_port"], metavar="PORT", help=f"VRPN TCP and UDP port (default: {d['vrpn_port']}; 0 picks a free one, printed at start-up)")
+    p.add_argument("--http-port", type=port_int, default=d["http_port"], metavar="PORT", help=f"the live viewer's HTTP/WebSocket port (default: {d['http_port']}; 0 picks a free one, printed at start-up)")
     p.add_argument("--no-viewer", dest="viewer", action="store_false", help="serve VRPN only, no HTTP port")
-    p.add_argument("--display-rate", type=positive_float, default=60.0, metavar="HZ", help="viewer pose messages per ball per second (default: 60)")
+    p.add_argument("--display-rate", type=positive_float, default=d["display_rate_hz"], metavar="HZ", help=f"viewer pose messages per ball per second (default: {d['display_rate_hz']:g})")
     p.add_argument("--start-from-truth", action="store_true", help="with the simulated lab: start each tracker from the simulator's true pose (plus a small error) instead of acquiring it from nothing (§5.5), the privileged start for studies (a recording of it can be replayed with another tuning)")
-    p.add_argument("--vrpn-device", default="Tracker0", metavar="NAME", help="VRPN device name (default: Tracker0)")
+    p.add_argument("--vrpn-device", default=d["vrpn_device"], metavar="NAME", help=f"VRPN device name (default: {d['vrpn_device']})")
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--record", type=output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

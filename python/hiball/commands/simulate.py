@@ -40,44 +40,17 @@ from .. import metrics, motion
 from ..fileio import write_text_atomic
 from .._hiball import Lab
 from ..types import SimulationRun
-from ._checks import input_file, interruptible, output_folder
+from ._checks import input_file, interruptible, number, output_folder
 
 CAMERAS = ("bench", "true-optics", "fitted-pinhole", "design-pinhole")
 #: The up axes a trajectory file may have (--up-axis).
 UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
-def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
-    return v
-
-
-def nonnegative_float(text: str) -> float:
-    """argparse type: a finite number >= 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
-    return v
-
-
-def seed_int(text: str) -> int:
-    """argparse type: an integer seed in [0, 2^64)."""
-    try:
-        v = int(text, 0)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= v < 2**64:
-        raise argparse.ArgumentTypeError(f"{text!r} must be in [0, 2^64)")
-    return v
+#: argparse types for the numbers every command takes.
+positive_float = number(float, "a number", lambda v: math.isfinite(v) and v > 0, "must be a finite number > 0")
+nonnegative_float = number(float, "a number", lambda v: math.isfinite(v) and v >= 0, "must be a finite number >= 0")
+seed_int = number(lambda t: int(t, 0), "an integer", lambda v: 0 <= v < 2**64, "must be in [0, 2^64)")
 
 
 #: The lock figures every run's JSON carries, from :func:`hiball.lab.simulate`'s

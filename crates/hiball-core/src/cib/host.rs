@@ -63,6 +63,9 @@ pub struct TcpConnector {
 }
 
 impl TcpConnector {
+    /// How long a connection attempt waits by default, seconds.
+    pub const DEFAULT_TIMEOUT_S: f64 = 2.0;
+
     /// A connector to `address` (`HOST:PORT`) that gives up a connection attempt after
     /// `timeout_s` seconds.
     pub fn new(address: impl Into<String>, timeout_s: f64) -> Result<TcpConnector> {

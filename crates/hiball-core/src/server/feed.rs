@@ -52,7 +52,7 @@ pub struct FeedConfig {
 
 impl Default for FeedConfig {
     fn default() -> Self {
-        FeedConfig { display_rate_hz: 60.0, led_period_s: 1.0, jitter_corner_hz: 2.0, jitter_window_s: 0.5, led_prior_sigma_m: 5e-3 }
+        FeedConfig { display_rate_hz: crate::site::ServerOptions::DEFAULT_DISPLAY_RATE_HZ, led_period_s: 1.0, jitter_corner_hz: 2.0, jitter_window_s: 0.5, led_prior_sigma_m: 5e-3 }
     }
 }
 

@@ -22,7 +22,7 @@ use super::wire::{self, Timestamp};
 use crate::{Error, Result};
 
 /// The default VRPN port, TCP and UDP (§1).
-pub const DEFAULT_PORT: u16 = 3883;
+pub const DEFAULT_PORT: u16 = crate::site::ServerOptions::DEFAULT_VRPN_PORT;
 
 /// Our sender ID for the device (we announce only one sender).
 const SENDER_DEVICE: i32 = 0;
@@ -75,7 +75,7 @@ pub struct VrpnConfig {
 impl Default for VrpnConfig {
     fn default() -> Self {
         VrpnConfig {
-            device: "Tracker0".into(),
+            device: crate::site::ServerOptions::DEFAULT_VRPN_DEVICE.into(),
             queue_capacity: 256,
             stall_timeout_s: 5.0,
             handshake_timeout_s: 10.0,

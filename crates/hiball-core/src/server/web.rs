@@ -23,7 +23,7 @@ use super::ws::{self, close_code, Opcode};
 use crate::{Error, Result};
 
 /// The default HTTP port of the viewer. Chosen: 8080, the customary unprivileged HTTP port.
-pub const DEFAULT_HTTP_PORT: u16 = 8080;
+pub const DEFAULT_HTTP_PORT: u16 = crate::site::ServerOptions::DEFAULT_HTTP_PORT;
 /// The path of the WebSocket feed.
 pub const WS_PATH: &str = "/ws";
 

@@ -70,8 +70,31 @@ pub struct ServerOptions {
 
 impl Default for ServerOptions {
     fn default() -> Self {
-        ServerOptions { host: "127.0.0.1".into(), vrpn_port: 3883, vrpn_device: "Tracker0".into(), http_port: 8080, viewer: true, display_rate_hz: 60.0 }
+        ServerOptions {
+            host: Self::DEFAULT_HOST.into(),
+            vrpn_port: Self::DEFAULT_VRPN_PORT,
+            vrpn_device: Self::DEFAULT_VRPN_DEVICE.into(),
+            http_port: Self::DEFAULT_HTTP_PORT,
+            viewer: true,
+            display_rate_hz: Self::DEFAULT_DISPLAY_RATE_HZ,
+        }
     }
+}
+
+/// The server's defaults, stated once: the server's own configurations (`VrpnConfig`,
+/// `WebConfig`, `FeedConfig`) take them from here, so a site that leaves `[server]` out serves
+/// exactly as the server does by default.
+impl ServerOptions {
+    /// This machine only.
+    pub const DEFAULT_HOST: &'static str = "127.0.0.1";
+    /// VRPN's registered port (TCP and UDP).
+    pub const DEFAULT_VRPN_PORT: u16 = 3883;
+    /// The device name stock VRPN clients ask for first.
+    pub const DEFAULT_VRPN_DEVICE: &'static str = "Tracker0";
+    /// The customary unprivileged HTTP port.
+    pub const DEFAULT_HTTP_PORT: u16 = 8080;
+    /// Viewer pose messages per ball per second: a display's refresh rate.
+    pub const DEFAULT_DISPLAY_RATE_HZ: f64 = 60.0;
 }
 
 /// A simulated site's lab (`[simulation]`): present when the site stands for the simulated lab
