@@ -55,6 +55,17 @@ def test_the_pypi_mcap_reader_reads_our_file(recording, capsys):
     assert stats.message_start_time <= stats.message_end_time
 
 
+def test_a_recording_knows_the_ceiling_seed_and_unit_it_belongs_to(recording):
+    from hiball import _hiball
+    from hiball.ceiling import Ceiling
+
+    meta = record.read(recording)["metadata"]
+    ident = meta["identity"]
+    assert ident["layout_digest"] == json.loads(_hiball.identity_for_ceiling(Ceiling.unc_default(), 1))["layout_digest"]
+    assert ident["sim_seed"] == 1 and ident["software"].startswith("hiball ") and "metres" in ident["units"]
+    assert [b["unit"] for b in meta["balls"]] == [_hiball.simulated_unit(1, 0)]
+
+
 def test_replay_with_the_recorded_tuning_is_bit_for_bit(recording, capsys):
     assert cli.main(["replay", str(recording), "--json"]) == 0
     r = json.loads(capsys.readouterr().out)

@@ -155,3 +155,30 @@ fn serve_records_what_it_publishes() {
     assert_eq!(report.identical, report.estimates);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_recording_says_what_it_belongs_to() {
+    let mut lab = lab(0.6, 3);
+    let run = RunOptions { duration_s: 0.2, ..RunOptions::default() };
+    let mut tracker = start_tracker(&lab, TrackerConfig::default(), &run).unwrap();
+    let mut rec = Recorder::new(Vec::new(), "memory.mcap", RecorderOptions::default()).unwrap();
+    rec.set_identity(Some(3), vec![Some(hiball::identity::simulated_unit(3, 0))]);
+    rec.begin(&tracker, 1.8e9, None, serde_json::Value::Null).unwrap();
+    let mut tap = Tap::new(&mut lab);
+    let e = tracker.step(&mut tap).unwrap();
+    rec.record_step(&tap, &e, &tracker).unwrap();
+    rec.finish(Some(&tracker)).unwrap();
+    let back = Recording::from_bytes(rec.into_inner(), "memory.mcap", false).unwrap();
+    let id = back.metadata.identity.as_ref().expect("an identity");
+    assert_eq!(id.layout_digest.as_deref(), Some(hiball::identity::layout_digest(&Ceiling::unc_default()).as_str()));
+    assert_eq!(id.sim_seed, Some(3));
+    assert_eq!(id.units, hiball::identity::UNITS);
+    assert!(id.software.starts_with("hiball "), "{}", id.software);
+    assert_eq!(back.metadata.balls[0].unit.as_deref(), Some("sim-seed3-ball0"));
+    // A file written before identities existed still reads, with none.
+    let mut meta = serde_json::to_value(&back.metadata).unwrap();
+    meta.as_object_mut().unwrap().remove("identity");
+    meta["balls"][0].as_object_mut().unwrap().remove("unit");
+    let old: hiball::record::RunMetadata = serde_json::from_value(meta).unwrap();
+    assert!(old.identity.is_none() && old.balls[0].unit.is_none());
+}

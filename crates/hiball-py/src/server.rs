@@ -150,7 +150,12 @@ struct Outputs<'a> {
     display_rate_hz: f64,
     record: Option<&'a str>,
     keep_estimates: bool,
+    /// What a recording belongs to: the simulated lab's seed and each ball's unit.
+    identity: RecordIdentity,
 }
+
+/// The simulated lab's seed (`None`: real hardware) and each ball's unit, for a recording.
+pub(crate) type RecordIdentity = (Option<u64>, Vec<Option<String>>);
 
 /// Every estimate kept (for `keep_estimates`).
 #[derive(Default)]
@@ -184,7 +189,11 @@ fn drive<'py>(
         None => None,
     };
     let mut recorder = match out.record {
-        Some(path) => Some(py_result(Recorder::create(path, RecorderOptions::default()))?),
+        Some(path) => {
+            let mut r = py_result(Recorder::create(path, RecorderOptions::default()))?;
+            r.set_identity(out.identity.0, out.identity.1.clone());
+            Some(r)
+        }
         None => None,
     };
     let stop = AtomicBool::new(false);
@@ -320,7 +329,7 @@ fn serve_simulation<'py>(
         }
         None => None,
     };
-    let out = Outputs { vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates: false };
+    let out = Outputs { vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates: false, identity: lab_identity(&lab.inner) };
     let lab = &mut lab.inner;
     let mut tracker = py_result(sim::start_for_run(lab, config, &opts, None))?;
     let session = sim::session_options(lab, &opts, true);
@@ -358,7 +367,7 @@ pub(crate) fn open_device(
     real_time: bool,
     connect_timeout_s: f64,
     site: Option<&hiball::site::Site>,
-) -> PyResult<(Device, Tracker, SessionOptions)> {
+) -> PyResult<(Device, Tracker, SessionOptions, RecordIdentity)> {
     let (kind, target) = py_result(parse_device(spec))?;
     Ok(match kind {
         "tcp" => {
@@ -396,7 +405,13 @@ pub(crate) fn open_device(
             let acquire = site.map(|s| s.acquire.clone()).unwrap_or_else(|| opts.acquire.clone());
             let tracker = py_result(Tracker::new_unlocked(ceiling, sensor, cameras, host.now_s(), config))?;
             let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: true, acquire };
-            (Device::Tcp(Box::new(host)), tracker, session)
+            // A site names its units (and its seed, when it stands for the simulated lab); a
+            // camera file names its unit itself (taken from the camera model when recording).
+            let identity = match site {
+                Some(s) => (s.identity.sim_seed, s.balls.iter().map(|b| Some(b.unit.clone())).collect()),
+                None => (None, Vec::new()),
+            };
+            (Device::Tcp(Box::new(host)), tracker, session, identity)
         }
         _ => {
             if camera_file.is_some() {
@@ -408,9 +423,17 @@ pub(crate) fn open_device(
             let rec = py_result(py.detach(|| Recording::read(target, true)))?;
             let tracker = py_result(rec.start_tracker(config, None))?;
             let session = SessionOptions { duration_s: opts.duration_s, real_time, use_acquisition: rec.metadata.acquire.is_some(), acquire: rec.metadata.acquire.clone().unwrap_or_default() };
-            (Device::Replay(Box::new(ReplayDevice::new(&rec))), tracker, session)
+            // A recording of a replay belongs to what the recording belonged to.
+            let identity = (rec.metadata.identity.as_ref().and_then(|i| i.sim_seed), rec.metadata.balls.iter().map(|b| b.unit.clone()).collect());
+            (Device::Replay(Box::new(ReplayDevice::new(&rec))), tracker, session, identity)
         }
     })
+}
+
+/// A simulated lab's identity: its seed, and `sim-seed<S>-ball<I>` for each of its balls.
+pub(crate) fn lab_identity(lab: &sim::Lab) -> RecordIdentity {
+    let seed = lab.config().seed;
+    (Some(seed), (0..lab.num_balls()).map(|b| Some(hiball::identity::simulated_unit(seed, b))).collect())
 }
 
 /// Parse a device specification: `tcp://HOST:PORT` or `replay:FILE.mcap`.
@@ -470,12 +493,12 @@ fn run_device<'py>(
     // With a site: its ceiling, calibrations and options; its LED database store loads the map
     // at start and saves it while tracking, from balls in lock.
     let site = site.map(|dir| py_result(hiball::site::Site::load(&dir))).transpose()?;
-    let (mut dev, mut tracker, session) = open_device(py, device, config, &opts, camera_file, real_time, connect_timeout_s.unwrap_or(TcpConnector::DEFAULT_TIMEOUT_S), site.as_ref())?;
+    let (mut dev, mut tracker, session, identity) = open_device(py, device, config, &opts, camera_file, real_time, connect_timeout_s.unwrap_or(TcpConnector::DEFAULT_TIMEOUT_S), site.as_ref())?;
     let site_sinks = match &site {
         Some(s) => Some((hiball::server::LedStoreSink::new(py_result(s.led_store())?), hiball::server::SiteCamerasSink::new(s.balls.iter().map(|b| b.camera_model.clone()).collect()))),
         None => None,
     };
-    let out = Outputs { vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates };
+    let out = Outputs { vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates, identity };
     let notes = serde_json::json!({ "device": device, "run_options": opts });
     let ceiling = tracker.ceiling().clone();
     let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);

@@ -598,7 +598,7 @@ impl PyTracker {
             (Some(lab), None) => Ok(PyTracker { inner: py_result(sim::start_for_run(&lab.inner, config, &opts, None))?, acquire: opts.acquire, device: None }),
             (None, Some(spec)) => {
                 let config = if spec.starts_with("replay:") { tracker_config_json.map(|_| config) } else { Some(config) };
-                let (dev, mut tracker, session) = crate::server::open_device(py, spec, config, &opts, camera_file, false, hiball::cib::TcpConnector::DEFAULT_TIMEOUT_S, None)?;
+                let (dev, mut tracker, session, _) = crate::server::open_device(py, spec, config, &opts, camera_file, false, hiball::cib::TcpConnector::DEFAULT_TIMEOUT_S, None)?;
                 if session.use_acquisition {
                     tracker.set_relock_by_acquisition();
                 }

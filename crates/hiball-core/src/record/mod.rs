@@ -6,7 +6,7 @@
 //!
 //! | topic | schema | what, when |
 //! |---|---|---|
-//! | `/hiball/metadata` | `hiball.RunMetadata` | once, first: everything needed to rebuild the tracker as it started — tracker configuration and tuning, sensor parameters, the ceiling (name, source, LED count, a fingerprint of the design positions, and its layout when known), each ball's runtime camera model (3×4 + 25×25, §5.1) and initial pose and covariance, the start time |
+//! | `/hiball/metadata` | `hiball.RunMetadata` | once, first: everything needed to rebuild the tracker as it started — tracker configuration and tuning, sensor parameters, the ceiling (name, source, LED count, a fingerprint of the design positions, and its layout when known), each ball's runtime camera model (3×4 + 25×25, §5.1) and initial pose and covariance, the start time, and what it belongs to (the layout digest, the simulated seed, the units, each ball's unit) |
 //! | `/hiball/measurement` | `hiball.Measurement` | every measurement as the hardware returned it (request, raw counts, centroid, variance, timing, [`crate::device::Measurement`]) with the hardware time the request was made |
 //! | `/hiball/estimate` | `hiball.Estimate` | every estimate after its measurement: pose, velocities, what the step did, lock |
 //! | `/hiball/leds` | `hiball.LedDatabase` | the LED database (autocalibration, §5.4) at the start, every [`RecorderOptions::led_snapshot_every_s`] and at the end |
@@ -48,6 +48,7 @@ use crate::ball::CameraModel;
 use crate::ceiling::Ceiling;
 use crate::device::{Hardware, MeasureRequest, Measurement};
 use crate::filter::{LedDatabase, STATE_DIM};
+use crate::identity::FileIdentity;
 use crate::sensor::SensorParams;
 use crate::tracker::{Estimate, StepKind, Tracker, TrackerConfig};
 use crate::{Error, Result};
@@ -117,6 +118,10 @@ pub struct BallStart {
     pub quat_xyzw: [f64; 4],
     /// Initial 12×12 covariance `[p, v, φ, ω]`, row-major.
     pub covariance: Vec<f64>,
+    /// The ball unit tracked (its serial number, or `sim-seed<S>-ball<I>` for a simulated
+    /// unit), when known. Absent in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unit: Option<String>,
 }
 
 /// Everything needed to rebuild the tracker as the recording started.
@@ -154,6 +159,11 @@ pub struct RunMetadata {
     /// `None`: it never acquired.
     #[serde(default)]
     pub acquire: Option<AcquireParams>,
+    /// What the recording belongs to (the ceiling's layout digest, the simulated lab's seed,
+    /// the software, the units; [`crate::identity`]); the units tracked are in `balls`. Absent
+    /// in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identity: Option<FileIdentity>,
 }
 
 impl RunMetadata {
@@ -168,9 +178,11 @@ impl RunMetadata {
             let pose = f.world_from_ball();
             let p = pose.translation.vector;
             let q = pose.rotation;
-            let camera_model = serde_json::from_str(&camera.to_json()).map_err(|e| Error::invalid("camera model", e.to_string()))?;
+            let camera_model: serde_json::Value = serde_json::from_str(&camera.to_json()).map_err(|e| Error::invalid("camera model", e.to_string()))?;
             let cov = f.covariance();
-            balls.push(BallStart { camera_model, position_m: [p.x, p.y, p.z], quat_xyzw: [q.i, q.j, q.k, q.w], covariance: (0..STATE_DIM * STATE_DIM).map(|k| cov[(k / STATE_DIM, k % STATE_DIM)]).collect() });
+            // The unit a calibration file named, when the camera came from one.
+            let unit = camera_model.pointer("/identity/ball_unit").and_then(|u| u.as_str()).map(str::to_string);
+            balls.push(BallStart { camera_model, position_m: [p.x, p.y, p.z], quat_xyzw: [q.i, q.j, q.k, q.w], covariance: (0..STATE_DIM * STATE_DIM).map(|k| cov[(k / STATE_DIM, k % STATE_DIM)]).collect(), unit });
             t0_s = f.time_s();
         }
         let ceiling = tracker.ceiling();
@@ -190,6 +202,7 @@ impl RunMetadata {
             notes,
             cold_start: (0..tracker.num_balls()).all(|b| tracker.needs_acquisition(b)),
             acquire: None,
+            identity: Some(FileIdentity::for_ceiling(ceiling, None)),
         })
     }
 }
@@ -366,6 +379,9 @@ pub struct Recorder<W: Write = BufWriter<File>> {
     summary: RecordSummary,
     buf: Vec<u8>,
     finished: Option<W>,
+    /// The simulated lab's seed and the units tracked, for the metadata's identity.
+    sim_seed: Option<u64>,
+    units: Vec<Option<String>>,
 }
 
 impl Recorder<BufWriter<File>> {
@@ -400,7 +416,7 @@ impl<W: Write> Recorder<W> {
             estimate: channel("hiball.Estimate", schemas::ESTIMATE, TOPIC_ESTIMATE)?,
             leds: channel("hiball.LedDatabase", schemas::LED_DATABASE, TOPIC_LEDS)?,
         };
-        Ok(Recorder { mcap: Some(w), source: source.into(), ch, opts, offset_s: 0.0, next_snapshot_s: f64::INFINITY, pending: Vec::new(), last_t_s: 0.0, since_flush: 0, summary: RecordSummary::default(), buf: Vec::with_capacity(1024), finished: None })
+        Ok(Recorder { mcap: Some(w), source: source.into(), ch, opts, offset_s: 0.0, next_snapshot_s: f64::INFINITY, pending: Vec::new(), last_t_s: 0.0, since_flush: 0, summary: RecordSummary::default(), buf: Vec::with_capacity(1024), finished: None, sim_seed: None, units: Vec::new() })
     }
 
     fn write(&mut self, channel: u16, t_s: f64, json: &[u8]) -> Result<()> {
@@ -431,11 +447,27 @@ impl<W: Write> Recorder<W> {
         self.begin_session(tracker, unix_from_sim_offset_s, layout_toml, notes, None)
     }
 
+    /// Say what the recording belongs to before [`Recorder::begin`]: the seed of the simulated
+    /// lab (`None` for real hardware) and each ball's unit (`None` where unknown; a unit a
+    /// camera file names is taken from it otherwise).
+    pub fn set_identity(&mut self, sim_seed: Option<u64>, units: Vec<Option<String>>) {
+        self.sim_seed = sim_seed;
+        self.units = units;
+    }
+
     /// [`Recorder::begin`] for the product loop: `acquire` is the acquisition tunables when the
     /// loop (re)acquires every ball that needs it (a replay acquires as it did).
     pub fn begin_session(&mut self, tracker: &Tracker, unix_from_sim_offset_s: f64, layout_toml: Option<String>, notes: serde_json::Value, acquire: Option<&AcquireParams>) -> Result<()> {
         let mut meta = RunMetadata::of_tracker(tracker, unix_from_sim_offset_s, layout_toml, notes)?;
         meta.acquire = acquire.cloned();
+        if let Some(id) = meta.identity.as_mut() {
+            id.sim_seed = self.sim_seed;
+        }
+        for (ball, unit) in meta.balls.iter_mut().zip(&self.units) {
+            if unit.is_some() {
+                ball.unit = unit.clone();
+            }
+        }
         self.offset_s = unix_from_sim_offset_s;
         self.write_json(self.ch.metadata, meta.t0_s, &meta)?;
         self.snapshot(meta.t0_s, tracker.led_database())?;

@@ -38,13 +38,26 @@ pub const RUN_METADATA: &str = r##"{
           "camera_model": {"type": "object", "description": "hiball-camera-model: 26 views, 3x4 view matrix and 25x25 deviation table each"},
           "position_m": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
           "quat_xyzw": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4},
-          "covariance": {"type": "array", "items": {"type": "number"}, "minItems": 144, "maxItems": 144, "description": "12x12 [p, v, phi, omega], row-major"}
+          "covariance": {"type": "array", "items": {"type": "number"}, "minItems": 144, "maxItems": 144, "description": "12x12 [p, v, phi, omega], row-major"},
+          "unit": {"type": "string", "description": "the ball unit tracked (serial number, or sim-seed<S>-ball<I>); absent: not known"}
         }
       }
     },
     "notes": {"description": "free-form: path, seed, lab configuration, command line"},
     "cold_start": {"type": "boolean", "description": "every ball started unknown and was acquired; the balls' poses are placeholders; absent: false"},
-    "acquire": {"description": "acquisition tunables when the loop acquired every ball that needed it; null or absent: it never acquired"}
+    "acquire": {"description": "acquisition tunables when the loop acquired every ball that needed it; null or absent: it never acquired"},
+    "identity": {
+      "type": "object",
+      "description": "what the recording belongs to; absent in older files",
+      "required": ["software", "units"],
+      "properties": {
+        "layout_digest": {"type": "string", "description": "FNV-1a 64 digest of the ceiling layout (LED ids, design positions, axes, addresses), hex"},
+        "ceiling": {"type": "string"},
+        "sim_seed": {"type": "integer", "minimum": 0, "description": "seed of the simulated lab; absent: real hardware"},
+        "software": {"type": "string"},
+        "units": {"type": "string"}
+      }
+    }
   }
 }"##;
 
