@@ -71,6 +71,7 @@ import numpy as np
 from . import lab as lab_mod
 from . import metrics
 from .types import TuneEvaluation, TuneResult, TuneRun
+from ._hiball import run_options_default_json
 from ._hiball import shipped_tuning_json as _shipped_tuning_json
 
 __all__ = [
@@ -375,6 +376,9 @@ def tune(
         "holdout_duration_s": hold_s,
         "seeds": seeds,
         "holdout_seeds": hold_seeds,
+        # The run options every objective run used (the shipped defaults but for duration and
+        # seed): a tuning is only the result for the camera and start it was made with.
+        "run_options": json.loads(run_options_default_json()),
         "before": {"training": before_train[0], "training_runs": before_train[1], "holdout": before_hold[0], "holdout_runs": before_hold[1]},
         "after": {"training": after_train[0], "training_runs": after_train[1], "holdout": after_hold[0], "holdout_runs": after_hold[1]},
         "evaluations": len(history),

@@ -697,6 +697,7 @@ class TuneResult(TypedDict):
     holdout_duration_s: float
     seeds: list[int]
     holdout_seeds: list[int]
+    run_options: dict[str, Any]
     before: TuneScores
     after: TuneScores
     evaluations: int
