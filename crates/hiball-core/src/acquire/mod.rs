@@ -129,14 +129,14 @@ pub struct AcquireParams {
     /// ... and the mean squared Mahalanobis distance `rᵀS⁻¹r` of the last 20 measurements that
     /// reached the gate (a gated one counting as the gate's value) is at most this. Default 3
     /// (χ² with 2 degrees of freedom has mean 2; tracking measures 0.2–1.2): a filter that still
-    /// lags a moving ball has a small covariance but large innovations (measured on `walk`:
-    /// without this rule one reacquisition in 40 handed over a pose 7.9 mm off with σ 1.1 mm).
+    /// lags a moving ball has a small covariance but large innovations (see docs/decisions.md,
+    /// "Acquisition hands over only when the recent innovations are consistent").
     pub accept_max_mean_nis: f64,
     /// The scan and the patches skip an LED flashed less than this long ago, seconds. Default
     /// 0.1 s: about a patch's duration, so a patch seldom re-reads the scan's LEDs, and short
     /// enough that LEDs flashed while the views were blocked are tried again soon after they
-    /// clear (measured on `slow`/`walk` blackouts: 0.3 s let 3 of 20 reacquisitions exceed
-    /// 0.5 s, 0.1 s one).
+    /// clear (see docs/decisions.md, "The scan retries an LED after 0.1 s and forgets sightings
+    /// after 0.1 s").
     pub retry_after_s: f64,
     /// The views are disambiguated and hypotheses verified as soon as the patch has this many
     /// sightings (in at least two clusters)... Default 4: 8 constraints for the 6 degrees of
@@ -149,8 +149,8 @@ pub struct AcquireParams {
     /// Sightings older than this are dropped before the views are disambiguated, seconds.
     /// Default 0.1 s: one patch's sightings are fitted within ≈ 30 ms of the hit; older ones
     /// describe where a walking ball was (0.1 m away after 0.1 s at 1 m/s) and, in the largest
-    /// clusters, outvote the fresh ones (measured: with 0.5 s, reacquisition on `walk` took up
-    /// to 3.5 s; a still ball loses nothing, its patch alone fixes the pose).
+    /// clusters, outvote the fresh ones; a still ball loses nothing, its patch alone fixes the
+    /// pose.
     pub max_sighting_age_s: f64,
     /// During reacquisition, repeat the local search every this many scan flashes. Default 100
     /// (≈ 15 ms of scanning; a local search that sees nothing costs 20 cycles).
@@ -164,18 +164,15 @@ pub struct AcquireParams {
     /// near it when the LEDs come back, and its local search finds it in a few ms where the
     /// full scan needs up to ≈ 0.5 s. Costs ≈ 1/6 of the scan's cycles while it lasts (20 cycles
     /// per `local_every` flashes when nothing is seen). Default 5 s, chosen: longer than any
-    /// blackout the scenarios promise to recover from within 0.5 s. (Session 2 stopped local
-    /// searches 1 s after each acquisition call began; after a 2 s blackout only the full scan
-    /// was left, and relock took 0.06-0.56 s by the luck of where the scan stood.)
+    /// blackout the scenarios promise to recover from within 0.5 s (see docs/decisions.md, "The
+    /// local search goes on for 5 s after the last good pose, with a near scan of 0.4 m").
     pub local_search_for_s: f64,
     /// While the local search lasts, the scan also flashes every LED within this distance across
     /// the ceiling of the last good position (moved on as for the local search), nearest first,
-    /// metres... Default 0.4 m. A stride-13 sweep flashes an LED the central LEPD sees only
-    /// about half the time (measured: 0.46 at 1.7 m high, 0.72 at 1.0 m,
-    /// `examples/scan_coverage.rs`; the top view sees 0.8 LEDs on average at 1.7 m), so after a
-    /// blackout the first hit took up to 0.18 s of sweeps; in 2 s of darkness the swaying ball
-    /// of `blackout` moved 5-40 cm (`scenario_probe blackout N`), mostly within this disc,
-    /// whose ≈ 40 LEDs take ≈ 8 ms.
+    /// metres... Default 0.4 m: a stride-13 sweep flashes an LED the central LEPD sees only
+    /// about half the time, and a ball blocked for a while is most likely still within this
+    /// disc, whose ≈ 40 LEDs take ≈ 8 ms (see docs/decisions.md, "The local search goes on for
+    /// 5 s after the last good pose, with a near scan of 0.4 m").
     pub near_scan_radius_m: f64,
     /// ... every this many seconds. Default 0.03 s, chosen: ≈ a quarter of the scan's time
     /// while nothing is found.

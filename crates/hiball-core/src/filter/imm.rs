@@ -28,7 +28,8 @@
 //! primary's: the model whose tuning the gate and the lock monitor were set for. The primary is
 //! not mixed (it runs as the single filter would): mixed, an unlikely primary is mostly
 //! re-initialised from the stiffer models — IMM's normal behaviour — and the stiff state it
-//! inherits soaks into the LEDs it refines (measured: the learned map helped half as much).
+//! inherits soaks into the LEDs it refines (see docs/decisions.md, "The primary model of the
+//! multiple-model filter is not mixed").
 //!
 //! With one model (`noise_scales = [1]`) this is exactly the paper's single SCAAT filter, bit for
 //! bit.
@@ -52,37 +53,9 @@ pub struct MultipleModelParams {
     /// Process-noise scale of each model, relative to [`crate::filter::FilterParams`]'s μ
     /// (position and orientation alike); 1 to [`MAX_MODELS`] models; `[1]` is the paper's single
     /// filter ([`MultipleModelParams::single`]). Default `[1, 0.1, 0.01]`: the tuned model and
-    /// two stiffer ones, ten and a hundred times, for slow motion and stillness.
-    ///
-    /// Session 5 added the ×0.01 model, for the issue-4 scenarios. With `[1, 0.1]`, 359 of 360
-    /// scenario runs passed (seeds 1-40). `crawl` seed 24 was 5.66 mm off while locked, a 3σ
-    /// excursion of a ball 2.6 m below the LEDs. With `[1, 0.1, 0.01]` all 360 pass
-    /// (`scenario_probe NAME SEED`). Largest locked errors over seeds 1-40, before → after:
-    /// crawl 5.66 → 3.74 mm, occlusion 4.60 → 4.04, table-edge 4.46 → 4.68, lean 3.99 → 4.26,
-    /// cold-start 2.87 → 2.09 mm. It stays honest: the mean position NEES of locked estimates is
-    /// 1.89 on crawl, 1.19 on occlusion and 2.15 on lean, against 3 for an exact covariance
-    /// (`examples/few_view_consistency.rs`).
-    ///
-    /// On the built-in paths (`examples/path_compare.rs`, seeds 1-3, 20 s, design map), position
-    /// RMSE before → after: still 1.83 → 1.65 mm, slow 0.69 → 0.71, walk 0.76 → 0.73,
-    /// vigorous 0.76 → 0.89 mm. That is about 30 % more time per estimate (14 → 17-24 µs, one
-    /// run). `hiball demo` shows the same picture: RMSE and noise drop (walk 0.94 → 0.88 mm,
-    /// noise 0.154 → 0.129 mm), while the peak error rises (walk 3.26 → 4.20 mm, vigorous
-    /// 2.99 → 4.31 mm). The stiff models lag sharp turns.
-    ///
-    /// `[1, 0.1]` against `[1]` (
-    /// `examples/path_compare.rs`, seeds 1-3, 20 s, design map, pose–LED correlations kept):
-    /// position RMSE still 1.83 vs 2.16 mm, slow 0.69 vs 0.81, walk 0.76 vs 0.75, vigorous 0.76
-    /// vs 0.77 mm; `crawl` passes on seeds 1-5 (the single filter reaches 5.4-5.5 mm on seeds 1
-    /// and 4). `[1, 0.03, 1e-4]` ([`MultipleModelParams::moving_slow_still`])
-    /// is better still but worse on `slow` (1.08 mm): its stiffest model lags a swaying head.
-    /// What the two models did, measured (`examples/mode_probe.rs`, `walk` at ≈ 1 m/s; the
-    /// `table-edge` probe turning at ≈ 80°/s): the ×0.1 model held over 99 % of the
-    /// probability throughout — the tuned μ (§6.2.3) is looser than the readings' likelihood
-    /// asks for; the tuning bought autocalibration's convergence with it. So in effect the
-    /// estimate came from the stiffer model while the unmixed ×1 model learned the LEDs; the
-    /// switching machinery was not seen to hand over on these paths. (Not yet measured with
-    /// the third model.)
+    /// two stiffer ones, ten and a hundred times, for slow motion and stillness (see
+    /// docs/decisions.md, "The multiple-model filter runs three models, ×1, ×0.1 and ×0.01 of the
+    /// tuned process noise").
     pub noise_scales: Vec<f64>,
     /// Mean time a model stays in force, seconds: the probability of switching away within `δt`
     /// is `1 − exp(−δt/τ)`. Default 1.0, chosen: people change between moving and holding still
@@ -104,12 +77,9 @@ impl MultipleModelParams {
         MultipleModelParams { noise_scales: vec![1.0], ..Self::default() }
     }
     /// Three models: the tuned one (×1), slow motion (×0.03), at rest (×1e-4). Not the default:
-    /// on the built-in `slow` path its position RMSE is 1.08 mm against 0.68 mm for `[1, 0.1]`
-    /// (same study),
-    /// and while a probe lies with 3-4 LEDs in view its still model is over-confident
-    /// (`table-edge`: errors 4.4-4.9 √3σ). Its mode probabilities favour the stiffer models even
-    /// while walking at 1 m/s (`examples/mode_probe.rs`): the tuned measurement-variance floor
-    /// blunts the likelihoods.
+    /// its stiffest model lags a swaying head, and its still model is over-confident while a
+    /// probe lies with 3-4 LEDs in view (see docs/decisions.md, "The three-model variant ×1,
+    /// ×0.03, ×10⁻⁴ is not the default").
     pub fn moving_slow_still() -> Self {
         MultipleModelParams { noise_scales: vec![1.0, 0.03, 1e-4], ..Self::default() }
     }
@@ -314,7 +284,7 @@ impl MultipleModelFilter {
             // The primary is not mixed: it runs as the paper's single filter would, so the LEDs it
             // refines are refined from its own estimate. (Mixed, an unlikely primary is mostly
             // re-initialised from the stiffer models — IMM's normal behaviour — and the stiff
-            // state it inherits soaks into the LEDs it refines: the learned map got worse.)
+            // state it inherits soaks into the LEDs it refines.)
             for (j, (m, (q, x, p))) in self.models.iter_mut().zip(mixed).enumerate() {
                 if j != self.primary {
                     m.set_moments(q, &x, &p);

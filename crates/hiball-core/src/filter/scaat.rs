@@ -28,7 +28,8 @@ pub struct FilterParams {
     /// Spectral density μ of the white noise driving each velocity axis (x, y, z), m²/s³
     /// (§5.3 eq. (1)). Default 3.195: tuned by Powell's method (§6.2.3, `hiball tune` with its
     /// defaults: the four built-in paths × 3 seeds × 20 s, one μ for the three axes; the file is
-    /// `python/hiball/data/tuning.json`), from the hand-chosen 1.0.
+    /// [`SHIPPED_TUNING_JSON`]; see docs/decisions.md, "The process noise and the
+    /// measurement-variance floor are tuned by Powell's method").
     pub position_noise_m2_per_s3: [f64; 3],
     /// Spectral density μ of the white noise driving each angular-velocity axis, rad²/s³.
     /// Default 14.45: tuned with the position μ, from the hand-chosen 10⁴ — that loose model
@@ -42,7 +43,7 @@ pub struct FilterParams {
     /// Floor added to the sensor's predicted variance per axis, m², for what the noise model
     /// does not know (residual calibration error: LED positions still being learned, the camera
     /// model's residual). Default 3.326·10⁻¹⁰ ≈ (18 µm)²: tuned with the process noise
-    /// (§6.2.3), from the hand-chosen (1 µm)²; it is larger than the sensor's own σ ≈ 5–7 µm
+    /// (§6.2.3); it is larger than the sensor's own σ ≈ 5–7 µm
     /// because in the lab the LEDs start millimetres off (at 2–3 m, 1 mm ≈ 0.4 mrad ≈ 20 µm on
     /// the LEPD), so measurements are trusted less than their noise alone would say.
     pub measurement_variance_floor_m2: f64,
@@ -102,18 +103,12 @@ pub struct FilterParams {
     /// a Schmidt ("consider") update when the LED is not refined, as the §5.4 augmented update
     /// when it is — and every kept `C_m` follows the pose (`C_m ← F·C_m`, `C_m ← C_m − K·H·C_m`).
     /// Repeated readings of the same few LEDs then no longer count their map error as fresh
-    /// noise each time, which made the filter over-confident where few LEDs are in view (the
-    /// `table-edge` scenario: estimates 2-3.5 σ off as the LEDs left view). LED–LED
+    /// noise each time, which makes the filter over-confident where few LEDs are in view. LED–LED
     /// correlations are still dropped, and the least recently read LED's is the one forgotten.
     /// Default 64, chosen: more than the LEDs a ball reads in the ≈ 30 ms its covariance takes to
-    /// forget (≈ 60 readings at 2 kHz), at ≈ 1.6 µs more per update (4.0 → 5.6 µs per estimate,
-    /// measured). Measured against 0 in the paper's single filter: autocalibration over 60 s of
-    /// `walk` from LEDs 5 mm off (`tests/scaat.rs`) brings them to 0.41 mm RMS instead of
-    /// 0.73 mm (21× instead of 11.9×), pose RMSE 0.71 instead of 0.87 mm; on the built-in paths
-    /// from the design map (`examples/path_compare.rs`, seeds 1-3, 20 s) position RMSE 2.16 vs
-    /// 2.24 mm still, 0.75 vs 0.75 mm walking; the scenarios' median errors 0.40-0.54 mm instead
-    /// of 0.42-0.86 mm. In the (default) multiple-model filter the long walk's map is 0.56 vs
-    /// 0.48 mm — there the gain is consistency where few LEDs are in view.
+    /// forget (≈ 60 readings at 2 kHz). Whether to keep them by default is an open decision (see
+    /// docs/decisions.md, "The pose–LED cross-covariances of the 64 most recently read LEDs are
+    /// kept (open)").
     pub correlated_leds: usize,
 }
 

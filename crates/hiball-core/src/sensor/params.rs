@@ -98,8 +98,8 @@ pub struct SensorParams {
     /// 1/f corners in the kHz range, comparable to a reading's ~100 µs phases, so the residual is
     /// real; its size is not published. **Chosen, not derived**: 5 counts, the value at which the
     /// simulated stationary noise of a calibrated system reproduces the paper's measurement
-    /// (§6.1.2: ≈ 0.2 mm) — the one sensor parameter calibrated against the paper. With 0 the
-    /// simulated HiBall is about 5× quieter than the real one was.
+    /// (§6.1.2: ≈ 0.2 mm) — the one sensor parameter calibrated against the paper (see
+    /// docs/decisions.md, "The flicker residual that dark-light-dark does not remove is 5 counts").
     pub phase_noise_sigma_counts: f64,
 
     // ---------------------------------------------------------------- host chain (§5.2)

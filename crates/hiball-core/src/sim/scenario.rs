@@ -51,7 +51,7 @@ pub struct ScenarioInfo {
     pub criterion: &'static str,
 }
 
-/// Every scenario, in the issue's order.
+/// Every scenario, in a fixed order.
 pub const SCENARIOS: [ScenarioInfo; 10] = [
     ScenarioInfo {
         name: "occlusion",
@@ -127,7 +127,7 @@ pub const TABLE_HEIGHT_M: f64 = 0.75;
 
 /// Prior standard deviation of the calibrated LED map the scenarios start from, per axis,
 /// metres (and the error it really has). Chosen: what autocalibration reaches on LEDs it has seen
-/// often (the `hiball simulate` LED figures: ≈0.7 mm RMS after 10 s of walking).
+/// often (see docs/decisions.md, "The scenarios start from a calibrated LED map, σ 0.5 mm").
 pub const CALIBRATED_MAP_SIGMA_M: f64 = 0.5e-3;
 
 /// What a scenario demands of its run (the pass criterion).
@@ -387,10 +387,9 @@ fn pose_geometry_std_m(lab: &Lab, camera: &CameraModel, pose: &Isometry3<f64>, p
 /// hand (`table_edge_hand_pose`, `TABLE_EDGE_PHASES_S`) keeps at least 3 LEDs in view at
 /// every 20 ms of the way: the paper's probe "was still tracking" on 3-4 LEDs, "without it ever
 /// losing lock" — a spot whose LEDs barely fix the pose, or a way down on which the views see
-/// nothing, is another scenario (a blackout, a degenerate geometry), not this one. (An earlier
-/// choice of spot was the one spread over the most views: on seed 12 its views saw nothing
-/// for ≈ 0.5 s on the way down; on seed 14 its 4 LEDs fixed the position only to ≈ 0.23 m.)
-/// Returns the pose and (views, LEDs) seen.
+/// nothing, is another scenario (a blackout, a degenerate geometry), not this one (see
+/// docs/decisions.md, "The table-edge spot is where 3-4 LEDs fix the position best, all the way
+/// down"). Returns the pose and (views, LEDs) seen.
 pub fn table_edge_spot(config: &LabConfig) -> Result<(Isometry3<f64>, usize, u32)> {
     let ceiling = Ceiling::unc_default();
     let probe = Trajectory::new(vec![0.0], vec![Isometry3::identity()])?;
@@ -523,8 +522,8 @@ fn crawl_path(duration_s: f64, rng: &mut ChaCha8Rng) -> Result<Trajectory> {
 
 /// How long the `lean` user stands upright before the first lean, seconds: as in the other
 /// scenarios, the fault (here the leaning) begins once the ball has been found from nothing, so
-/// that the start is judged on its own (until the start was acquired, the first lean began at
-/// 0 s; acquiring a ball already tilting at 75°/s took up to 1.02 s, seeds 1-10).
+/// that the start is judged on its own (see docs/decisions.md, "The `lean` user stands upright
+/// for 1 s first").
 const LEAN_UPRIGHT_S: f64 = 1.0;
 
 /// Leaning far over (to reach across a table): standing at the room centre, the torso bends
@@ -653,7 +652,8 @@ fn walk_in_path(duration_s: f64, ceiling: &Ceiling, rng: &mut ChaCha8Rng) -> Res
 
 /// Of the estimates while the ball is out of the LEDs' reach, at least this fraction must say it
 /// is not tracked ([`crate::tracker::LockState::NotTracked`]); the rest are a lost filter's
-/// last estimates before acquisition takes over. Chosen on `walk-in` seeds 1-10.
+/// last estimates before acquisition takes over (see docs/decisions.md, "Outside the LEDs'
+/// reach, 90 % of the estimates must be reported not tracked").
 const NOT_TRACKED_OUTSIDE_FRACTION: f64 = 0.9;
 
 /// How far along a walk, 0 to 1, at `tau` of its time (clamped): at a steady pace, reached and

@@ -5,7 +5,8 @@
 //! the ceiling's edge, seeing 3–4 LEDs through one or two views (§6.1.1) — the pose is carried
 //! by the motion model alone, and an error in the LED map or a manoeuvre the process noise does
 //! not expect moves the estimate along directions the readings barely see, while the covariance
-//! still looks small (measured on `table-edge`: 7–8 mm off at σ 2.4–3.7 mm).
+//! still looks small (see docs/decisions.md, "Lock is lost when the LEDs read in the last 20 ms
+//! pin the position worse than 2.5 mm").
 //!
 //! [`GeometryWindow`] asks a question the motion model cannot bias: how well would the distinct
 //! (view, LED) pairs the ball read in the last [`crate::tracker::LockParams::geometry_window_s`]
@@ -15,8 +16,7 @@
 //! rotation at the estimate, `S = R + J_l P_l J_lᵀ`; the position block of the inverse of their
 //! sum is the batch covariance, and the lock monitor uses its largest axis. The window is short
 //! (20 ms by default), so the pairs are the LEDs and views in use *now*; the check does not rely on
-//! the filter's velocity, which is what goes wrong when few LEDs are in view (on `table-edge` the
-//! velocity error reaches 0.15 m/s at a σ of 0.09 m/s).
+//! the filter's velocity, which is what goes wrong when few LEDs are in view.
 
 use nalgebra::{Matrix2, Matrix3, SMatrix, UnitQuaternion, Vector3};
 

@@ -29,16 +29,15 @@ pub struct LockParams {
     /// Lock is lost when the filter's position standard deviation (largest axis) exceeds this, m.
     /// Default 6 mm: a gross-divergence backstop (the covariance growth below and the
     /// geometry criterion, [`LockParams::max_geometry_position_std_m`], are the fine
-    /// criteria). With one ball it stays under 1.7 mm with a calibrated ceiling and under
-    /// 2.7 mm with the design positions (LEDs off by 3 mm) on the built-in paths; three balls
-    /// sharing the cycles on the design positions reach 4.6 mm (measured; that σ is the LED
-    /// map's uncertainty, not divergence). Acquisition hands over at under 4 mm
-    /// ([`crate::acquire::AcquireParams::accept_position_std_m`]).
+    /// criteria), above what normal tracking reaches (see docs/decisions.md, "The other loss
+    /// criteria: 6 mm absolute σ, 1.5 mm coasting growth, mean NIS 6"). Acquisition hands over
+    /// at under 4 mm ([`crate::acquire::AcquireParams::accept_position_std_m`]).
     pub max_position_std_m: f64,
     /// Lock is lost when the position standard deviation has grown by more than this, metres,
     /// since the last accepted update: `sqrt(σ² − σ_last²)`, the filter's own bound on how far
-    /// the ball may have moved unseen. Default 1.5 mm: one missed cycle adds at most 0.4 mm in
-    /// normal tracking (measured on `vigorous`); with the velocity known to ≈ 0.1 m/s and the
+    /// the ball may have moved unseen. Default 1.5 mm: several missed cycles' worth in normal
+    /// tracking (see docs/decisions.md, "The other loss criteria: 6 mm absolute σ, 1.5 mm
+    /// coasting growth, mean NIS 6"); with the velocity known to ≈ 0.1 m/s and the
     /// process noise of §5.3 this is reached after ≈ 12 ms without an update, when a walking
     /// ball has drifted well under 1 mm.
     pub max_coast_std_m: f64,
@@ -47,9 +46,9 @@ pub struct LockParams {
     pub nis_window: usize,
     /// Lock is lost when the windowed mean of `rᵀS⁻¹r` (gated measurements counting as the gate
     /// value, [`crate::filter::FilterParams::gate_chi2`]) exceeds this. Default 6: consistent tracking gives a
-    /// mean of 2 (χ², 2 degrees of freedom) or less (measured 0.2–0.4, the LED prior is
-    /// conservative; the largest 32-window mean on the built-in paths 1.2); 1 % wild readings
-    /// add 0.16; 6 means about a third of the readings disagree with the estimate.
+    /// mean of 2 (χ², 2 degrees of freedom) or less; 6 means about a third of the readings
+    /// disagree with the estimate (see docs/decisions.md, "The other loss criteria: 6 mm absolute
+    /// σ, 1.5 mm coasting growth, mean NIS 6").
     pub max_mean_nis: f64,
     /// Lock is lost after this many measurement cycles in a row without a successful update
     /// (not seen, saturated, rejected; a cycle with no candidate LED measures nothing and does
@@ -73,8 +72,9 @@ pub struct LockParams {
     /// reacquisition, while its position σ (largest axis) stays under this, metres, the
     /// innovations stay consistent and the misses do not run on. Estimates say so, with their σ.
     /// Default 0.1 m, chosen: with 3-4 LEDs in view (a probe laid near the ceiling's edge,
-    /// §6.1.1) the filter's σ settles at ≈ 2 cm and covers its error (measured, `table-edge`),
-    /// while acquisition cannot find a pose from so few LEDs at all. 0: never degraded.
+    /// §6.1.1) the filter's σ settles at centimetres and covers its error, while acquisition
+    /// cannot find a pose from so few LEDs at all (see docs/decisions.md, "A ball that is only
+    /// uncertain is degraded, not reacquired, up to σ 0.1 m"). 0: never degraded.
     pub degraded_max_position_std_m: f64,
     /// With acquisition in use, a degraded ball regains lock after the probation above once its
     /// position σ (largest axis) is at most this, metres (without acquisition, after the
@@ -87,34 +87,16 @@ pub struct LockParams {
     /// worse than this, metres (largest axis of a batch solution, each LED's map error
     /// [`LockParams::geometry_led_sigma_m`]; [`super::GeometryWindow`]). The filter's covariance also
     /// leans on its motion model, which carries the pose alone when few LEDs are in view.
-    /// Default 2.5 mm, chosen from the scenarios:
-    /// - 3 mm was first chosen from seeds 1-5 with the criterion off. While locked, the 99.9th
-    ///   percentile of this σ is at most 2.64 mm (cold-start; lean 2.54 mm, crawl 2.25 mm, the
-    ///   others under 2.1 mm). On `table-edge`, where estimates marked locked were 7-8 mm off as
-    ///   the probe was laid down, it reaches 3.3-9 mm.
-    /// - it was then lowered to 2.5 mm from seeds 1-20 (with [`LockParams::relock_max_std_rise`]
-    ///   and the table-edge spot of `sim::table_edge_spot`). At 3 mm, 179 of 180 runs passed; the
-    ///   one that failed was table-edge seed 5, 5.02 mm off while locked on the way down, at a
-    ///   geometry σ of 2.85 mm and a filter σ of 2.2 mm. At 2.5 mm all 180 pass; the largest
-    ///   locked error is 4.60 mm. The cost is lock time: occlusion is locked 97.1 % of the time
-    ///   instead of 97.4 % (mean over the 20 seeds), lean 99.73 % instead of 99.78 %, the others
-    ///   unchanged.
-    /// - Seeds 21-40 were not used to choose it: 179 of 180 passed. Crawl seed 24 failed at
-    ///   5.66 mm, in a 40 ms spike with 10 views and ≈ 50 LEDs in use, at a geometry σ of 1.7 mm
-    ///   and a filter σ of 1.9 mm. That is 3 σ of a ball 2.6 m below the LEDs; no criterion on
-    ///   the geometry catches it. The third model of the multiple-model filter
-    ///   (`MultipleModelParams::noise_scales`, ×0.01) did: with it, and with
-    ///   reacquisition's near scan, all 360 runs of seeds 1-40 pass. Seeds 41-60, used for no
-    ///   choice at all, pass too (180 of 180). The largest locked error over seeds 1-60 is
-    ///   4.68 mm.
-    ///
-    /// 0 or infinity: off.
+    /// Default 2.5 mm, chosen from the scenarios on seeds 1-20 and checked on seeds 21-60 (see
+    /// docs/decisions.md, "Lock is lost when the LEDs read in the last 20 ms pin the position
+    /// worse than 2.5 mm"). 0 or infinity: off.
     pub max_geometry_position_std_m: f64,
     /// The window of [`LockParams::max_geometry_position_std_m`], seconds. Default 20 ms,
     /// chosen: short enough that the pairs are the views and LEDs in use now (a ball turning at
     /// 80°/s turns 1.6° in it). It is long enough for each of 3-4 LEDs near the ceiling's edge to be
-    /// read about twice, under the pulse-duty limit of §4.2. A batch over 100 ms looked 1.4 mm
-    /// good on table-edge seed 3 while the estimate drifted 7 mm off.
+    /// read about twice, under the pulse-duty limit of §4.2; a longer window lets readings from
+    /// before a turn vouch for the pose after it (see docs/decisions.md, "Lock is lost when the
+    /// LEDs read in the last 20 ms pin the position worse than 2.5 mm").
     pub geometry_window_s: f64,
     /// The LED map error, per axis, metres, that [`LockParams::max_geometry_position_std_m`]
     /// assumes for every LED, whatever the database's own covariance says: the criterion judges
@@ -128,14 +110,8 @@ pub struct LockParams {
     /// [`LockParams::relock_min_updates`] accepted updates is at most `1 +` this times the σ
     /// after the first. A σ that still rises with every reading says the readings in use do not
     /// hold the pose; the motion model does. Default 0.05, the 5 % of acquisition's own
-    /// levelled-off rule ([`crate::acquire::AcquireParams::accept_position_std_m`]). Measured
-    /// (`scenario_probe occlusion 14`): without it, with the hands leaving one lens in view, the
-    /// ball relocked at σ 1.45 mm after its σ had risen 28 % over the probation, and went on to
-    /// 6.19 mm off at σ 2.06 mm while marked locked; with it the largest locked error on that
-    /// run is 3.96 mm (4.60 mm with [`LockParams::max_geometry_position_std_m`] at 2.5 mm). 0.2
-    /// did not catch it; 0 and 0.05 gave the same results on occlusion seeds 1-20. Seeds 1-20,
-    /// every scenario, with the geometry bound at 3 mm and the earlier table-edge
-    /// spot: 178 of 180 runs passed without it, 179 with it.
+    /// levelled-off rule ([`crate::acquire::AcquireParams::accept_position_std_m`]) (see
+    /// docs/decisions.md, "A ball relocks only once its position σ has levelled off").
     /// Infinity: off.
     pub relock_max_std_rise: f64,
     /// A ball whose views, at its estimated pose, have had no LED of the ceiling in them for this
