@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Issue 5 acceptance: tracking with the bench-calibrated camera model vs the model built from the
+"""Acceptance figure: tracking with the bench-calibrated camera model vs the model built from the
 unit's true optics vs the fitted pinhole alone, averaged over seeds (one seed's error metric
 varies by ±30 % with the LED sequence, so a single run cannot resolve a 10 % difference).
 

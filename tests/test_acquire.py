@@ -1,4 +1,4 @@
-"""Acquisition from Python (issue 4, paper §5.5): ``hiball.lab.acquire`` finds a ball from nothing."""
+"""Acquisition from Python (paper §5.5): ``hiball.lab.acquire`` finds a ball from nothing."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Tests of ``hiball simulate --scenario`` (issue 4's fault scenarios) and of the lock figures every
+"""Tests of ``hiball simulate --scenario`` (the fault scenarios) and of the lock figures every
 run's JSON carries. Only fast scenarios run here; each scenario's own pass criterion is tested in
 ``crates/hiball-core/tests/scenarios.rs``."""
 

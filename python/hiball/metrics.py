@@ -79,7 +79,7 @@ HIGHPASS_CUTOFF_HZ = 2.0
 #: Butterworth order of the zero-phase low-pass whose complement is the high-pass (4, as the
 #: path preprocessing uses; applied forward and backward its magnitude is |H|^2).
 FILTER_ORDER = 4
-#: LEDs measured at least this many times count as calibrated (the issue's acceptance).
+#: LEDs measured at least this many times count as calibrated (the acceptance criterion).
 MIN_LED_UPDATES = 50
 
 

@@ -21,16 +21,14 @@ run. The optimizer makes a small adjustment to the parameters and the process is
   mean (:data:`AGGREGATES`). Every evaluation uses the same seeds (lab, LED errors, optics, path,
   tracker: common random numbers), so the objective is a deterministic function of the
   parameters.
-- **Why so many runs, measured**: common random numbers hold only until the first differing
-  LED choice — a different parameter sends the tracker down a different sequence of LEDs, so
-  the measurement noise it draws (one stream) differs from there on — and one run's metric
-  changes by up to ±30 % between neighbouring parameter points. Powell's line searches and its
-  "keep the lowest" then chase noise: an earlier tuning with 4–12 runs of two paths improved
-  its training runs by 11–21 % and made held-out runs 9–10 % worse. Averaging 12 runs (four
-  built-in paths × three seeds) brings the objective's jitter to ~2–8 % (e.g. 1.344 vs 1.455 mm
-  at points 0.017 decades apart), below the effects worth finding (a decade of orientation μ
-  or of the floor moves it 10–30 %); the search is in ``log10`` with steps of half a decade
-  and stops at 0.1 decade (finer is below the noise), over three parameters, not seven.
+- **Why so many runs**: common random numbers hold only until the first differing LED choice —
+  a different parameter sends the tracker down a different sequence of LEDs, so the measurement
+  noise it draws (one stream) differs from there on — so one run's metric is noisy between
+  neighbouring parameter points, and Powell's line searches and its "keep the lowest" would
+  chase noise. The default averages 12 runs (four built-in paths × three seeds); the search is
+  in ``log10`` with steps of half a decade and stops at 0.1 decade (finer is below the noise),
+  over three parameters, not seven. The figures: ``docs/decisions.md``, "The process noise and
+  the measurement-variance floor are tuned by Powell's method".
 - **Parallel**: each evaluation runs its paths × seeds at once, one process each
   (:class:`concurrent.futures.ProcessPoolExecutor` over all local cores), or on a Dask cluster
   given its scheduler's address (``distributed.Client(...).get_executor()``); each run is one
@@ -41,14 +39,7 @@ run. The optimizer makes a small adjustment to the parameters and the process is
   ``hiball tune`` with its defaults, rounded to four significant figures: that file,
   ``crates/hiball-core/data/tuning.json``, is compiled into the Rust core, which reads its
   defaults from it (:data:`SHIPPED_TUNING_JSON` is its text), with its training and held-out
-  figures.
-- **Measured** (``hiball tune --holdout head,fr1_xyz,room1,walk --holdout-seeds 11,12
-  --holdout-duration 20``, the held-out paths the recorded files of ``shared/motion``, 80
-  evaluations × 12 runs, 1,525 s wall on 2 cores shared with other jobs): μ_p 1 → 3.2 m²/s³,
-  μ_o 10⁴ → 14 rad²/s³, floor (1 µm)² → (18 µm)²; metric 1.448 → 1.005 mm on the training runs
-  (−31 %) and 1.193 → 0.966 mm on the 8 held-out runs (−19 %; 7 of 8 better, one ``room1`` run
-  14 % worse). Trained on 10 s runs instead, the optimum was nearly the same (μ_p 1, μ_o 10,
-  floor (17 µm)²; held out −13 %) but 60 s of ``vigorous`` got 22 % worse, hence 20 s.
+  figures (the tuning run that made it: ``docs/decisions.md``, as above).
 
 Example::
 
@@ -111,8 +102,9 @@ LOG10_BOUNDS = ((-6.0, 6.0),) * 3 + ((-2.0, 10.0),) * 3 + ((-16.0, -8.0),)
 #: The searched spaces: each is a list of groups of :data:`PARAMETER_NAMES` indices, one
 #: searched ``log10`` value per group (a group's entries share it). ``tied`` — one μ for the
 #: three position axes, one for the three orientation axes — is what a noisy objective can
-#: resolve at modest cost; ``+floor`` adds the measurement-variance floor (measured worth it:
-#: at 10⁻¹⁰ m² instead of 10⁻¹² it lowered the 12-run objective by ~10 %, against ~2 % noise).
+#: resolve at modest cost; ``+floor`` adds the measurement-variance floor (worth it, see
+#: ``docs/decisions.md``, "The process noise and the measurement-variance floor are tuned by
+#: Powell's method").
 SPACES: dict[str, tuple[tuple[int, ...], ...]] = {
     "tied": ((0, 1, 2), (3, 4, 5)),
     "tied+floor": ((0, 1, 2), (3, 4, 5), (6,)),
@@ -133,8 +125,8 @@ FORMAT = "hiball-tuning"
 SHIPPED_TUNING_JSON: str = _shipped_tuning_json()
 #: The training set the shipped defaults were tuned on (``hiball tune`` with no ``--paths``,
 #: ``--seeds``, ``--duration``): the four built-in paths, three seeds each, 20 s each — 12 runs
-#: per evaluation (20 s rather than 10 s so that autocalibration's progress counts: with 10 s
-#: runs the optimum was an orientation model stiff enough to hurt 60 s of fast motion).
+#: per evaluation (20 s rather than 10 s so that autocalibration's progress counts; see
+#: ``docs/decisions.md``, as above).
 DEFAULT_PATHS = ("stationary", "slow", "walk", "vigorous")
 DEFAULT_SEEDS = (1, 2, 3)
 DEFAULT_DURATION_S = 20.0

@@ -327,8 +327,8 @@ fn blackout_run_with(path_name: &str, from_s: f64, to_s: f64, duration_s: f64, s
     let path = generated_path(path_name, duration_s + 1.0, seed, &room).unwrap();
     let mut lab = Lab::new(ceiling, vec![path], LabConfig { seed, ..LabConfig::default() }).unwrap();
     let camera = camera_for(&lab, 0, CameraChoice::Calibrated).unwrap();
-    // Lock is declared lost once the position standard deviation passes 5 mm (the default 2 cm
-    // lets a coasting estimate drift by several millimetres while still marked locked).
+    // Lock is declared lost once the position standard deviation passes `lock_std_m`
+    // (`blackout_run` passes the default, `LockParams::max_position_std_m`).
     let lock = LockParams { max_position_std_m: lock_std_m, ..LockParams::default() };
     let mut tracker = Tracker::new_unlocked(lab.ceiling().clone(), lab.config().sensor.clone(), vec![camera], 0.0, TrackerConfig { seed, lock, ..TrackerConfig::default() }).unwrap();
     tracker.set_led_database(hiball::filter::LedDatabase::from_design(lab.truth().led_positions_m(), 0.5e-3).unwrap()).unwrap();
@@ -461,7 +461,7 @@ fn bad_lock_params_are_refused() {
     assert!(err.to_string().contains("max_coast_std_m"), "{err}");
 }
 
-/// The cold-start acceptance (calibrated LED map): of 200 random poses, every eligible
+/// The cold-start acceptance (calibrated LED map): of 200 random poses, every eligible
 /// one but at most 1 % locks, the mean time to lock is under 1 s of simulated time, and no
 /// estimate marked locked is more than 5 mm off. Prints the figure.
 #[test]

@@ -25,9 +25,8 @@ fn three_balls_share_the_cycles_and_all_track() {
     ];
     let mut lab = Lab::new(ceiling, paths, LabConfig { seed: 5, ..LabConfig::default() }).unwrap();
     // The privileged start: this test studies how the balls share the cycles. (From nothing,
-    // each ball's acquisition holds the hardware for 0.05-0.25 s while the balls already found
-    // coast; measured on this lab: ball 0 was lost while balls 1 and 2 were acquired, and
-    // acquired again at 0.6 s; two geometry losses followed, relocked by probation.)
+    // the balls are acquired one at a time while the others coast; see docs/decisions.md,
+    // "Several balls are acquired one at a time".)
     let (tracker, log) = run_closed_loop(&mut lab, TrackerConfig::default(), &RunOptions { duration_s: duration, start_from_truth: true, ..RunOptions::default() }).unwrap();
     assert_eq!(tracker.num_balls(), 3);
     let mut count = [0usize; 3];

@@ -982,7 +982,7 @@ fn autocal_walk_camera(orientation_mu: Option<f64>, floor_m2: Option<f64>, use_a
     (lab, tracker, log)
 }
 
-/// The issue's acceptance figure, with the default tuning: from LED errors of σ = 5 mm per axis,
+/// The acceptance figure, with the default tuning: from LED errors of σ = 5 mm per axis,
 /// 60 s of `walk` reduce the RMS error of the LEDs measured at least 50 times at least five-fold,
 /// and the pose error with autocalibration is clearly below that without.
 #[test]
@@ -1001,21 +1001,16 @@ fn autocalibration_reaches_five_fold_with_the_default_tuning() {
 /// Keeping the pose–LED cross-covariance of the recently read LEDs
 /// ([`FilterParams::correlated_leds`], default 64) instead of dropping it after each reading
 /// (0, the paper's §5.4), in the paper's single filter: the same 60 s walk from LEDs 5 mm off
-/// learns the map to 0.41 mm RMS instead of 0.73 mm (21× instead of 11.9×) and tracks better
-/// (pose RMSE 0.71 vs 0.87 mm). (With the default multiple-model filter the map reaches 0.56 mm
-/// kept vs 0.48 mm dropped, pose RMSE 0.73 vs 0.72 mm: there the gain is in consistency where
-/// few LEDs are in view, not in this long walk — see `table-edge`.)
-///
-/// Measured with the camera fitted to the unit's true optics ([`CameraChoice::TrueOptics`]),
-/// as these figures were; with the default camera, the unit's bench calibration, the same
-/// runs give 0.53 mm kept against 0.60 mm dropped and pose RMSE 0.82 against 0.70 mm.
+/// learns a better map and tracks better. A study under pinned conditions: the camera fitted to
+/// the unit's true optics ([`CameraChoice::TrueOptics`]) and the privileged start. With the
+/// default camera or the default start, or in the multiple-model filter, the comparison comes
+/// out otherwise (see docs/decisions.md, "The pose–LED cross-covariances of the 64 most recently
+/// read LEDs are kept (open)").
 #[test]
 fn keeping_pose_led_correlations_learns_a_better_map() {
     let single = TrackerConfig { multiple_model: hiball::filter::MultipleModelParams::single(), ..TrackerConfig::default() };
-    // From the privileged start (the true pose plus a small error), as this was measured. From
-    // nothing (acquisition, the default start) the same two runs give the opposite: the map
-    // learned to 0.49 mm kept vs 0.36 mm dropped, pose RMSE 0.67 vs 0.73 mm — the advantage
-    // of keeping the correlations on this walk depends on how the run starts.
+    // From the privileged start (the true pose plus a small error): from nothing the map
+    // comparison reverses (docs/decisions.md, as in the doc comment above).
     let (lab, tracker, log) = autocal_walk_camera(None, None, true, single.clone(), CameraChoice::TrueOptics, true);
     let (d, e, _) = led_rms(&lab, tracker.led_database(), 50);
     let mut dropped = single;
@@ -1096,9 +1091,9 @@ fn led_database_round_trips_through_a_tracker_and_damage_is_refused() {
     let (_, rmse_learned) = restart(Some(loaded.clone()));
     println!("restart: position RMSE over the first second {:.3} mm with the learned LEDs, {:.3} mm from the design", rmse_learned * 1e3, rmse_design * 1e3);
     assert!(rmse_learned < rmse_design, "learned {rmse_learned:e} m vs design {rmse_design:e} m");
-    // The benefit, over five labs (one seed's first second is a noisy figure: with the tuned
-    // filter defaults this seed's ratio is 0.62, the others' 0.22–0.50; with the hand-chosen
-    // ones 0.33 here): the mean RMSE with the learned LEDs is under half that from the design.
+    // The benefit, over five labs (one seed's first second is a noisy figure; see
+    // docs/decisions.md, "A learned LED database is judged over five labs, not one"): the mean
+    // RMSE with the learned LEDs is under half that from the design.
     let (mut sum_learned, mut sum_design) = (rmse_learned, rmse_design);
     for seed in [1, 2, 3, 5] {
         let lab_config = LabConfig { led_error_sigma_m: 5e-3, seed, ..LabConfig::default() };

@@ -22,8 +22,9 @@ fn assert_passes(r: &ScenarioReport) {
     assert!(r.passed && failed.is_empty(), "{} failed: {}", r.name, failed.join("; "));
 }
 
-/// Seed 1 passes (largest locked error 2.4 mm, never loses lock: views found blocked are passed
-/// over, so the others keep the lock); seeds 2-5 pass too, see [`every_scenario_on_every_seed`].
+/// Seed 1 passes: views found blocked are passed over, so the others keep the lock; seeds 2-5
+/// in [`every_scenario_on_every_seed`] (see docs/decisions.md, "Blocked views are passed over; a
+/// cycle without a candidate is not a miss").
 #[test]
 fn occlusion() {
     let r = run("occlusion");
@@ -37,60 +38,27 @@ fn occlusion() {
 
 /// The probe is held 1.2 m high, laid on its side on a table near the ceiling's edge (where 3-4
 /// LEDs are in view; seed 1: (2.04, 7.48, 0.75) m) from 1 s to 3 s, left there until 9 s and
-/// picked up again (`sim::table_edge_spot`). `examples/few_led_geometry.rs` shows what is
-/// knowable there: from 3-4 LEDs in one or two views a 0.5 mm LED-map error alone leaves
-/// 21 mm to metres of pose error in a batch solution (condition numbers 6e4-3e11), and along
-/// the way down the geometry fails from ≈ 0.6 s before the ball comes to rest (8 LEDs, 15 mm).
-/// So the tracker cannot claim lock there; it must keep the ball and say how well it knows it
-/// (`LockLoss::Degraded`), see [`table_edge_keeps_the_ball_and_says_how_well_it_knows_it`].
+/// picked up again (`sim::table_edge_spot`). From 3-4 LEDs in one or two views the pose is
+/// barely knowable (`examples/few_led_geometry.rs`), so the tracker cannot claim lock there; it
+/// must keep the ball and say how well it knows it (`LockLoss::Degraded`), see
+/// [`table_edge_keeps_the_ball_and_says_how_well_it_knows_it`].
 /// The lock monitor's geometry criterion (`LockParams::max_geometry_position_std_m`)
 /// is what makes it pass: lock is dropped once the (view, LED) pairs read in the last 20 ms would
 /// pin the position only to worse than 2.5 mm by themselves, which happens on the way down,
-/// before the estimate goes wrong.
-///
-/// Session 5 changed the spot. It used to be the pose whose 3-4 LEDs spread over the most views.
-/// On seed 12 its views then saw nothing for ≈ 0.5 s on the way down, and the filter's σ passed
-/// 0.1 m; acquisition could not find the ball from the 4 LEDs in 2 views it saw lying there (3
-/// acquisitions, back in lock 0.4 s after the pick-up). On seed 14 its 4 LEDs fixed the position
-/// only to ≈ 0.23 m, and the filter's σ settled at 85-90 mm, just under the degraded state's
-/// 0.1 m. Neither is the paper's anecdote, where the probe "was still tracking" and was picked up
-/// "without it ever losing lock". The spot is now the one whose LEDs fix the position best,
-/// among those whose lay-down keeps 3 LEDs in view all the way
-/// ([`the_table_edge_probe_sees_leds_all_the_way_down`]).
-///
-/// Measured (`scenario_probe table-edge N`): seeds 1-5 (in
-/// [`every_scenario_on_every_seed`]) largest locked error 2.00, 2.56, 2.96, 2.64, 3.35 mm;
-/// seeds 1-60 all pass, at most 4.68 mm. (With the two-model filter: 2.98, 3.78, 2.79, 2.59,
-/// 4.46 mm.)
-///
-/// Session 4's puzzle, seed 3 on the old spot: it drifted 1 → 8 mm in 30 ms around 1.95 s at
-/// σ 2.4-2.7 mm, every innovation small (d² < 2), with 8 views in use. It did so also without
-/// autocalibration, with the single filter, with 3× the process noise, and with ideal optics;
-/// with a perfect LED map it passed. Partly explained: the readings of the last 100 ms
-/// determined the position to 1.4 mm as a batch, but the ball turned at ≈ 80°/s, and those of
-/// the last 20 ms pinned it only to 1.5 mm at 1.90 s, rising to 3.3 mm at 1.98 s. So the filter
-/// leaned on its velocity, which was 0.15 m/s off at a σ of 0.09 m/s.
-/// Earlier, without the cross-covariances (single filter) seeds 1-3 failed (5.3, 6.9, 14.5 mm at
-/// σ 2.9, 4.1, 4.2 mm); the three-model filter is over-confident while lying (4.4-4.9 √3σ).
-/// Earlier designs: top lens up 1.5 m outside the ceiling (4 collinear LEDs), locked 0.04 %;
-/// laid down without the degraded state, lost at ≈ 2.4 s and never re-acquired while lying.
+/// before the estimate goes wrong. The spot, the bound and their figures: docs/decisions.md,
+/// "The table-edge spot is where 3-4 LEDs fix the position best, all the way down" and "Lock is
+/// lost when the LEDs read in the last 20 ms pin the position worse than 2.5 mm".
 #[test]
 fn table_edge() {
     let r = run("table-edge");
     assert_passes(&r);
 }
 
-/// Measured before work-acq: never loses lock, position RMSE 1.8 mm, but the filter's own
-/// position std is 2-3.6 mm at 0.3-0.5 m height, and estimates marked locked reach 5.43 mm.
-/// Measured in work-acq2: the error is lateral, in brief spikes of 4.5-5.5 mm at the bottom of
-/// the head bob (z ≈ 0.3 m), at 2σ; failing on seeds 1, 4, 5. The single filter's μ_p (3.2,
-/// tuned on standing paths) is too loose for crawling: μ_p 0.3 alone brings seeds 1/4/5 to
-/// 4.4/4.4/4.0 mm. Session 3, with the pose–LED cross-covariances kept, the single filter still
-/// fails on seeds 1 and 4 (5.52, 5.43 mm). With the multiple-model filter, now the default
-/// (×1, ×0.1), it passes on seeds 1-5 (see [`every_scenario_on_every_seed`]); on seeds 1-40 all
-/// but seed 24 (5.66 mm), and with the default (×1, ×0.1, ×0.01) all 40, at most
-/// 3.74 mm; the three-model
-/// variant too ([`crawl_passes_with_the_multiple_model_filter`]).
+/// Crawling on the floor, the ball 0.3-0.5 m high: it passes with the default
+/// multiple-model filter, whose stiffer models suit the slow crawl better than the single filter
+/// tuned on standing paths (see docs/decisions.md, "The multiple-model filter runs three models,
+/// ×1, ×0.1 and ×0.01 of the tuned process noise"); the three-model variant too
+/// ([`crawl_passes_with_the_multiple_model_filter`]).
 #[test]
 fn crawl() {
     let r = run("crawl");
@@ -98,8 +66,7 @@ fn crawl() {
 }
 
 /// With the three-model variant (`MultipleModelParams::moving_slow_still`: models ×1, ×0.03,
-/// ×1e-4 of the process noise) crawl passes on seeds 1-5 too (measured: 3.5, 3.1, 3.4, 4.3,
-/// 3.4 mm at most, locked 100 %).
+/// ×1e-4 of the process noise) crawl passes on seeds 1-5 too.
 #[test]
 fn crawl_passes_with_the_multiple_model_filter() {
     for seed in 1..=5 {
@@ -113,8 +80,7 @@ fn crawl_passes_with_the_multiple_model_filter() {
 
 /// How table-edge passes, seeds 1-5: the tracker keeps the ball — it never has to re-acquire;
 /// lock is dropped on the way down by the geometry criterion (before the estimate goes wrong);
-/// while it does not claim lock every estimate is within 3·√3 of its own σ of the truth
-/// (measured: at most 2.10 √3σ, seeds 1-5); after
+/// while it does not claim lock every estimate is within 3·√3 of its own σ of the truth; after
 /// the pick-up it is back in lock within 0.5 s of the views seeing plenty again.
 #[test]
 fn table_edge_keeps_the_ball_and_says_how_well_it_knows_it() {
@@ -163,10 +129,8 @@ fn dead_leds() {
 }
 
 /// Autocalibration absorbs the bump by re-opening the moved LEDs (`FilterParams::led_reopen_*`):
-/// seed 1, all 22 moved LEDs seen after the bump end nearer their new place (17-22 on seeds
-/// 1-5, all absorbed); largest locked error 2.4 mm (before the bump), position RMSE over the
-/// last 3 s 0.43 mm. Before that change none was absorbed: with a calibrated map (σ 0.5 mm) a
-/// 1 cm shift is far outside the gate and every reading of them was rejected.
+/// the moved LEDs seen after the bump end nearer their new place than their old one (see
+/// docs/decisions.md, "An LED gated twice in a row, while the pose is confirmed, is re-opened").
 #[test]
 fn panel_bump() {
     let r = run("panel-bump");
@@ -187,10 +151,9 @@ fn cold_start() {
     assert_passes(&r);
 }
 
-/// Measured before work-acq: lock is dropped 0.098 s into the blackout and regained 0.18 s
-/// after it (one full acquisition, 7,778 cycles), but while coasting into the blackout the
-/// estimates marked locked drift to 13.1 mm (position std threshold 2 cm).
-/// Seed 1: largest locked error 2.4 mm, back in lock 0.06 s after the LEDs return.
+/// A 2 s blackout: lock is dropped within 0.5 s of its start, no locked estimate is more than
+/// 5 mm off, and the ball is back in lock within 0.5 s of its end (see docs/decisions.md, "The
+/// other loss criteria: 6 mm absolute σ, 1.5 mm coasting growth, mean NIS 6").
 #[test]
 fn blackout() {
     let r = run("blackout");
@@ -199,37 +162,9 @@ fn blackout() {
 }
 
 /// Every scenario over seeds 1-5 (the tests above use seed 1, each scenario's default), started
-/// from nothing (acquisition) since the start became honest; until then each but cold-start
-/// started from the true pose plus a small error. Prints
-/// one line per run and asserts that all pass. Measured before work-acq:
-/// - occlusion fails on seeds 2-5: estimates marked locked 7.7, 5.3, 8.6, 5.2 mm off during
-///   occlusions (seed 4 also lost lock once, back in 0.49 s);
-/// - crawl fails on seeds 1, 3, 4, 5 (5.4, 6.1, 6.0, 6.4 mm; seed 2: 4.9 mm);
-/// - blackout fails on seeds 1-4: 13.1, 4.1, 5.1, 11.4 mm while coasting into the blackout;
-///   back in lock 0.18, 1.26, 0.54, 1.65 s after it (seed 5 passes: 3.5 mm, relock < 0.5 s);
-/// - table-edge fails on all (locked 0.5 % of the time); panel-bump failed on all (0 of 17-22
-///   moved LEDs absorbed) until LEDs gated again and again were re-opened, and now passes on
-///   all five (every moved LED absorbed; 2.3-3.1 mm at most);
-/// - lean (3.3-3.8 mm), dead-leds (2.9-3.7 mm), outliers (2.7-3.7 mm) and cold-start (lock in
-///   0.08-0.15 s, 2.1-3.9 mm) pass on all five.
-///
-///
-/// Measured after work-acq2 (blocked views passed over, no-candidate cycles not misses, local
-/// search from the pose extrapolated at the last velocity):
-/// - occlusion passes on all five (locked 100, 95.6, 100, 90.5, 100 %; ≤ 3.4 mm);
-/// - blackout passes on all five (back in lock 0.06, 0.08, 0.13, 0.21, 0.17 s; ≤ 3.1 mm);
-/// - crawl fails on seeds 1, 4, 5 (5.5, 5.5, 5.7 mm), passes on 2, 3 (4.3, 4.9 mm);
-/// - table-edge fails on all (locked 0.04-0.05 %); panel-bump passes on all five after
-///   work-bump (moved LEDs re-opened and re-learned: 22, 18, 21, 17, 18 absorbed);
-/// - lean, dead-leds, outliers, cold-start pass on all five.
-///
-/// Session 3, with the multiple-model filter (×1, ×0.1), the pose–LED cross-covariances, the
-/// degraded state and local searches kept up for 5 s after the last good pose: every scenario
-/// but table-edge passed on all five seeds. Session 4, with the geometry criterion of the lock
-/// monitor, table-edge too (see [`table_edge`]). Session 5 (levelled-off relock, geometry bound
-/// 2.5 mm, the table-edge spot): seeds 1-40 of every scenario, 359 of 360 runs pass (crawl seed
-/// 24: 5.66 mm, see `LockParams::max_geometry_position_std_m`). With the third model (×0.01) and the
-/// near scan of reacquisition, all 360; seeds 41-60, held out from every choice, all 180.
+/// from nothing (acquisition). Prints one line per run and asserts that all pass. Choices were
+/// made on seeds 1-40; seeds 41-60 are held out (see docs/decisions.md, "Every scenario starts
+/// from nothing and passes over seeds 1-5 in the tests").
 ///
 /// `cargo test --release -p hiball-core --test scenarios every_scenario_on_every_seed -- --nocapture`
 #[test]

@@ -1,6 +1,6 @@
 """``hiball tune``: Powell tuning of the SCAAT filter's six process-noise magnitudes (paper §6.2.3).
 
-    hiball tune --out tuning.json        # the shipped defaults' training set: 4 built-in paths x 3 seeds x 10 s
+    hiball tune --out tuning.json        # the shipped defaults' training set: 4 built-in paths x 3 seeds x 20 s
     hiball tune --paths walk,vigorous --seeds 1,2 --holdout head.tum --holdout-seeds 11,12 --holdout-duration 20 --out tuning.json
     hiball simulate --path slow --duration 20 --tuning tuning.json
 
