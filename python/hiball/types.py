@@ -477,6 +477,7 @@ class CibTrackResult(TypedDict):
     true_position_m: F64Array
     kind: U8Array
     locked: BoolArray
+    position_std_m: F64Array
     link: dict[str, int]
 
 

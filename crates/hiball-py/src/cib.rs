@@ -4,7 +4,7 @@
 use std::net::TcpListener;
 use std::sync::Mutex;
 
-use numpy::ndarray::{Array1, Array2};
+use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -13,6 +13,7 @@ use hiball::ball::ViewId;
 use hiball::ceiling::LedId;
 use hiball::cib::{CibDevice, CibHost, DeviceConfig, DeviceStats, FaultRates, HostConfig, HostStats, TcpConnector};
 use hiball::device::{Hardware, MeasureRequest, Measurement};
+use hiball::record::EstimateRecord;
 use hiball::sensor::LedDrive;
 use hiball::sim::{start_tracker, Lab};
 
@@ -255,7 +256,7 @@ impl PyCibHost {
 /// ``duration_s``; ``lab`` itself is never measured — its truth only scores the estimates (the
 /// device runs its own copy of the same lab). Returns arrays ``t_s``, ``ball``, ``position_m``,
 /// ``quat_xyzw``, ``true_position_m``, ``kind`` (0 updated, 1 rejected, 2 not seen, 3
-/// saturated, 4 no candidate), ``locked``, and the host's ``link`` counters.
+/// saturated, 4 no candidate), ``locked``, ``position_std_m``, and the host's ``link`` counters.
 #[pyfunction]
 #[pyo3(signature = (lab, host, tracker_config_json=None, run_options_json=None))]
 fn cib_track<'py>(py: Python<'py>, lab: &PyLab, host: &mut PyCibHost, tracker_config_json: Option<&str>, run_options_json: Option<&str>) -> PyResult<Bound<'py, PyDict>> {
@@ -270,37 +271,20 @@ fn cib_track<'py>(py: Python<'py>, lab: &PyLab, host: &mut PyCibHost, tracker_co
     let estimates = py_result(py.detach(|| {
         let mut out = Vec::new();
         while hw.now_s() < end {
-            out.push(tracker.step(hw)?);
+            let e = tracker.step(hw)?;
+            out.push(EstimateRecord::of(&e, &tracker));
         }
         Ok::<_, hiball::Error>(out)
     }))?;
-    let n = estimates.len();
-    let (mut t, mut ball, mut kind, mut locked) = (Array1::<f64>::zeros(n), Array1::<u8>::zeros(n), Array1::<u8>::zeros(n), Array1::<bool>::from_elem(n, false));
-    let (mut pos, mut quat, mut truth) = (Array2::<f64>::zeros((n, 3)), Array2::<f64>::zeros((n, 4)), Array2::<f64>::zeros((n, 3)));
+    let mut truth = Array2::<f64>::zeros((estimates.len(), 3));
     for (i, e) in estimates.iter().enumerate() {
-        t[i] = e.t_s;
-        ball[i] = e.ball;
-        kind[i] = e.kind.code();
-        locked[i] = e.locked;
-        let p = e.world_from_ball.translation.vector;
-        let q = e.world_from_ball.rotation;
         let tp = twin.truth().world_from_ball(e.ball, e.t_s).translation.vector;
         for k in 0..3 {
-            pos[[i, k]] = p[k];
             truth[[i, k]] = tp[k];
         }
-        for (k, v) in [q.i, q.j, q.k, q.w].into_iter().enumerate() {
-            quat[[i, k]] = v;
-        }
     }
-    let d = PyDict::new(py);
-    d.set_item("t_s", t.into_pyarray(py))?;
-    d.set_item("ball", ball.into_pyarray(py))?;
-    d.set_item("position_m", pos.into_pyarray(py))?;
-    d.set_item("quat_xyzw", quat.into_pyarray(py))?;
+    let d = crate::server::estimate_arrays(py, &estimates)?;
     d.set_item("true_position_m", truth.into_pyarray(py))?;
-    d.set_item("kind", kind.into_pyarray(py))?;
-    d.set_item("locked", locked.into_pyarray(py))?;
     d.set_item("link", stats_dict::<HostStats>(py, host.inner.stats())?)?;
     Ok(d)
 }

@@ -260,33 +260,39 @@ fn summary_dict<'py>(py: Python<'py>, ran: &Ran, has_truth: bool) -> PyResult<Bo
         d.set_item("leds", serde_json::to_string(l).map_err(|e| to_py(hiball::Error::invalid("leds", e.to_string())))?)?;
     }
     if !kept.is_empty() {
-        let n = kept.len();
-        let (mut t, mut ball, mut kind, mut locked) = (Array1::<f64>::zeros(n), Array1::<u8>::zeros(n), Array1::<u8>::zeros(n), Array1::<bool>::from_elem(n, false));
-        let (mut pos, mut quat, mut std) = (Array2::<f64>::zeros((n, 3)), Array2::<f64>::zeros((n, 4)), Array1::<f64>::zeros(n));
-        for (i, e) in kept.iter().enumerate() {
-            t[i] = e.t_s;
-            ball[i] = e.ball;
-            kind[i] = e.kind;
-            locked[i] = e.locked;
-            std[i] = e.position_std_m;
-            for k in 0..3 {
-                pos[[i, k]] = e.position_m[k];
-            }
-            for k in 0..4 {
-                quat[[i, k]] = e.quat_xyzw[k];
-            }
-        }
-        let est = PyDict::new(py);
-        est.set_item("t_s", t.into_pyarray(py))?;
-        est.set_item("ball", ball.into_pyarray(py))?;
-        est.set_item("position_m", pos.into_pyarray(py))?;
-        est.set_item("quat_xyzw", quat.into_pyarray(py))?;
-        est.set_item("kind", kind.into_pyarray(py))?;
-        est.set_item("locked", locked.into_pyarray(py))?;
-        est.set_item("position_std_m", std.into_pyarray(py))?;
-        d.set_item("estimates", est)?;
+        d.set_item("estimates", estimate_arrays(py, kept)?)?;
     }
     Ok(d)
+}
+
+/// Estimates as numpy arrays: ``t_s``, ``ball``, ``position_m`` (N, 3), ``quat_xyzw`` (N, 4),
+/// ``kind`` (the step kind's code), ``locked`` and ``position_std_m``.
+pub(crate) fn estimate_arrays<'py>(py: Python<'py>, kept: &[EstimateRecord]) -> PyResult<Bound<'py, PyDict>> {
+    let n = kept.len();
+    let (mut t, mut ball, mut kind, mut locked) = (Array1::<f64>::zeros(n), Array1::<u8>::zeros(n), Array1::<u8>::zeros(n), Array1::<bool>::from_elem(n, false));
+    let (mut pos, mut quat, mut std) = (Array2::<f64>::zeros((n, 3)), Array2::<f64>::zeros((n, 4)), Array1::<f64>::zeros(n));
+    for (i, e) in kept.iter().enumerate() {
+        t[i] = e.t_s;
+        ball[i] = e.ball;
+        kind[i] = e.kind;
+        locked[i] = e.locked;
+        std[i] = e.position_std_m;
+        for k in 0..3 {
+            pos[[i, k]] = e.position_m[k];
+        }
+        for k in 0..4 {
+            quat[[i, k]] = e.quat_xyzw[k];
+        }
+    }
+    let est = PyDict::new(py);
+    est.set_item("t_s", t.into_pyarray(py))?;
+    est.set_item("ball", ball.into_pyarray(py))?;
+    est.set_item("position_m", pos.into_pyarray(py))?;
+    est.set_item("quat_xyzw", quat.into_pyarray(py))?;
+    est.set_item("kind", kind.into_pyarray(py))?;
+    est.set_item("locked", locked.into_pyarray(py))?;
+    est.set_item("position_std_m", std.into_pyarray(py))?;
+    Ok(est)
 }
 
 /// Run the closed loop on `lab` in real time (paced by the simulated hardware clock) for the run
