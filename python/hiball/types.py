@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from ._hiball import CameraModel
 
 __all__ = [
+    "AcquireRejections",
     "AcquireResult",
     "AgcFactors",
     "BoolArray",
@@ -401,6 +402,16 @@ class ScenarioRun(RunLog):
     wall_seconds: float
 
 
+class AcquireRejections(TypedDict):
+    """Hypotheses acquisition's verification turned down, by the lock monitor's reason."""
+
+    no_led_in_view: int
+    misses: int
+    innovations: int
+    uncertain: int
+    unconverged: int
+
+
 class AcquireResult(TypedDict):
     """An acquisition from nothing (``acquire``, §5.5); the pose keys only when ``locked``."""
 
@@ -415,6 +426,7 @@ class AcquireResult(TypedDict):
     verify_measurements: int
     local: bool
     locked: bool
+    rejected: AcquireRejections
     position_m: NotRequired[list[float]]
     quat_xyzw: NotRequired[list[float]]
     position_std_m: NotRequired[float]

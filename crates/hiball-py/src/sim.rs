@@ -708,7 +708,9 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 /// acquisition tunables (`acquire`); `led_database_json` an LED map saved by an earlier run
 /// (default: the design positions). Returns a dict: the summary (`ball`, `started_s`, `ended_s`,
 /// `duration_s`, `measurements`, `hits`, `hypotheses_verified`, `patch_measurements`,
-/// `verify_measurements`, `local`, `locked`), and when locked the acquired `position_m`,
+/// `verify_measurements`, `local`, `locked`, and `rejected`: the hypotheses verification turned
+/// down, by the lock monitor's reason — `no_led_in_view`, `misses`, `innovations`, `uncertain`,
+/// `unconverged`), and when locked the acquired `position_m`,
 /// `quat_xyzw`, `position_std_m`, with the lab's truth at the same time (`true_position_m`,
 /// `true_quat_xyzw`, `position_error_m`) for scoring.
 #[pyfunction]
@@ -744,6 +746,12 @@ fn acquire<'py>(
     d.set_item("verify_measurements", summary.verify_measurements)?;
     d.set_item("local", summary.local)?;
     d.set_item("locked", summary.locked)?;
+    let r = summary.rejected;
+    let rejected = PyDict::new(py);
+    for (k, v) in [("no_led_in_view", r.no_led_in_view), ("misses", r.misses), ("innovations", r.innovations), ("uncertain", r.uncertain), ("unconverged", r.unconverged)] {
+        rejected.set_item(k, v)?;
+    }
+    d.set_item("rejected", rejected)?;
     if summary.locked {
         let f = tracker.filter(ball as usize).ok_or_else(|| invalid("ball", "out of range"))?;
         let est = f.world_from_ball();

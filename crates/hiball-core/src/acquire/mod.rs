@@ -56,6 +56,9 @@ use crate::ceiling::{Ceiling, LedId, PulseGuard};
 use crate::device::{Hardware, MeasureRequest, Measurement, Outcome};
 use crate::filter::{FilterParams, LedDatabase, Observation, ScaatFilter, UpdateOutcome};
 use crate::select::{SelectParams, Selector};
+use crate::tracker::LockLoss;
+#[cfg(doc)]
+use crate::tracker::LockState;
 use crate::sensor::{self, Agc, SensorParams};
 use crate::{Error, Result};
 
@@ -346,6 +349,65 @@ pub struct AcquireSummary {
     /// `scan_stride`-th LED, offset by offset): the next acquisition of the ball may go on from
     /// there ([`acquire_resuming`]) instead of flashing the same LEDs again.
     pub scan_next: u32,
+    /// The hypotheses verification rejected, by the lock monitor's reason.
+    pub rejected: Rejections,
+}
+
+/// Hypotheses rejected by verification, counted by the reason ([`LockLoss`]) the lock monitor
+/// gives a tracked ball in the same state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct Rejections {
+    /// The pose predicts no LED in any view ([`LockLoss::NoLedInView`]).
+    pub no_led_in_view: u32,
+    /// Too many of the recent cycles failed ([`LockLoss::Misses`]).
+    pub misses: u32,
+    /// The innovations disagree with the pose ([`LockLoss::Innovations`]).
+    pub innovations: u32,
+    /// The position σ never came under the acceptance bound ([`LockLoss::Uncertain`]).
+    pub uncertain: u32,
+    /// The budget ran out before the probation was passed ([`LockLoss::Recovering`]).
+    pub unconverged: u32,
+}
+
+impl Rejections {
+    /// Count one rejection for `why`.
+    pub fn count(&mut self, why: LockLoss) {
+        match why {
+            LockLoss::NoLedInView => self.no_led_in_view += 1,
+            LockLoss::Misses => self.misses += 1,
+            LockLoss::Innovations => self.innovations += 1,
+            LockLoss::Uncertain | LockLoss::Coasting | LockLoss::Degraded | LockLoss::Geometry => self.uncertain += 1,
+            LockLoss::Recovering | LockLoss::NotAcquired => self.unconverged += 1,
+        }
+    }
+
+    /// The filter of a passed verification; a rejection is counted.
+    pub fn keep(&mut self, v: Verification) -> Option<ScaatFilter> {
+        match v {
+            Verification::Fresh(f) => Some(*f),
+            Verification::Rejected(why) => {
+                self.count(why);
+                None
+            }
+        }
+    }
+
+    /// All rejections.
+    pub fn total(&self) -> u32 {
+        self.no_led_in_view + self.misses + self.innovations + self.uncertain + self.unconverged
+    }
+}
+
+/// How a verification (§5.5's last step) ended, in the lock monitor's terms
+/// ([`crate::tracker::LockState`]): a hypothesis that passes is handed over as a filter the
+/// tracker starts in [`LockState::Fresh`]; one that fails is rejected with the reason the monitor
+/// would give a tracked ball in its state.
+#[derive(Debug, Clone)]
+pub enum Verification {
+    /// Passed: the converged filter, to be tracked as [`LockState::Fresh`].
+    Fresh(Box<ScaatFilter>),
+    /// Failed, and why.
+    Rejected(LockLoss),
 }
 
 impl AcquireSummary {
@@ -660,9 +722,10 @@ pub fn hypotheses(camera: &CameraModel, ceiling: &Ceiling, leds: &LedDatabase, s
 /// Refine and verify a pose hypothesis by selective measurements (§5.5's last step): a SCAAT
 /// filter starts at `start` with position/orientation standard deviations `sigma_p_m`,
 /// `sigma_phi_rad`, chooses LEDs for all 26 views from its own estimate as tracking does (§5.3)
-/// and updates with them (the LED database is not changed). Returns the converged filter once
-/// the acceptance rules of [`AcquireParams`] hold, `None` when the hypothesis fails.
-pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isometry3<f64>, sigma_p_m: f64, sigma_phi_rad: f64, params: &AcquireParams, count: &mut u32) -> Result<Option<ScaatFilter>> {
+/// and updates with them (the LED database is not changed). Returns the converged filter
+/// ([`Verification::Fresh`]) once the acceptance rules of [`AcquireParams`] hold, or why the
+/// hypothesis failed.
+pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isometry3<f64>, sigma_p_m: f64, sigma_phi_rad: f64, params: &AcquireParams, count: &mut u32) -> Result<Verification> {
     let p0 = ScaatFilter::diagonal_covariance(sigma_p_m, params.velocity_sigma_m_per_s, sigma_phi_rad, params.angular_velocity_sigma_rad_per_s);
     let mut filter = ScaatFilter::new(start, hw.now_s(), p0, ctx.filter.clone())?;
     let seed = 0xACC0_u64 ^ (ctx.ball as u64) ^ hw.now_s().to_bits();
@@ -696,7 +759,7 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
             // a dozen LEDs: then let one nominal cycle pass, as tracking does.
             let predicted = selector.choose(ctx.camera, &pose, ceiling, half_side, |id| led_position(leds, ceiling, id), |_| true);
             if predicted.is_none() {
-                return Ok(None);
+                return Ok(Verification::Rejected(LockLoss::NoLedInView));
             }
             hw.wait(sensor::cycle_duration_s(ctx.sensor, &crate::sensor::LedDrive { current_a: 1.0, integrations: 1 }));
             filter.predict(hw.now_s());
@@ -738,7 +801,7 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
         }
         let failures = recent.iter().filter(|&&x| !x).count();
         if recent.len() >= window.min(20) && failures as f64 > params.max_failure_fraction * recent.len() as f64 && failures >= 10 {
-            return Ok(None);
+            return Ok(Verification::Rejected(LockLoss::Misses));
         }
         let p = filter.covariance();
         let std = (0..3).map(|i| p[(i, i)]).fold(0.0f64, f64::max).sqrt();
@@ -756,10 +819,20 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
             && nis_recent.len() >= NIS_WINDOW
             && nis_recent.iter().sum::<f64>() <= params.accept_max_mean_nis * NIS_WINDOW as f64
         {
-            return Ok(Some(filter));
+            return Ok(Verification::Fresh(Box::new(filter)));
         }
     }
-    Ok(None)
+    // The budget ran out: say which acceptance rule still failed, as the lock monitor would.
+    let p = filter.covariance();
+    let std = (0..3).map(|i| p[(i, i)]).fold(0.0f64, f64::max).sqrt();
+    let why = if nis_recent.len() >= NIS_WINDOW && nis_recent.iter().sum::<f64>() > params.accept_max_mean_nis * NIS_WINDOW as f64 {
+        LockLoss::Innovations
+    } else if !(std <= params.accept_position_std_m) {
+        LockLoss::Uncertain
+    } else {
+        LockLoss::Recovering
+    };
+    Ok(Verification::Rejected(why))
 }
 
 /// Two poses within 1 cm and 0.01 rad: the same hypothesis.
@@ -818,7 +891,7 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
     params.validate()?;
     let started_s = hw.now_s();
     let mut report = AcquireReport {
-        summary: AcquireSummary { ball: ctx.ball, started_s, ended_s: started_s, measurements: 0, hits: 0, hypotheses_verified: 0, patch_measurements: 0, verify_measurements: 0, local: false, locked: false, scan_next: 0 },
+        summary: AcquireSummary { ball: ctx.ball, started_s, ended_s: started_s, measurements: 0, hits: 0, hypotheses_verified: 0, patch_measurements: 0, verify_measurements: 0, local: false, locked: false, scan_next: 0, rejected: Rejections::default() },
         filter: None,
     };
     let n = ctx.ceiling.len();
@@ -860,6 +933,7 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
                     let pose = if hw.now_s() - near.t_s > params.local_for_s && local_tries % 2 == 0 { *near.pose } else { near.at(hw.now_s(), params) };
                     let found = verify(ctx, hw, &pose, params.local_position_sigma_m, params.local_orientation_sigma_rad, params, &mut count)?;
                     report.summary.verify_measurements += count - before;
+                    let found = report.summary.rejected.keep(found);
                     if let Some(f) = found {
                         report.filter = Some(f);
                         report.summary.local = true;
@@ -1000,7 +1074,8 @@ fn fit_and_verify(
         tried += 1;
         verified.push(h.world_from_ball);
         summary.hypotheses_verified += 1;
-        if let Some(f) = verify(ctx, hw, &h.world_from_ball, params.verify_position_sigma_m, params.verify_orientation_sigma_rad, params, count)? {
+        let found = verify(ctx, hw, &h.world_from_ball, params.verify_position_sigma_m, params.verify_orientation_sigma_rad, params, count)?;
+        if let Some(f) = summary.rejected.keep(found) {
             return Ok(Some(f));
         }
     }
