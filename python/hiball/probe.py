@@ -9,9 +9,9 @@ at its end and a button (§6.1.1, §6.1.3, figure 14). Its accuracy experiment, 
    *estimated* poses ``(R_k, p_k)``: every pose must put the tip on the pivot,
    ``R_k t + p_k = d``, i.e. ``[R_k  -I] [t; d] = -p_k``, stacked over all poses
    (:func:`pivot_calibrate`).
-2. **The Boeing coupon.** An aluminium plate with 27 conical dimples on 1.5 in (38.1 mm) centres,
-   3 × 9, milled to 1/1000 in; the centre one (hole 14) is drilled through, the mount. The tip is
-   placed in each dimple in turn and the pose sampled when the button is pressed; the tip
+2. **The Boeing coupon.** An aluminium plate with 27 holes on 1.5 in (38.1 mm) centres, 3 × 9,
+   milled to 1/1000 in: 26 conical dimples, and the centre one (hole 14) drilled through, the
+   mount. The tip is placed in each dimple in turn and the pose sampled when the button is pressed; the tip
    positions, computed with the *calibrated* offset, are fitted with a least-squares 6-D (rigid)
    transformation to the ideal plane of holes, and the distances left are the tip errors
    (:func:`fit_coupon`). The paper: 0.5 mm mean.

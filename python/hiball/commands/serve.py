@@ -271,6 +271,13 @@ def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer |
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.device != "sim":
+        from .simulate import sim_only_options
+
+        sim_only = sim_only_options(args, ("--camera", "--layout", "--balls"))
+        if sim_only:
+            print(f"hiball serve: error: {sim_only}: only with --device sim (the simulated lab); --device {args.device} would ignore it", file=sys.stderr)
+            return 2
     if args.device != "sim" and args.camera_file is not None and not args.device.startswith("tcp://"):
         print("hiball serve: error: --camera-file: only with --device tcp:// (a replay uses the recorded camera models)", file=sys.stderr)
         return 2

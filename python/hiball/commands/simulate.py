@@ -444,6 +444,16 @@ def run_scenario_command(args: argparse.Namespace) -> int:
     return 0 if summary["passed"] else 1
 
 
+def sim_only_options(args: argparse.Namespace, flags: tuple[str, ...]) -> str | None:
+    """The first of ``flags`` (options of the simulated lab alone) given on the command line, or
+    None; a device (``--device tcp://`` or ``replay:``) has no use for them."""
+    for flag in flags:
+        value = getattr(args, flag[2:].replace("-", "_"), None)
+        if value is not None and value is not False:
+            return flag
+    return None
+
+
 def _device_spec(text: str) -> str:
     from .serve import device_spec
 
@@ -456,6 +466,10 @@ def run_on_device(args: argparse.Namespace) -> int:
 
     if args.scenario is not None:
         print("hiball simulate: error: --scenario: only with --device sim (a scenario scripts the simulator)", file=sys.stderr)
+        return 2
+    sim_only = sim_only_options(args, ("--camera", "--layout", "--leds", "--path", "--led-error-mm", "--start-from-truth", "--site"))
+    if sim_only:
+        print(f"hiball simulate: error: {sim_only}: only with --device sim (the simulated lab); --device {args.device} would ignore it", file=sys.stderr)
         return 2
     tracker = None
     if args.device.startswith("tcp://") and args.camera_file is None:
