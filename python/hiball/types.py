@@ -711,6 +711,7 @@ class TuneResult(TypedDict):
     seeds: list[int]
     holdout_seeds: list[int]
     run_options: dict[str, Any]
+    command: NotRequired[str | None]
     before: TuneScores
     after: TuneScores
     evaluations: int

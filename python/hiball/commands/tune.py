@@ -12,6 +12,7 @@ training paths and on the held-out ones, and the wall time.
 from __future__ import annotations
 
 import argparse
+import shlex
 import json
 import sys
 from typing import Any
@@ -97,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
+    # The command line that made the file, so that it says how to make it again.
+    result["command"] = shlex.join(["hiball", *sys.argv[1:]]) if sys.argv and sys.argv[0].endswith("hiball") else None
     tune_mod.write_tuning(args.out, result)
     for warning in result["warnings"]:
         print(f"hiball tune: warning: {warning}", file=sys.stderr)
