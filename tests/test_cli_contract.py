@@ -38,6 +38,7 @@ def _files(tmp: Path) -> dict[str, str]:
     (tmp / "one.tum").write_text("0 1 1 1.5 0 0 0 1\n")
     (tmp / "dup.tum").write_text("0 1 1 1.5 0 0 0 1\n0.5 1 1 1.5 0 0 0 1\n0.5 1 1 1.6 0 0 0 1\n1 1 1 1.5 0 0 0 1\n")
     (tmp / "afile").write_text("not a folder\n")
+    (tmp / "bad.toml").write_text('version = 1\nname = "bad"\nheight_m = "high"\n')  # line 3: not a number
     (tmp / "sub").mkdir()
     return {"tmp": str(tmp)}
 
@@ -89,6 +90,28 @@ BAD_INPUT = [
     ("coupon", ["--leds", "missing.json"], ["--leds", "missing.json"]),
     ("report", ["--out", "afile"], ["--out", "afile"]),
     ("report", ["--out", "nodir/r"], ["--out", "nodir"]),
+    # --layout, on every command that simulates a lab: a missing file, and a malformed one.
+    ("demo", ["--layout", "missing.toml"], ["--layout", "missing.toml"]),
+    ("demo", ["--layout", "bad.toml", "--out", "demo-out"], ["--layout", "bad.toml:3"]),
+    ("report", ["--out", "r", "--layout", "missing.toml"], ["--layout", "missing.toml"]),
+    ("report", ["--out", "r", "--layout", "bad.toml"], ["--layout", "bad.toml:3"]),
+    ("tune", ["--out", "t.json", "--layout", "missing.toml"], ["--layout", "missing.toml"]),
+    ("tune", ["--out", "t.json", "--layout", "bad.toml"], ["--layout", "bad.toml:3"]),
+    ("calibrate", ["--out", "cam.json", "--layout", "missing.toml"], ["--layout", "missing.toml"]),
+    ("calibrate", ["--out", "cam.json", "--layout", "bad.toml"], ["--layout", "bad.toml:3"]),
+    ("coupon", ["--layout", "missing.toml"], ["--layout", "missing.toml"]),
+    ("coupon", ["--layout", "bad.toml"], ["--layout", "bad.toml:3"]),
+    ("cib-device", ["--layout", "missing.toml"], ["--layout", "missing.toml"]),
+    ("cib-device", ["--layout", "bad.toml"], ["--layout", "bad.toml:3"]),
+    ("simulate", ["--layout", "bad.toml"], ["--layout", "bad.toml:3"]),
+    ("serve", ["--layout", "bad.toml", "--vrpn-port", "0", "--http-port", "0"], ["--layout", "bad.toml:3"]),
+    # With --site, the site's file names the balls, their paths and the ceiling.
+    ("serve", ["--site", "missing", "--path", "walk", "--vrpn-port", "0", "--http-port", "0"], ["--path", "site.toml", "leave --path out with --site"]),
+    ("serve", ["--site", "missing", "--balls", "2", "--vrpn-port", "0", "--http-port", "0"], ["--balls", "leave --balls out with --site"]),
+    ("serve", ["--site", "missing", "--layout", "bad.toml", "--vrpn-port", "0", "--http-port", "0"], ["--layout", "leave --layout out with --site"]),
+    ("simulate", ["--site", "missing", "--layout", "bad.toml"], ["--layout", "leave --layout out with --site"]),
+    ("cib-device", ["--site", "missing", "--path", "walk"], ["--path", "leave --path out with --site"]),
+    ("cib-device", ["--site", "missing", "--layout", "bad.toml"], ["--layout", "leave --layout out with --site"]),
 ]
 
 #: (sub-command, arguments that start long work, exit statuses allowed on Ctrl-C).

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from . import metrics
+from . import _hiball, metrics
 
 __all__ = [
     "COUPON_COLUMNS",
@@ -608,6 +608,7 @@ def run_coupon(
         "config": {
             "seed": int(seed), "led_error_mm": float(lab_cfg["led_error_sigma_m"]) * 1e3, "use_autocal": bool(use_autocal),
             "led_map": "file" if led_database is not None else led_map, "led_database": led_database, "warmup": warmup, "hold_s": float(hold_s),
+            "ceiling": the_lab.ceiling.name, "layout_digest": _hiball.layout_digest(the_lab.ceiling),
         },
         "wall_seconds": time.perf_counter() - started,
     }

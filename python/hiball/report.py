@@ -2,7 +2,8 @@
 
 One file, ``DIR/report.html``, with every figure embedded as a base64 PNG (so it opens anywhere,
 offline) and a table of our figures beside the paper's (§1, §6.1.2, §6.1.3); ``DIR/report.json``
-holds the numbers. The runs, all in the default lab of one seed:
+holds the numbers. The runs, all in the default lab (or the lab on a layout file's ceiling) of
+one seed:
 
 * **walk** (the built-in path, ``duration_s``) — error over time, noise spectrum, LED
   autocalibration, innovations, the top view; its rate and compute time go in the table;
@@ -248,11 +249,13 @@ def build_report(
     coupon: bool = True,
     grid_step_m: float = 0.5,
     progress: bool | None = None,
+    layout: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Run everything (module doc), write ``out_dir/report.html`` and ``out_dir/report.json``
     atomically and return the report's data (``figures``: id → PNG bytes; ``comparison``,
     ``paths``, ``coupon``, ``coverage``, ``led_convergence``, ``html``, ``files``,
-    ``wall_seconds``). ``progress``: a tqdm bar on stderr (``None``: when stderr is a terminal)."""
+    ``wall_seconds``). ``progress``: a tqdm bar on stderr (``None``: when stderr is a terminal).
+    ``layout``: a ceiling layout file; every run is on its ceiling (default: the built-in UNC lab)."""
     from tqdm import tqdm
 
     from . import lab as lab_mod
@@ -265,6 +268,8 @@ def build_report(
     started = time.perf_counter()
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration_s: must be a finite number > 0, got {duration_s}")
+    layout = os.fspath(layout) if layout is not None else None
+    ceiling = lab_mod.Ceiling.from_file(layout) if layout is not None else None  # errors name the file, before any run
     steps = ["walk", "LED convergence", "stationary", "coverage"] + (["coupon"] if coupon else []) + ["figures"]
     bar = tqdm(total=len(steps), desc="hiball report", unit="step", file=sys.stderr, disable=(not sys.stderr.isatty()) if progress is None else not progress)
     figures: dict[str, bytes] = {}
@@ -272,17 +277,17 @@ def build_report(
     try:
         with tempfile.TemporaryDirectory() as tmp:
             bar.set_postfix_str("walk")
-            walk, walk_run, walk_lab = run_path("walk", duration_s, seed)
+            walk, walk_run, walk_lab = run_path("walk", duration_s, seed, layout=layout, ceiling=ceiling)
             learned = os.path.join(tmp, "walk-leds.json")
             write_text_atomic(learned, walk_run["led_database_json"])
             bar.update()
             bar.set_postfix_str("LED convergence")
-            fresh, _ = lab_mod.build_lab(path="walk", duration_s=duration_s, seed=seed)
+            fresh, _ = lab_mod.build_lab(path="walk", duration_s=duration_s, seed=seed, ceiling=ceiling)
             conv = led_convergence(fresh, walk["duration_s"], seed)
             conv["identical_to_run"] = bool(np.array_equal(conv.pop("final_positions_m"), np.asarray(walk_run["led_positions_m"])))
             bar.update()
             bar.set_postfix_str("stationary")
-            still, still_run, _ = run_path("stationary", duration_s, seed, led_database=learned)
+            still, still_run, _ = run_path("stationary", duration_s, seed, led_database=learned, layout=layout, ceiling=ceiling)
             still["config"]["led_database"] = "learned by the walk"
             bar.update()
             bar.set_postfix_str("coverage")
@@ -301,7 +306,7 @@ def build_report(
                 from . import probe
 
                 bar.set_postfix_str("coupon")
-                coupon_result = probe.run_coupon(seed=seed, led_database=learned)
+                coupon_result = probe.run_coupon(seed=seed, led_database=learned, ceiling=ceiling)
                 coupon_result["config"]["led_database"] = "learned by the walk"
                 bar.update()
             bar.set_postfix_str("figures")
@@ -341,6 +346,8 @@ def build_report(
     data = {
         "seed": int(seed),
         "duration_s": float(duration_s),
+        "layout": layout,
+        "ceiling": {"name": walk_lab.ceiling.name, "layout_digest": walk["config"]["layout_digest"]},
         "comparison": comparison,
         "per_path": demo.per_path_rows(results),
         "paths": results,

@@ -60,7 +60,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from . import lab as lab_mod
-from . import metrics
+from . import _hiball, metrics
 from .types import TuneEvaluation, TuneResult, TuneRun
 from ._hiball import run_options_default_json
 from ._hiball import shipped_tuning_json as _shipped_tuning_json
@@ -171,12 +171,16 @@ def expand(space: str, x_search: Sequence[float] | np.ndarray, x_base: Sequence[
     return out
 
 
-def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any], up_axis: str | None = None) -> TuneRun:
+def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any], up_axis: str | None = None, layout_toml: str | None = None) -> TuneRun:
     """One whole run of ``path`` with a (partial) tracker configuration (``up_axis``: a
-    trajectory file's, :func:`hiball.lab.make_path`); returns its error metric (``rms``,
-    ``peak``, mm), position and orientation RMSE, lock losses and wall time."""
+    trajectory file's, :func:`hiball.lab.make_path`) in the lab on the ceiling of
+    ``layout_toml`` (a layout file's text; default: the built-in UNC lab); returns its error
+    metric (``rms``, ``peak``, mm), position and orientation RMSE, lock losses and wall time."""
     started = time.perf_counter()
-    the_lab, _ = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, up_axis=up_axis)
+    # The layout travels as text: a worker process (or a Dask worker) rebuilds the ceiling from
+    # it, since a Ceiling does not pickle.
+    ceiling = lab_mod.Ceiling.from_toml(layout_toml, "layout") if layout_toml is not None else None
+    the_lab, _ = lab_mod.build_lab(path=path, duration_s=duration_s, seed=seed, up_axis=up_axis, ceiling=ceiling)
     sim_s = min(float(duration_s), float(the_lab.duration_s))
     cfg = lab_mod._merge(lab_mod.tracker_config(**tracker), {"seed": int(seed)}, "tracker config")
     try:
@@ -201,7 +205,7 @@ def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any],
     }
 
 
-def _run_metric_args(args: tuple[str, float, int, dict[str, Any], str | None]) -> TuneRun:
+def _run_metric_args(args: tuple[str, float, int, dict[str, Any], str | None, str | None]) -> TuneRun:
     return run_metric(*args)
 
 
@@ -225,16 +229,18 @@ def evaluate(
     pool: Executor | None = None,
     how: str = "geometric",
     up_axis: str | None = None,
+    layout_toml: str | None = None,
 ) -> tuple[float, list[TuneRun]]:
     """The objective: the error-metric RMS (mm) of every run of ``paths`` × seeds (``seed``: one
     or several), combined by :func:`aggregate` (``how``), each run in ``pool`` (in this process
-    if ``None``). The same seeds at every call are the common random numbers: lab, LED errors,
+    if ``None``), on the ceiling of ``layout_toml`` (a layout file's text; default: the built-in
+    UNC lab). The same seeds at every call are the common random numbers: lab, LED errors,
     path and the first measurements' noise are the same for every parameter vector. Returns
     ``(value, per-run results)``, each result carrying its ``path`` and ``seed``."""
     seeds = [int(seed)] if isinstance(seed, (int, np.integer)) else [int(v) for v in seed]
-    jobs = [(p, float(duration_s), sd, tracker, up_axis) for p in paths for sd in seeds]
+    jobs = [(p, float(duration_s), sd, tracker, up_axis, layout_toml) for p in paths for sd in seeds]
     results = list(pool.map(_run_metric_args, jobs)) if pool is not None else [run_metric(*j) for j in jobs]
-    for (_, _, sd, _, _), r in zip(jobs, results):
+    for (_, _, sd, _, _, _), r in zip(jobs, results):
         r["seed"] = sd
     return aggregate([r["rms"] for r in results], how), results
 
@@ -257,6 +263,7 @@ def tune(
     how: str = "geometric",
     holdout_duration_s: float | None = None,
     up_axis: str | None = None,
+    layout: str | os.PathLike[str] | None = None,
 ) -> TuneResult:
     """Minimise the objective (:func:`evaluate`) over ``log10`` of the parameters of ``space``
     (:data:`SPACES`) with Powell's method (``scipy.optimize.minimize(method="Powell")``, bounded
@@ -269,8 +276,10 @@ def tune(
     ``progress(evals, value, best)`` is called after each evaluation. ``scheduler`` is the
     address of a Dask scheduler (``tcp://host:8786``): the runs then go to its workers (which
     need this package installed) instead of local processes; ``workers`` (at least 1; default all
-    local cores) the local processes. Every path is checked first (:func:`check_paths`), before
-    any run. Returns a JSON-ready dict (see :func:`write_tuning`) whose ``warnings`` say what the
+    local cores) the local processes. ``layout`` is a ceiling layout file: every training and
+    held-out run is in the lab on its ceiling (default: the built-in UNC lab), and the result's
+    ``identity`` records that ceiling's layout digest. Every path and the layout are checked
+    first (:func:`check_paths`), before any run. Returns a JSON-ready dict (see :func:`write_tuning`) whose ``warnings`` say what the
     user must hear (:func:`holdout_warnings`: the held-out metric got worse)."""
     from scipy.optimize import minimize
 
@@ -305,6 +314,12 @@ def tune(
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1):
         raise ValueError(f"workers must be a whole number >= 1 (or None: all local cores), got {workers!r}")
     check_paths(list(paths) + list(holdout))
+    layout_toml = None
+    ceiling = lab_mod.Ceiling.unc_default()
+    if layout is not None:
+        ceiling = lab_mod.Ceiling.from_file(os.fspath(layout))  # errors name the file and line
+        with open(os.fspath(layout), encoding="utf-8") as f:
+            layout_toml = f.read()
     n_workers = workers or os.cpu_count() or 1
     history: list[TuneEvaluation] = []
     best = [math.inf]
@@ -324,7 +339,7 @@ def tune(
 
             def objective(x: np.ndarray) -> float:
                 x7 = full(x)
-                value, _ = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how, up_axis=up_axis)
+                value, _ = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how, up_axis=up_axis, layout_toml=layout_toml)
                 best[0] = min(best[0], value)
                 history.append({"x_log10": [float(v) for v in x7], "value": value})
                 if progress is not None:
@@ -332,8 +347,8 @@ def tune(
                 return value
 
             def score(x7: np.ndarray) -> tuple[tuple[float, list[TuneRun]], tuple[float, list[TuneRun]]]:
-                train = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how, up_axis=up_axis)
-                hold = evaluate(holdout, hold_s, hold_seeds, tracker_fragment(x7), pool, how, up_axis=up_axis) if holdout else (float("nan"), [])
+                train = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how, up_axis=up_axis, layout_toml=layout_toml)
+                hold = evaluate(holdout, hold_s, hold_seeds, tracker_fragment(x7), pool, how, up_axis=up_axis, layout_toml=layout_toml) if holdout else (float("nan"), [])
                 return train, hold
 
             before_train, before_hold = score(x_start)
@@ -371,6 +386,10 @@ def tune(
         # The run options every objective run used (the shipped defaults but for duration and
         # seed): a tuning is only the result for the camera and start it was made with.
         "run_options": json.loads(run_options_default_json()),
+        # What the tuning belongs to: the ceiling every run used (no one simulated seed: the
+        # runs span several).
+        "identity": json.loads(_hiball.identity_for_ceiling(ceiling)),
+        "layout": os.fspath(layout) if layout is not None else None,
         "before": {"training": before_train[0], "training_runs": before_train[1], "holdout": before_hold[0], "holdout_runs": before_hold[1]},
         "after": {"training": after_train[0], "training_runs": after_train[1], "holdout": after_hold[0], "holdout_runs": after_hold[1]},
         "evaluations": len(history),

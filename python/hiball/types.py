@@ -711,6 +711,8 @@ class TuneResult(TypedDict):
     seeds: list[int]
     holdout_seeds: list[int]
     run_options: dict[str, Any]
+    identity: JsonObject
+    layout: str | None
     before: TuneScores
     after: TuneScores
     evaluations: int

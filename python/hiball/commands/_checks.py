@@ -13,7 +13,7 @@ from typing import Any, Callable, TypeVar
 T = TypeVar("T")
 N = TypeVar("N", int, float)
 
-__all__ = ["input_file", "output_file", "output_folder", "check_output_file", "number", "progress_bar", "interruptible"]
+__all__ = ["input_file", "output_file", "output_folder", "check_output_file", "number", "progress_bar", "interruptible", "load_layout", "refuse_with_site"]
 
 
 def number(parse: Callable[[str], N], noun: str, ok: Callable[[N], bool], rule: str) -> Callable[[str], N]:
@@ -78,6 +78,39 @@ def input_file(text: str) -> str:
     if not os.access(text, os.R_OK):
         raise argparse.ArgumentTypeError(f"{text}: not readable")
     return text
+
+
+def load_layout(path: str | None) -> Any:
+    """The ceiling of the layout file ``path`` (``--layout``), or None (the built-in UNC lab)
+    when it is None. Called before a command's work, so a malformed file (a
+    :class:`hiball.ParseError` naming the file and line) fails first."""
+    if path is None:
+        return None
+    from .._hiball import Ceiling
+
+    try:
+        return Ceiling.from_file(path)
+    except ValueError as e:  # the message names the file and line; say which option gave it
+        raise ValueError(f"--layout: {e}") from None
+
+
+#: What a site names in its ``site.toml`` instead of each option (``--site DIR``).
+SITE_NAMES = {
+    "--path": "its balls and their paths",
+    "--balls": "its balls",
+    "--layout": "its ceiling",
+}
+
+
+def refuse_with_site(args: argparse.Namespace, flags: tuple[str, ...]) -> None:
+    """With ``--site``, refuse each of ``flags`` that was given on the command line (its value
+    is not None: the options default to None), since the site's file decides it. Raises
+    :class:`ValueError` naming the first."""
+    if getattr(args, "site", None) is None:
+        return
+    for flag in flags:
+        if getattr(args, flag[2:].replace("-", "_"), None) is not None:
+            raise ValueError(f"{flag}: the site names {SITE_NAMES[flag]} (site.toml); leave {flag} out with --site")
 
 
 def progress_bar(**kwargs: Any) -> Any:

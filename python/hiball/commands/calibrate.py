@@ -18,7 +18,7 @@ import json
 import sys
 import time
 
-from ._checks import output_file
+from ._checks import input_file, load_layout, output_file
 from .. import calibrate as cal
 from .. import lab as lab_mod
 from ..ball import CameraModel, HiBall
@@ -39,6 +39,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--spacing-arcmin", type=positive_float, default=None, metavar="X", help="ray spacing, arc-minutes (default: 6, §5.1)")
     p.add_argument("--led-distance-m", type=positive_float, default=None, nargs="+", metavar="M", help="LED distance(s) from the ball, m (default: 3; two or more fit the full DLT)")
     p.add_argument("--goniometer-arcsec", type=float, default=None, metavar="X", help="goniometer precision per axis, arc-seconds (default: 6, §5.1)")
+    p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
@@ -47,9 +48,11 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 def run(args: argparse.Namespace) -> int:
     if args.repeats is not None and args.repeats < 1:
         raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
+    # The camera file's identity is the unit's, which has no ceiling: only the lab changes.
+    ceiling = load_layout(args.layout)  # a bad layout file fails here, before any work
 
     started = time.perf_counter()
-    the_lab, _ = lab_mod.build_lab(path="stationary", duration_s=1.0, seed=args.seed)
+    the_lab, _ = lab_mod.build_lab(path="stationary", duration_s=1.0, seed=args.seed, ceiling=ceiling)
     optics = the_lab.true_optics(0)
     ball = HiBall.design()
     given = {"repeats": args.repeats, "spacing_arcmin": args.spacing_arcmin, "goniometer_sigma_arcsec": args.goniometer_arcsec, "led_distances_m": args.led_distance_m}
@@ -77,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
     out = {
         "out": args.out,
         "seed": args.seed,
+        "layout": args.layout,
         "views": 26,
         "rays_per_view_min": min(result.samples_per_view),
         "rays_per_view_max": max(result.samples_per_view),

@@ -22,7 +22,7 @@ import sys
 from .. import lab as lab_mod
 from .._hiball import cib_config_default_json
 from ..cib import CibDevice
-from ._checks import number
+from ._checks import input_file, load_layout, number, refuse_with_site
 from .serve import Stopped, port_int, stop_on_terminate
 from .simulate import positive_float, seed_int
 
@@ -52,19 +52,25 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         epilog="It stops when its clock reaches --duration (or the wall clock does, with no host connected), or on Ctrl-C, SIGTERM or SIGHUP; each prints the summary, exit status 0.",
     )
     p.add_argument("--listen", type=listen_address, default=("127.0.0.1", 0), metavar="HOST:PORT", help="address to listen on (default: 127.0.0.1:0, a free port, printed at start-up)")
-    p.add_argument("--path", default="walk", metavar="NAME[,NAME...]|FILE.tum", help="each HiBall's motion, comma-separated, up to four (default: walk)")
+    p.add_argument("--path", default=None, metavar="NAME[,NAME...]|FILE.tum", help="each HiBall's motion, comma-separated, up to four (default: walk)")
     p.add_argument("--duration", type=positive_float, default=60.0, metavar="SECONDS", help="length of the paths; the device stops when its clock gets there, or after that much wall time when no host is connected (default: 60)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed of the lab (default: 1); a host's twin lab must use the same")
     p.add_argument("--window", type=window_int, default=None, metavar="N", help=f"requests accepted outstanding, 1..{_CIB['max_window']} (default: {_CIB['device']['window']})")
     p.add_argument("--fault-rate", type=fault_rate, default=0.0, metavar="P", help="inject each fault (corrupt, truncate, duplicate, reorder, drop) into this fraction of frames (default: 0)")
-    p.add_argument("--site", default=None, metavar="DIR", help="simulate the lab of the site in DIR (hiball site init): its ceiling, seed, HiBalls and their paths (instead of --path and --seed)")
+    p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
+    p.add_argument("--site", default=None, metavar="DIR", help="simulate the lab of the site in DIR (hiball site init): its ceiling, seed, HiBalls and their paths (instead of --path and --seed; --path and --layout are refused with it)")
     p.add_argument("--json", action="store_true", help="print the final counters as one JSON object")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    paths: Any = [s for s in args.path.split(",") if s] if "," in args.path else args.path
+    refuse_with_site(args, ("--path", "--layout"))
+    path = args.path if args.path is not None else "walk"
+    paths: Any = [s for s in path.split(",") if s] if "," in path else path
     lab_kw: dict[str, Any] = {}
+    ceiling = load_layout(args.layout)  # a bad layout file fails here, before the lab is built
+    if ceiling is not None:
+        lab_kw["ceiling"] = ceiling
     if args.site is not None:
         # The site's simulated lab: its ceiling, seed, balls and their paths.
         from .. import site as site_mod
@@ -85,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     duration = min(float(args.duration), float(the_lab.duration_s))
     device = CibDevice(the_lab, host, port, window=args.window, fault_rate=args.fault_rate, fault_seed=args.seed, until_s=duration)
     print(
-        f"hiball cib-device: listening on {host}:{device.port} ({the_lab.num_balls} HiBall(s); "
+        f"hiball cib-device: listening on {host}:{device.port} ({the_lab.num_balls} HiBall(s) under the ceiling {the_lab.ceiling.name!r}; "
         f"serving until the device clock reaches {duration:g} s, or as long of wall time with no host, or Ctrl-C)",
         file=sys.stderr,
         flush=True,

@@ -20,7 +20,7 @@ import sys
 from typing import Any
 
 from .. import probe
-from ._checks import input_file
+from ._checks import input_file, load_layout
 from .simulate import _fmt, jsonable, nonnegative_float, seed_int
 
 
@@ -40,6 +40,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--table-height-m", type=nonnegative_float, default=probe.TABLE_HEIGHT_M, metavar="M", help=f"height of the dimples above the floor, m (default: {probe.TABLE_HEIGHT_M:g})")
     p.add_argument("--hold-s", type=nonnegative_float, default=probe.PRESS_HOLD_S, metavar="S", help=f"how long each button press lasts; its estimates are averaged (default: {probe.PRESS_HOLD_S:g}; 0: one estimate)")
     p.add_argument("--contributions", action="store_true", help="also run the same session with the LEDs at their design positions and with a perfect map, and list what each part costs")
+    p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
 
@@ -54,6 +55,7 @@ def table(r: dict[str, Any]) -> str:
     tip = ", ".join(f"{v:.2f}" for v in pv["tip_in_ball_mm"])
     rows = [
         ("session", f"{s['presses']} dimples, table {s['table_height_m']:g} m, {_fmt(s['duration_s'], 1)} s simulated, seed {c['seed']}"),
+        ("ceiling", c["ceiling"]),
         ("LED map", f"{c['led_map']} (installation error {c['led_error_mm']:g} mm/axis, autocal {'on' if c['use_autocal'] else 'off'})"),
         ("pivot calibration", f"hole {pv['hole']}, {pv['poses']:,} poses over {pv['duration_s']:g} s; residual RMS {_fmt(pv['pivot_residual_rms_mm'])} mm"),
         ("tip offset", f"({tip}) mm in the ball frame; error {_fmt(pv['tip_offset_error_mm'])} mm against the truth"),
@@ -70,7 +72,10 @@ def table(r: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    opts = dict(led_error_mm=args.led_error_mm, led_database=args.leds, hold_s=args.hold_s, table_height_m=args.table_height_m)
+    ceiling = load_layout(args.layout)  # a bad layout file fails here, before any run
+    opts: dict[str, Any] = dict(led_error_mm=args.led_error_mm, led_database=args.leds, hold_s=args.hold_s, table_height_m=args.table_height_m)
+    if ceiling is not None:
+        opts["ceiling"] = ceiling
     result = probe.run_coupon(seed=args.seed, led_map=args.led_map, **opts)
     if args.contributions:
         contrib = probe.contributions(seed=args.seed, base=result, progress=sys.stderr.isatty(), **opts)

@@ -23,7 +23,7 @@ import textwrap
 from typing import Any
 
 from .. import metrics, motion
-from ._checks import interruptible, output_folder, progress_bar
+from ._checks import input_file, interruptible, load_layout, output_folder, progress_bar
 from ..fileio import write_text_atomic
 from .simulate import jsonable, positive_float, run_path, seed_int
 
@@ -48,6 +48,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--duration", type=positive_float, default=60.0, metavar="S", help="simulated seconds per path (default: 60)")
     p.add_argument("--seed", type=seed_int, default=1, metavar="N", help="seed (default: 1)")
     p.add_argument("--paths", default=",".join(DEMO_PATHS), metavar="NAMES", help=f"comma-separated built-in paths (default: {','.join(DEMO_PATHS)})")
+    p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.set_defaults(func=run)
 
@@ -158,13 +159,14 @@ def run(args: argparse.Namespace) -> int:
     unknown = [n for n in names if n not in motion.GENERATED_PATH_NAMES]
     if not names or unknown:
         raise ValueError(f"--paths: unknown path(s) {', '.join(unknown) or '(none given)'}; built-in paths: {', '.join(motion.GENERATED_PATH_NAMES)}")
+    ceiling = load_layout(args.layout)  # a bad layout file fails here, before any run
     results: dict[str, dict[str, Any]] = {}
     plots: dict[str, list[str]] = {}
     learned: str | None = None
     for name in progress_bar(iterable=names, desc="hiball demo", unit="path"):
         seed_db = learned if name == "stationary" else None
         # On a helper thread, so Ctrl-C stops the demo at once, not when this path's run ends.
-        summary, run_log, the_lab = interruptible(run_path, name, args.duration, args.seed, led_database=seed_db)
+        summary, run_log, the_lab = interruptible(run_path, name, args.duration, args.seed, led_database=seed_db, layout=args.layout, ceiling=ceiling)
         # The folder is made only once there is something to put in it: an interrupted demo
         # leaves no empty folder behind.
         os.makedirs(args.out, exist_ok=True)
@@ -176,17 +178,18 @@ def run(args: argparse.Namespace) -> int:
         results[name] = summary
     comp = comparison(results)
     table = per_path_rows(results)
-    report = {"out": os.path.abspath(args.out), "comparison": comp, "paths": results, "plots": plots}
+    lab_name = "default lab" if args.layout is None else f"lab on {args.layout}"
+    report = {"out": os.path.abspath(args.out), "layout": args.layout, "comparison": comp, "paths": results, "plots": plots}
     write_text_atomic(os.path.join(args.out, "demo.json"), json.dumps(jsonable(report), indent=1, allow_nan=False) + "\n")
     md = (
-        f"# hiball demo (seed {args.seed}, {args.duration:g} s per path)\n\n## Ours beside the paper\n\n{render(comp, True)}\n\n"
+        f"# hiball demo ({lab_name}, seed {args.seed}, {args.duration:g} s per path)\n\n## Ours beside the paper\n\n{render(comp, True)}\n\n"
         f"## Per path\n\n{render(table, True)}\n"
     )
     write_text_atomic(os.path.join(args.out, "summary.md"), md)
     if args.json:
         print(json.dumps(jsonable(report), allow_nan=False))
         return 0
-    print(f"hiball demo: default lab, seed {args.seed}, {args.duration:g} simulated s per path\n")
+    print(f"hiball demo: {lab_name}, seed {args.seed}, {args.duration:g} simulated s per path\n")
     print("Ours beside the paper")
     print(render(comp))
     print("\n" + textwrap.fill(

@@ -38,7 +38,7 @@ from typing import Any
 
 from .. import lab as lab_mod
 from .._hiball import VrpnServer, WebServer, run_device, serve_simulation, server_options_default_json
-from ._checks import input_file, number, output_file
+from ._checks import input_file, load_layout, number, output_file, refuse_with_site
 from .simulate import positive_float, seed_int
 
 MAX_BALLS = 4
@@ -169,7 +169,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--camera-file", default=None, metavar="FILE", help="with --device tcp://: every HiBall's camera model from this calibration file (hiball calibrate --out FILE; default: the design pinhole)")
     p.add_argument(
         "--path",
-        default="walk",
+        default=None,
         metavar="[NAME=]PATH,...",
         help="each HiBall's motion, a built-in path or a TUM file, optionally named: e.g. walk, or head=walk,hand=vigorous (default: walk)",
     )
@@ -191,7 +191,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--record", type=output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.add_argument("--site", default=None, metavar="DIR", help="serve the site in DIR (hiball site init): its ceiling, balls and their names and paths, seed, tracker options, host, ports and device name; its LED database is loaded at start and saved while serving (at the site's interval, and at exit) from balls in lock")
+    p.add_argument("--site", default=None, metavar="DIR", help="serve the site in DIR (hiball site init): its ceiling, balls and their names and paths, seed, tracker options, host, ports and device name; its LED database is loaded at start and saved while serving (at the site's interval, and at exit) from balls in lock; --path, --balls and --layout are refused with it")
     p.set_defaults(func=run)
 
 
@@ -220,11 +220,16 @@ def apply_site(args: argparse.Namespace, simulated: bool = True) -> tuple[dict[s
 
 def run(args: argparse.Namespace) -> int:
     args.site_info = args.site_ceiling = None
+    # The site's file names its balls, their paths and its ceiling: a given option would be dropped.
+    refuse_with_site(args, ("--path", "--balls", "--layout"))
+    args.layout_ceiling = load_layout(args.layout) if args.device == "sim" else None  # before any port is bound
     if getattr(args, "site", None) is not None:
         if args.device.startswith("replay:"):
             print("hiball serve: error: --site: a replay uses the recorded site; give --device sim or tcp://HOST:PORT", file=sys.stderr)
             return 2
         args.site_info, args.site_ceiling = apply_site(args, simulated=args.device == "sim")
+    if args.path is None:
+        args.path = "walk"
     if args.start_from_truth and args.device != "sim":
         print("hiball serve: error: --start-from-truth: only the simulated lab (--device sim) knows the true pose", file=sys.stderr)
         return 2
@@ -344,7 +349,7 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
     names = [n for n, _ in balls]
     paths = [p for _, p in balls]
     site = args.site_info
-    ceiling = args.site_ceiling if args.site_ceiling is not None else (lab_mod.Ceiling.from_file(args.layout) if args.layout else None)
+    ceiling = args.site_ceiling if args.site_ceiling is not None else args.layout_ceiling
     lab_kw: dict[str, Any] = {} if ceiling is None else {"ceiling": ceiling}
     if site is not None and site["simulation"].get("led_error_sigma_m") is not None:
         lab_kw["led_error_sigma_m"] = site["simulation"]["led_error_sigma_m"]

@@ -38,9 +38,9 @@ import numpy as np
 from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import write_text_atomic
-from .._hiball import Lab
+from .._hiball import Lab, layout_digest
 from ..types import SimulationRun
-from ._checks import input_file, interruptible, number, output_folder
+from ._checks import input_file, interruptible, load_layout, number, output_folder, refuse_with_site
 
 CAMERAS = ("bench", "true-optics", "fitted-pinhole", "design-pinhole")
 #: The up axes a trajectory file may have (--up-axis).
@@ -103,7 +103,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--out", type=output_folder, default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    p.add_argument("--site", default=None, metavar="DIR", help="run the site in DIR (hiball site init): its ceiling, seed, first ball's path (unless --path) and camera file, tuning and tracker options, and its LED database when it has one")
+    p.add_argument("--site", default=None, metavar="DIR", help="run the site in DIR (hiball site init): its ceiling, seed, first ball's path (unless --path) and camera file, tuning and tracker options, and its LED database when it has one (--layout is refused with it)")
     p.set_defaults(func=run)
 
 
@@ -268,6 +268,8 @@ def run_path(
         "use_autocal": bool(use_autocal),
         "autocal_min_baseline_m": lab_mod.tracker_config(**tracker)["autocal_min_baseline_m"],
         "layout": layout,
+        "ceiling": the_lab.ceiling.name,
+        "layout_digest": layout_digest(the_lab.ceiling),
         "filter_models": list(lab_mod.tracker_config(**tracker)["multiple_model"]["noise_scales"]),
         "camera": (camera or lab_mod.run_options()["camera"]) if camera_file is None else f"file:{camera_file}",
         "led_database": led_database,
@@ -510,6 +512,7 @@ def run_on_device(args: argparse.Namespace) -> int:
         "acquisitions": s["acquisitions"],
         "acquisitions_locked": s["acquisitions_locked"],
         "duration_s": s["sim_duration_s"],
+        "duration_requested_s": float(args.duration),
         "exhausted": s["exhausted"],
         "link": s.get("link"),
         "replay": s.get("replay"),
@@ -525,11 +528,29 @@ def run_on_device(args: argparse.Namespace) -> int:
     else:
         first = summary["first_locked_s"]
         print(f"{'device':<18}  {args.device} ({summary['balls']} HiBall(s))")
-        print(f"{'estimates':<18}  {n:,} over {summary['duration_s']:.3f} s, {100 * summary['locked_fraction']:.1f} % in lock")
+        print(f"{'estimates':<18}  {n:,} over {summary['duration_s']:.3f} s of device time{served_note(summary)}, {100 * summary['locked_fraction']:.1f} % in lock")
         print(f"{'acquisitions':<18}  {summary['acquisitions']} ({summary['acquisitions_locked']} found a pose); first in lock " + (f"{first:.3f} s after the start" if first is not None else "never"))
         print(f"{'truth':<18}  none on this device: no error, RMSE or error metric is scored")
     sys.stdout.flush()
     return 0
+
+
+#: A device run that ends this much past or short of ``--duration`` says why, seconds (the loop's
+#: last measurement cycle may end a little past it).
+SERVED_TOLERANCE_S = 0.005
+
+
+def served_note(summary: Mapping[str, Any]) -> str:
+    """Why a device run's duration (its first to last estimate, device seconds) is not the
+    ``--duration`` asked: an acquisition (§5.5) under way when the time was up runs on until it
+    locks or spends its budget (the tracker's acquisition ``max_duration_s``), and a recording
+    may end first. Empty when they agree."""
+    served, asked = float(summary["duration_s"]), float(summary["duration_requested_s"])
+    if served > asked + SERVED_TOLERANCE_S:
+        return f" (asked {asked:g} s: an acquisition under way then ran on until it ended)"
+    if served < asked - SERVED_TOLERANCE_S and summary.get("exhausted"):
+        return f" (asked {asked:g} s: the device had no more)"
+    return ""
 
 
 def run(args: argparse.Namespace) -> int:
@@ -537,7 +558,8 @@ def run(args: argparse.Namespace) -> int:
         return run_on_device(args)
     if args.scenario is not None:
         return run_scenario_command(args)
-    ceiling = apply_site(args) if getattr(args, "site", None) is not None else None
+    refuse_with_site(args, ("--layout",))  # the site names its ceiling
+    ceiling = apply_site(args) if getattr(args, "site", None) is not None else load_layout(args.layout)
     if args.path is None:
         args.path = "stationary"
     # On a helper thread, so that Ctrl-C stops the run at once (see _checks.interruptible).

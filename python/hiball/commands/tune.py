@@ -18,7 +18,7 @@ from typing import Any
 
 from .. import motion
 from .. import tune as tune_mod
-from ._checks import output_file, progress_bar
+from ._checks import input_file, load_layout, output_file, progress_bar
 from .simulate import _fmt, jsonable, positive_float, seed_int
 
 
@@ -70,6 +70,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     from .simulate import add_up_axis_argument
 
     add_up_axis_argument(p)
+    p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--out", required=True, type=output_file, metavar="FILE", help="write the tuning file (JSON) here")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
@@ -79,6 +80,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 def run(args: argparse.Namespace) -> int:
     if args.max_evals < 1:
         raise ValueError(f"--max-evals must be >= 1, got {args.max_evals}")
+    load_layout(args.layout)  # a bad layout file fails here, before any run
     bar = None
     progress = None
     if args.progress:
@@ -92,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         result = tune_mod.tune(
             args.paths, args.duration, args.seeds, args.holdout, holdout_seeds=args.holdout_seeds, max_evals=args.max_evals, workers=args.workers,
             progress=progress, scheduler=args.scheduler, space=args.space, how=args.aggregate, holdout_duration_s=args.holdout_duration,
-            up_axis=args.up_axis,
+            up_axis=args.up_axis, layout=args.layout,
         )
     finally:
         if bar is not None:
