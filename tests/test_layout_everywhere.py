@@ -87,6 +87,12 @@ def test_tune_trains_and_holds_out_on_the_layout_in_its_workers_and_records_it(t
     held_rect = tune.evaluate(["stationary"], 0.5, [2], frag, layout_toml=text)[0]
     assert held_rect != tune.evaluate(["stationary"], 0.5, [2], frag)[0]
     assert doc["before"]["holdout"] == pytest.approx(held_rect, rel=1e-12)
+    # Used on another ceiling, the tuning says whose it is; on its own, nothing.
+    r = run_cli(["simulate", "--duration", "0.3", "--tuning", "t.json", "--json"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "t.json: this tuning was made on the ceiling 'rectangle 6x8'" in r.stderr and "'UNC HiBall lab'" in r.stderr, r.stderr
+    r = run_cli(["simulate", "--duration", "0.3", "--tuning", "t.json", "--layout", str(RECTANGLE), "--json"], tmp_path)
+    assert r.returncode == 0 and "this tuning was made" not in r.stderr, r.stderr
 
 
 def test_tune_without_a_layout_records_the_built_in_lab(tmp_path):
@@ -205,6 +211,7 @@ def test_a_device_run_says_how_long_it_ran(tmp_path, camera_file):
     try:
         r = run_cli(["simulate", "--device", f"tcp://127.0.0.1:{port}", "--duration", "0.3", "--camera-file", str(camera_file), "--json"], tmp_path)
         r2 = run_cli(["simulate", "--device", f"tcp://127.0.0.1:{port}", "--duration", "0.3", "--camera-file", str(camera_file)], tmp_path)
+        served = run_cli(["serve", "--device", f"tcp://127.0.0.1:{port}", "--duration", "0.3", "--camera-file", str(camera_file), "--vrpn-port", "0", "--no-viewer"], tmp_path)
     finally:
         stop(p)
     assert r.returncode == 0 and r2.returncode == 0, r.stderr + r2.stderr
@@ -214,3 +221,6 @@ def test_a_device_run_says_how_long_it_ran(tmp_path, camera_file):
     line = next(ln for ln in r2.stdout.splitlines() if ln.startswith("estimates"))
     m = re.search(r" over (\d+\.\d+) s of device time \(asked 0\.3 s: an acquisition under way then ran on until it ended\)", line)
     assert m and float(m.group(1)) > 0.4, line
+    # serve says the same of its session.
+    assert served.returncode == 0, served.stderr
+    assert re.search(r"^served 0\.\d\d s \(asked 0\.3 s: an acquisition under way then ran on until it ended\)", served.stdout, flags=re.M), served.stdout

@@ -321,7 +321,7 @@ def _run(args: argparse.Namespace) -> int:
         s = summary["server"]
         stopped = " (stopped early)" if summary["stopped"] else ""
         line = (
-            f"served {summary['sim_duration_s']:.2f} s{stopped}: {summary['published']} estimates published "
+            f"served {summary['sim_duration_s']:.2f} s{stopped}{served_note(summary, args.duration)}: {summary['published']} estimates published "
             f"({summary['unlocked']} withheld while not in lock), lag at most {1e3 * summary['max_lag_s']:.1f} ms; "
             f"VRPN: {s['clients_total']} client(s), {s['reports_dropped']} reports dropped for slow clients"
         )
@@ -343,6 +343,15 @@ def _run(args: argparse.Namespace) -> int:
             r = summary["record"]
             print(f"recorded {r['measurements']} measurements, {r['estimates']} estimates, {r['led_snapshots']} LED snapshots to {args.record} ({r['bytes'] / 1e6:.1f} MB)")
     return 0
+
+
+def served_note(summary: dict[str, Any], asked_s: float) -> str:
+    """Why the session served longer than ``--duration`` (see :func:`hiball.commands.simulate.served_note`)."""
+    from .simulate import SERVED_TOLERANCE_S
+
+    if float(summary["sim_duration_s"]) > float(asked_s) + SERVED_TOLERANCE_S:
+        return f" (asked {asked_s:g} s: an acquisition under way then ran on until it ended)"
+    return ""
 
 
 def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: VrpnServer, web: WebServer | None) -> dict[str, Any]:

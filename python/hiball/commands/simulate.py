@@ -168,6 +168,24 @@ def apply_site(args: argparse.Namespace) -> Any:
     return Ceiling.from_file(s["layout_file"]) if s["layout_file"] else Ceiling.unc_default()
 
 
+def tuning_ceiling_warnings(path: str, ceiling: Any) -> list[str]:
+    """A warning when the tuning file ``path`` records (in its identity) another ceiling than
+    ``ceiling``: its noise settings were fitted on that ceiling's geometry. A tuning carries no
+    LED numbers, so another ceiling's is used, not refused; a file without identity says nothing."""
+    from .. import _hiball
+
+    with open(path, encoding="utf-8") as f:
+        found = _hiball.identity_read(f.read(), path)
+    ident = json.loads(found) if found else {}
+    theirs, ours = ident.get("layout_digest"), layout_digest(ceiling)
+    if theirs is None or theirs == ours:
+        return []
+    return [
+        f"{path}: this tuning was made on the ceiling {ident.get('ceiling')!r} ({theirs}), but this run is on {ceiling.name!r} ({ours}): "
+        "its settings were fitted to another ceiling's geometry (pass that ceiling's --layout, or tune on this one)"
+    ]
+
+
 def is_stationary(info: dict[str, Any]) -> bool:
     """Whether a path holds the ball still (then noise is the plain standard deviation): for
     built-in paths by name, for files when nothing moves."""
@@ -222,6 +240,8 @@ def run_path(
         from ..tune import load_tuning
 
         tracker = load_tuning(tuning) if isinstance(tuning, str) else dict(tuning)
+        if isinstance(tuning, str):
+            file_warnings += tuning_ceiling_warnings(tuning, the_lab.ceiling)
     # Only what this run sets goes to Rust; every other value is the Rust default.
     tracker = dict(tracker)
     tracker["filter"] = dict(tracker.get("filter", {}), use_autocal=bool(use_autocal))
@@ -546,7 +566,7 @@ def served_note(summary: Mapping[str, Any]) -> str:
     locks or spends its budget (the tracker's acquisition ``max_duration_s``), and a recording
     may end first. Empty when they agree."""
     served, asked = float(summary["duration_s"]), float(summary["duration_requested_s"])
-    if served > asked + SERVED_TOLERANCE_S:
+    if served > asked + SERVED_TOLERANCE_S:  # only an acquisition runs for more than one cycle
         return f" (asked {asked:g} s: an acquisition under way then ran on until it ended)"
     if served < asked - SERVED_TOLERANCE_S and summary.get("exhausted"):
         return f" (asked {asked:g} s: the device had no more)"

@@ -109,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         b, a = result["before"], result["after"]
         rows = [
+            ("ceiling", f"{result['identity'].get('ceiling')} ({result['identity'].get('layout_digest')}; recorded in the file)"),
             ("training", f"{', '.join(result['training_paths'])} ({_fmt(result['duration_s'], 1)} s each, seeds {', '.join(map(str, result['seeds']))})"),
             ("metric, training", f"{_fmt(b['training'], 4)} mm -> {_fmt(a['training'], 4)} mm ({result['aggregate']} mean of the runs' RMS point distance, §6.2.2)"),
         ]
