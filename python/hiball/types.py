@@ -712,6 +712,8 @@ class TuneResult(TypedDict):
     holdout_seeds: list[int]
     run_options: dict[str, Any]
     command: NotRequired[str | None]
+    identity: JsonObject
+    layout: str | None
     before: TuneScores
     after: TuneScores
     evaluations: int
