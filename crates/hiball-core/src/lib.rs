@@ -22,55 +22,30 @@
 //! - **Randomness** comes from one explicitly passed, seeded [`rand_chacha::ChaCha8Rng`]; the same
 //!   seed gives bit-identical results. Maps are iterated in sorted order.
 //!
-//! ## Modules (the paper's parts)
-//! - [`ball`] — the HiBall: dodecahedral body, 6 lenses, 6 LEPDs, 26 views (§4.1); the simulator's
-//!   true optics and the runtime two-part camera model (§5.1).
-//! - [`ceiling`] — the LED Ceiling: panels, strips, daisy-chain addressing, LED pulse limits,
-//!   a spatial index (§4.2).
-//! - [`sensor`] — the measurement chain: LEPD currents, dark-light-dark, automatic gain control,
-//!   shot/Johnson/ADC noise and the predicted variance, cycle timing (§5.2, §6.2.1).
-//! - [`motion`] — motion paths: TUM files, 2 Hz zero-phase low-pass, 1 kHz slerp resampling,
-//!   capture drop-outs, placing a path in the lab, built-in generated paths (§6.2.2).
-//! - [`device`] — the [`device::Hardware`] trait that the simulator and the CIB host driver
-//!   implement, and the one [`device::Measurement`] type they all emit.
-//! - [`select`] — LED and view selection: a random view, its LEPD's footprint on the ceiling from
-//!   the *estimated* pose, the least-recently-used candidate LED (§5.3).
-//! - [`filter`] — the SCAAT extended Kalman filter, one measurement at a time, with online LED
-//!   autocalibration and the LED database (§5.3, §5.4), and the multiple-model filter over it
-//!   (§7's future work).
-//! - [`acquire`] — initial acquisition and reacquisition after loss of lock: scan, patch, view
-//!   disambiguation, pose fit, verification by selective measurement (§5.5).
-//! - [`sim`] — the hardware stand-in: a lab with perturbed LEDs, a ball with true optics and a
-//!   motion path (§6.2.2). It sits beside the filter, never under it.
-//! - [`tracker`] — the tracking loop: selection → AGC → hardware → filter, one estimate per
-//!   measurement, the lock monitor and reacquisition (§5.3, §5.5).
-//! - [`session`] — the product loop: a tracker driving any [`device::Hardware`] (the simulator,
-//!   an interface board, a recording), acquiring balls that need it, paced or as fast as it
-//!   can, every estimate handed to a list of sinks, scored only where a truth exists.
-//! - [`cib`] — the Ceiling-HiBall Interface Board's framed, CRC-checked protocol, a simulated
-//!   board that speaks it over a byte stream and the host driver that implements
-//!   [`device::Hardware`] over it (§4.3).
-//! - [`record`] — MCAP recordings of measurements, estimates and LED snapshots, and bit-exact
-//!   replay through the filter.
-//! - [`server`] — publishing estimates to applications over VRPN, wire-compatible with stock
-//!   clients, and to the live viewer over WebSocket (§6.1).
+//! ## Crates and layers
+//! This crate is a facade: it holds no code, only re-exports the layer crates under one name so
+//! that `hiball::ceiling::Ceiling` and `hiball::sim::Lab` name what they always named. The layers
+//! depend one way, and each crate's `Cargo.toml` lists only the crates below it, so the build
+//! refuses an upward dependency:
+//!
+//! - `hiball_models` — [`ball`], [`ceiling`], [`sensor`], [`motion`], [`measurement`],
+//!   [`device`], [`identity`], [`error`]: the hardware as models, depending on no other crate.
+//! - `hiball_tracking` — [`select`], [`filter`], [`acquire`], [`tracker`], [`session`]: tracking
+//!   with what real hardware gives, above the models only.
+//! - `hiball_sim` — [`sim`]: the hardware stand-in (lab, bench, faults, coverage, closed-loop runs,
+//!   scenarios), beside tracking: it runs the product loop and provides its truth, and nothing
+//!   in tracking, io or the server depends on it.
+//! - `hiball_io` — [`cib`], [`record`], [`site`]: the interface board's protocol and host driver,
+//!   recordings and replay, site files and the LED store, above tracking.
+//! - `hiball_server` — [`server`]: VRPN and the live viewer, above io.
+//! - `hiball_eval` — the probes, figure printers and benchmarks, on top of this facade.
+//!
+//! The module list, by the paper's parts, is in each crate's own documentation.
 
-pub mod acquire;
-pub mod ball;
-pub mod ceiling;
-pub mod cib;
-pub mod device;
-pub mod error;
-pub mod filter;
-pub mod identity;
-pub mod motion;
-pub mod record;
-pub mod select;
-pub mod sensor;
-pub mod server;
-pub mod session;
-pub mod sim;
-pub mod site;
-pub mod tracker;
+pub use hiball_models::{ball, ceiling, device, error, identity, measurement, motion, sensor};
+pub use hiball_tracking::{acquire, filter, select, session, tracker};
+pub use hiball_io::{cib, record, site};
+pub use hiball_server as server;
+pub use hiball_sim as sim;
 
 pub use error::{Error, Result};

@@ -1,0 +1,875 @@
+//! Recordings of tracking sessions and their replay, in MCAP
+//! (<https://mcap.dev>; [`mcap`] is our small writer and reader).
+//!
+//! A recording holds four channels, each message one JSON object (message encoding `json`)
+//! described by a JSON Schema (schema encoding `jsonschema`, the texts in [`schemas`]):
+//!
+//! | topic | schema | what, when |
+//! |---|---|---|
+//! | `/hiball/metadata` | `hiball.RunMetadata` | once, first: everything needed to rebuild the tracker as it started — tracker configuration and tuning, sensor parameters, the ceiling (name, source, LED count, a fingerprint of the design positions, and its layout when known), each ball's runtime camera model (3×4 + 25×25, §5.1) and initial pose and covariance, the start time |
+//! | `/hiball/measurement` | `hiball.Measurement` | every measurement as the hardware returned it (request, raw counts, centroid, variance, timing, [`hiball_models::device::Measurement`]) with the hardware time the request was made |
+//! | `/hiball/estimate` | `hiball.Estimate` | every estimate after its measurement: pose, velocities, what the step did, lock |
+//! | `/hiball/leds` | `hiball.LedDatabase` | the LED database (autocalibration, §5.4) at the start, every [`RecorderOptions::led_snapshot_every_s`] and at the end |
+//!
+//! Times: each message's MCAP log and publish time is its hardware time mapped to Unix
+//! nanoseconds (`unix_from_sim_offset_s` in the metadata); the JSON carries the hardware times
+//! in seconds exactly (`serde_json` writes the shortest text that reads back to the same `f64`).
+//!
+//! **Crash safety.** The file is written in place, record after record, and flushed every
+//! [`RecorderOptions::flush_every_messages`] messages; it gets its summary and footer only
+//! from [`Recorder::finish`]. A file whose writer was killed has no footer: reading it is an
+//! error that says so, unless truncated files are allowed, when every complete message before
+//! the cut is there and replay runs on them.
+//!
+//! **Replay** ([`replay`]) rebuilds the tracker from the metadata and feeds it the recorded
+//! measurements through [`Tracker::apply_measurement`] (the path [`Tracker::step`] takes
+//! after the hardware answers), so with the recorded tuning every estimate comes out bit for bit
+//! the same; with another tuning the same measurements give other estimates, and the report
+//! says how far they are from the recorded ones (position and orientation RMS and maximum).
+//! The measurements are those the original tuning asked for: a replay shows what another tuning
+//! makes of the same data, not which LEDs it would have chosen.
+
+pub mod device;
+pub mod mcap;
+pub mod schemas;
+
+pub use device::ReplayDevice;
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Quaternion, SMatrix, Translation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+
+use hiball_tracking::acquire::AcquireParams;
+use hiball_models::ball::CameraModel;
+use hiball_models::ceiling::Ceiling;
+use hiball_models::device::{Hardware, MeasureRequest, Measurement};
+use hiball_tracking::filter::{LedDatabase, STATE_DIM};
+use hiball_models::sensor::SensorParams;
+use hiball_tracking::tracker::{Estimate, StepKind, Tracker, TrackerConfig};
+use hiball_models::{Error, Result};
+
+use mcap::McapWriter;
+
+/// `format` of the metadata message.
+pub const FORMAT: &str = "hiball-recording";
+/// `version` of the metadata message (and the schemas).
+pub const VERSION: u32 = 1;
+/// Topic of the run metadata.
+pub const TOPIC_METADATA: &str = "/hiball/metadata";
+/// Topic of the measurements.
+pub const TOPIC_MEASUREMENT: &str = "/hiball/measurement";
+/// Topic of the estimates.
+pub const TOPIC_ESTIMATE: &str = "/hiball/estimate";
+/// Topic of the LED database snapshots.
+pub const TOPIC_LEDS: &str = "/hiball/leds";
+
+/// Which ceiling a recording was made under.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CeilingInfo {
+    /// The layout's name.
+    pub name: String,
+    /// Where it came from (a file name, or the built-in layout's description).
+    pub source: String,
+    /// Number of LEDs.
+    pub leds: usize,
+    /// FNV-1a 64 of the design positions' bits (x, y, z per LED, little-endian), hex: replay
+    /// checks that it rebuilt the same ceiling.
+    pub design_fnv1a64: String,
+    /// The layout file's text, when the recorder was given it: replay then needs no file.
+    pub layout_toml: Option<String>,
+}
+
+impl CeilingInfo {
+    /// Describe `ceiling` (with its layout text, if known).
+    pub fn of(ceiling: &Ceiling, layout_toml: Option<String>) -> Self {
+        CeilingInfo { name: ceiling.name().into(), source: ceiling.source().into(), leds: ceiling.len(), design_fnv1a64: design_fingerprint(ceiling), layout_toml }
+    }
+}
+
+/// FNV-1a 64 of a ceiling's design positions, as hex.
+pub fn design_fingerprint(ceiling: &Ceiling) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for led in ceiling.leds() {
+        for v in [led.position_m.x, led.position_m.y, led.position_m.z] {
+            for b in v.to_bits().to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    format!("{h:016x}")
+}
+
+/// How one ball's filter started.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BallStart {
+    /// The runtime camera model, in the `hiball-camera-model` file format (§5.1).
+    pub camera_model: serde_json::Value,
+    /// Initial position, world metres.
+    pub position_m: [f64; 3],
+    /// Initial orientation `world_from_ball`, `[x, y, z, w]`.
+    pub quat_xyzw: [f64; 4],
+    /// Initial 12×12 covariance `[p, v, φ, ω]`, row-major.
+    pub covariance: Vec<f64>,
+}
+
+/// Everything needed to rebuild the tracker as the recording started.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunMetadata {
+    /// [`FORMAT`].
+    pub format: String,
+    /// [`VERSION`].
+    pub version: u32,
+    /// The hiball crate version that wrote it.
+    pub hiball_version: String,
+    /// The ceiling.
+    pub ceiling: CeilingInfo,
+    /// The host's sensor parameters (AGC, timing).
+    pub sensor: SensorParams,
+    /// The tracker configuration, tuning included.
+    pub tracker: TrackerConfig,
+    /// Hardware time at the start, seconds.
+    pub t0_s: f64,
+    /// Unix time minus hardware time, seconds (0 when not known).
+    pub unix_from_sim_offset_s: f64,
+    /// Whether the LED database started at the design positions with `tracker.led_sigma_m`
+    /// (else from the first `/hiball/leds` snapshot, e.g. a database loaded from a file).
+    pub leds_from_design: bool,
+    /// One per ball, in order.
+    pub balls: Vec<BallStart>,
+    /// Free-form notes from the caller (path, seed, lab configuration, command line).
+    pub notes: serde_json::Value,
+    /// Every ball started unknown (a cold start, [`Tracker::new_unlocked`]): the `balls`' poses
+    /// are placeholders and acquisition (§5.5) found them. Absent in older files: `false`.
+    #[serde(default)]
+    pub cold_start: bool,
+    /// The acquisition tunables, when the loop (re)acquired every ball that needed it;
+    /// `None`: it never acquired.
+    #[serde(default)]
+    pub acquire: Option<AcquireParams>,
+}
+
+impl RunMetadata {
+    /// The metadata of `tracker` as it is now (call it before the first step).
+    pub fn of_tracker(tracker: &Tracker, unix_from_sim_offset_s: f64, layout_toml: Option<String>, notes: serde_json::Value) -> Result<Self> {
+        let mut balls = Vec::new();
+        let mut t0_s = f64::NAN;
+        for b in 0..tracker.num_balls() {
+            let (Some(f), Some(camera)) = (tracker.filter(b), tracker.camera(b)) else {
+                return Err(Error::invalid("tracker", format!("ball {b} has no filter")));
+            };
+            let pose = f.world_from_ball();
+            let p = pose.translation.vector;
+            let q = pose.rotation;
+            let camera_model = serde_json::from_str(&camera.to_json()).map_err(|e| Error::invalid("camera model", e.to_string()))?;
+            let cov = f.covariance();
+            balls.push(BallStart { camera_model, position_m: [p.x, p.y, p.z], quat_xyzw: [q.i, q.j, q.k, q.w], covariance: (0..STATE_DIM * STATE_DIM).map(|k| cov[(k / STATE_DIM, k % STATE_DIM)]).collect() });
+            t0_s = f.time_s();
+        }
+        let ceiling = tracker.ceiling();
+        let design: Vec<_> = ceiling.leds().iter().map(|l| l.position_m).collect();
+        let leds_from_design = LedDatabase::from_design(&design, tracker.config().led_sigma_m).is_ok_and(|d| d == *tracker.led_database());
+        Ok(RunMetadata {
+            format: FORMAT.into(),
+            version: VERSION,
+            hiball_version: env!("CARGO_PKG_VERSION").into(),
+            ceiling: CeilingInfo::of(ceiling, layout_toml),
+            sensor: tracker.sensor().clone(),
+            tracker: tracker.config().clone(),
+            t0_s,
+            unix_from_sim_offset_s,
+            leds_from_design,
+            balls,
+            notes,
+            cold_start: (0..tracker.num_balls()).all(|b| tracker.needs_acquisition(b)),
+            acquire: None,
+        })
+    }
+}
+
+/// One measurement as recorded.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeasurementRecord {
+    /// Hardware time at which the request was made (before the cycle), seconds.
+    pub t_request_s: f64,
+    /// What the hardware returned.
+    pub measurement: Measurement,
+    /// Made by acquisition (§5.5), not by a tracking step: no estimate follows it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub acquisition: bool,
+}
+
+/// One estimate as recorded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimateRecord {
+    /// Time of the estimate (its measurement's), seconds.
+    pub t_s: f64,
+    /// Ball index.
+    pub ball: u8,
+    /// Position, world metres.
+    pub position_m: [f64; 3],
+    /// Orientation `world_from_ball`, `[x, y, z, w]`.
+    pub quat_xyzw: [f64; 4],
+    /// Velocity, world frame, m/s.
+    pub velocity_m_per_s: [f64; 3],
+    /// Angular velocity, **ball** frame (the filter's state), rad/s.
+    pub angular_velocity_rad_per_s: [f64; 3],
+    /// What the step did: 0 updated, 1 rejected, 2 not seen, 3 saturated, 4 no candidate.
+    pub kind: u8,
+    /// Why it was rejected (kind 1).
+    pub rejection: Option<String>,
+    /// The view measured, if any.
+    pub view: Option<u8>,
+    /// The LED measured, if any.
+    pub led: Option<u32>,
+    /// In lock after the step.
+    pub locked: bool,
+    /// Largest per-axis position standard deviation, metres.
+    pub position_std_m: f64,
+}
+
+impl EstimateRecord {
+    /// The record of estimate `e`, with velocities from `tracker`'s filter.
+    pub fn of(e: &Estimate, tracker: &Tracker) -> Self {
+        let p = e.world_from_ball.translation.vector;
+        let q = e.world_from_ball.rotation;
+        let (v, w) = tracker.filter(e.ball as usize).map(|f| (f.velocity_m_per_s(), f.angular_velocity_rad_per_s())).unwrap_or_default();
+        EstimateRecord {
+            t_s: e.t_s,
+            ball: e.ball,
+            position_m: [p.x, p.y, p.z],
+            quat_xyzw: [q.i, q.j, q.k, q.w],
+            velocity_m_per_s: [v.x, v.y, v.z],
+            angular_velocity_rad_per_s: [w.x, w.y, w.z],
+            kind: e.kind.code(),
+            rejection: match e.kind {
+                StepKind::Rejected(r) => Some(format!("{r:?}")),
+                _ => None,
+            },
+            view: e.choice.map(|c| c.view.0),
+            led: e.choice.map(|c| c.led.0),
+            locked: e.locked,
+            position_std_m: e.position_std_m,
+        }
+    }
+
+    /// Bit-for-bit equality (`-0.0 ≠ 0.0`, NaN equal to the same NaN).
+    pub fn bits_eq(&self, other: &Self) -> bool {
+        fn same(a: &[f64], b: &[f64]) -> bool {
+            a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+        }
+        same(&[self.t_s, self.position_std_m], &[other.t_s, other.position_std_m])
+            && same(&self.position_m, &other.position_m)
+            && same(&self.quat_xyzw, &other.quat_xyzw)
+            && same(&self.velocity_m_per_s, &other.velocity_m_per_s)
+            && same(&self.angular_velocity_rad_per_s, &other.angular_velocity_rad_per_s)
+            && (self.ball, self.kind, &self.rejection, self.view, self.led, self.locked) == (other.ball, other.kind, &other.rejection, other.view, other.led, other.locked)
+    }
+}
+
+/// A [`Hardware`] that passes everything through to `inner` and keeps the last measurement,
+/// the hardware time its request was made and the wall-clock instant it returned (the
+/// measurement's arrival at the host, for latency). Wrap the hardware in one for each
+/// [`Tracker::step`] to record it.
+pub struct Tap<'a> {
+    inner: &'a mut dyn Hardware,
+    /// `(t_request_s, arrival, measurement)` of the last `measure` call.
+    pub last: Option<(f64, Instant, Measurement)>,
+}
+
+impl<'a> Tap<'a> {
+    /// Wrap `inner`.
+    pub fn new(inner: &'a mut dyn Hardware) -> Self {
+        Tap { inner, last: None }
+    }
+}
+
+impl Hardware for Tap<'_> {
+    fn measure(&mut self, request: &MeasureRequest) -> Result<Measurement> {
+        let t = self.inner.now_s();
+        let m = self.inner.measure(request)?;
+        self.last = Some((t, Instant::now(), m));
+        Ok(m)
+    }
+    fn now_s(&self) -> f64 {
+        self.inner.now_s()
+    }
+    fn wait(&mut self, dt_s: f64) {
+        self.inner.wait(dt_s)
+    }
+    fn exhausted(&self) -> bool {
+        self.inner.exhausted()
+    }
+}
+
+/// Recorder settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecorderOptions {
+    /// Hardware seconds between LED database snapshots. Default 5 s: chosen, because a
+    /// snapshot of the UNC ceiling (3,008 LEDs) is ~0.6 MB of JSON and autocalibration moves
+    /// LEDs over tens of seconds (§5.4), so 5 s costs ~0.1 MB/s and misses little.
+    pub led_snapshot_every_s: f64,
+    /// Messages between flushes to the file. Default 1,024: chosen, about 0.25 s of a 2 kHz
+    /// run (a measurement and an estimate per cycle), so a killed writer loses at most that.
+    pub flush_every_messages: u64,
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        RecorderOptions { led_snapshot_every_s: 5.0, flush_every_messages: 1024 }
+    }
+}
+
+/// What a finished recording holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RecordSummary {
+    /// Measurements recorded.
+    pub measurements: u64,
+    /// Estimates recorded.
+    pub estimates: u64,
+    /// LED database snapshots recorded.
+    pub led_snapshots: u64,
+    /// Bytes in the file.
+    pub bytes: u64,
+}
+
+struct Channels {
+    metadata: u16,
+    measurement: u16,
+    estimate: u16,
+    leds: u16,
+}
+
+/// Writes a recording (see the module docs). Create it, [`Recorder::begin`] with the tracker
+/// before its first step, [`Recorder::record_step`] after every step, [`Recorder::finish`].
+pub struct Recorder<W: Write = BufWriter<File>> {
+    mcap: Option<McapWriter<W>>,
+    source: String,
+    ch: Channels,
+    opts: RecorderOptions,
+    offset_s: f64,
+    next_snapshot_s: f64,
+    /// Periodic snapshots being serialised on a helper thread (the JSON of a 3,000-LED
+    /// database takes milliseconds, which the real-time loop must not wait for).
+    pending: Vec<std::thread::JoinHandle<(f64, String)>>,
+    last_t_s: f64,
+    since_flush: u64,
+    summary: RecordSummary,
+    buf: Vec<u8>,
+    finished: Option<W>,
+}
+
+impl Recorder<BufWriter<File>> {
+    /// Create (or replace) the file at `path`.
+    pub fn create(path: impl AsRef<Path>, opts: RecorderOptions) -> Result<Self> {
+        let path = path.as_ref();
+        let file = File::create(path).map_err(|e| Error::io(path, e))?;
+        Recorder::new(BufWriter::with_capacity(1 << 16, file), &path.display().to_string(), opts)
+    }
+}
+
+fn unix_ns(t_s: f64, offset_s: f64) -> u64 {
+    let ns = ((t_s + offset_s) * 1e9).round();
+    if ns.is_finite() && ns > 0.0 { ns.min(u64::MAX as f64) as u64 } else { 0 }
+}
+
+impl<W: Write> Recorder<W> {
+    /// Start a recording on `out` (`source` names it in errors): header, schemas, channels.
+    pub fn new(out: W, source: &str, opts: RecorderOptions) -> Result<Self> {
+        if opts.led_snapshot_every_s.is_nan() || opts.led_snapshot_every_s <= 0.0 || opts.flush_every_messages == 0 {
+            return Err(Error::invalid("recorder options", format!("{opts:?}: the snapshot period and the flush count must be positive")));
+        }
+        let io = |e| Error::io(source, e);
+        let mut w = McapWriter::new(out, "", concat!("hiball ", env!("CARGO_PKG_VERSION"))).map_err(io)?;
+        let mut channel = |name: &str, text: &str, topic: &str| -> Result<u16> {
+            let s = w.add_schema(name, "jsonschema", text.as_bytes()).map_err(io)?;
+            w.add_channel(s, topic, "json", &[("hiball_format_version", "1")]).map_err(io)
+        };
+        let ch = Channels {
+            metadata: channel("hiball.RunMetadata", schemas::RUN_METADATA, TOPIC_METADATA)?,
+            measurement: channel("hiball.Measurement", schemas::MEASUREMENT, TOPIC_MEASUREMENT)?,
+            estimate: channel("hiball.Estimate", schemas::ESTIMATE, TOPIC_ESTIMATE)?,
+            leds: channel("hiball.LedDatabase", schemas::LED_DATABASE, TOPIC_LEDS)?,
+        };
+        Ok(Recorder { mcap: Some(w), source: source.into(), ch, opts, offset_s: 0.0, next_snapshot_s: f64::INFINITY, pending: Vec::new(), last_t_s: 0.0, since_flush: 0, summary: RecordSummary::default(), buf: Vec::with_capacity(1024), finished: None })
+    }
+
+    fn write(&mut self, channel: u16, t_s: f64, json: &[u8]) -> Result<()> {
+        let t = unix_ns(t_s, self.offset_s);
+        let w = self.mcap.as_mut().ok_or_else(|| Error::invalid("recorder", format!("{} is already finished", self.source)))?;
+        w.write_message(channel, t, t, json).map_err(|e| Error::io(&self.source, e))?;
+        self.since_flush += 1;
+        if self.since_flush >= self.opts.flush_every_messages {
+            self.since_flush = 0;
+            w.flush().map_err(|e| Error::io(&self.source, e))?;
+        }
+        Ok(())
+    }
+
+    fn write_json<T: Serialize>(&mut self, channel: u16, t_s: f64, value: &T) -> Result<()> {
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        let r = serde_json::to_writer(&mut buf, value).map_err(|e| Error::invalid("recording", e.to_string()));
+        let r = r.and_then(|_| self.write(channel, t_s, &buf));
+        self.buf = buf;
+        r
+    }
+
+    /// Write the metadata of `tracker` (before its first step) and the first LED snapshot.
+    /// `unix_from_sim_offset_s` maps hardware time to Unix time for the MCAP time stamps;
+    /// `layout_toml`, when given, lets replay rebuild a ceiling that is not built in.
+    pub fn begin(&mut self, tracker: &Tracker, unix_from_sim_offset_s: f64, layout_toml: Option<String>, notes: serde_json::Value) -> Result<()> {
+        self.begin_session(tracker, unix_from_sim_offset_s, layout_toml, notes, None)
+    }
+
+    /// [`Recorder::begin`] for the product loop: `acquire` is the acquisition tunables when the
+    /// loop (re)acquires every ball that needs it (a replay acquires as it did).
+    pub fn begin_session(&mut self, tracker: &Tracker, unix_from_sim_offset_s: f64, layout_toml: Option<String>, notes: serde_json::Value, acquire: Option<&AcquireParams>) -> Result<()> {
+        let mut meta = RunMetadata::of_tracker(tracker, unix_from_sim_offset_s, layout_toml, notes)?;
+        meta.acquire = acquire.cloned();
+        self.offset_s = unix_from_sim_offset_s;
+        self.write_json(self.ch.metadata, meta.t0_s, &meta)?;
+        self.snapshot(meta.t0_s, tracker.led_database())?;
+        self.next_snapshot_s = meta.t0_s + self.opts.led_snapshot_every_s;
+        self.last_t_s = meta.t0_s;
+        Ok(())
+    }
+
+    /// Record one measurement that acquisition made (`t_request_s`: the hardware time of its
+    /// request); no estimate follows it.
+    pub fn record_acquisition(&mut self, t_request_s: f64, m: &Measurement) -> Result<()> {
+        self.write_json(self.ch.measurement, m.t_s, &MeasurementRecord { t_request_s, measurement: *m, acquisition: true })?;
+        self.summary.measurements += 1;
+        Ok(())
+    }
+
+    /// Write an LED database snapshot at hardware time `t_s`.
+    pub fn snapshot(&mut self, t_s: f64, leds: &LedDatabase) -> Result<()> {
+        let text = snapshot_text(t_s, leds);
+        self.write_snapshot(t_s, &text)
+    }
+
+    fn write_snapshot(&mut self, t_s: f64, text: &str) -> Result<()> {
+        self.write(self.ch.leds, t_s, text.as_bytes())?;
+        self.summary.led_snapshots += 1;
+        Ok(())
+    }
+
+    /// Start serialising a snapshot of `leds` on a helper thread; it is written by a later
+    /// step once ready (so snapshots may follow a few steps after their time in the file).
+    fn snapshot_in_background(&mut self, t_s: f64, leds: &LedDatabase) {
+        let copy = leds.clone();
+        match std::thread::Builder::new().name("hiball-record-snapshot".into()).spawn(move || (t_s, snapshot_text(t_s, &copy))) {
+            Ok(h) => self.pending.push(h),
+            Err(_) => {
+                // No thread to be had: serialise here rather than lose the snapshot.
+                let text = snapshot_text(t_s, leds);
+                let _ = self.write_snapshot(t_s, &text);
+            }
+        }
+    }
+
+    /// Write the background snapshots that are ready (all of them when `wait`).
+    fn write_ready_snapshots(&mut self, wait: bool) -> Result<()> {
+        while let Some(h) = self.pending.first() {
+            if !wait && !h.is_finished() {
+                break;
+            }
+            let h = self.pending.remove(0);
+            let (t_s, text) = h.join().map_err(|_| Error::invalid("recorder", "the LED snapshot thread panicked"))?;
+            self.write_snapshot(t_s, &text)?;
+        }
+        Ok(())
+    }
+
+    /// Record one step: the measurement `tap` caught (none for a cycle without a candidate)
+    /// and the estimate `e` after it; a snapshot when one is due.
+    pub fn record_step(&mut self, tap: &Tap<'_>, e: &Estimate, tracker: &Tracker) -> Result<()> {
+        self.record(tap.last.as_ref().map(|(t_request_s, _, m)| (*t_request_s, m)), e, tracker)
+    }
+
+    /// Record one step: `measured` = (hardware time of the request, the measurement), none for
+    /// a cycle without a candidate; the estimate `e` after it; a snapshot when one is due.
+    pub fn record(&mut self, measured: Option<(f64, &Measurement)>, e: &Estimate, tracker: &Tracker) -> Result<()> {
+        if let Some((t_request_s, m)) = measured {
+            self.write_json(self.ch.measurement, m.t_s, &MeasurementRecord { t_request_s, measurement: *m, acquisition: false })?;
+            self.summary.measurements += 1;
+        }
+        self.write_json(self.ch.estimate, e.t_s, &EstimateRecord::of(e, tracker))?;
+        self.summary.estimates += 1;
+        self.last_t_s = e.t_s;
+        if !self.pending.is_empty() {
+            self.write_ready_snapshots(false)?;
+        }
+        if e.t_s >= self.next_snapshot_s {
+            self.snapshot_in_background(e.t_s, tracker.led_database());
+            while self.next_snapshot_s <= e.t_s {
+                self.next_snapshot_s += self.opts.led_snapshot_every_s;
+            }
+        }
+        Ok(())
+    }
+
+    /// Write an LED database snapshot of `tracker` at the time of the last recorded step.
+    pub fn snapshot_now(&mut self, tracker: &Tracker) -> Result<()> {
+        self.write_ready_snapshots(true)?;
+        self.snapshot(self.last_t_s, tracker.led_database())
+    }
+
+    /// What has been recorded so far.
+    pub fn summary(&self) -> RecordSummary {
+        RecordSummary { bytes: self.mcap.as_ref().map(|w| w.bytes_written()).unwrap_or(self.summary.bytes), ..self.summary }
+    }
+
+    /// Write the final LED snapshot (if `tracker` is given), the summary section and the
+    /// footer, and flush. Further writes are errors.
+    pub fn finish(&mut self, tracker: Option<&Tracker>) -> Result<RecordSummary> {
+        self.write_ready_snapshots(true)?;
+        if let Some(t) = tracker {
+            self.snapshot_now(t)?;
+        }
+        let w = self.mcap.take().ok_or_else(|| Error::invalid("recorder", format!("{} is already finished", self.source)))?;
+        let (mut out, bytes, _) = w.finish().map_err(|e| Error::io(&self.source, e))?;
+        out.flush().map_err(|e| Error::io(&self.source, e))?;
+        self.summary.bytes = bytes;
+        self.finished = Some(out);
+        Ok(self.summary)
+    }
+
+    /// The underlying writer: finished, or as it stands (a file without its summary and footer,
+    /// as a killed writer leaves it).
+    pub fn into_inner(self) -> W {
+        match (self.finished, self.mcap) {
+            (Some(w), _) => w,
+            (None, Some(m)) => m.into_inner(),
+            (None, None) => unreachable!("a recorder holds its writer until finished"),
+        }
+    }
+}
+
+/// The `/hiball/leds` message: `{"t_s": ..., "database": <the LED database file format>}`.
+fn snapshot_text(t_s: f64, leds: &LedDatabase) -> String {
+    let t_json = serde_json::to_string(&t_s).unwrap_or_else(|_| "null".into());
+    format!("{{\"t_s\":{t_json},\"database\":{}}}", leds.to_json())
+}
+
+/// One LED database snapshot of a recording.
+#[derive(Debug, Clone)]
+pub struct LedSnapshot {
+    /// Hardware time, seconds.
+    pub t_s: f64,
+    /// The database.
+    pub database: LedDatabase,
+}
+
+/// A measurement or an estimate, in recording order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A measurement.
+    Measurement(MeasurementRecord),
+    /// The estimate after a step.
+    Estimate(EstimateRecord),
+}
+
+/// A recording read back.
+#[derive(Debug, Clone)]
+pub struct Recording {
+    /// Where it was read from.
+    pub source: String,
+    /// The run metadata.
+    pub metadata: RunMetadata,
+    /// Measurements and estimates in order.
+    pub events: Vec<Event>,
+    /// LED database snapshots in order.
+    pub led_snapshots: Vec<LedSnapshot>,
+    /// `Some(why)` when the file was cut short (its writer was killed); the events are those
+    /// before the cut.
+    pub truncated: Option<String>,
+}
+
+#[derive(Deserialize)]
+struct SnapshotRepr {
+    t_s: f64,
+    database: serde_json::Value,
+}
+
+impl Recording {
+    /// Read a recording file; `allow_truncated` accepts a file without a footer (see the
+    /// module docs) and keeps what it holds.
+    pub fn read(path: impl AsRef<Path>, allow_truncated: bool) -> Result<Recording> {
+        let path: PathBuf = path.as_ref().into();
+        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        Recording::from_bytes(bytes, &path.display().to_string(), allow_truncated)
+    }
+
+    /// Read a recording from its bytes; `source` names it in errors.
+    pub fn from_bytes(bytes: Vec<u8>, source: &str, allow_truncated: bool) -> Result<Recording> {
+        let file = mcap::read_mcap(bytes, source, allow_truncated)?;
+        let id = |topic: &str| {
+            file.channel_id(topic).ok_or_else(|| match &file.truncated {
+                Some(why) => Error::parse(source, 0, format!("no run metadata ({topic} channel missing): {why}")),
+                None => Error::parse(source, 0, format!("not a hiball recording: no {topic} channel")),
+            })
+        };
+        let (c_meta, c_meas, c_est, c_leds) = (id(TOPIC_METADATA)?, id(TOPIC_MEASUREMENT)?, id(TOPIC_ESTIMATE)?, id(TOPIC_LEDS)?);
+        let bad = |k: usize, topic: &str, e: serde_json::Error| Error::parse(source, 0, format!("message {k} on {topic}: {e}"));
+        let mut metadata: Option<RunMetadata> = None;
+        let mut events = Vec::new();
+        let mut led_snapshots = Vec::new();
+        for (k, m) in file.messages.iter().enumerate() {
+            let data = file.data(m);
+            if m.channel == c_meta {
+                if metadata.is_some() {
+                    return Err(Error::parse(source, 0, format!("message {k}: a second run metadata message")));
+                }
+                let meta: RunMetadata = serde_json::from_slice(data).map_err(|e| bad(k, TOPIC_METADATA, e))?;
+                if meta.format != FORMAT || meta.version != VERSION {
+                    return Err(Error::parse(source, 0, format!("recording format {:?} version {} is not {FORMAT:?} version {VERSION}", meta.format, meta.version)));
+                }
+                metadata = Some(meta);
+            } else if metadata.is_none() {
+                return Err(Error::parse(source, 0, format!("message {k} comes before the run metadata")));
+            } else if m.channel == c_meas {
+                events.push(Event::Measurement(serde_json::from_slice(data).map_err(|e| bad(k, TOPIC_MEASUREMENT, e))?));
+            } else if m.channel == c_est {
+                events.push(Event::Estimate(serde_json::from_slice(data).map_err(|e| bad(k, TOPIC_ESTIMATE, e))?));
+            } else if m.channel == c_leds {
+                let s: SnapshotRepr = serde_json::from_slice(data).map_err(|e| bad(k, TOPIC_LEDS, e))?;
+                let database = LedDatabase::from_json(&s.database.to_string(), &format!("{source} message {k} ({TOPIC_LEDS})"), None)?;
+                led_snapshots.push(LedSnapshot { t_s: s.t_s, database });
+            }
+        }
+        let metadata = metadata.ok_or_else(|| match &file.truncated {
+            Some(why) => Error::parse(source, 0, format!("no run metadata: {why}")),
+            None => Error::parse(source, 0, "not a hiball recording: no run metadata message"),
+        })?;
+        Ok(Recording { source: source.into(), metadata, events, led_snapshots, truncated: file.truncated })
+    }
+
+    /// The recorded estimates, in order.
+    pub fn estimates(&self) -> impl Iterator<Item = &EstimateRecord> {
+        self.events.iter().filter_map(|e| match e {
+            Event::Estimate(r) => Some(r),
+            _ => None,
+        })
+    }
+
+    /// Rebuild the ceiling: from the recorded layout text, else the built-in UNC lab if that is
+    /// what was recorded, else `given` (e.g. read from the layout file). The design positions
+    /// must match the recorded fingerprint.
+    pub fn ceiling(&self, given: Option<Ceiling>) -> Result<Ceiling> {
+        let info = &self.metadata.ceiling;
+        let ceiling = match (given, &info.layout_toml) {
+            (Some(c), _) => c,
+            (None, Some(text)) => Ceiling::from_toml_str(text, &format!("{} (layout recorded in {})", info.source, self.source))?,
+            (None, None) => {
+                let unc = Ceiling::unc_default();
+                if unc.source() != info.source {
+                    return Err(Error::invalid("ceiling", format!("{} was recorded under ceiling {:?} from {}, which is not built in and whose layout is not in the recording: give its layout file", self.source, info.name, info.source)));
+                }
+                unc
+            }
+        };
+        if ceiling.len() != info.leds || design_fingerprint(&ceiling) != info.design_fnv1a64 {
+            return Err(Error::invalid("ceiling", format!("{} ({} LEDs) is not the ceiling {:?} of {} ({} LEDs, design fingerprint {})", ceiling.name(), ceiling.len(), info.name, self.source, info.leds, info.design_fnv1a64)));
+        }
+        Ok(ceiling)
+    }
+
+    /// A tracker as the recording started, with the recorded configuration or `config`.
+    pub fn start_tracker(&self, config: Option<TrackerConfig>, ceiling: Option<Ceiling>) -> Result<Tracker> {
+        let meta = &self.metadata;
+        let ceiling = self.ceiling(ceiling)?;
+        let config = config.unwrap_or_else(|| meta.tracker.clone());
+        let mut cameras = Vec::new();
+        let mut initial = Vec::new();
+        for (b, s) in meta.balls.iter().enumerate() {
+            cameras.push(CameraModel::from_json(&s.camera_model.to_string(), &format!("{} ball {b} camera model", self.source))?);
+            if s.covariance.len() != STATE_DIM * STATE_DIM {
+                return Err(Error::parse(&self.source, 0, format!("ball {b}: initial covariance has {} values, expected {}", s.covariance.len(), STATE_DIM * STATE_DIM)));
+            }
+            let p0 = SMatrix::<f64, STATE_DIM, STATE_DIM>::from_row_slice(&s.covariance);
+            let [x, y, z, w] = s.quat_xyzw;
+            let pose = Isometry3::from_parts(Translation3::new(s.position_m[0], s.position_m[1], s.position_m[2]), UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z)));
+            initial.push((pose, p0));
+        }
+        let mut tracker = if meta.cold_start {
+            Tracker::new_unlocked(ceiling, meta.sensor.clone(), cameras, meta.t0_s, config)?
+        } else {
+            Tracker::new(ceiling, meta.sensor.clone(), cameras, initial, meta.t0_s, config)?
+        };
+        if !meta.leds_from_design {
+            let first = self.led_snapshots.first().ok_or_else(|| Error::parse(&self.source, 0, "the LED database did not start from the design, but the recording holds no LED snapshot"))?;
+            tracker.set_led_database(first.database.clone())?;
+        }
+        Ok(tracker)
+    }
+}
+
+/// How a replay compares with the recording.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct ReplayReport {
+    /// Measurements fed to the filter.
+    pub measurements: u64,
+    /// Estimates compared.
+    pub estimates: u64,
+    /// Of those, bit-for-bit identical to the recorded ones.
+    pub identical: u64,
+    /// Time of the first estimate that differs, seconds (hardware clock).
+    pub first_difference_t_s: Option<f64>,
+    /// RMS and largest distance between replayed and recorded positions, metres.
+    pub position_rms_m: f64,
+    /// See `position_rms_m`.
+    pub position_max_m: f64,
+    /// RMS and largest rotation angle between replayed and recorded orientations, radians.
+    pub orientation_rms_rad: f64,
+    /// See `orientation_rms_rad`.
+    pub orientation_max_rad: f64,
+    /// Estimates whose step kind (updated, rejected, ...) differs.
+    pub kind_changed: u64,
+    /// Estimates in lock, as recorded and as replayed.
+    pub locked_recorded: u64,
+    /// See `locked_recorded`.
+    pub locked_replayed: u64,
+    /// Whether the replay ran with another configuration than the recorded one.
+    pub config_changed: bool,
+    /// The recording's truncation, if it was cut short.
+    pub truncated: Option<String>,
+}
+
+/// The angle of the rotation between two unit quaternions `[x, y, z, w]`, radians:
+/// `2·atan2(|vec(a⁻¹b)|, |w(a⁻¹b)|)`; exactly 0 for equal inputs.
+fn rotation_between_rad(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    if a == b {
+        return 0.0;
+    }
+    let qa = Quaternion::new(a[3], a[0], a[1], a[2]);
+    let qb = Quaternion::new(b[3], b[0], b[1], b[2]);
+    let d = qa.conjugate() * qb;
+    2.0 * d.imag().norm().atan2(d.w.abs())
+}
+
+/// Re-run the filter on `rec`'s measurements, with the recorded configuration or `config`, and
+/// compare every estimate with the recorded one. Returns the report and the replayed estimates.
+/// `ceiling` is needed only for a ceiling that is neither built in nor recorded.
+pub fn replay(rec: &Recording, config: Option<TrackerConfig>, ceiling: Option<Ceiling>) -> Result<(ReplayReport, Vec<EstimateRecord>)> {
+    let config_changed = config.as_ref().is_some_and(|c| *c != rec.metadata.tracker);
+    let mut tracker = rec.start_tracker(config, ceiling)?;
+    let mut report = ReplayReport { config_changed, truncated: rec.truncated.clone(), ..ReplayReport::default() };
+    // A session that acquired (at the start, or again after a loss of lock) has measurements
+    // without estimates of their own; one that was only ready to reacquire has none.
+    let acquired = rec.metadata.cold_start || rec.events.iter().any(|e| matches!(e, Event::Measurement(m) if m.acquisition));
+    if acquired {
+        if config_changed {
+            // Acquisition chose its measurements with the recorded filter (its verification is a
+            // SCAAT filter too), so under another tuning the recorded answers stop matching the
+            // requests and the comparison would be of different runs, not of two tunings.
+            return Err(Error::invalid(
+                "tuning",
+                format!(
+                    "{}: this session was acquired from nothing (§5.5), and acquisition's measurements depend on the filter, so another tuning cannot be replayed on it; \
+                     record with `hiball serve --start-from-truth` to compare tunings on the same measurements",
+                    rec.source
+                ),
+            ));
+        }
+        // Acquisition's cycles have no estimate of their own: only the whole loop, served the
+        // recorded measurements as a device, reproduces them.
+        let (measurements, out) = replay_as_device(rec, &mut tracker)?;
+        report.measurements = measurements;
+        let wanted: Vec<&EstimateRecord> = rec.estimates().collect();
+        compare(&mut report, wanted.iter().copied().zip(out.iter()));
+        // Estimates only one side has count as differing.
+        let extra = wanted.len().abs_diff(out.len()) as u64;
+        if extra > 0 && report.first_difference_t_s.is_none() {
+            report.first_difference_t_s = wanted.get(out.len().min(wanted.len())).map(|w| w.t_s).or(out.get(wanted.len()).map(|e| e.t_s));
+        }
+        report.estimates += extra;
+        return Ok((report, out));
+    }
+    let mut out = Vec::new();
+    let mut wanted: Vec<&EstimateRecord> = Vec::new();
+    let mut pending: Option<&MeasurementRecord> = None;
+    for (k, ev) in rec.events.iter().enumerate() {
+        match ev {
+            Event::Measurement(m) => {
+                if pending.is_some() {
+                    return Err(Error::parse(&rec.source, 0, format!("event {k}: two measurements without an estimate between them (an acquisition's cycles?); replay needs one estimate per measurement")));
+                }
+                pending = Some(m);
+            }
+            Event::Estimate(want) => {
+                let e = match pending.take() {
+                    Some(m) => {
+                        report.measurements += 1;
+                        tracker.apply_measurement(m.t_request_s, &m.measurement)?
+                    }
+                    None if want.kind == StepKind::NoCandidate.code() => tracker.apply_no_candidate(want.ball as usize, want.t_s)?,
+                    None => return Err(Error::parse(&rec.source, 0, format!("event {k}: an estimate of kind {} at t = {} s without its measurement", want.kind, want.t_s))),
+                };
+                wanted.push(want);
+                out.push(EstimateRecord::of(&e, &tracker));
+            }
+        }
+    }
+    compare(&mut report, wanted.into_iter().zip(out.iter()));
+    Ok((report, out))
+}
+
+/// Run `tracker` on `rec` served as a device ([`ReplayDevice`]) through the product loop, as
+/// recorded (acquiring when it acquired); returns the measurements served and the estimates.
+fn replay_as_device(rec: &Recording, tracker: &mut Tracker) -> Result<(u64, Vec<EstimateRecord>)> {
+    struct Collect(Vec<EstimateRecord>);
+    impl hiball_tracking::session::EstimateSink for Collect {
+        fn publish(&mut self, step: &hiball_tracking::session::Step<'_>) -> Result<()> {
+            self.0.push(EstimateRecord::of(step.estimate, step.tracker));
+            Ok(())
+        }
+    }
+    let mut device = ReplayDevice::new(rec);
+    let opts = hiball_tracking::session::SessionOptions {
+        duration_s: f64::INFINITY,
+        real_time: false,
+        use_acquisition: rec.metadata.acquire.is_some(),
+        acquire: rec.metadata.acquire.clone().unwrap_or_default(),
+    };
+    let mut sink = Collect(Vec::new());
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    hiball_tracking::session::run(&mut device, tracker, &opts, &mut [&mut sink], &stop, &serde_json::Value::Null)?;
+    Ok((device.served() as u64, sink.0))
+}
+
+/// Compare replayed estimates with the recorded ones, pair by pair, into `report`.
+fn compare<'a>(report: &mut ReplayReport, pairs: impl Iterator<Item = (&'a EstimateRecord, &'a EstimateRecord)>) {
+    let (mut sum_p2, mut sum_a2) = (0.0, 0.0);
+    for (want, got) in pairs {
+        report.estimates += 1;
+        if got.bits_eq(want) {
+            report.identical += 1;
+        } else if report.first_difference_t_s.is_none() {
+            report.first_difference_t_s = Some(want.t_s);
+        }
+        let dp = (0..3).map(|i| (got.position_m[i] - want.position_m[i]).powi(2)).sum::<f64>().sqrt();
+        let da = rotation_between_rad(&got.quat_xyzw, &want.quat_xyzw);
+        sum_p2 += dp * dp;
+        sum_a2 += da * da;
+        report.position_max_m = report.position_max_m.max(dp);
+        report.orientation_max_rad = report.orientation_max_rad.max(da);
+        report.kind_changed += (got.kind != want.kind) as u64;
+        report.locked_recorded += want.locked as u64;
+        report.locked_replayed += got.locked as u64;
+    }
+    if report.estimates > 0 {
+        report.position_rms_m = (sum_p2 / report.estimates as f64).sqrt();
+        report.orientation_rms_rad = (sum_a2 / report.estimates as f64).sqrt();
+    }
+}

@@ -1,0 +1,34 @@
+//! Publishing the tracker's estimates to applications (paper §6.1: the HiBall was read through
+//! VRPN in daily use) and to a live view in the browser.
+//!
+//! - [`wire`] — the VRPN 07.xx message layer: cookie, framing, descriptions, the UDP connection
+//!   request, ping/pong, `vrpn_Tracker` reports. Pure functions, no I/O.
+//! - [`vrpn`] — [`VrpnServer`]: TCP and UDP on one port, both connection modes, bounded
+//!   per-client queues, `publish` from the tracking loop.
+//! - [`ws`], [`http`] — WebSocket framing and handshake (RFC 6455, with its SHA-1 and base64)
+//!   and the little HTTP/1.1 the viewer needs. Pure functions, no I/O.
+//! - [`web`] — [`WebServer`]: HTTP and WebSocket on one port; the viewer's page compiled in
+//!   (`viewer/`), `broadcast` of text messages to bounded per-client queues.
+//! - [`feed`] — [`ViewerFeed`]: the JSON messages the viewer reads (scene, poses at the
+//!   display rate, LED confidence, noise and error).
+//! - [`serve`] — the sinks ([`VrpnSink`], [`RecorderSink`]) that the product loop
+//!   ([`hiball_tracking::session`]) hands every estimate, and [`serve()`], the loop in real time over any
+//!   [`hiball_models::device::Hardware`] with VRPN and an optional recording.
+//!
+//! The server sits at the end of the pipeline: it may use tracker, device and recording types,
+//! never the simulator; nothing depends on it.
+
+pub mod feed;
+pub mod http;
+pub mod led_store;
+pub mod serve;
+pub mod vrpn;
+pub mod web;
+pub mod wire;
+pub mod ws;
+
+pub use feed::{FeedConfig, ViewerFeed};
+pub use led_store::{LedStoreReport, LedStoreSink, SiteCamerasSink};
+pub use serve::{serve, serve_recorded, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
+pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};
+pub use web::{WebConfig, WebServer, WebStats, DEFAULT_HTTP_PORT, WS_PATH};

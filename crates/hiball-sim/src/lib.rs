@@ -1,0 +1,38 @@
+//! The hardware stand-in: a complete simulated lab (paper §6.2.2).
+//!
+//! "Before beginning the simulation, the LED positions are perturbed from their ideal positions by
+//! adding normally distributed error to each axis. Then, for each simulated cycle of operation,
+//! the 'true' poses are updated using the input motion path. [...] the image-plane coordinates of
+//! the LED on the chosen sensor are computed using the camera model for the view [...] These
+//! sensor coordinates are then perturbed based on the sensor noise model (section 6.2.1) using
+//! the distance and angle to the LED." (§6.2.2)
+//!
+//! A [`Lab`] is a ceiling whose *true* LED positions are the design positions plus normal error
+//! per axis, one or more HiBalls each with its own *true* optics ([`hiball_models::ball::TrueOptics`]) and
+//! motion path, and the sensor physics ([`hiball_models::sensor`]). It implements
+//! [`hiball_models::device::Hardware`]: asked to flash an LED and read a view's LEPD, it returns exactly
+//! what real hardware would (raw counts, the chain's reading, strength, timing). The truth — true
+//! poses and true LED positions — is only reachable through [`Lab::truth`], for scoring.
+//!
+//! A lab can also act out [`Faults`]: lenses occluded for a while (a waved hand, a
+//! blackout), dead LEDs, a ceiling panel that moves during the run, wild readings. They happen
+//! inside the simulated hardware; the tracker meets them only through its readings. The nine
+//! fault scenarios ([`Scenario`], [`SCENARIOS`]) script them, with a pass criterion each, and
+//! [`RunLog::metrics`] gives any run's lock figures (acquisitions, time to lock, time unlocked,
+//! largest error while locked).
+
+pub mod bench;
+mod coverage;
+mod faults;
+mod lab;
+mod run;
+mod scenario;
+
+pub use coverage::{views_seeing_leds, Coverage, CoverageOptions};
+pub use faults::{Faults, Occlusion, PanelShift};
+pub use scenario::{run_scenario, scenario_info, scenario_names, table_edge_spot, usable_pairs, visibility, Check, Criteria, Scenario, ScenarioInfo, ScenarioReport, ScenarioRun, SCENARIOS, TABLE_HEIGHT_M, CALIBRATED_MAP_SIGMA_M};
+pub use lab::{Lab, LabConfig, LabTruth, SimBall};
+pub use run::{
+    camera_for, run_closed_loop, run_closed_loop_with, run_closed_loop_with_cameras, session_options, start_for_run, start_tracker, start_tracker_with_cameras, start_unlocked,
+    start_unlocked_with_cameras, CameraChoice, MeanMax, RunLog, RunMetrics, RunOptions, UnlockedInterval,
+};

@@ -1,0 +1,393 @@
+//! The multiple-model SCAAT filter — the paper's future work (§7): "one Kalman filter tuned for
+//! high dynamics and another tuned for little or no motion", chosen "automatically,
+//! continuously, and smoothly". Implemented as an interacting multiple model (IMM) estimator
+//! (Bar-Shalom & Li 1993, §11.6; Blom & Bar-Shalom 1988): `n` SCAAT filters that differ only in
+//! their process noise (each a scale of [`crate::filter::FilterParams`]'s μ), a Markov chain over which model
+//! is in force, and per measurement:
+//!
+//! 1. **Mixing.** From the mode probabilities `μᵢ` and the switching probabilities `πᵢⱼ` over
+//!    the time since the last step (`πᵢᵢ = exp(−δt/τ)`, the rest shared equally), each model `j`
+//!    starts from the mixture `Σᵢ μᵢ|ⱼ (xᵢ, Pᵢ + spread)` of all models' estimates.
+//! 2. **Filtering.** Each model runs its own SCAAT cycle on the one measurement (§5.3); the
+//!    likelihood of the reading under model `j` is `N(r; 0, Sⱼ)`.
+//! 3. **Mode update.** `μⱼ ∝ cⱼ·N(rⱼ; 0, Sⱼ)`, `cⱼ = Σᵢ πᵢⱼ μᵢ`.
+//! 4. **Output.** The moment-matched combination of the models' estimates.
+//!
+//! Orientation: each model keeps its own external quaternion (`world_from_ball.rotation = q·exp(φ)`,
+//! see the module docs). Mixing and combining express every model's orientation as a
+//! body-frame increment from the target model's `q` (`δᵢ = log(q⁻¹ qᵢ exp(φᵢ))`), average in that
+//! tangent space, and leave the increment in the state (the next update folds it). The
+//! covariance is not transported between the models' tangent frames: the models differ by
+//! fractions of a milliradian, far below the filter's linearisation error.
+//!
+//! The LED map is shared (§5.4): only the most dynamic model (the largest scale, its *primary*)
+//! refines the LED; the others use a copy of it, so one reading refines the LED once. A stiff
+//! model would soak its orientation error into each LED it refines (the per-LED filter of §5.4
+//! drops the LED–pose cross-covariance), the failure the tuned variance floor cures for the
+//! tuned model (`tests/scaat.rs`). The outcome reported (and counted, and gated) is the
+//! primary's: the model whose tuning the gate and the lock monitor were set for. The primary is
+//! not mixed (it runs as the single filter would): mixed, an unlikely primary is mostly
+//! re-initialised from the stiffer models — IMM's normal behaviour — and the stiff state it
+//! inherits soaks into the LEDs it refines (measured: the learned map helped half as much).
+//!
+//! With one model (`noise_scales = [1]`) this is exactly the paper's single SCAAT filter, bit for
+//! bit.
+
+use nalgebra::{Isometry3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
+
+use hiball_models::ball::CameraModel;
+use crate::filter::{LedEstimate, Observation, ScaatFilter, UpdateOutcome, UpdateStats, STATE_DIM};
+use hiball_models::{Error, Result};
+
+type State = SVector<f64, STATE_DIM>;
+type Cov = SMatrix<f64, STATE_DIM, STATE_DIM>;
+
+/// Most models a [`MultipleModelFilter`] runs.
+pub const MAX_MODELS: usize = 4;
+
+/// The multiple-model filter's tunables.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MultipleModelParams {
+    /// Process-noise scale of each model, relative to [`crate::filter::FilterParams`]'s μ
+    /// (position and orientation alike); 1 to [`MAX_MODELS`] models; `[1]` is the paper's single
+    /// filter ([`MultipleModelParams::single`]). Default `[1, 0.1, 0.01]`: the tuned model and
+    /// two stiffer ones, ten and a hundred times, for slow motion and stillness.
+    ///
+    /// Session 5 added the ×0.01 model, for the issue-4 scenarios. With `[1, 0.1]`, 359 of 360
+    /// scenario runs passed (seeds 1-40). `crawl` seed 24 was 5.66 mm off while locked, a 3σ
+    /// excursion of a ball 2.6 m below the LEDs. With `[1, 0.1, 0.01]` all 360 pass
+    /// (`scenario_probe NAME SEED`). Largest locked errors over seeds 1-40, before → after:
+    /// crawl 5.66 → 3.74 mm, occlusion 4.60 → 4.04, table-edge 4.46 → 4.68, lean 3.99 → 4.26,
+    /// cold-start 2.87 → 2.09 mm. It stays honest: the mean position NEES of locked estimates is
+    /// 1.89 on crawl, 1.19 on occlusion and 2.15 on lean, against 3 for an exact covariance
+    /// (`examples/few_view_consistency.rs`).
+    ///
+    /// On the built-in paths (`examples/path_compare.rs`, seeds 1-3, 20 s, design map), position
+    /// RMSE before → after: still 1.83 → 1.65 mm, slow 0.69 → 0.71, walk 0.76 → 0.73,
+    /// vigorous 0.76 → 0.89 mm. That is about 30 % more time per estimate (14 → 17-24 µs, one
+    /// run). `hiball demo` shows the same picture: RMSE and noise drop (walk 0.94 → 0.88 mm,
+    /// noise 0.154 → 0.129 mm), while the peak error rises (walk 3.26 → 4.20 mm, vigorous
+    /// 2.99 → 4.31 mm). The stiff models lag sharp turns.
+    ///
+    /// `[1, 0.1]` against `[1]` (
+    /// `examples/path_compare.rs`, seeds 1-3, 20 s, design map, pose–LED correlations kept):
+    /// position RMSE still 1.83 vs 2.16 mm, slow 0.69 vs 0.81, walk 0.76 vs 0.75, vigorous 0.76
+    /// vs 0.77 mm; `crawl` passes on seeds 1-5 (the single filter reaches 5.4-5.5 mm on seeds 1
+    /// and 4). `[1, 0.03, 1e-4]` ([`MultipleModelParams::moving_slow_still`])
+    /// is better still but worse on `slow` (1.08 mm): its stiffest model lags a swaying head.
+    /// What the two models did, measured (`examples/mode_probe.rs`, `walk` at ≈ 1 m/s; the
+    /// `table-edge` probe turning at ≈ 80°/s): the ×0.1 model held over 99 % of the
+    /// probability throughout — the tuned μ (§6.2.3) is looser than the readings' likelihood
+    /// asks for; the tuning bought autocalibration's convergence with it. So in effect the
+    /// estimate came from the stiffer model while the unmixed ×1 model learned the LEDs; the
+    /// switching machinery was not seen to hand over on these paths. (Not yet measured with
+    /// the third model.)
+    pub noise_scales: Vec<f64>,
+    /// Mean time a model stays in force, seconds: the probability of switching away within `δt`
+    /// is `1 − exp(−δt/τ)`. Default 1.0, chosen: people change between moving and holding still
+    /// on the scale of a second.
+    pub mean_sojourn_s: f64,
+    /// No mode probability falls below this (so a model can always win back). Default 1e-4.
+    pub min_probability: f64,
+}
+
+impl Default for MultipleModelParams {
+    fn default() -> Self {
+        MultipleModelParams { noise_scales: vec![1.0, 0.1, 0.01], mean_sojourn_s: 1.0, min_probability: 1e-4 }
+    }
+}
+
+impl MultipleModelParams {
+    /// The single-model filter: the paper's SCAAT filter, bit for bit.
+    pub fn single() -> Self {
+        MultipleModelParams { noise_scales: vec![1.0], ..Self::default() }
+    }
+    /// Three models: the tuned one (×1), slow motion (×0.03), at rest (×1e-4). Not the default:
+    /// on the built-in `slow` path its position RMSE is 1.08 mm against 0.68 mm for `[1, 0.1]`
+    /// (same study),
+    /// and while a probe lies with 3-4 LEDs in view its still model is over-confident
+    /// (`table-edge`: errors 4.4-4.9 √3σ). Its mode probabilities favour the stiffer models even
+    /// while walking at 1 m/s (`examples/mode_probe.rs`): the tuned measurement-variance floor
+    /// blunts the likelihoods.
+    pub fn moving_slow_still() -> Self {
+        MultipleModelParams { noise_scales: vec![1.0, 0.03, 1e-4], ..Self::default() }
+    }
+    /// Check every field; the error names it.
+    pub fn validate(&self) -> Result<()> {
+        let n = self.noise_scales.len();
+        if n == 0 || n > MAX_MODELS {
+            return Err(Error::invalid("multiple_model.noise_scales", format!("needs 1 to {MAX_MODELS} models, got {n}")));
+        }
+        if let Some(s) = self.noise_scales.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
+            return Err(Error::invalid("multiple_model.noise_scales", format!("every scale must be finite and > 0, got {s}")));
+        }
+        if !(self.mean_sojourn_s.is_finite() && self.mean_sojourn_s > 0.0) {
+            return Err(Error::invalid("multiple_model.mean_sojourn_s", format!("must be finite and > 0, got {}", self.mean_sojourn_s)));
+        }
+        if !(self.min_probability >= 0.0 && self.min_probability * (n as f64) < 1.0) {
+            return Err(Error::invalid("multiple_model.min_probability", format!("must be in [0, 1/models), got {}", self.min_probability)));
+        }
+        Ok(())
+    }
+}
+
+/// The interacting-multiple-model SCAAT filter (see the module docs).
+#[derive(Debug, Clone)]
+pub struct MultipleModelFilter {
+    models: Vec<ScaatFilter>,
+    probabilities: Vec<f64>,
+    params: MultipleModelParams,
+    stats: UpdateStats,
+    /// The combined estimate: reference quaternion, state (with the increment), covariance.
+    combined: (UnitQuaternion<f64>, State, Cov),
+    last_mahalanobis2: Option<f64>,
+    /// The model that refines the LED and whose outcome is reported: the one with the largest
+    /// process noise (see the module docs).
+    primary: usize,
+}
+
+/// Model `i`'s estimate expressed from reference quaternion `q_ref`: the state with its
+/// increment replaced by `log(q_ref⁻¹ · qᵢ · exp(φᵢ))`.
+fn relative_state(model: &ScaatFilter, q_ref: &UnitQuaternion<f64>) -> State {
+    let mut x = *model.state();
+    let phi: Vector3<f64> = x.fixed_rows::<3>(6).into();
+    let r = model.external_quaternion() * UnitQuaternion::from_scaled_axis(phi);
+    let delta = (q_ref.inverse() * r).scaled_axis();
+    x.fixed_rows_mut::<3>(6).copy_from(&delta);
+    x
+}
+
+/// The weighted mixture (mean, covariance with spread) of `models` from `q_ref`.
+fn mixture<'a>(models: impl Iterator<Item = (&'a ScaatFilter, f64)> + Clone, q_ref: &UnitQuaternion<f64>) -> (State, Cov) {
+    let xs: Vec<(State, f64, &ScaatFilter)> = models.map(|(m, w)| (relative_state(m, q_ref), w, m)).collect();
+    let mean: State = xs.iter().fold(State::zeros(), |acc, (x, w, _)| acc + x * *w);
+    let cov: Cov = xs.iter().fold(Cov::zeros(), |acc, (x, w, m)| {
+        let d = x - mean;
+        acc + (m.covariance() + d * d.transpose()) * *w
+    });
+    (mean, cov)
+}
+
+impl MultipleModelFilter {
+    /// The filter whose models all start from `filter`'s estimate, with its process noise
+    /// scaled by each of `params.noise_scales`, equally probable.
+    pub fn new(filter: ScaatFilter, params: &MultipleModelParams) -> Result<Self> {
+        params.validate()?;
+        let models: Vec<ScaatFilter> = params.noise_scales.iter().map(|&s| if s == 1.0 { filter.clone() } else { filter.with_noise_scale(s) }).collect();
+        let n = models.len();
+        let combined = (*filter.external_quaternion(), *filter.state(), *filter.covariance());
+        // Every model starts as `filter`: the combined estimate is its, exactly (a recording's
+        // initial pose and covariance rebuild the same tracker bit for bit).
+        let primary = (0..n).max_by(|&a, &b| params.noise_scales[a].total_cmp(&params.noise_scales[b])).unwrap_or(0);
+        Ok(MultipleModelFilter { models, probabilities: vec![1.0 / n as f64; n], params: params.clone(), stats: UpdateStats::default(), combined, last_mahalanobis2: None, primary })
+    }
+
+    /// The models' probabilities (in the order of [`MultipleModelParams::noise_scales`]).
+    pub fn mode_probabilities(&self) -> &[f64] {
+        &self.probabilities
+    }
+    /// The models.
+    pub fn models(&self) -> &[ScaatFilter] {
+        &self.models
+    }
+    /// The multiple-model parameters in force.
+    pub fn multiple_model_params(&self) -> &MultipleModelParams {
+        &self.params
+    }
+    /// The (first model's) filter parameters.
+    pub fn params(&self) -> &crate::filter::FilterParams {
+        self.models[0].params()
+    }
+    /// Time of the last step, seconds.
+    pub fn time_s(&self) -> f64 {
+        self.models[0].time_s()
+    }
+    /// Counters by outcome (the primary model's outcome of each reading).
+    pub fn stats(&self) -> &UpdateStats {
+        &self.stats
+    }
+    /// The primary model's recent gate-rejection rate (its gate is the one reported).
+    pub fn recent_gate_rejection_rate(&self) -> f64 {
+        self.models[self.primary].recent_gate_rejection_rate()
+    }
+    /// The combined estimate of `world_from_ball`.
+    pub fn world_from_ball(&self) -> Isometry3<f64> {
+        let (q, x, _) = &self.combined;
+        let phi: Vector3<f64> = x.fixed_rows::<3>(6).into();
+        Isometry3::from_parts(Translation3::from(Vector3::new(x[0], x[1], x[2])), q * UnitQuaternion::from_scaled_axis(phi))
+    }
+    /// Combined velocity, world frame, m/s.
+    pub fn velocity_m_per_s(&self) -> Vector3<f64> {
+        self.combined.1.fixed_rows::<3>(3).into()
+    }
+    /// Combined angular velocity, ball frame, rad/s.
+    pub fn angular_velocity_rad_per_s(&self) -> Vector3<f64> {
+        self.combined.1.fixed_rows::<3>(9).into()
+    }
+    /// The combined 12×12 covariance (the models' covariances plus their spread).
+    pub fn covariance(&self) -> &SMatrix<f64, STATE_DIM, STATE_DIM> {
+        &self.combined.2
+    }
+    /// The squared Mahalanobis distance of the last reading under the primary model (`None`
+    /// when it was not updated).
+    pub fn last_mahalanobis2(&self) -> Option<f64> {
+        self.last_mahalanobis2
+    }
+
+    fn most_probable(&self) -> usize {
+        (0..self.models.len()).max_by(|&a, &b| self.probabilities[a].total_cmp(&self.probabilities[b])).unwrap_or(0)
+    }
+
+    /// Moment-matched combination from the most probable model's quaternion.
+    fn combine(&mut self) {
+        let k = self.most_probable();
+        let q = *self.models[k].external_quaternion();
+        if self.models.len() == 1 {
+            self.combined = (q, *self.models[0].state(), *self.models[0].covariance());
+            return;
+        }
+        let (x, p) = mixture(self.models.iter().zip(self.probabilities.iter().copied()), &q);
+        self.combined = (q, x, 0.5 * (p + p.transpose()));
+    }
+
+    /// Time update of every model to `t_s`.
+    pub fn predict(&mut self, t_s: f64) {
+        for m in &mut self.models {
+            m.predict(t_s);
+        }
+        self.combine();
+    }
+
+    /// Let an LED estimate's covariance grow by the LED random walk over `dt_s` (§5.4).
+    pub fn age_led(&self, led: &mut LedEstimate, dt_s: f64) {
+        self.models[0].age_led(led, dt_s);
+    }
+
+    /// Forget every model's kept pose–LED cross-covariances (the LED map was replaced).
+    pub fn forget_led_correlations(&mut self) {
+        for m in &mut self.models {
+            m.forget_led_correlations();
+        }
+    }
+
+    /// One IMM cycle for one measurement (see the module docs); `refine_led` as in
+    /// [`ScaatFilter::update_with`], applied by the primary model only.
+    pub fn update_with(&mut self, obs: &Observation, camera: &CameraModel, led: &mut LedEstimate, lepd_half_side_m: f64, refine_led: bool) -> UpdateOutcome {
+        self.update_impl(obs, camera, None, led, lepd_half_side_m, refine_led)
+    }
+
+    /// [`MultipleModelFilter::update_with`] for a reading of LED number `led_id`
+    /// ([`ScaatFilter::update_led`]: each model keeps its own pose–LED cross-covariances).
+    pub fn update_led(&mut self, obs: &Observation, camera: &CameraModel, led_id: u32, led: &mut LedEstimate, lepd_half_side_m: f64, refine_led: bool) -> UpdateOutcome {
+        self.update_impl(obs, camera, Some(led_id), led, lepd_half_side_m, refine_led)
+    }
+
+    fn update_impl(&mut self, obs: &Observation, camera: &CameraModel, led_id: Option<u32>, led: &mut LedEstimate, lepd_half_side_m: f64, refine_led: bool) -> UpdateOutcome {
+        let step = |m: &mut ScaatFilter, led: &mut LedEstimate, refine: bool| match led_id {
+            Some(id) => m.update_led(obs, camera, id, led, lepd_half_side_m, refine),
+            None => m.update_with(obs, camera, led, lepd_half_side_m, refine),
+        };
+        let n = self.models.len();
+        if n == 1 {
+            let before = self.models[0].stats().led_reopens;
+            let out = step(&mut self.models[0], led, refine_led);
+            self.note(out, self.models[0].stats().led_reopens - before);
+            self.combine();
+            return out;
+        }
+        // 1. Mixing over the time since the last step.
+        let dt = (obs.t_s - self.time_s()).max(0.0);
+        let stay = if dt.is_finite() { (-dt / self.params.mean_sojourn_s).exp() } else { 0.0 };
+        let leave = (1.0 - stay) / (n - 1) as f64;
+        let pi = |i: usize, j: usize| if i == j { stay } else { leave };
+        let c: Vec<f64> = (0..n).map(|j| (0..n).map(|i| pi(i, j) * self.probabilities[i]).sum()).collect();
+        if leave > 0.0 {
+            let mixed: Vec<(UnitQuaternion<f64>, State, Cov)> = (0..n)
+                .map(|j| {
+                    let q = *self.models[j].external_quaternion();
+                    let w = (0..n).map(|i| pi(i, j) * self.probabilities[i] / c[j]);
+                    let (x, p) = mixture(self.models.iter().zip(w), &q);
+                    (q, x, p)
+                })
+                .collect();
+            // The primary is not mixed: it runs as the paper's single filter would, so the LEDs it
+            // refines are refined from its own estimate. (Mixed, an unlikely primary is mostly
+            // re-initialised from the stiffer models — IMM's normal behaviour — and the stiff
+            // state it inherits soaks into the LEDs it refines: the learned map got worse.)
+            for (j, (m, (q, x, p))) in self.models.iter_mut().zip(mixed).enumerate() {
+                if j != self.primary {
+                    m.set_moments(q, &x, &p);
+                }
+            }
+        }
+        // 2. Each model's SCAAT cycle; the primary — the most dynamic model — refines the LED.
+        let primary = self.primary;
+        let led_before = *led;
+        let mut outcome = None;
+        let mut reopens = 0;
+        for j in (0..n).filter(|&j| j != primary).chain(std::iter::once(primary)) {
+            if j == primary {
+                let before = self.models[j].stats().led_reopens;
+                outcome = Some(step(&mut self.models[j], led, refine_led));
+                reopens = self.models[j].stats().led_reopens - before;
+            } else {
+                let mut copy = *led;
+                step(&mut self.models[j], &mut copy, false);
+            }
+        }
+        let outcome = outcome.unwrap_or(UpdateOutcome::Rejected(crate::filter::Rejection::InvalidInput));
+        // The primary refined the LED: what the other models kept of its correlation with their
+        // pose refers to an estimate that is gone.
+        if let Some(id) = led_id {
+            if led.updates != led_before.updates || led.position_m != led_before.position_m {
+                for (j, m) in self.models.iter_mut().enumerate() {
+                    if j != primary {
+                        m.forget_led_correlation(id);
+                    }
+                }
+            }
+        }
+        // 3. Mode probabilities from the likelihoods (each d² capped at the gate, so that one
+        // wild reading cannot swing the modes).
+        let gate = self.models[primary].params().gate_chi2;
+        let innov: Option<Vec<(f64, f64)>> = self.models.iter().map(|m| m.last_innovation()).collect();
+        let mut post: Vec<f64> = c.clone();
+        if let Some(innov) = innov {
+            let ll: Vec<f64> = innov.iter().map(|&(d2, ln_det)| -0.5 * d2.min(gate) - 0.5 * ln_det).collect();
+            let top = ll.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            if top.is_finite() {
+                for j in 0..n {
+                    post[j] = c[j] * (ll[j] - top).exp();
+                }
+            }
+        }
+        let floor = self.params.min_probability;
+        let total: f64 = post.iter().sum();
+        if total.is_finite() && total > 0.0 {
+            for p in &mut post {
+                *p = (*p / total).max(floor);
+            }
+            let total: f64 = post.iter().sum();
+            for p in &mut post {
+                *p /= total;
+            }
+            self.probabilities = post;
+        }
+        self.note(outcome, reopens);
+        self.combine();
+        outcome
+    }
+
+    fn note(&mut self, outcome: UpdateOutcome, reopens: u64) {
+        self.last_mahalanobis2 = None;
+        match outcome {
+            UpdateOutcome::Updated { mahalanobis2 } => {
+                self.stats.updates += 1;
+                self.last_mahalanobis2 = Some(mahalanobis2);
+            }
+            UpdateOutcome::Rejected(r) => self.stats.count(r),
+        }
+        self.stats.led_reopens += reopens;
+    }
+}
