@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 import hiball
 from hiball.ceiling import Ceiling, PulseGuard, radiant_intensity_w_per_sr
 
-DATA = Path(__file__).resolve().parent.parent / "crates" / "hiball-core" / "data"
+DATA = Path(__file__).resolve().parent.parent / "crates" / "hiball-models" / "data"
 
 
 @pytest.fixture(scope="module")

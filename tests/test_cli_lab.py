@@ -15,7 +15,7 @@ from hiball.ceiling import Ceiling
 from hiball.commands import lab as lab_cmd
 from hiball.plots import clip_polygon_to_box
 
-DATA = Path(__file__).resolve().parents[1] / "crates" / "hiball-core" / "data"
+DATA = Path(__file__).resolve().parents[1] / "crates" / "hiball-models" / "data"
 PANEL_AREA_M2 = 0.61**2
 
 

@@ -139,7 +139,7 @@ def test_one_pose_path_error_names_the_file(tmp_path):
 def test_simulate_takes_a_layout_file(tmp_path):
     from pathlib import Path
 
-    layout = Path(__file__).resolve().parents[1] / "crates" / "hiball-core" / "data" / "rectangle.toml"
+    layout = Path(__file__).resolve().parents[1] / "crates" / "hiball-models" / "data" / "rectangle.toml"
     r = _cli("simulate", "--layout", str(layout), "--duration", "1", "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     on_layout = json.loads(r.stdout)

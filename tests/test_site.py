@@ -72,7 +72,7 @@ def test_init_refuses_a_non_empty_directory_and_writes_nothing(tmp_path):
 
 
 def test_init_with_a_layout_file_and_force(tmp_path):
-    layout = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "crates", "hiball-core", "data", "rectangle.toml")
+    layout = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "crates", "hiball-models", "data", "rectangle.toml")
     d = tmp_path / "rect"
     d.mkdir()
     (d / "old").write_text("x")

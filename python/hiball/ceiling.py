@@ -2,7 +2,7 @@
 
 The ceiling is a set of infrared LEDs in 61 cm panels (4 strips x 8 LEDs, periods 7.6 cm and
 15.2 cm) or LED strips, described by a TOML layout file (format: the doc comment of the Rust
-``hiball::ceiling::layout`` module, or ``crates/hiball-core/data/example_layout.toml``).
+``hiball::ceiling::layout`` module, or ``crates/hiball-models/data/example_layout.toml``).
 
 - :class:`Ceiling` — ``Ceiling.unc_default()`` (the built-in L-shaped UNC lab, 3,008 LEDs),
   ``Ceiling.from_file(path)``, ``Ceiling.from_toml(text, name)``, ``Ceiling.rectangle(...)``;

@@ -1,6 +1,6 @@
 """Sites: what a real installation keeps on disk, in one directory (parsed and checked in Rust,
 ``hiball::site``; every key of ``site.toml`` is documented in
-``crates/hiball-core/data/example_site.toml``)::
+``crates/hiball-io/data/example_site.toml``)::
 
     mysite/
       site.toml             the ceiling layout, the balls and their names, tracker, acquisition,
@@ -62,7 +62,7 @@ def identity_warnings(path: str | os.PathLike[str], expected_json: str, what: st
 
 def _site_toml(name: str, layout: str, seed: int, balls: list[dict[str, str]], tuning: str | None) -> str:
     lines = [
-        "# A hiball site (every key: crates/hiball-core/data/example_site.toml).",
+        "# A hiball site (every key: crates/hiball-io/data/example_site.toml).",
         "version = 1",
         f"name = {json.dumps(name)}",
         f"layout = {json.dumps(layout)}",

@@ -39,7 +39,7 @@ run. The optimizer makes a small adjustment to the parameters and the process is
   :func:`hiball.lab.tracker_config` fragment; ``hiball simulate --tuning FILE`` loads it
   (:func:`load_tuning`). The shipped defaults of the Rust ``FilterParams`` are the result of
   ``hiball tune`` with its defaults, rounded to four significant figures: that file,
-  ``crates/hiball-core/data/tuning.json``, is compiled into the Rust core, which reads its
+  ``crates/hiball-tracking/data/tuning.json``, is compiled into the Rust core, which reads its
   defaults from it (:data:`SHIPPED_TUNING_JSON` is its text), with its training and held-out
   figures.
 - **Measured** (``hiball tune --holdout head,fr1_xyz,room1,walk --holdout-seeds 11,12

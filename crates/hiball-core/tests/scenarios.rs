@@ -252,7 +252,7 @@ fn every_scenario_on_every_seed() {
 /// (seed 1): locked within 1 s of each entry into the LEDs' reach, never more than 5 mm off,
 /// never marked locked while no view sees an LED, and reported not tracked there. Every scenario
 /// starts so now: from nothing.
-/// `cargo run --release -p hiball-core --example scenario_seeds -- walk-in 1-20` prints the time
+/// `cargo run --release -p hiball-eval --example scenario_seeds -- walk-in 1-20` prints the time
 /// to lock after each entry.
 #[test]
 fn walk_in() {

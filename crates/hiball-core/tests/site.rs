@@ -192,7 +192,7 @@ fn kill_child() {
 #[cfg(unix)]
 #[test]
 fn sigkill_during_saves_never_loses_the_map() {
-    // 50 kills here; `cargo run --release -p hiball-core --example led_store_kill -- 1000` is the
+    // 50 kills here; `cargo run --release -p hiball-eval --example led_store_kill -- 1000` is the
     // full figure.
     let d = scratch("kill");
     let exe = std::env::current_exe().unwrap();

@@ -2,7 +2,7 @@
 //! simulator calls for every LED and view) and the camera model's `ideal_from_measured` and
 //! `project` (what the tracker calls per measurement). Seeded inputs.
 //!
-//! Run: `cargo bench -p hiball-core --bench ball -- --warm-up-time 1 --measurement-time 3`
+//! Run: `cargo bench -p hiball-eval --bench ball -- --warm-up-time 1 --measurement-time 3`
 use criterion::{criterion_group, criterion_main, Criterion};
 use hiball::ball::{CameraModel, HiBall, TrueOptics, ViewId};
 use nalgebra::Point3;

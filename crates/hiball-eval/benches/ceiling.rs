@@ -3,7 +3,7 @@
 //! is queried on the UNC lab (3,008 LEDs) and on a synthetic 1,000,000-LED ceiling; the time
 //! should not grow with the ceiling's size.
 //!
-//! Run: `cargo bench --bench ceiling -- --warm-up-time 1 --measurement-time 3`
+//! Run: `cargo bench -p hiball-eval --bench ceiling -- --warm-up-time 1 --measurement-time 3`
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use hiball::ceiling::{Ceiling, LedId};

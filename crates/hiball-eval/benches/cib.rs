@@ -10,7 +10,7 @@
 //! (interleaved, §4.3), each read with view `k mod 26` at 1 A and 4 integrations, so no LED is
 //! flashed again within its duty cycle. One iteration = 256 measurements.
 //!
-//! Run: `cargo bench -p hiball-core --bench cib -- --warm-up-time 1 --measurement-time 3`
+//! Run: `cargo bench -p hiball-eval --bench cib -- --warm-up-time 1 --measurement-time 3`
 use std::net::TcpListener;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -9,7 +9,7 @@
 //! no LED is flashed again before its duty cycle allows (§4.2). Criterion's throughput line gives
 //! measurements per second.
 //!
-//! Run: `cargo bench -p hiball-core --bench lab -- --warm-up-time 1 --measurement-time 3`
+//! Run: `cargo bench -p hiball-eval --bench lab -- --warm-up-time 1 --measurement-time 3`
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use hiball::ball::ViewId;
 use hiball::ceiling::{Ceiling, LedId};

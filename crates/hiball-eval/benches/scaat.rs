@@ -15,7 +15,7 @@
 //! `500 µs / median` and `100 µs / median` (criterion writes the median to
 //! `target/criterion/scaat/<bench>/new/estimates.json`).
 //!
-//! Run: `cargo bench -p hiball-core --bench scaat -- --warm-up-time 1 --measurement-time 3`
+//! Run: `cargo bench -p hiball-eval --bench scaat -- --warm-up-time 1 --measurement-time 3`
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use hiball::ball::{CameraModel, HiBall, ViewId};
 use hiball::ceiling::Ceiling;

@@ -1,7 +1,7 @@
 //! Per-measurement cost of the measurement chain: one simulated dark-light-dark reading
 //! (`simulate_reading`) and the host's interpretation of it (`interpret`), seeded.
 //!
-//! Run: `cargo bench --bench sensor -- --warm-up-time 1 --measurement-time 3`
+//! Run: `cargo bench -p hiball-eval --bench sensor -- --warm-up-time 1 --measurement-time 3`
 use criterion::{criterion_group, criterion_main, Criterion};
 use hiball::sensor::{interpret, simulate_reading, Agc, LedDrive, SensorParams, Spot};
 use rand::SeedableRng;

@@ -11,7 +11,7 @@
 //! (and of recording, with `--record FILE.mcap`, which records as `hiball serve --record` does).
 //!
 //! ```sh
-//! cargo run --release -p hiball-core --example bench_latency -- [--clients 1,4,16] [--duration 3] [--record FILE.mcap] [--json]
+//! cargo run --release -p hiball-eval --example bench_latency -- [--clients 1,4,16] [--duration 3] [--record FILE.mcap] [--json]
 //! ```
 
 use std::io::{Read, Write};

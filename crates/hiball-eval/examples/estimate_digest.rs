@@ -1,6 +1,6 @@
 //! A digest of a closed-loop run's estimates (every bit of time, pose, step kind and lock), to
 //! check that a change to the loop leaves the estimates bit for bit the same:
-//! `cargo run --release -p hiball-core --example estimate_digest -- [PATH] [SECONDS] [SEED]`.
+//! `cargo run --release -p hiball-eval --example estimate_digest -- [PATH] [SECONDS] [SEED]`.
 //! Prints one line per start (the perturbed true pose, and a cold start with acquisition).
 
 use hiball::ceiling::Ceiling;

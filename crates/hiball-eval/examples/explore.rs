@@ -1,5 +1,5 @@
 //! A quick closed-loop run printed to the terminal, for development: `cargo run --release
-//! --example explore -p hiball-core -- walk 10` (path name, seconds). The product is `hiball simulate`.
+//! --example explore -p hiball-eval -- walk 10` (path name, seconds). The product is `hiball simulate`.
 
 use hiball::ceiling::Ceiling;
 use hiball::motion::{generated_path, Room};

@@ -1,6 +1,6 @@
 //! How well can a ball that sees only a few LEDs know its pose? For development of the
 //! `table-edge` scenario: `cargo run --release --example few_led_geometry -p
-//! hiball-core -- [seed]`.
+//! hiball-eval -- [seed]`.
 //!
 //! For candidate still poses it lists the (view, LED) pairs the selection could use (as
 //! `sim::visibility`), linearises the pinhole projection in the pose (position, body-frame

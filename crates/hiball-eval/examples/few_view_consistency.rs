@@ -3,7 +3,7 @@
 //! blackout every lens except one is blocked from 2.0 s to 2.3 s. Prints the mean position NEES
 //! `eᵀ P⁻¹ e` (3 when the covariance is honest) of the combined estimate at lags after the
 //! hands come, over all trials, and the share of estimates more than 5 mm off.
-//! `cargo run --release --example few_view_consistency -p hiball-core -- TRIALS [MAP_SIGMA_M]`.
+//! `cargo run --release --example few_view_consistency -p hiball-eval -- TRIALS [MAP_SIGMA_M]`.
 //! Environment: `CORR=N`, `NO_AUTOCAL`, `MM_SCALES=1,0.1`.
 use hiball::ceiling::Ceiling;
 use hiball::filter::LedDatabase;

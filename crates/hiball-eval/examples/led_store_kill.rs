@@ -2,7 +2,7 @@
 //! process kills it at random moments and checks after every kill that the current map loads and
 //! is no worse than before (the harness: `tests/support/kill_saver.rs`).
 //!
-//!     cargo run --release -p hiball-core --example led_store_kill -- [KILLS] [SEED]
+//!     cargo run --release -p hiball-eval --example led_store_kill -- [KILLS] [SEED]
 //!
 //! Prints the number of kills, how many landed mid-write, and how many left a good map.
 

@@ -1,5 +1,5 @@
 //! Development probe: the multiple-model filter's mode probabilities along a built-in path.
-//! `cargo run --release --example mode_probe -p hiball-core -- PATH SECONDS SCALES [TAU]`
+//! `cargo run --release --example mode_probe -p hiball-eval -- PATH SECONDS SCALES [TAU]`
 use hiball::ceiling::Ceiling;
 use hiball::device::Hardware;
 use hiball::motion::{generated_path, Room};

@@ -1,7 +1,7 @@
 //! Development probe: position / orientation RMSE (after 1 s) of the closed loop on the built-in
 //! paths, seeds 1-3, 20 s, from the design LED map, with tunables from the environment
 //! (`CORR` = correlated_leds, `MM` = multiple-model scales, `MAX_STD` = lock σ limit).
-//! `cargo run --release --example path_compare -p hiball-core`
+//! `cargo run --release --example path_compare -p hiball-eval`
 use hiball::ceiling::Ceiling;
 use hiball::motion::{generated_path, Room};
 use hiball::sim::{run_closed_loop, Lab, LabConfig, RunOptions};

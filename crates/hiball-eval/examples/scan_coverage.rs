@@ -2,7 +2,7 @@
 //! that the central LEPD sees? For random upright-ish poses at standing height under the UNC
 //! ceiling: the LEDs each central view sees (true optics), and for each of the `stride` sweep
 //! offsets whether it contains one of them. `cargo run --release --example scan_coverage -p
-//! hiball-core -- [STRIDE] [HEIGHT_M]`.
+//! hiball-eval -- [STRIDE] [HEIGHT_M]`.
 use hiball::acquire::central_views;
 use hiball::ball::CameraModel;
 use hiball::ceiling::Ceiling;

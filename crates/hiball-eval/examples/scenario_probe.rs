@@ -1,5 +1,5 @@
 //! Development probe: run a scenario with overridden tunables, print figures.
-//! `cargo run --release --example scenario_probe -p hiball-core -- NAME SEEDS [MU_P MU_O FLOOR_M2 [INIT_P_M INIT_PHI_RAD]]`
+//! `cargo run --release --example scenario_probe -p hiball-eval -- NAME SEEDS [MU_P MU_O FLOOR_M2 [INIT_P_M INIT_PHI_RAD]]`
 //! (SEEDS comma-separated). Environment: `MM_SCALES=1,0.1` multiple-model scales, `MM_TAU`
 //! sojourn s, `CORR=N` correlated LEDs, `MAX_STD=m` lock σ bound, `NO_LOSS` never drop lock,
 //! `NO_AUTOCAL`, `GEOM_MAX=m` / `GEOM_WIN=s` the geometry criterion (1e9: computed, never

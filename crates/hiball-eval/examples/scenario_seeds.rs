@@ -1,7 +1,7 @@
 //! Figure printer: run scenarios over seeds and print one line per run — passed or not, the
 //! largest locked error, the first lock, the relock after each time the LEDs came back (for
 //! `walk-in`: the time to lock after each entry into the LEDs' reach) and any failed check.
-//! `cargo run --release -p hiball-core --example scenario_seeds -- NAMES FROM-TO`
+//! `cargo run --release -p hiball-eval --example scenario_seeds -- NAMES FROM-TO`
 //! (NAMES comma-separated scenario names or `all`; e.g. `walk-in 1-20`). Environment: `DETAIL`
 //! prints every check, the locked estimates over 5 mm off and every acquisition; `ACQ_MAX_S=s`
 //! overrides `AcquireParams::max_duration_s`.

@@ -1,5 +1,5 @@
 //! Development probe: how many views of the `walk-in` ball see LEDs along its path (every 0.25 s).
-//! `cargo run --release -p hiball-core --example walk_in_reach -- SEED`
+//! `cargo run --release -p hiball-eval --example walk_in_reach -- SEED`
 fn main() {
     if std::env::args().nth(1).as_deref() == Some("beyond") {
         beyond();

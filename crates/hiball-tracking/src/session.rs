@@ -1,6 +1,6 @@
 //! The product loop (paper §5.3, §5.5, §6.1): one [`Tracker`] driving any
-//! [`Hardware`] — the simulated lab, an interface board over a link ([`crate::cib::CibHost`]) or
-//! a recording served again ([`crate::record::ReplayDevice`]) — with every estimate handed to a
+//! [`Hardware`] — the simulated lab, an interface board over a link (`hiball_io::cib::CibHost`) or
+//! a recording served again (`hiball_io::record::ReplayDevice`) — with every estimate handed to a
 //! list of sinks ([`EstimateSink`]: VRPN, the live viewer, a recorder, a run log).
 //!
 //! Each cycle: every ball that [`Tracker::needs_acquisition`] is (re)acquired first (§5.5), then

@@ -7,7 +7,7 @@
 
 ``init`` makes a site for the simulated lab: the ceiling, one to four HiBalls each calibrated on
 the simulated bench (§5.1), the shipped tuning, and ``site.toml`` describing them (every key:
-``crates/hiball-core/data/example_site.toml``). ``show`` checks every file of a site and
+``crates/hiball-io/data/example_site.toml``). ``show`` checks every file of a site and
 summarises it; a bad file is one error line naming the file, the line and the key (exit 2).
 """
 

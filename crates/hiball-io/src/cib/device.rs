@@ -1,5 +1,5 @@
 //! The device side of the CIB protocol: [`CibDevice`] wraps any [`Hardware`] (the simulated
-//! [`crate::sim::Lab`], or a real board's driver) and speaks the protocol over a byte stream,
+//! `hiball_sim::Lab`, or a real board's driver) and speaks the protocol over a byte stream,
 //! so the simulator can run as a process of its own (`hiball cib-device`).
 //!
 //! It executes MEASURE and WAIT requests exactly once and in sequence order (go-back-N): a

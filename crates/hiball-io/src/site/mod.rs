@@ -13,7 +13,7 @@
 //!   leds.rejected-*.json   candidates the consistency check found worse, kept aside
 //! ```
 //!
-//! Every key of `site.toml` is documented in `crates/hiball-core/data/example_site.toml`. The
+//! Every key of `site.toml` is documented in `crates/hiball-io/data/example_site.toml`. The
 //! file is parsed with `deny_unknown_fields` and the TOML parser's spans, so every error names
 //! the file, the line and the key, as the layout file does. Loading ([`Site::load`]) checks
 //! every file the site names before anything runs: the layout, each ball's camera model (its

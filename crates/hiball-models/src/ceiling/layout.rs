@@ -2,7 +2,7 @@
 //!
 //! A layout places *elements* in world coordinates (metres; world x east, y north, z up). Panel
 //! LEDs hang in the ceiling plane `z = height_m` and point down (`-z`). A commented example with
-//! every key is `crates/hiball-core/data/example_layout.toml`; the built-in UNC lab is
+//! every key is `crates/hiball-models/data/example_layout.toml`; the built-in UNC lab is
 //! `data/unc_lab.toml`.
 //!
 //! ```toml

@@ -216,7 +216,7 @@ impl Ceiling {
 
     /// The UNC lab (§4.2): an L-shaped ceiling of 94 panels (3,008 LEDs) covering
     /// 5.49 m × 8.54 m minus a 2.44 m × 4.88 m storage-room corner, at a height of 2.95 m.
-    /// See `crates/hiball-core/data/unc_lab.toml` for the reasoning behind each figure.
+    /// See `crates/hiball-models/data/unc_lab.toml` for the reasoning behind each figure.
     pub fn unc_default() -> Ceiling {
         // The embedded file is checked by the test suite; failing here is a build defect, not
         // an input error.

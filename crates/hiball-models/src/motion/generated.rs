@@ -530,7 +530,7 @@ mod tests {
     }
 
     /// Prints the statistics table of the module docs:
-    /// `cargo test --release -p hiball-core print_stats_table -- --ignored --nocapture`
+    /// `cargo test --release -p hiball-models print_stats_table -- --ignored --nocapture`
     #[test]
     #[ignore]
     fn print_stats_table() {

@@ -1,5 +1,5 @@
 // hiball live viewer: reads the WebSocket feed of `hiball serve` (messages documented in
-// crates/hiball-core/src/server/feed.rs) and draws the room, the ceiling's LEDs coloured by
+// crates/hiball-server/src/feed.rs) and draws the room, the ceiling's LEDs coloured by
 // autocalibration confidence, each HiBall's pose (axes) and trail, the LED flashing now with a
 // line to the ball whose view reads it, and live error and noise plots. Plain canvas 2-D with
 // its own perspective projection: no library, no build step.
