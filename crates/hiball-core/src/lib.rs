@@ -14,12 +14,12 @@
 //!   goniometer's centre of rotation, paper §5.1), **z up through the top (central) lens**.
 //!   Transforms are named `to_from_from` and compose right to left:
 //!   `led_in_ball = ball_from_world * led_in_world`, with `world_from_ball` an
-//!   [`nalgebra::Isometry3<f64>`].
+//!   `nalgebra::Isometry3<f64>`.
 //! - **Quaternions** are Hamilton, unit, `nalgebra::UnitQuaternion`; on the wire and in TUM files
 //!   they are written `qx qy qz qw` (w last).
 //! - **Sensor coordinates** `(u, v)` are metres on the LEPD plane, measured from the centre of the
 //!   LEPD's active area, so the active area is `[-a/2, a/2]²` for a side `a`.
-//! - **Randomness** comes from one explicitly passed, seeded [`rand_chacha::ChaCha8Rng`]; the same
+//! - **Randomness** comes from one explicitly passed, seeded `rand_chacha::ChaCha8Rng`; the same
 //!   seed gives bit-identical results. Maps are iterated in sorted order.
 //!
 //! ## Crates and layers

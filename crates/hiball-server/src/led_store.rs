@@ -1,5 +1,5 @@
 //! The serve loop's LED database sink: saves the tracker's map into the site's
-//! [`LedStore`](hiball_io::site::LedStore) while tracking (every `save_interval_s` of device time)
+//! [`LedStore`] while tracking (every `save_interval_s` of device time)
 //! and at exit — only maps that balls in lock made, each through the store's consistency check
 //! (paper §5.4: autocalibration, kept across runs).
 //!

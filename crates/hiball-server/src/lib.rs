@@ -11,7 +11,7 @@
 //!   (`viewer/`), `broadcast` of text messages to bounded per-client queues.
 //! - [`feed`] — [`ViewerFeed`]: the JSON messages the viewer reads (scene, poses at the
 //!   display rate, LED confidence, noise and error).
-//! - [`serve`] — the sinks ([`VrpnSink`], [`RecorderSink`]) that the product loop
+//! - [`serve`](mod@serve) — the sinks ([`VrpnSink`], [`RecorderSink`]) that the product loop
 //!   ([`hiball_tracking::session`]) hands every estimate, and [`serve()`], the loop in real time over any
 //!   [`hiball_models::device::Hardware`] with VRPN and an optional recording.
 //!
