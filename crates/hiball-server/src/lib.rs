@@ -17,6 +17,8 @@
 //!
 //! The server sits at the end of the pipeline: it may use tracker, device and recording types,
 //! never the simulator; nothing depends on it.
+//! This crate (`hiball_server`, `hiball::server` through the facade) names only the models,
+//! tracking and io crates as dependencies, so the build refuses a use of the simulator.
 
 pub mod feed;
 pub mod http;

@@ -20,6 +20,14 @@
 //! fault scenarios ([`Scenario`], [`SCENARIOS`]) script them, with a pass criterion each, and
 //! [`RunLog::metrics`] gives any run's lock figures (acquisitions, time to lock, time unlocked,
 //! largest error while locked).
+//!
+//! ## The crate (`hiball_sim`, `hiball::sim` through the facade)
+//! It sits beside tracking: it depends on the models and tracking (it runs the product loop,
+//! `hiball_tracking::session`, and is the only provider of its `Truth`), and nothing in tracking,
+//! io or the server depends on it. Its parts: the lab ([`Lab`], its truth and the balls),
+//! [`bench`](mod@bench) (the simulated goniometer and its cached calibration), [`Faults`], coverage
+//! ([`views_seeing_leds`]), the closed-loop runner ([`run_closed_loop`], [`RunLog`]) and the
+//! scenarios ([`run_scenario`]).
 
 pub mod bench;
 mod coverage;
