@@ -528,33 +528,4 @@ mod tests {
             assert!(v.height_min_m < 0.95 && v.height_max_m > 1.85, "vigorous {v:?}");
         }
     }
-
-    /// Prints the statistics table of the module docs:
-    /// `cargo test --release -p hiball-models print_stats_table -- --ignored --nocapture`
-    #[test]
-    #[ignore]
-    fn print_stats_table() {
-        for name in GENERATED_PATH_NAMES {
-            for seed in 1..=3 {
-                let s = motion_stats(&generated_path(name, 120.0, seed, &lab()).unwrap()).unwrap();
-                println!(
-                    "{name:10} seed {seed}: speed {:.2} / {:.2} m/s, turn {:.0} / {:.0} deg/s, height {:.2}–{:.2} m",
-                    s.speed_rms_m_s, s.speed_max_m_s, s.turn_rate_rms_deg_s, s.turn_rate_max_deg_s, s.height_min_m, s.height_max_m
-                );
-            }
-        }
-        let dir = crate::motion::shared_dir("motion").unwrap_or_default();
-        if let Ok(entries) = std::fs::read_dir(&dir) {
-            let mut names: Vec<_> = entries.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "tum")).collect();
-            names.sort();
-            for p in names {
-                let s = motion_stats(&crate::motion::read_tum(&p).unwrap()).unwrap();
-                println!(
-                    "{:24}: speed {:.2} / {:.2} m/s, turn {:.0} / {:.0} deg/s, height {:.2}–{:.2} m, {} drop-outs, {:.0} s at {:.0} Hz",
-                    p.file_name().unwrap().to_string_lossy(), s.speed_rms_m_s, s.speed_max_m_s, s.turn_rate_rms_deg_s,
-                    s.turn_rate_max_deg_s, s.height_min_m, s.height_max_m, s.drop_outs, s.duration_s, s.rate_hz
-                );
-            }
-        }
-    }
 }

@@ -26,8 +26,9 @@
 //! ## Statistics of the built-in paths and of the real recorded paths
 //! Measured with [`motion_stats`] (speed after a 5 Hz zero-phase low-pass, cut at drop-outs),
 //! built-in paths 120 s long, seeds 1–3, in a 5 m × 8 m floor under a 2.9 m ceiling; real paths
-//! as stored in `/work/shared/motion` (`cargo test --release -p hiball-models print_stats_table --
-//! --ignored --nocapture`). The real paths' figures agree with their README's to ±2 %.
+//! as stored in `/work/shared/motion` (`cargo test --release -p hiball-eval --test
+//! motion_figures print_stats_table -- --ignored --nocapture`). The real paths' figures agree
+//! with their README's to ±2 %.
 //!
 //! | path | speed RMS / max (m/s) | turn rate RMS / max (deg/s) | height min–max (m) |
 //! |---|---|---|---|
