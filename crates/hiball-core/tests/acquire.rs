@@ -113,7 +113,7 @@ fn bad_lock_params_are_refused() {
     assert!(err.to_string().contains("max_coast_std_m"), "{err}");
 }
 
-/// The cold-start acceptance (calibrated LED map): of 200 random poses, every eligible
+/// The cold-start acceptance (calibrated LED map): of 200 random poses, every eligible
 /// one but at most 1 % locks, the mean time to lock is under 1 s of simulated time, and no
 /// estimate marked locked is more than 5 mm off. Prints the figure.
 #[test]

@@ -4,7 +4,7 @@
 use std::net::TcpListener;
 use std::sync::Mutex;
 
-use numpy::ndarray::{Array1, Array2};
+use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -13,6 +13,7 @@ use hiball::ball::ViewId;
 use hiball::ceiling::LedId;
 use hiball::cib::{CibDevice, CibHost, DeviceConfig, DeviceStats, FaultRates, HostConfig, HostStats, TcpConnector};
 use hiball::device::{Hardware, MeasureRequest, Measurement};
+use hiball::record::EstimateRecord;
 use hiball::sensor::LedDrive;
 use hiball::sim::{start_tracker, Lab};
 
@@ -31,8 +32,9 @@ fn stats_dict<'py, T: serde::Serialize>(py: Python<'py>, stats: &T) -> PyResult<
 }
 
 /// A simulated Ceiling-HiBall Interface Board (paper §4.3) serving a copy of `lab` over TCP.
-/// ``CibDevice(lab, host="127.0.0.1", port=0, window=16, fault_rate=0.0, fault_seed=1,
-/// until_s=None)``: port 0 picks a free one (read it back from ``port``); ``fault_rate`` injects
+/// ``CibDevice(lab, host="127.0.0.1", port=0, window=None, fault_rate=0.0, fault_seed=None,
+/// until_s=None)`` (``window`` and ``fault_seed`` left out are the device's defaults,
+/// ``cib_config_default_json``): port 0 picks a free one (read it back from ``port``); ``fault_rate`` injects
 /// each of the five faults (corrupt, truncate, duplicate, reorder, drop) into that fraction of
 /// the frames, both directions; ``until_s`` stops serving when the device clock gets there.
 #[pyclass(name = "CibDevice", module = "hiball._hiball", frozen)]
@@ -53,12 +55,19 @@ impl PyCibDevice {
 #[pymethods]
 impl PyCibDevice {
     #[new]
-    #[pyo3(signature = (lab, host="127.0.0.1", port=0, window=16, fault_rate=0.0, fault_seed=1, until_s=None))]
-    fn new(lab: &PyLab, host: &str, port: u16, window: u8, fault_rate: f64, fault_seed: u64, until_s: Option<f64>) -> PyResult<Self> {
+    #[pyo3(signature = (lab, host="127.0.0.1", port=0, window=None, fault_rate=0.0, fault_seed=None, until_s=None))]
+    fn new(lab: &PyLab, host: &str, port: u16, window: Option<u8>, fault_rate: f64, fault_seed: Option<u64>, until_s: Option<f64>) -> PyResult<Self> {
         let l = lab.inner.clone();
         let ceiling = l.ceiling().clone();
         let designs: Vec<_> = (0..l.num_balls() as u8).map(|b| l.design(b).clone()).collect();
-        let config = DeviceConfig { window, faults: FaultRates::uniform(fault_rate), fault_seed, until_s: until_s.unwrap_or(f64::INFINITY), ..DeviceConfig::default() };
+        let d = DeviceConfig::default();
+        let config = DeviceConfig {
+            window: window.unwrap_or(d.window),
+            faults: FaultRates::uniform(fault_rate),
+            fault_seed: fault_seed.unwrap_or(d.fault_seed),
+            until_s: until_s.unwrap_or(d.until_s),
+            ..d
+        };
         let device = py_result(CibDevice::new(l, ceiling, &designs, config))?;
         let listener = TcpListener::bind((host, port)).map_err(|e| to_py(hiball::Error::io(format!("cib-device listen {host}:{port}"), e)))?;
         let port = listener.local_addr().map_err(|e| to_py(hiball::Error::io("cib-device listener", e)))?.port();
@@ -133,8 +142,9 @@ impl PyCibDevice {
 }
 
 /// The host driver: the hardware interface over the CIB protocol to a device at
-/// ``address`` (``HOST:PORT``). ``CibHost(address, ceiling, sensor=None, window=16,
-/// response_timeout_s=0.05, connect_timeout_s=1.0)``; ``ceiling`` is the host's layout and
+/// ``address`` (``HOST:PORT``). ``CibHost(address, ceiling, sensor=None, window=None,
+/// response_timeout_s=None, connect_timeout_s=None)`` (each left out is the driver's default,
+/// ``cib_config_default_json``); ``ceiling`` is the host's layout and
 /// ``sensor`` its knowledge of the HiBall electronics (default: the lab defaults). Raises
 /// ``HiballIOError`` if the device cannot be reached.
 #[pyclass(name = "CibHost", module = "hiball._hiball")]
@@ -145,11 +155,12 @@ pub struct PyCibHost {
 #[pymethods]
 impl PyCibHost {
     #[new]
-    #[pyo3(signature = (address, ceiling, sensor=None, window=16, response_timeout_s=0.05, connect_timeout_s=1.0))]
-    fn new(py: Python<'_>, address: &str, ceiling: &PyCeiling, sensor: Option<&PySensorParams>, window: u8, response_timeout_s: f64, connect_timeout_s: f64) -> PyResult<Self> {
+    #[pyo3(signature = (address, ceiling, sensor=None, window=None, response_timeout_s=None, connect_timeout_s=None))]
+    fn new(py: Python<'_>, address: &str, ceiling: &PyCeiling, sensor: Option<&PySensorParams>, window: Option<u8>, response_timeout_s: Option<f64>, connect_timeout_s: Option<f64>) -> PyResult<Self> {
         let params = sensor.map(|s| s.inner.clone()).unwrap_or_default();
-        let connector = py_result(TcpConnector::new(address, connect_timeout_s))?;
-        let config = HostConfig { window, response_timeout_s, ..HostConfig::default() };
+        let connector = py_result(TcpConnector::new(address, connect_timeout_s.unwrap_or(TcpConnector::DEFAULT_TIMEOUT_S)))?;
+        let d = HostConfig::default();
+        let config = HostConfig { window: window.unwrap_or(d.window), response_timeout_s: response_timeout_s.unwrap_or(d.response_timeout_s), ..d };
         let ceiling = ceiling.inner.clone();
         let inner = py_result(py.detach(|| CibHost::connect(connector, &ceiling, params, config)))?;
         Ok(PyCibHost { inner })
@@ -245,7 +256,7 @@ impl PyCibHost {
 /// ``duration_s``; ``lab`` itself is never measured — its truth only scores the estimates (the
 /// device runs its own copy of the same lab). Returns arrays ``t_s``, ``ball``, ``position_m``,
 /// ``quat_xyzw``, ``true_position_m``, ``kind`` (0 updated, 1 rejected, 2 not seen, 3
-/// saturated, 4 no candidate), ``locked``, and the host's ``link`` counters.
+/// saturated, 4 no candidate), ``locked``, ``position_std_m``, and the host's ``link`` counters.
 #[pyfunction]
 #[pyo3(signature = (lab, host, tracker_config_json=None, run_options_json=None))]
 fn cib_track<'py>(py: Python<'py>, lab: &PyLab, host: &mut PyCibHost, tracker_config_json: Option<&str>, run_options_json: Option<&str>) -> PyResult<Bound<'py, PyDict>> {
@@ -260,42 +271,41 @@ fn cib_track<'py>(py: Python<'py>, lab: &PyLab, host: &mut PyCibHost, tracker_co
     let estimates = py_result(py.detach(|| {
         let mut out = Vec::new();
         while hw.now_s() < end {
-            out.push(tracker.step(hw)?);
+            let e = tracker.step(hw)?;
+            out.push(EstimateRecord::of(&e, &tracker));
         }
         Ok::<_, hiball::Error>(out)
     }))?;
-    let n = estimates.len();
-    let (mut t, mut ball, mut kind, mut locked) = (Array1::<f64>::zeros(n), Array1::<u8>::zeros(n), Array1::<u8>::zeros(n), Array1::<bool>::from_elem(n, false));
-    let (mut pos, mut quat, mut truth) = (Array2::<f64>::zeros((n, 3)), Array2::<f64>::zeros((n, 4)), Array2::<f64>::zeros((n, 3)));
+    let mut truth = Array2::<f64>::zeros((estimates.len(), 3));
     for (i, e) in estimates.iter().enumerate() {
-        t[i] = e.t_s;
-        ball[i] = e.ball;
-        kind[i] = e.kind.code();
-        locked[i] = e.locked;
-        let p = e.world_from_ball.translation.vector;
-        let q = e.world_from_ball.rotation;
         let tp = twin.truth().world_from_ball(e.ball, e.t_s).translation.vector;
         for k in 0..3 {
-            pos[[i, k]] = p[k];
             truth[[i, k]] = tp[k];
         }
-        for (k, v) in [q.i, q.j, q.k, q.w].into_iter().enumerate() {
-            quat[[i, k]] = v;
-        }
     }
-    let d = PyDict::new(py);
-    d.set_item("t_s", t.into_pyarray(py))?;
-    d.set_item("ball", ball.into_pyarray(py))?;
-    d.set_item("position_m", pos.into_pyarray(py))?;
-    d.set_item("quat_xyzw", quat.into_pyarray(py))?;
+    let d = crate::server::estimate_arrays(py, &estimates)?;
     d.set_item("true_position_m", truth.into_pyarray(py))?;
-    d.set_item("kind", kind.into_pyarray(py))?;
-    d.set_item("locked", locked.into_pyarray(py))?;
     d.set_item("link", stats_dict::<HostStats>(py, host.inner.stats())?)?;
     Ok(d)
 }
 
+/// The interface board's and its host driver's defaults as JSON:
+/// ``{"max_window", "device": {"window", "fault_seed", "idle_timeout_s", "max_integrations"},
+/// "host": {"window", "response_timeout_s", "connect_timeout_s"}}``.
+#[pyfunction]
+fn cib_config_default_json() -> String {
+    let d = DeviceConfig::default();
+    let h = HostConfig::default();
+    serde_json::json!({
+        "max_window": hiball::cib::MAX_WINDOW,
+        "device": {"window": d.window, "fault_seed": d.fault_seed, "idle_timeout_s": d.idle_timeout_s, "max_integrations": d.max_integrations},
+        "host": {"window": h.window, "response_timeout_s": h.response_timeout_s, "connect_timeout_s": TcpConnector::DEFAULT_TIMEOUT_S},
+    })
+    .to_string()
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(cib_config_default_json, m)?)?;
     m.add_class::<PyCibDevice>()?;
     m.add_class::<PyCibHost>()?;
     m.add_function(wrap_pyfunction!(cib_track, m)?)?;

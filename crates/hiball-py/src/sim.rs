@@ -324,9 +324,11 @@ impl PyLab {
     }
 
     /// LEDs each of the 26 views sees from a pose, by the true optics and true LED positions of
-    /// ball `ball`: an (26,) int array.
-    #[pyo3(signature = (position, quat_xyzw, ball=0, margin_m=0.05))]
-    fn views_seeing<'py>(&self, py: Python<'py>, position: [f64; 3], quat_xyzw: [f64; 4], ball: u8, margin_m: f64) -> PyResult<Bound<'py, PyArray1<u32>>> {
+    /// ball `ball`: an (26,) int array. ``margin_m`` enlarges each view's footprint in the
+    /// candidate search (default: the coverage map's, ``CoverageOptions``).
+    #[pyo3(signature = (position, quat_xyzw, ball=0, margin_m=None))]
+    fn views_seeing<'py>(&self, py: Python<'py>, position: [f64; 3], quat_xyzw: [f64; 4], ball: u8, margin_m: Option<f64>) -> PyResult<Bound<'py, PyArray1<u32>>> {
+        let margin_m = margin_m.unwrap_or(CoverageOptions::default().margin_m);
         if ball as usize >= self.inner.num_balls() {
             return Err(invalid("ball", format!("{ball} out of range")));
         }
@@ -596,7 +598,7 @@ impl PyTracker {
             (Some(lab), None) => Ok(PyTracker { inner: py_result(sim::start_for_run(&lab.inner, config, &opts, None))?, acquire: opts.acquire, device: None }),
             (None, Some(spec)) => {
                 let config = if spec.starts_with("replay:") { tracker_config_json.map(|_| config) } else { Some(config) };
-                let (dev, mut tracker, session) = crate::server::open_device(py, spec, config, &opts, camera_file, false, 2.0, None)?;
+                let (dev, mut tracker, session, _) = crate::server::open_device(py, spec, config, &opts, camera_file, false, hiball::cib::TcpConnector::DEFAULT_TIMEOUT_S, None)?;
                 if session.use_acquisition {
                     tracker.set_relock_by_acquisition();
                 }
@@ -706,7 +708,9 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 /// acquisition tunables (`acquire`); `led_database_json` an LED map saved by an earlier run
 /// (default: the design positions). Returns a dict: the summary (`ball`, `started_s`, `ended_s`,
 /// `duration_s`, `measurements`, `hits`, `hypotheses_verified`, `patch_measurements`,
-/// `verify_measurements`, `local`, `locked`), and when locked the acquired `position_m`,
+/// `verify_measurements`, `local`, `locked`, and `rejected`: the hypotheses verification turned
+/// down, by the lock monitor's reason — `no_led_in_view`, `misses`, `innovations`, `uncertain`,
+/// `unconverged`), and when locked the acquired `position_m`,
 /// `quat_xyzw`, `position_std_m`, with the lab's truth at the same time (`true_position_m`,
 /// `true_quat_xyzw`, `position_error_m`) for scoring.
 #[pyfunction]
@@ -742,6 +746,12 @@ fn acquire<'py>(
     d.set_item("verify_measurements", summary.verify_measurements)?;
     d.set_item("local", summary.local)?;
     d.set_item("locked", summary.locked)?;
+    let r = summary.rejected;
+    let rejected = PyDict::new(py);
+    for (k, v) in [("no_led_in_view", r.no_led_in_view), ("misses", r.misses), ("innovations", r.innovations), ("uncertain", r.uncertain), ("unconverged", r.unconverged)] {
+        rejected.set_item(k, v)?;
+    }
+    d.set_item("rejected", rejected)?;
     if summary.locked {
         let f = tracker.filter(ball as usize).ok_or_else(|| invalid("ball", "out of range"))?;
         let est = f.world_from_ball();

@@ -40,44 +40,17 @@ from .. import metrics, motion
 from ..fileio import write_text_atomic
 from .._hiball import Lab
 from ..types import SimulationRun
-from ._checks import input_file, interruptible, output_folder
+from ._checks import input_file, interruptible, number, output_folder
 
 CAMERAS = ("bench", "true-optics", "fitted-pinhole", "design-pinhole")
 #: The up axes a trajectory file may have (--up-axis).
 UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
-def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
-    return v
-
-
-def nonnegative_float(text: str) -> float:
-    """argparse type: a finite number >= 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
-    return v
-
-
-def seed_int(text: str) -> int:
-    """argparse type: an integer seed in [0, 2^64)."""
-    try:
-        v = int(text, 0)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= v < 2**64:
-        raise argparse.ArgumentTypeError(f"{text!r} must be in [0, 2^64)")
-    return v
+#: argparse types for the numbers every command takes.
+positive_float = number(float, "a number", lambda v: math.isfinite(v) and v > 0, "must be a finite number > 0")
+nonnegative_float = number(float, "a number", lambda v: math.isfinite(v) and v >= 0, "must be a finite number >= 0")
+seed_int = number(lambda t: int(t, 0), "an integer", lambda v: 0 <= v < 2**64, "must be in [0, 2^64)")
 
 
 #: The lock figures every run's JSON carries, from :func:`hiball.lab.simulate`'s
@@ -471,6 +444,16 @@ def run_scenario_command(args: argparse.Namespace) -> int:
     return 0 if summary["passed"] else 1
 
 
+def sim_only_options(args: argparse.Namespace, flags: tuple[str, ...]) -> str | None:
+    """The first of ``flags`` (options of the simulated lab alone) given on the command line, or
+    None; a device (``--device tcp://`` or ``replay:``) has no use for them."""
+    for flag in flags:
+        value = getattr(args, flag[2:].replace("-", "_"), None)
+        if value is not None and value is not False:
+            return flag
+    return None
+
+
 def _device_spec(text: str) -> str:
     from .serve import device_spec
 
@@ -483,6 +466,10 @@ def run_on_device(args: argparse.Namespace) -> int:
 
     if args.scenario is not None:
         print("hiball simulate: error: --scenario: only with --device sim (a scenario scripts the simulator)", file=sys.stderr)
+        return 2
+    sim_only = sim_only_options(args, ("--camera", "--layout", "--leds", "--path", "--led-error-mm", "--start-from-truth", "--site"))
+    if sim_only:
+        print(f"hiball simulate: error: {sim_only}: only with --device sim (the simulated lab); --device {args.device} would ignore it", file=sys.stderr)
         return 2
     tracker = None
     if args.device.startswith("tcp://") and args.camera_file is None:

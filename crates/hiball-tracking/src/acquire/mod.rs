@@ -56,6 +56,9 @@ use hiball_models::ceiling::{Ceiling, LedId, PulseGuard};
 use hiball_models::device::{Hardware, MeasureRequest, Measurement, Outcome};
 use crate::filter::{FilterParams, LedDatabase, Observation, ScaatFilter, UpdateOutcome};
 use crate::select::{SelectParams, Selector};
+use crate::tracker::LockLoss;
+#[cfg(doc)]
+use crate::tracker::LockState;
 use hiball_models::sensor::{self, Agc, SensorParams};
 use hiball_models::{Error, Result};
 
@@ -129,14 +132,14 @@ pub struct AcquireParams {
     /// ... and the mean squared Mahalanobis distance `rᵀS⁻¹r` of the last 20 measurements that
     /// reached the gate (a gated one counting as the gate's value) is at most this. Default 3
     /// (χ² with 2 degrees of freedom has mean 2; tracking measures 0.2–1.2): a filter that still
-    /// lags a moving ball has a small covariance but large innovations (measured on `walk`:
-    /// without this rule one reacquisition in 40 handed over a pose 7.9 mm off with σ 1.1 mm).
+    /// lags a moving ball has a small covariance but large innovations (see docs/decisions.md,
+    /// "Acquisition hands over only when the recent innovations are consistent").
     pub accept_max_mean_nis: f64,
     /// The scan and the patches skip an LED flashed less than this long ago, seconds. Default
     /// 0.1 s: about a patch's duration, so a patch seldom re-reads the scan's LEDs, and short
     /// enough that LEDs flashed while the views were blocked are tried again soon after they
-    /// clear (measured on `slow`/`walk` blackouts: 0.3 s let 3 of 20 reacquisitions exceed
-    /// 0.5 s, 0.1 s one).
+    /// clear (see docs/decisions.md, "The scan retries an LED after 0.1 s and forgets sightings
+    /// after 0.1 s").
     pub retry_after_s: f64,
     /// The views are disambiguated and hypotheses verified as soon as the patch has this many
     /// sightings (in at least two clusters)... Default 4: 8 constraints for the 6 degrees of
@@ -149,8 +152,8 @@ pub struct AcquireParams {
     /// Sightings older than this are dropped before the views are disambiguated, seconds.
     /// Default 0.1 s: one patch's sightings are fitted within ≈ 30 ms of the hit; older ones
     /// describe where a walking ball was (0.1 m away after 0.1 s at 1 m/s) and, in the largest
-    /// clusters, outvote the fresh ones (measured: with 0.5 s, reacquisition on `walk` took up
-    /// to 3.5 s; a still ball loses nothing, its patch alone fixes the pose).
+    /// clusters, outvote the fresh ones; a still ball loses nothing, its patch alone fixes the
+    /// pose.
     pub max_sighting_age_s: f64,
     /// During reacquisition, repeat the local search every this many scan flashes. Default 100
     /// (≈ 15 ms of scanning; a local search that sees nothing costs 20 cycles).
@@ -164,18 +167,15 @@ pub struct AcquireParams {
     /// near it when the LEDs come back, and its local search finds it in a few ms where the
     /// full scan needs up to ≈ 0.5 s. Costs ≈ 1/6 of the scan's cycles while it lasts (20 cycles
     /// per `local_every` flashes when nothing is seen). Default 5 s, chosen: longer than any
-    /// blackout the scenarios promise to recover from within 0.5 s. (Session 2 stopped local
-    /// searches 1 s after each acquisition call began; after a 2 s blackout only the full scan
-    /// was left, and relock took 0.06-0.56 s by the luck of where the scan stood.)
+    /// blackout the scenarios promise to recover from within 0.5 s (see docs/decisions.md, "The
+    /// local search goes on for 5 s after the last good pose, with a near scan of 0.4 m").
     pub local_search_for_s: f64,
     /// While the local search lasts, the scan also flashes every LED within this distance across
     /// the ceiling of the last good position (moved on as for the local search), nearest first,
-    /// metres... Default 0.4 m. A stride-13 sweep flashes an LED the central LEPD sees only
-    /// about half the time (measured: 0.46 at 1.7 m high, 0.72 at 1.0 m,
-    /// `examples/scan_coverage.rs`; the top view sees 0.8 LEDs on average at 1.7 m), so after a
-    /// blackout the first hit took up to 0.18 s of sweeps; in 2 s of darkness the swaying ball
-    /// of `blackout` moved 5-40 cm (`scenario_probe blackout N`), mostly within this disc,
-    /// whose ≈ 40 LEDs take ≈ 8 ms.
+    /// metres... Default 0.4 m: a stride-13 sweep flashes an LED the central LEPD sees only
+    /// about half the time, and a ball blocked for a while is most likely still within this
+    /// disc, whose ≈ 40 LEDs take ≈ 8 ms (see docs/decisions.md, "The local search goes on for
+    /// 5 s after the last good pose, with a near scan of 0.4 m").
     pub near_scan_radius_m: f64,
     /// ... every this many seconds. Default 0.03 s, chosen: ≈ a quarter of the scan's time
     /// while nothing is found.
@@ -349,6 +349,65 @@ pub struct AcquireSummary {
     /// `scan_stride`-th LED, offset by offset): the next acquisition of the ball may go on from
     /// there ([`acquire_resuming`]) instead of flashing the same LEDs again.
     pub scan_next: u32,
+    /// The hypotheses verification rejected, by the lock monitor's reason.
+    pub rejected: Rejections,
+}
+
+/// Hypotheses rejected by verification, counted by the reason ([`LockLoss`]) the lock monitor
+/// gives a tracked ball in the same state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct Rejections {
+    /// The pose predicts no LED in any view ([`LockLoss::NoLedInView`]).
+    pub no_led_in_view: u32,
+    /// Too many of the recent cycles failed ([`LockLoss::Misses`]).
+    pub misses: u32,
+    /// The innovations disagree with the pose ([`LockLoss::Innovations`]).
+    pub innovations: u32,
+    /// The position σ never came under the acceptance bound ([`LockLoss::Uncertain`]).
+    pub uncertain: u32,
+    /// The budget ran out before the probation was passed ([`LockLoss::Recovering`]).
+    pub unconverged: u32,
+}
+
+impl Rejections {
+    /// Count one rejection for `why`.
+    pub fn count(&mut self, why: LockLoss) {
+        match why {
+            LockLoss::NoLedInView => self.no_led_in_view += 1,
+            LockLoss::Misses => self.misses += 1,
+            LockLoss::Innovations => self.innovations += 1,
+            LockLoss::Uncertain | LockLoss::Coasting | LockLoss::Degraded | LockLoss::Geometry => self.uncertain += 1,
+            LockLoss::Recovering | LockLoss::NotAcquired => self.unconverged += 1,
+        }
+    }
+
+    /// The filter of a passed verification; a rejection is counted.
+    pub fn keep(&mut self, v: Verification) -> Option<ScaatFilter> {
+        match v {
+            Verification::Fresh(f) => Some(*f),
+            Verification::Rejected(why) => {
+                self.count(why);
+                None
+            }
+        }
+    }
+
+    /// All rejections.
+    pub fn total(&self) -> u32 {
+        self.no_led_in_view + self.misses + self.innovations + self.uncertain + self.unconverged
+    }
+}
+
+/// How a verification (§5.5's last step) ended, in the lock monitor's terms
+/// ([`crate::tracker::LockState`]): a hypothesis that passes is handed over as a filter the
+/// tracker starts in [`LockState::Fresh`]; one that fails is rejected with the reason the monitor
+/// would give a tracked ball in its state.
+#[derive(Debug, Clone)]
+pub enum Verification {
+    /// Passed: the converged filter, to be tracked as [`LockState::Fresh`].
+    Fresh(Box<ScaatFilter>),
+    /// Failed, and why.
+    Rejected(LockLoss),
 }
 
 impl AcquireSummary {
@@ -663,9 +722,10 @@ pub fn hypotheses(camera: &CameraModel, ceiling: &Ceiling, leds: &LedDatabase, s
 /// Refine and verify a pose hypothesis by selective measurements (§5.5's last step): a SCAAT
 /// filter starts at `start` with position/orientation standard deviations `sigma_p_m`,
 /// `sigma_phi_rad`, chooses LEDs for all 26 views from its own estimate as tracking does (§5.3)
-/// and updates with them (the LED database is not changed). Returns the converged filter once
-/// the acceptance rules of [`AcquireParams`] hold, `None` when the hypothesis fails.
-pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isometry3<f64>, sigma_p_m: f64, sigma_phi_rad: f64, params: &AcquireParams, count: &mut u32) -> Result<Option<ScaatFilter>> {
+/// and updates with them (the LED database is not changed). Returns the converged filter
+/// ([`Verification::Fresh`]) once the acceptance rules of [`AcquireParams`] hold, or why the
+/// hypothesis failed.
+pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isometry3<f64>, sigma_p_m: f64, sigma_phi_rad: f64, params: &AcquireParams, count: &mut u32) -> Result<Verification> {
     let p0 = ScaatFilter::diagonal_covariance(sigma_p_m, params.velocity_sigma_m_per_s, sigma_phi_rad, params.angular_velocity_sigma_rad_per_s);
     let mut filter = ScaatFilter::new(start, hw.now_s(), p0, ctx.filter.clone())?;
     let seed = 0xACC0_u64 ^ (ctx.ball as u64) ^ hw.now_s().to_bits();
@@ -699,7 +759,7 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
             // a dozen LEDs: then let one nominal cycle pass, as tracking does.
             let predicted = selector.choose(ctx.camera, &pose, ceiling, half_side, |id| led_position(leds, ceiling, id), |_| true);
             if predicted.is_none() {
-                return Ok(None);
+                return Ok(Verification::Rejected(LockLoss::NoLedInView));
             }
             hw.wait(sensor::cycle_duration_s(ctx.sensor, &hiball_models::sensor::LedDrive { current_a: 1.0, integrations: 1 }));
             filter.predict(hw.now_s());
@@ -741,7 +801,7 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
         }
         let failures = recent.iter().filter(|&&x| !x).count();
         if recent.len() >= window.min(20) && failures as f64 > params.max_failure_fraction * recent.len() as f64 && failures >= 10 {
-            return Ok(None);
+            return Ok(Verification::Rejected(LockLoss::Misses));
         }
         let p = filter.covariance();
         let std = (0..3).map(|i| p[(i, i)]).fold(0.0f64, f64::max).sqrt();
@@ -759,10 +819,20 @@ pub fn verify(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, start: &Isome
             && nis_recent.len() >= NIS_WINDOW
             && nis_recent.iter().sum::<f64>() <= params.accept_max_mean_nis * NIS_WINDOW as f64
         {
-            return Ok(Some(filter));
+            return Ok(Verification::Fresh(Box::new(filter)));
         }
     }
-    Ok(None)
+    // The budget ran out: say which acceptance rule still failed, as the lock monitor would.
+    let p = filter.covariance();
+    let std = (0..3).map(|i| p[(i, i)]).fold(0.0f64, f64::max).sqrt();
+    let why = if nis_recent.len() >= NIS_WINDOW && nis_recent.iter().sum::<f64>() > params.accept_max_mean_nis * NIS_WINDOW as f64 {
+        LockLoss::Innovations
+    } else if !(std <= params.accept_position_std_m) {
+        LockLoss::Uncertain
+    } else {
+        LockLoss::Recovering
+    };
+    Ok(Verification::Rejected(why))
 }
 
 /// Two poses within 1 cm and 0.01 rad: the same hypothesis.
@@ -821,7 +891,7 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
     params.validate()?;
     let started_s = hw.now_s();
     let mut report = AcquireReport {
-        summary: AcquireSummary { ball: ctx.ball, started_s, ended_s: started_s, measurements: 0, hits: 0, hypotheses_verified: 0, patch_measurements: 0, verify_measurements: 0, local: false, locked: false, scan_next: 0 },
+        summary: AcquireSummary { ball: ctx.ball, started_s, ended_s: started_s, measurements: 0, hits: 0, hypotheses_verified: 0, patch_measurements: 0, verify_measurements: 0, local: false, locked: false, scan_next: 0, rejected: Rejections::default() },
         filter: None,
     };
     let n = ctx.ceiling.len();
@@ -863,6 +933,7 @@ fn acquire_from(ctx: &mut AcquireContext<'_>, hw: &mut dyn Hardware, near: Optio
                     let pose = if hw.now_s() - near.t_s > params.local_for_s && local_tries % 2 == 0 { *near.pose } else { near.at(hw.now_s(), params) };
                     let found = verify(ctx, hw, &pose, params.local_position_sigma_m, params.local_orientation_sigma_rad, params, &mut count)?;
                     report.summary.verify_measurements += count - before;
+                    let found = report.summary.rejected.keep(found);
                     if let Some(f) = found {
                         report.filter = Some(f);
                         report.summary.local = true;
@@ -1003,7 +1074,8 @@ fn fit_and_verify(
         tried += 1;
         verified.push(h.world_from_ball);
         summary.hypotheses_verified += 1;
-        if let Some(f) = verify(ctx, hw, &h.world_from_ball, params.verify_position_sigma_m, params.verify_orientation_sigma_rad, params, count)? {
+        let found = verify(ctx, hw, &h.world_from_ball, params.verify_position_sigma_m, params.verify_orientation_sigma_rad, params, count)?;
+        if let Some(f) = summary.rejected.keep(found) {
             return Ok(Some(f));
         }
     }
