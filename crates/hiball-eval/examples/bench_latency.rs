@@ -136,7 +136,7 @@ fn run(n_clients: usize, duration_s: f64, record: Option<&str>) -> hiball::Resul
         let mut paced = Paced { lab: &mut lab, wall0, t0_s };
         let mut tap = Tap::new(&mut paced);
         let e = tracker.step(&mut tap)?;
-        let Some((_, arrived, _)) = tap.last else { continue };
+        let Some(&(_, arrived, _)) = tap.last() else { continue };
         if let (true, Some(f)) = (e.locked, tracker.filter(e.ball as usize)) {
             let q = e.world_from_ball.rotation;
             let w = q * f.angular_velocity_rad_per_s();

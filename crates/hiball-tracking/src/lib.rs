@@ -14,6 +14,9 @@
 //!   (§7's future work).
 //! - [`acquire`] — initial acquisition and reacquisition after loss of lock: scan, patch, view
 //!   disambiguation, pose fit, verification by selective measurement (§5.5).
+//! - [`lock`] — the lock state a ball is in (fresh, locked, degraded, lost, not tracked) and
+//!   why, the monitor that decides it (§5.5's loss of lock), and the reasons acquisition's
+//!   verification gives a hypothesis it turns down.
 //! - [`tracker`] — the tracking loop: selection → AGC → hardware → filter, one estimate per
 //!   measurement, the lock monitor and reacquisition (§5.3, §5.5).
 //! - [`session`] — the product loop: a tracker driving any
@@ -23,6 +26,7 @@
 
 pub mod acquire;
 pub mod filter;
+pub mod lock;
 pub mod select;
 pub mod session;
 pub mod tracker;

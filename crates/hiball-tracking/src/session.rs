@@ -125,13 +125,29 @@ pub trait EstimateSink {
     }
 }
 
-/// Passes everything to `inner` and keeps every measurement made through it.
-struct Collect<'a, H: Hardware + ?Sized> {
+/// A [`Hardware`] that passes everything through to `inner` and keeps every measurement made
+/// through it: the hardware time its request was made, the wall-clock instant it returned (the
+/// measurement's arrival at the host, for latency) and the measurement. The product loop wraps
+/// its device in one; a recorder wraps the hardware in one for each [`Tracker::step`].
+pub struct Tap<'a, H: Hardware + ?Sized = dyn Hardware> {
     inner: &'a mut H,
-    measured: Vec<Measured>,
+    /// `(t_request_s, arrival, measurement)` of every `measure` call, in order.
+    pub measured: Vec<Measured>,
 }
 
-impl<H: Hardware + ?Sized> Hardware for Collect<'_, H> {
+impl<'a, H: Hardware + ?Sized> Tap<'a, H> {
+    /// Wrap `inner`.
+    pub fn new(inner: &'a mut H) -> Self {
+        Tap { inner, measured: Vec::new() }
+    }
+
+    /// The last measurement made through it.
+    pub fn last(&self) -> Option<&Measured> {
+        self.measured.last()
+    }
+}
+
+impl<H: Hardware + ?Sized> Hardware for Tap<'_, H> {
     fn measure(&mut self, request: &MeasureRequest) -> Result<Measurement> {
         let t = self.inner.now_s();
         let m = self.inner.measure(request)?;
@@ -207,7 +223,7 @@ fn run_inner<H: Hardware + ?Sized>(
             break;
         }
         measured.clear();
-        let mut dev = Collect { inner: &mut *hw, measured: std::mem::take(&mut measured) };
+        let mut dev = Tap { inner: &mut *hw, measured: std::mem::take(&mut measured) };
         let mut result: Result<()> = Ok(());
         if opts.use_acquisition {
             for b in 0..tracker.num_balls() {

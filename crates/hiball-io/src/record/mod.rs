@@ -34,11 +34,13 @@ pub mod mcap;
 pub mod schemas;
 
 pub use device::ReplayDevice;
+/// The pass-through that keeps the measurements made through it (one [`Tracker::step`]'s, for
+/// [`Recorder::record_step`]).
+pub use hiball_tracking::session::Tap;
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use nalgebra::{Isometry3, Quaternion, SMatrix, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
@@ -46,7 +48,7 @@ use serde::{Deserialize, Serialize};
 use hiball_tracking::acquire::AcquireParams;
 use hiball_models::ball::CameraModel;
 use hiball_models::ceiling::Ceiling;
-use hiball_models::device::{Hardware, MeasureRequest, Measurement};
+use hiball_models::device::{Hardware, Measurement};
 use hiball_tracking::filter::{LedDatabase, STATE_DIM};
 use hiball_models::identity::FileIdentity;
 use hiball_models::sensor::SensorParams;
@@ -289,41 +291,6 @@ impl EstimateRecord {
     }
 }
 
-/// A [`Hardware`] that passes everything through to `inner` and keeps the last measurement,
-/// the hardware time its request was made and the wall-clock instant it returned (the
-/// measurement's arrival at the host, for latency). Wrap the hardware in one for each
-/// [`Tracker::step`] to record it.
-pub struct Tap<'a> {
-    inner: &'a mut dyn Hardware,
-    /// `(t_request_s, arrival, measurement)` of the last `measure` call.
-    pub last: Option<(f64, Instant, Measurement)>,
-}
-
-impl<'a> Tap<'a> {
-    /// Wrap `inner`.
-    pub fn new(inner: &'a mut dyn Hardware) -> Self {
-        Tap { inner, last: None }
-    }
-}
-
-impl Hardware for Tap<'_> {
-    fn measure(&mut self, request: &MeasureRequest) -> Result<Measurement> {
-        let t = self.inner.now_s();
-        let m = self.inner.measure(request)?;
-        self.last = Some((t, Instant::now(), m));
-        Ok(m)
-    }
-    fn now_s(&self) -> f64 {
-        self.inner.now_s()
-    }
-    fn wait(&mut self, dt_s: f64) {
-        self.inner.wait(dt_s)
-    }
-    fn exhausted(&self) -> bool {
-        self.inner.exhausted()
-    }
-}
-
 /// Recorder settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecorderOptions {
@@ -525,8 +492,8 @@ impl<W: Write> Recorder<W> {
 
     /// Record one step: the measurement `tap` caught (none for a cycle without a candidate)
     /// and the estimate `e` after it; a snapshot when one is due.
-    pub fn record_step(&mut self, tap: &Tap<'_>, e: &Estimate, tracker: &Tracker) -> Result<()> {
-        self.record(tap.last.as_ref().map(|(t_request_s, _, m)| (*t_request_s, m)), e, tracker)
+    pub fn record_step<H: Hardware + ?Sized>(&mut self, tap: &Tap<'_, H>, e: &Estimate, tracker: &Tracker) -> Result<()> {
+        self.record(tap.last().map(|(t_request_s, _, m)| (*t_request_s, m)), e, tracker)
     }
 
     /// Record one step: `measured` = (hardware time of the request, the measurement), none for

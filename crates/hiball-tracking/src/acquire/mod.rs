@@ -56,9 +56,9 @@ use hiball_models::ceiling::{Ceiling, LedId, PulseGuard};
 use hiball_models::device::{Hardware, MeasureRequest, Measurement, Outcome};
 use crate::filter::{FilterParams, LedDatabase, Observation, ScaatFilter, UpdateOutcome};
 use crate::select::{SelectParams, Selector};
-use crate::tracker::LockLoss;
+use crate::lock::LockLoss;
 #[cfg(doc)]
-use crate::tracker::LockState;
+use crate::lock::LockState;
 use hiball_models::sensor::{self, Agc, SensorParams};
 use hiball_models::{Error, Result};
 

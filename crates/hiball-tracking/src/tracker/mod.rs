@@ -19,7 +19,7 @@ use hiball_models::sensor::{self, Agc, LedDrive, SensorParams};
 use hiball_models::{Error, Result};
 
 mod geometry;
-mod lock;
+use crate::lock;
 pub use geometry::{GeometryWindow, GEOMETRY_PAIRS};
 use lock::LockMonitor;
 pub use lock::{LockLoss, LockParams, LockState};

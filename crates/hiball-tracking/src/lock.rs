@@ -21,7 +21,7 @@ use hiball_models::{Error, Result};
 /// 4. *a run of misses*: [`LockParams::max_failures_in_a_row`] cycles in a row without an update;
 /// 5. *weak geometry*: the LEDs read in the last [`LockParams::geometry_window_s`] would pin the
 ///    position only to worse than [`LockParams::max_geometry_position_std_m`] by themselves
-///    ([`super::GeometryWindow`]). Criteria 1-4 are in the filter's own terms, so they inherit its
+///    ([`crate::tracker::GeometryWindow`]). Criteria 1-4 are in the filter's own terms, so they inherit its
 ///    motion model. This one does not.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -56,7 +56,7 @@ pub struct LockParams {
     /// tracking never misses more than 2 in a row). A backstop: the covariance growth usually
     /// trips first.
     pub max_failures_in_a_row: u32,
-    /// Without acquisition ([`super::Tracker::new`]), a ball that lost lock regains it by itself only
+    /// Without acquisition ([`crate::tracker::Tracker::new`]), a ball that lost lock regains it by itself only
     /// after a probation: at least this many accepted updates since the loss... Default 40, as
     /// acquisition's verification ([`crate::acquire::AcquireParams::min_updates`]).
     pub relock_min_updates: u32,
@@ -85,7 +85,7 @@ pub struct LockParams {
     /// Lock is lost when the distinct (view, LED) pairs read in the last
     /// [`LockParams::geometry_window_s`] would, by themselves, determine the position only to
     /// worse than this, metres (largest axis of a batch solution, each LED's map error
-    /// [`LockParams::geometry_led_sigma_m`]; [`super::GeometryWindow`]). The filter's covariance also
+    /// [`LockParams::geometry_led_sigma_m`]; [`crate::tracker::GeometryWindow`]). The filter's covariance also
     /// leans on its motion model, which carries the pose alone when few LEDs are in view.
     /// Default 2.5 mm, chosen from the scenarios on seeds 1-20 and checked on seeds 21-60 (see
     /// docs/decisions.md, "Lock is lost when the LEDs read in the last 20 ms pin the position
@@ -204,7 +204,7 @@ pub enum LockLoss {
     Geometry,
     /// Too many cycles in a row without an update ([`LockParams::max_failures_in_a_row`]).
     Misses,
-    /// Starting or recovering: a fresh filter (the initial pose of [`super::Tracker::new`], or an
+    /// Starting or recovering: a fresh filter (the initial pose of [`crate::tracker::Tracker::new`], or an
     /// acquisition's hand-over) or one whose loss criteria are clear has not yet passed the
     /// probation (or acquisition has not yet run).
     Recovering,
@@ -226,7 +226,7 @@ pub enum LockLoss {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LockState {
-    /// A new filter (a start pose given to [`super::Tracker::new`], or acquisition's hand-over)
+    /// A new filter (a start pose given to [`crate::tracker::Tracker::new`], or acquisition's hand-over)
     /// on probation: tracked, not yet confirmed by its readings, so not claimed as locked.
     Fresh,
     /// In lock: the estimate is trusted to a few millimetres.
@@ -350,7 +350,7 @@ impl LockMonitor {
 
     /// The first loss criterion that holds, if any: `std_m` is the estimate's position σ,
     /// `coast_std_m` the one the coasting criterion watches (what [`LockMonitor::record`] was given),
-    /// `geometry_std_m` the recent readings' own ([`super::GeometryWindow::position_std_m`]).
+    /// `geometry_std_m` the recent readings' own ([`crate::tracker::GeometryWindow::position_std_m`]).
     pub(crate) fn loss(&self, p: &LockParams, std_m: f64, coast_std_m: f64, geometry_std_m: f64) -> Option<LockLoss> {
         let growth2 = coast_std_m * coast_std_m - self.std_at_update_m * self.std_at_update_m;
         if growth2 > p.max_coast_std_m * p.max_coast_std_m {
