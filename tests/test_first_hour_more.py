@@ -22,7 +22,7 @@ import pytest
 from hiball import analysis, cli, motion, tune
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "crates" / "hiball-core" / "data"
+DATA = ROOT / "crates" / "hiball-models" / "data"
 
 
 def _readme_commands() -> list[list[str]]:
@@ -314,3 +314,7 @@ def test_a_malformed_led_database_names_the_file_and_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith(f"hiball simulate: error: {bad}:{line}:"), err
     assert "LED database:" not in err.replace("not an LED database", "")
+
+
+def test_the_layout_files_these_tests_use_exist():
+    assert (DATA / "rectangle.toml").is_file(), DATA

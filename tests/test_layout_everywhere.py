@@ -20,7 +20,7 @@ from hiball import _hiball, cli
 from hiball.ceiling import Ceiling
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "crates" / "hiball-core" / "data"
+DATA = ROOT / "crates" / "hiball-models" / "data"
 #: A shipped layout other than the built-in lab (6 x 8 panels, 1,536 LEDs).
 RECTANGLE = DATA / "rectangle.toml"
 HIBALL = [sys.executable, "-m", "hiball.cli"]
@@ -224,3 +224,7 @@ def test_a_device_run_says_how_long_it_ran(tmp_path, camera_file):
     # serve says the same of its session.
     assert served.returncode == 0, served.stderr
     assert re.search(r"^served 0\.\d\d s \(asked 0\.3 s: an acquisition under way then ran on until it ended\)", served.stdout, flags=re.M), served.stdout
+
+
+def test_the_layout_files_these_tests_use_exist():
+    assert (DATA / "rectangle.toml").is_file(), DATA

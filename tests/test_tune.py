@@ -178,3 +178,19 @@ def test_shipped_defaults_are_the_shipped_tuning_file():
     assert set(doc["holdout_seeds"]).isdisjoint(doc["seeds"])
     assert doc["after"]["training"] < doc["before"]["training"]
     assert doc["after"]["holdout"] < doc["before"]["holdout"]
+
+
+def test_the_shipped_tuning_was_made_for_the_shipped_defaults():
+    """A tuning is the result only for the camera and start its runs used: the shipped file
+    records the run options of its objective, and they are today's defaults (but for the
+    duration and seed every run sets), and the command that made it."""
+    doc = json.loads(tune.SHIPPED_TUNING_JSON)
+    now = lab.run_options()
+    recorded = doc["run_options"]
+    differs = {k: (recorded.get(k), now[k]) for k in now if k not in ("duration_s", "seed") and recorded.get(k) != now[k]}
+    assert not differs, f"the shipped tuning was made with other run options; tune again: {differs}"
+    assert doc["command"].startswith("hiball tune ")
+    # No held-out run lost lock or failed outright (a misplaced path would).
+    for phase in ("before", "after"):
+        for r in doc[phase]["holdout_runs"]:
+            assert r["lost_lock"] == 0 and r["position_rmse_mm"] < 5.0, r

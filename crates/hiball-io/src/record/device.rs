@@ -18,6 +18,8 @@ pub struct ReplayDevice {
     next: usize,
     clock_s: f64,
     mismatched: u64,
+    /// A measurement was asked for after the last recorded one.
+    overrun: bool,
 }
 
 impl ReplayDevice {
@@ -32,7 +34,7 @@ impl ReplayDevice {
                 Event::Estimate(_) => None,
             })
             .collect();
-        ReplayDevice { source: rec.source.clone(), records, next: 0, clock_s: rec.metadata.t0_s, mismatched: 0 }
+        ReplayDevice { source: rec.source.clone(), records, next: 0, clock_s: rec.metadata.t0_s, mismatched: 0, overrun: false }
     }
 
     /// Measurements served so far.
@@ -59,7 +61,10 @@ impl ReplayDevice {
 
 impl Hardware for ReplayDevice {
     fn measure(&mut self, request: &MeasureRequest) -> Result<Measurement> {
-        let r = self.records.get(self.next).ok_or_else(|| Error::invalid("replay", format!("{}: no more recorded measurements (all {} served)", self.source, self.records.len())))?;
+        let Some(r) = self.records.get(self.next) else {
+            self.overrun = true;
+            return Err(Error::invalid("replay", format!("{}: no more recorded measurements (all {} served)", self.source, self.records.len())));
+        };
         self.next += 1;
         if r.measurement.request != *request {
             self.mismatched += 1;
@@ -79,7 +84,10 @@ impl Hardware for ReplayDevice {
         }
     }
 
+    /// Exhausted once a measurement is asked for after the last recorded one: until then the
+    /// loop still takes the steps that measure nothing (no candidate LED), as the recorded run
+    /// did after its last measurement.
     fn exhausted(&self) -> bool {
-        self.next >= self.records.len()
+        self.overrun || self.records.is_empty()
     }
 }

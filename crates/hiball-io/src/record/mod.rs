@@ -783,9 +783,12 @@ pub fn replay(rec: &Recording, config: Option<TrackerConfig>, ceiling: Option<Ce
         }
         // Acquisition's cycles have no estimate of their own: only the whole loop, served the
         // recorded measurements as a device, reproduces them.
-        let (measurements, out) = replay_as_device(rec, &mut tracker)?;
+        let (measurements, mut out) = replay_as_device(rec, &mut tracker)?;
         report.measurements = measurements;
         let wanted: Vec<&EstimateRecord> = rec.estimates().collect();
+        // Steps the replay took after the recording's last estimate (cycles without a candidate,
+        // after its last measurement) are beyond what it recorded, not a difference.
+        out.truncate(wanted.len());
         compare(&mut report, wanted.iter().copied().zip(out.iter()));
         // Estimates only one side has count as differing.
         let extra = wanted.len().abs_diff(out.len()) as u64;

@@ -26,8 +26,8 @@ type Cov = SMatrix<f64, STATE_DIM, STATE_DIM>;
 #[serde(default, deny_unknown_fields)]
 pub struct FilterParams {
     /// Spectral density μ of the white noise driving each velocity axis (x, y, z), m²/s³
-    /// (§5.3 eq. (1)). Default 3.195: tuned by Powell's method (§6.2.3, `hiball tune` with its
-    /// defaults: the four built-in paths × 3 seeds × 20 s, one μ for the three axes; the file is
+    /// (§5.3 eq. (1)). Default 17.75: tuned by Powell's method (§6.2.3, `hiball tune` on the
+    /// shipped defaults: the four built-in paths × 3 seeds × 20 s, one μ for the three axes; the file is
     /// [`SHIPPED_TUNING_JSON`]; see docs/decisions.md, "The process noise and the
     /// measurement-variance floor are tuned by Powell's method").
     pub position_noise_m2_per_s3: [f64; 3],
@@ -106,9 +106,9 @@ pub struct FilterParams {
     /// noise each time, which makes the filter over-confident where few LEDs are in view. LED–LED
     /// correlations are still dropped, and the least recently read LED's is the one forgotten.
     /// Default 64, chosen: more than the LEDs a ball reads in the ≈ 30 ms its covariance takes to
-    /// forget (≈ 60 readings at 2 kHz). Whether to keep them by default is an open decision (see
+    /// forget (≈ 60 readings at 2 kHz); kept by default for the few-LED case (see
     /// docs/decisions.md, "The pose–LED cross-covariances of the 64 most recently read LEDs are
-    /// kept (open)").
+    /// kept").
     pub correlated_leds: usize,
 }
 
@@ -1156,7 +1156,7 @@ mod tests {
     fn tuned_defaults_are_the_shipped_tuning_file_rounded() {
         let p = FilterParams::default();
         // The values the filter has shipped with, now read from the file.
-        assert_eq!(p.position_noise_m2_per_s3, [3.195; 3]);
+        assert_eq!(p.position_noise_m2_per_s3, [17.75; 3]);
         assert_eq!(p.orientation_noise_rad2_per_s3, [14.45; 3]);
         assert_eq!(p.measurement_variance_floor_m2, 3.326e-10);
         assert_eq!(round_to_4_significant(3.195169150642183), 3.195);
