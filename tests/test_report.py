@@ -130,3 +130,18 @@ def test_run_log_carries_the_innovations_of_updates_only():
     t = lab.Tracker(fresh)
     steps = [t.step() for _ in range(200)]
     assert all((s["kind"] == "updated") == np.isfinite(s["innovation_mahalanobis2"]) for s in steps)
+
+
+def test_the_report_says_what_it_belongs_to(short_report):
+    import html as html_mod
+    import re
+
+    from hiball import _hiball
+    from hiball.ceiling import Ceiling
+
+    out, data = short_report
+    saved = json.loads((out / "report.json").read_text(encoding="utf-8"))
+    digest = json.loads(_hiball.identity_for_ceiling(Ceiling.unc_default(), None))["layout_digest"]
+    assert saved["identity"]["layout_digest"] == digest and saved["identity"]["sim_seed"] == saved["seed"]
+    m = re.search(r'<meta name="hiball-identity" content="([^"]*)">', (out / "report.html").read_text(encoding="utf-8"))
+    assert m and json.loads(html_mod.unescape(m.group(1))) == saved["identity"]

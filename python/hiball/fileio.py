@@ -7,11 +7,29 @@ is ``hiball::error::write_atomic``, the same steps)."""
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import json
 import os
 import tempfile
-from typing import IO, Any, Callable
+from typing import IO, Any, Callable, Iterator
 
-__all__ = ["write_atomic", "write_text_atomic", "save_figure"]
+__all__ = ["write_atomic", "write_text_atomic", "save_figure", "stamped"]
+
+#: The identity the figures written now belong to (see :func:`stamped`).
+_IDENTITY: contextvars.ContextVar[dict[str, Any] | None] = contextvars.ContextVar("hiball_identity", default=None)
+
+
+@contextlib.contextmanager
+def stamped(identity: dict[str, Any] | None) -> Iterator[None]:
+    """Within the block, every figure :func:`save_figure` writes records ``identity`` (what it
+    belongs to: the ceiling's layout digest, the simulated seed, the software, the units) in its
+    PNG text chunks (``Software``, and ``Description``: ``identity: {json}``)."""
+    token = _IDENTITY.set(identity)
+    try:
+        yield
+    finally:
+        _IDENTITY.reset(token)
 
 
 def write_atomic(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None], suffix: str = "") -> None:
@@ -63,5 +81,10 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
 
 
 def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int = 150) -> None:
-    """Write a matplotlib figure as a PNG to ``path`` atomically."""
-    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=dpi), suffix=".png")
+    """Write a matplotlib figure as a PNG to ``path`` atomically, with the identity of
+    :func:`stamped` in its text chunks when one is set."""
+    identity = _IDENTITY.get()
+    metadata: dict[str, str] = {}
+    if identity is not None:
+        metadata = {"Software": str(identity.get("software", "hiball")), "Description": "identity: " + json.dumps(identity, sort_keys=True)}
+    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=dpi, metadata=metadata), suffix=".png")

@@ -41,6 +41,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import analysis, metrics, motion
+from ._hiball import identity_for_ceiling as _hiball_identity
 
 __all__ = ["DEFAULT_DURATION_S", "FIGURES", "SNAPSHOT_S", "build_report", "led_convergence", "render_html"]
 
@@ -344,6 +345,7 @@ def build_report(
         )
     comparison.append({"quantity": "innovations", "paper": "", "ours": f"mean d² {nis['walk']['mean']:.2f} walk, {nis['stationary']['mean']:.2f} still", "note": "normalised innovation squared of the fused measurements; a consistent filter gives 2 (chi-square, 2 dof); below 2: the filter predicts more error than there is"})
     data = {
+        "identity": json.loads(_hiball_identity(walk_lab.ceiling, int(seed))),
         "seed": int(seed),
         "duration_s": float(duration_s),
         "layout": layout,
@@ -400,6 +402,8 @@ def render_html(data: dict[str, Any], figures: dict[str, bytes]) -> str:
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
         f"<title>hiball report, seed {data['seed']}</title>",
+        # What the page belongs to: the ceiling's layout digest, the simulated seed, the software.
+        f'<meta name="hiball-identity" content="{html.escape(json.dumps(data.get("identity"), sort_keys=True))}">',
         f"<style>{_CSS}</style></head><body>",
         "<h1>HiBall tracker in the simulated lab</h1>",
         f"<p>hiball {html.escape(__version__)}, seed {data['seed']}, {data['duration_s']:g} simulated seconds per path, "

@@ -24,7 +24,8 @@ from typing import Any
 
 from .. import metrics, motion
 from ._checks import input_file, interruptible, load_layout, output_folder, progress_bar
-from ..fileio import write_text_atomic
+from .._hiball import Ceiling, identity_for_ceiling
+from ..fileio import stamped, write_text_atomic
 from .simulate import jsonable, positive_float, run_path, seed_int
 
 #: Widest line of the printed tables, characters: longer notes go under a table as footnotes.
@@ -160,6 +161,8 @@ def run(args: argparse.Namespace) -> int:
     if not names or unknown:
         raise ValueError(f"--paths: unknown path(s) {', '.join(unknown) or '(none given)'}; built-in paths: {', '.join(motion.GENERATED_PATH_NAMES)}")
     ceiling = load_layout(args.layout)  # a bad layout file fails here, before any run
+    # What every file the demo writes belongs to: the ceiling, the simulated seed, the software.
+    identity = json.loads(identity_for_ceiling(ceiling if ceiling is not None else Ceiling.unc_default(), int(args.seed)))
     results: dict[str, dict[str, Any]] = {}
     plots: dict[str, list[str]] = {}
     learned: str | None = None
@@ -174,12 +177,13 @@ def run(args: argparse.Namespace) -> int:
             learned = os.path.join(args.out, "walk-leds.json")
             write_text_atomic(learned, run_log["led_database_json"])
         series = summary.pop("series")
-        plots[name] = plots_run.write_run_plots(series, args.out, prefix=f"{name}-", label=f"{name}, {summary['duration_s']:g} s", ceiling_xy=the_lab.ceiling.positions()[:, :2])
+        with stamped(identity):
+            plots[name] = plots_run.write_run_plots(series, args.out, prefix=f"{name}-", label=f"{name}, {summary['duration_s']:g} s", ceiling_xy=the_lab.ceiling.positions()[:, :2])
         results[name] = summary
     comp = comparison(results)
     table = per_path_rows(results)
     lab_name = "default lab" if args.layout is None else f"lab on {args.layout}"
-    report = {"out": os.path.abspath(args.out), "layout": args.layout, "comparison": comp, "paths": results, "plots": plots}
+    report = {"identity": identity, "out": os.path.abspath(args.out), "layout": args.layout, "comparison": comp, "paths": results, "plots": plots}
     write_text_atomic(os.path.join(args.out, "demo.json"), json.dumps(jsonable(report), indent=1, allow_nan=False) + "\n")
     md = (
         f"# hiball demo ({lab_name}, seed {args.seed}, {args.duration:g} s per path)\n\n## Ours beside the paper\n\n{render(comp, True)}\n\n"

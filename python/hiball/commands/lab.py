@@ -560,7 +560,11 @@ def run(args: argparse.Namespace) -> int:
             f"{int((counts > 0).sum())} of {len(counts)} views see LEDs (view:LEDs {' '.join(seeing) or 'none'})"
         )
     if args.png:
-        report["png"] = draw(args.png, ceiling, the_lab, room, pose, args.layout)
+        from .._hiball import identity_for_ceiling
+        from ..fileio import stamped
+
+        with stamped(json.loads(identity_for_ceiling(ceiling, int(args.seed)))):
+            report["png"] = draw(args.png, ceiling, the_lab, room, pose, args.layout)
         texts.append(f"wrote {args.png}")
     if args.json:
         print(json.dumps(_finite(report), allow_nan=False))

@@ -484,6 +484,7 @@ def _device_spec(text: str) -> str:
 
 def run_on_device(args: argparse.Namespace) -> int:
     """``--device tcp://`` or ``replay:``: run as fast as the device answers; no truth, so no error."""
+    from .. import _hiball
     from .._hiball import run_device
 
     if args.scenario is not None:
@@ -541,7 +542,18 @@ def run_on_device(args: argparse.Namespace) -> int:
         os.makedirs(args.out, exist_ok=True)
         path = os.path.join(args.out, "estimate.tum")
         rows = [f"{t:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}" for t, p, q in zip(est["t_s"], est["position_m"], est["quat_xyzw"])]
-        write_text_atomic(path, "\n".join(rows) + "\n")
+        # What the trajectory belongs to: a recording's own identity, or the board's (the
+        # built-in ceiling, real hardware: no simulated seed).
+        if args.device.startswith("replay:"):
+            from .. import record as record_mod
+
+            ident = record_mod.read(args.device[len("replay:"):])["metadata"].get("identity")
+        else:
+            ident = json.loads(_hiball.identity_for_ceiling(_hiball.Ceiling.unc_default(), None))
+        header = "# hiball trajectory: world_from_ball, t tx ty tz qx qy qz qw (s, m, Hamilton quaternion w last)\n"
+        if ident is not None:
+            header += f"# identity: {json.dumps(ident, sort_keys=True)}\n"
+        write_text_atomic(path, header + "\n".join(rows) + "\n")
         summary["files"] = {"estimate": path}
     if args.json:
         print(json.dumps(jsonable(summary), allow_nan=False))
