@@ -41,3 +41,23 @@ def test_the_lab_picture_says_what_it_belongs_to(tmp_path, capsys):
     capsys.readouterr()
     ident = _png_identity(str(png))
     assert ident["layout_digest"] == _digest() and ident["sim_seed"] == 2
+
+
+def test_the_noise_plot_belongs_to_what_its_estimate_file_belongs_to(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["simulate", "--path", "stationary", "--duration", "2", "--seed", "4", "--out", str(out)]) == 0
+    capsys.readouterr()
+    png = tmp_path / "psd.png"
+    assert cli.main(["analyze", str(out / "estimate.tum"), "--plot", str(png)]) == 0
+    capsys.readouterr()
+    ident = _png_identity(str(png))
+    assert ident["layout_digest"] == _digest() and ident["sim_seed"] == 4
+
+
+def test_the_demo_summary_says_what_it_belongs_to(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--paths", "stationary", "--duration", "1.5", "--seed", "3", "--out", str(out)]) == 0
+    capsys.readouterr()
+    text = (out / "summary.md").read_text()
+    line = next(l for l in text.splitlines() if l.startswith("<!-- identity: "))
+    assert json.loads(line[len("<!-- identity: "):-len(" -->")])["layout_digest"] == _digest()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from .. import analysis, metrics, motion
 from ._checks import input_file, output_file
@@ -37,6 +38,21 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.set_defaults(func=run)
 
 
+def _identity_of(path: str) -> dict[str, Any] | None:
+    """The identity a hiball trajectory file records in its ``# identity: {json}`` header line."""
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for _, line in zip(range(20), f):
+            if line.startswith("# identity: "):
+                try:
+                    found = json.loads(line[len("# identity: "):])
+                except ValueError:
+                    return None
+                return found if isinstance(found, dict) else None
+            if not line.startswith("#"):
+                break
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     est = motion.read_tum(args.estimate)
     truth = motion.read_tum(args.truth) if args.truth else None
@@ -45,7 +61,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:  # about the record as a whole: name its file
         raise ValueError(f"{args.estimate}: {e}") from None
     if args.plot:
-        analysis.write_psd_plot(report, args.plot)
+        # The plot belongs to what the estimate file says it belongs to (its `# identity:` line).
+        from ..fileio import stamped
+
+        with stamped(_identity_of(args.estimate)):
+            analysis.write_psd_plot(report, args.plot)
         report["plot"] = args.plot
     if not args.psd:
         report.pop("psd")

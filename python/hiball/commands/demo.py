@@ -186,7 +186,8 @@ def run(args: argparse.Namespace) -> int:
     report = {"identity": identity, "out": os.path.abspath(args.out), "layout": args.layout, "comparison": comp, "paths": results, "plots": plots}
     write_text_atomic(os.path.join(args.out, "demo.json"), json.dumps(jsonable(report), indent=1, allow_nan=False) + "\n")
     md = (
-        f"# hiball demo ({lab_name}, seed {args.seed}, {args.duration:g} s per path)\n\n## Ours beside the paper\n\n{render(comp, True)}\n\n"
+        f"# hiball demo ({lab_name}, seed {args.seed}, {args.duration:g} s per path)\n\n"
+        f"<!-- identity: {json.dumps(identity, sort_keys=True)} -->\n\n## Ours beside the paper\n\n{render(comp, True)}\n\n"
         f"## Per path\n\n{render(table, True)}\n"
     )
     write_text_atomic(os.path.join(args.out, "summary.md"), md)
