@@ -153,7 +153,7 @@ fn cold_start() {
 
 /// A 2 s blackout: lock is dropped within 0.5 s of its start, no locked estimate is more than
 /// 5 mm off, and the ball is back in lock within 0.5 s of its end (see docs/decisions.md, "The
-/// other loss criteria: 6 mm absolute σ, 1.5 mm coasting growth, mean NIS 6").
+/// other loss criteria: 6 mm absolute σ, 2.5 mm coasting growth, mean NIS 6").
 #[test]
 fn blackout() {
     let r = run("blackout");

@@ -30,15 +30,15 @@ pub struct LockParams {
     /// Default 6 mm: a gross-divergence backstop (the covariance growth below and the
     /// geometry criterion, [`LockParams::max_geometry_position_std_m`], are the fine
     /// criteria), above what normal tracking reaches (see docs/decisions.md, "The other loss
-    /// criteria: 6 mm absolute σ, 1.5 mm coasting growth, mean NIS 6"). Acquisition hands over
+    /// criteria: 6 mm absolute σ, 2.5 mm coasting growth, mean NIS 6"). Acquisition hands over
     /// at under 4 mm ([`crate::acquire::AcquireParams::accept_position_std_m`]).
     pub max_position_std_m: f64,
     /// Lock is lost when the position standard deviation has grown by more than this, metres,
     /// since the last accepted update: `sqrt(σ² − σ_last²)`, the filter's own bound on how far
-    /// the ball may have moved unseen. Default 1.5 mm: several missed cycles' worth in normal
-    /// tracking (see docs/decisions.md, "The other loss criteria: 6 mm absolute σ, 1.5 mm
-    /// coasting growth, mean NIS 6"); with the velocity known to ≈ 0.1 m/s and the
-    /// process noise of §5.3 this is reached after ≈ 12 ms without an update, when a walking
+    /// the ball may have moved unseen. Default 2.5 mm: several missed cycles' worth in normal
+    /// tracking (see docs/decisions.md, "The other loss criteria: 6 mm absolute σ, 2.5 mm
+    /// coasting growth, mean NIS 6"); with the tuned process noise of §5.3 (μ ≈ 18 m²/s³, σ
+    /// growing as √(μ t³ / 3)) it is reached after ≈ 10 ms without an update, when a walking
     /// ball has drifted well under 1 mm.
     pub max_coast_std_m: f64,
     /// Number of recent measurements over which the innovation statistic is averaged. Default 32
@@ -48,7 +48,7 @@ pub struct LockParams {
     /// value, [`crate::filter::FilterParams::gate_chi2`]) exceeds this. Default 6: consistent tracking gives a
     /// mean of 2 (χ², 2 degrees of freedom) or less; 6 means about a third of the readings
     /// disagree with the estimate (see docs/decisions.md, "The other loss criteria: 6 mm absolute
-    /// σ, 1.5 mm coasting growth, mean NIS 6").
+    /// σ, 2.5 mm coasting growth, mean NIS 6").
     pub max_mean_nis: f64,
     /// Lock is lost after this many measurement cycles in a row without a successful update
     /// (not seen, saturated, rejected; a cycle with no candidate LED measures nothing and does
@@ -128,7 +128,7 @@ impl Default for LockParams {
     fn default() -> Self {
         LockParams {
             max_position_std_m: 6e-3,
-            max_coast_std_m: 1.5e-3,
+            max_coast_std_m: 2.5e-3,
             nis_window: 32,
             max_mean_nis: 6.0,
             max_failures_in_a_row: 100,
