@@ -38,6 +38,7 @@ def _files(tmp: Path) -> dict[str, str]:
     (tmp / "one.tum").write_text("0 1 1 1.5 0 0 0 1\n")
     (tmp / "dup.tum").write_text("0 1 1 1.5 0 0 0 1\n0.5 1 1 1.5 0 0 0 1\n0.5 1 1 1.6 0 0 0 1\n1 1 1 1.5 0 0 0 1\n")
     (tmp / "afile").write_text("not a folder\n")
+    (tmp / "existing.mcap").write_bytes(b"an earlier recording")
     (tmp / "bad.toml").write_text('version = 1\nname = "bad"\nheight_m = "high"\n')  # line 3: not a number
     (tmp / "sub").mkdir()
     return {"tmp": str(tmp)}
@@ -65,6 +66,7 @@ BAD_INPUT = [
     ("demo", ["--out", "afile"], ["--out", "afile"]),
     ("demo", ["--paths", "nowhere"], ["--paths", "nowhere"]),
     ("serve", ["--record", "nodir/r.mcap", "--vrpn-port", "0", "--http-port", "0"], ["--record", "nodir"]),
+    ("serve", ["--record", "existing.mcap", "--vrpn-port", "0", "--http-port", "0"], ["--record", "existing.mcap", "exists"]),
     ("serve", ["--layout", "missing.toml"], ["--layout", "missing.toml"]),
     ("serve", ["--vrpn-port", "70000"], ["--vrpn-port"]),
     ("serve", ["--device", "tcp://127.0.0.1:9", "--vrpn-port", "0", "--http-port", "0"], ["--device", "--site", "--camera-file"]),

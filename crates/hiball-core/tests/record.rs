@@ -182,3 +182,15 @@ fn a_recording_says_what_it_belongs_to() {
     let old: hiball::record::RunMetadata = serde_json::from_value(meta).unwrap();
     assert!(old.identity.is_none() && old.balls[0].unit.is_none());
 }
+
+#[test]
+fn a_recording_is_never_written_over_another() {
+    let dir = std::env::temp_dir().join(format!("hiball-rec-excl-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("earlier.mcap");
+    std::fs::write(&path, b"an earlier recording").unwrap();
+    let err = Recorder::create(&path, RecorderOptions::default()).err().expect("refused").to_string();
+    assert!(err.contains("earlier.mcap") && err.contains("exists"), "{err}");
+    assert_eq!(std::fs::read(&path).unwrap(), b"an earlier recording", "left as it was");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

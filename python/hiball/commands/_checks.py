@@ -13,7 +13,7 @@ from typing import Any, Callable, TypeVar
 T = TypeVar("T")
 N = TypeVar("N", int, float)
 
-__all__ = ["input_file", "output_file", "output_folder", "check_output_file", "number", "progress_bar", "interruptible", "load_layout", "refuse_with_site"]
+__all__ = ["input_file", "output_file", "new_output_file", "output_folder", "check_output_file", "number", "progress_bar", "interruptible", "load_layout", "refuse_with_site"]
 
 
 def number(parse: Callable[[str], N], noun: str, ok: Callable[[N], bool], rule: str) -> Callable[[str], N]:
@@ -52,6 +52,15 @@ def output_file(text: str) -> str:
         return check_output_file(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def new_output_file(text: str) -> str:
+    """An argparse ``type`` for a file the command will create and that must not exist yet (a
+    recording, which is never written over another): :func:`output_file`, and not there."""
+    path = output_file(text)
+    if os.path.lexists(path):
+        raise argparse.ArgumentTypeError(f"{path}: exists; a recording is never written over another (choose another name or remove it)")
+    return path
 
 
 def output_folder(text: str) -> str:

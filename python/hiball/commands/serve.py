@@ -38,7 +38,7 @@ from typing import Any
 
 from .. import lab as lab_mod
 from .._hiball import VrpnServer, WebServer, run_device, serve_simulation, server_options_default_json
-from ._checks import input_file, load_layout, number, output_file, refuse_with_site
+from ._checks import input_file, load_layout, new_output_file, number, output_file, refuse_with_site
 from .simulate import positive_float, seed_int
 
 MAX_BALLS = 4
@@ -189,7 +189,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--start-from-truth", action="store_true", help="with the simulated lab: start each tracker from the simulator's true pose (plus a small error) instead of acquiring it from nothing (§5.5), the privileged start for studies (a recording of it can be replayed with another tuning)")
     p.add_argument("--vrpn-device", default=d["vrpn_device"], metavar="NAME", help=f"VRPN device name (default: {d['vrpn_device']})")
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
-    p.add_argument("--record", type=output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP); hiball replay FILE re-runs the filter on it")
+    p.add_argument("--record", type=new_output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP) into a new file (never over an existing one); hiball replay FILE re-runs the filter on it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--site", default=None, metavar="DIR", help="serve the site in DIR (hiball site init): its ceiling, balls and their names and paths, seed, tracker options, host, ports and device name; its LED database is loaded at start and saved while serving (at the site's interval, and at exit) from balls in lock; --path, --balls and --layout are refused with it")
     p.set_defaults(func=run)

@@ -352,10 +352,18 @@ pub struct Recorder<W: Write = BufWriter<File>> {
 }
 
 impl Recorder<BufWriter<File>> {
-    /// Create (or replace) the file at `path`.
+    /// Create the file at `path`, which must not exist yet: a recording is written where it
+    /// will stay (a killed writer leaves what it recorded, readable), so it never replaces
+    /// another recording, and the exclusive create cannot follow a planted file or symlink.
     pub fn create(path: impl AsRef<Path>, opts: RecorderOptions) -> Result<Self> {
         let path = path.as_ref();
-        let file = File::create(path).map_err(|e| Error::io(path, e))?;
+        let file = std::fs::OpenOptions::new().write(true).create_new(true).open(path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::AlreadyExists {
+                Error::invalid(path.display().to_string(), "exists: a recording is never written over another; choose another name or remove it")
+            } else {
+                Error::io(path, e)
+            }
+        })?;
         Recorder::new(BufWriter::with_capacity(1 << 16, file), &path.display().to_string(), opts)
     }
 }
