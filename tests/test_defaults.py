@@ -35,9 +35,17 @@ def test_binding_signatures_leave_numeric_defaults_to_the_core() -> None:
 
 
 def test_serve_and_cib_device_take_their_defaults_from_the_core() -> None:
+    import argparse
+
     core = json.loads(_hiball.server_options_default_json())
-    p = serve.SERVER_DEFAULTS
-    assert p == core
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    serve.add_parser(sub)
+    cib_device.add_parser(sub)
+    a = parser.parse_args(["serve"])
+    assert (a.host, a.vrpn_port, a.http_port, a.vrpn_device, a.display_rate) == (core["host"], core["vrpn_port"], core["http_port"], core["vrpn_device"], core["display_rate_hz"])
+    # cib-device leaves the window to the core (None: the device's default).
+    assert parser.parse_args(["cib-device"]).window is None
     assert (core["vrpn_port"], core["http_port"], core["vrpn_device"]) == (3883, 8080, "Tracker0"), "VRPN's registered port and the stock device name"
     cib = json.loads(_hiball.cib_config_default_json())
     assert 1 <= cib["device"]["window"] <= cib["max_window"]

@@ -34,7 +34,6 @@ def one(seed: int, duration_s: float, correlated: int | None) -> dict[str, float
         "rmse_mm": float(s["position_rmse_mm"]),
         "led_mm": float(s["led_error_rms_mm_final"]),
         "shape_mm": float(s["led_error_rms_mm_final_rigid"]),
-        "lost": float(s.get("lost_lock", 0) or 0),
     }
 
 
