@@ -19,6 +19,7 @@
 //! an integrated random walk with spectral density `μ`, discretised exactly:
 //! `F = [[1, δt], [0, 1]]`, `Q = μ·[[δt³/3, δt²/2], [δt²/2, δt]]`.
 
+mod cross;
 mod imm;
 mod leds;
 mod scaat;

@@ -4,6 +4,7 @@ use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix3x4, SMatrix, SVector, Transla
 
 use hiball_models::ball::{CameraModel, ViewId};
 use crate::filter::LedEstimate;
+use super::cross::CrossCovariances;
 use hiball_models::{Error, Result};
 
 /// Dimension of the HiBall state `[p, v, φ, ω]`.
@@ -353,9 +354,9 @@ pub struct ScaatFilter {
     /// (`None` when the update stopped before the innovation: invalid, off the LEPD, behind the
     /// view, numerical). The multiple-model filter's likelihood of the reading under this model.
     last_innovation: Option<(f64, f64)>,
-    /// Kept pose–LED cross-covariances ([`FilterParams::correlated_leds`]): LED id, `Cov(x, l)`,
-    /// time of its last reading.
-    cross: Vec<(u32, SMatrix<f64, STATE_DIM, 3>, f64)>,
+    /// Kept pose–LED cross-covariances ([`FilterParams::correlated_leds`]), updated lazily
+    /// ([`super::cross`]).
+    cross: CrossCovariances,
     /// The LED id of the reading being fused ([`ScaatFilter::update_led`]).
     reading_led: Option<u32>,
 }
@@ -370,13 +371,14 @@ impl ScaatFilter {
         }
         let mut x = State::zeros();
         x.fixed_rows_mut::<3>(P).copy_from(&world_from_ball.translation.vector);
+        let cross = CrossCovariances::new(params.correlated_leds);
         Ok(ScaatFilter { x, p_cov: 0.5 * (p0 + p0.transpose()), q_ext: world_from_ball.rotation, t_s, params,
             stats: UpdateStats::default(),
             gate_rate: 0.0,
             recent_reopens: [(Vector3::zeros(), f64::NEG_INFINITY); RECENT_REOPENS],
             reopen_next: 0,
             last_innovation: None,
-            cross: Vec::new(),
+            cross,
             reading_led: None,
         })
     }
@@ -506,16 +508,7 @@ impl ScaatFilter {
                 pc[(b, a)] = v;
             }
         }
-        for (_, c, _) in &mut self.cross {
-            for (pose, rate) in [(P, V), (PHI, W)] {
-                for i in 0..3 {
-                    for k in 0..3 {
-                        let add = dt * c[(rate + i, k)];
-                        c[(pose + i, k)] += add;
-                    }
-                }
-            }
-        }
+        self.cross.predict(dt);
         let pc = &mut self.p_cov;
         let (dt2, dt3) = (dt * dt, dt * dt * dt);
         for i in 0..3 {
@@ -559,27 +552,13 @@ impl ScaatFilter {
     /// Forget the kept pose–LED cross-covariance of LED `led_id` (its estimate was changed by
     /// someone else: the multiple-model filter's primary refined it).
     pub fn forget_led_correlation(&mut self, led_id: u32) {
-        self.cross.retain(|e| e.0 != led_id);
+        self.cross.forget(led_id);
     }
 
-    /// The slot of LED `id` among the kept cross-covariances, made (zero: no correlation known)
-    /// when missing, forgetting the least recently read when full. `None` when none are kept.
-    fn cross_slot(&mut self, id: u32, t_s: f64) -> Option<usize> {
-        let cap = self.params.correlated_leds;
-        if cap == 0 {
-            return None;
-        }
-        if let Some(k) = self.cross.iter().position(|e| e.0 == id) {
-            self.cross[k].2 = t_s;
-            return Some(k);
-        }
-        if self.cross.len() < cap {
-            self.cross.push((id, SMatrix::zeros(), t_s));
-            return Some(self.cross.len() - 1);
-        }
-        let k = (0..self.cross.len()).min_by(|&a, &b| self.cross[a].2.total_cmp(&self.cross[b].2))?;
-        self.cross[k] = (id, SMatrix::zeros(), t_s);
-        Some(k)
+    /// Number of pose–LED cross-covariances kept now, and how often the lazy store has rebased
+    /// (see [`super::cross`]).
+    pub fn led_correlations(&self) -> (usize, u64) {
+        (self.cross.len(), self.cross.rebases)
     }
 
     /// [`ScaatFilter::update`], with the LED refined only when `refine_led` is true (and
@@ -626,7 +605,7 @@ impl ScaatFilter {
         let relearn = led.relearn_readings > 0 && pose_ok_for_led;
         let refine_now = self.params.use_autocal && (refine_led || relearn);
         let slot = match self.reading_led {
-            Some(id) => self.cross_slot(id, obs.t_s),
+            Some(id) => self.cross.slot(id, obs.t_s),
             None => None,
         };
         let result = if let Some(k) = slot {
@@ -763,11 +742,11 @@ impl ScaatFilter {
         gate: f64,
         refine: bool,
     ) -> std::result::Result<f64, Rejection> {
-        let (mut xa, mut pa, h) = self.augmented(&led.position_m, &led.covariance_m2, &self.cross[k].1, j_p, j_phi, j_l);
+        let (mut xa, mut pa, h) = self.augmented(&led.position_m, &led.covariance_m2, &self.cross.get(k), j_p, j_phi, j_l);
         // The kept C_l is an approximation (LED–LED correlations dropped): if the joint
         // covariance it makes is not positive definite, forget it (the classic §5.4 update).
         if pa.cholesky().is_none() {
-            self.cross[k].1 = SMatrix::zeros();
+            self.cross.set(k, &SMatrix::zeros());
             pa.fixed_view_mut::<STATE_DIM, 3>(0, L).fill(0.0);
             pa.fixed_view_mut::<3, STATE_DIM>(L, 0).fill(0.0);
         }
@@ -779,16 +758,11 @@ impl ScaatFilter {
             None => return Err(Rejection::Numerical),
         };
         let d2 = self.augmented_step(&mut xa, &mut pa, &h, r, rm, gate)?;
-        self.cross[k].1 = pa.fixed_view::<STATE_DIM, 3>(0, L).into();
+        self.cross.correct_others(k, &k_x, j_p, j_phi);
+        self.cross.set(k, &pa.fixed_view::<STATE_DIM, 3>(0, L).into());
         if refine {
             led.position_m = xa.fixed_rows::<3>(L).into();
             led.covariance_m2 = pa.fixed_view::<3, 3>(L, L).into();
-        }
-        for (m, (_, c, _)) in self.cross.iter_mut().enumerate() {
-            if m != k {
-                let hc = j_p * c.fixed_rows::<3>(P) + j_phi * c.fixed_rows::<3>(PHI);
-                *c -= k_x * hc;
-            }
         }
         Ok(d2)
     }
@@ -853,7 +827,7 @@ impl ScaatFilter {
         let (d2, l, pl) = self.augmented_update(&led.position_m, &reopened, j_p, j_phi, j_l, r, rm, self.params.gate_chi2).ok()?;
         // Re-opened, the LED's error is new: whatever correlation with the pose was kept is gone.
         if let Some(id) = self.reading_led {
-            self.cross.retain(|e| e.0 != id);
+            self.cross.forget(id);
         }
         led.position_m = l;
         led.covariance_m2 = pl;
