@@ -3,24 +3,30 @@
 //! where wall-clock benchmarks are not.
 //!
 //! Run: `valgrind --tool=callgrind --collect-atstart=no --toggle-collect='*Tracker*step*'
-//! target/release/examples/cycle_cost [walk|stationary] [STEPS]` and divide the total by STEPS.
-use hiball::ceiling::Ceiling;
-use hiball::motion::{generated_path, Room};
-use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
-use hiball::tracker::TrackerConfig;
+//! target/release/examples/cycle_cost [walk|stationary] [STEPS]` and divide the total by
+//! STEPS + 4000 (the settling cycles are counted too); `update` / `update12` run the
+//! `update_15_state_autocal` / `update_12_state` stream instead (toggle on `*UpdateStream*step*`).
+use hiball_eval::setups::{closed_loop, UpdateStream};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let path_name = args.get(1).map(String::as_str).unwrap_or("walk");
+    let what = args.get(1).map(String::as_str).unwrap_or("walk");
     let steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(20_000);
-    let ceiling = Ceiling::unc_default();
-    let room = Room::centred([2.7, 1.9], [4.4, 3.0], ceiling.height_m());
-    let path = generated_path(path_name, 60.0, 1, &room).expect("built-in path");
-    let mut lab = Lab::new(ceiling, vec![path], LabConfig::default()).expect("lab");
-    let mut tracker = start_tracker(&lab, TrackerConfig::default(), &RunOptions::default()).expect("tracker");
-    for _ in 0..4000 {
-        tracker.step(&mut lab).expect("step");
+    if what == "update" || what == "update12" {
+        let mut stream = UpdateStream::new(what == "update");
+        for _ in 0..1000 {
+            stream.step();
+        }
+        let t0 = std::time::Instant::now();
+        for _ in 0..steps {
+            stream.step();
+        }
+        let dt = t0.elapsed().as_secs_f64();
+        println!("{what}: {steps} updates, {:.3} us/update wall, {} rejected", dt * 1e6 / steps as f64, stream.filter.stats().rejected());
+        return;
     }
+    let path_name = what;
+    let (mut lab, mut tracker) = closed_loop(path_name, 60.0, 4000);
     let t0 = std::time::Instant::now();
     for _ in 0..steps {
         tracker.step(&mut lab).expect("step");

@@ -5,4 +5,6 @@
 //! printers, `cargo run --release -p hiball-eval --example NAME`), `benches/` (criterion,
 //! `cargo bench -p hiball-eval --bench NAME`) and the ignored figure tests in `tests/`
 //! (`cargo test --release -p hiball-eval --test NAME -- --ignored --nocapture`). The library
-//! itself holds nothing.
+//! itself holds only the set-ups the benchmarks share ([`setups`]).
+
+pub mod setups;

@@ -13,22 +13,28 @@
 //! contractions (each reading shrinks the pose's error along what it observed), its condition
 //! grows, and with it the round-off of `Φ·G`: the store rebases — applies `Φ` to every `G` and
 //! starts again from `Φ = I` — once `max|Φ|·max|Φ⁻¹|` passes [`REBASE_CONDITION`], and at the
-//! latest after [`REBASE_READINGS`] readings. A reading whose `I₂ − H·K` is singular (a reading
+//! latest after [`REBASE_READINGS`] readings. (Measured on the walk benchmark: about 17 % fewer
+//! instructions per closed-loop cycle than updating every kept LED at each reading, with 64
+//! kept; a structure-of-arrays eager update vectorised across the LEDs was slower than both.) A reading whose `I₂ − H·K` is singular (a reading
 //! that would pin some direction exactly) is applied to every LED at once after a rebase.
 
 use nalgebra::{Matrix2, SMatrix};
 
-use super::scaat::STATE_DIM;
+use super::scaat::{max_abs, STATE_DIM};
 
 type Cov = SMatrix<f64, STATE_DIM, STATE_DIM>;
 /// One LED's cross-covariance with the pose, `Cov(x, l)`, 12×3.
 pub(crate) type Cross = SMatrix<f64, STATE_DIM, 3>;
 
-/// Rebase once `max|Φ|·max|Φ⁻¹|` (a bound on `Φ`'s condition, up to the dimension) passes this.
-/// Chosen: the relative round-off of `Φ·(Φ⁻¹·C)` is about the condition times 2⁻⁵², so 10⁶ keeps
-/// the kept covariances good to ~10⁻¹⁰ of their size, far below what dropping the LED–LED
-/// correlations already costs (tested against the eager update in this module).
-pub(crate) const REBASE_CONDITION: f64 = 1e6;
+/// Rebase once `max|Φ|·max|Φ⁻¹|` (a bound on `Φ`'s condition, up to the dimension) passes this,
+/// checked every [`CHECK_EVERY`] readings. Chosen: the relative round-off of `Φ·(Φ⁻¹·C)` grows
+/// with the condition; at 10⁷ the unit test's hard sequence (stronger contractions than
+/// tracking's) stays within 2·10⁻⁷ of the eager update, far below what dropping the LED–LED
+/// correlations already costs, and in tracking a rebase comes every ≈ 100 readings (10⁶: every
+/// ≈ 45; the cost per cycle is measured in docs/decisions.md).
+pub(crate) const REBASE_CONDITION: f64 = 1e7;
+/// Readings between two checks of the condition (each check reads both 12×12 matrices).
+const CHECK_EVERY: u32 = 2;
 /// Rebase at the latest after this many readings. Chosen: well beyond the few dozen readings a
 /// well-conditioned `Φ` usually lasts in tracking, so it only bounds the worst case.
 pub(crate) const REBASE_READINGS: u32 = 4096;
@@ -42,6 +48,8 @@ pub(crate) struct CrossCovariances {
     cap: usize,
     ids: Vec<u32>,
     g: Vec<Cross>,
+    /// Whether slot `m` holds a correlation (set by a reading) rather than a new slot's zero.
+    known: Vec<bool>,
     last_read_s: Vec<f64>,
     phi: Cov,
     phi_inv: Cov,
@@ -58,6 +66,7 @@ impl CrossCovariances {
             cap,
             ids: Vec::with_capacity(cap),
             g: Vec::with_capacity(cap),
+            known: Vec::with_capacity(cap),
             last_read_s: Vec::with_capacity(cap),
             phi: Cov::identity(),
             phi_inv: Cov::identity(),
@@ -74,6 +83,7 @@ impl CrossCovariances {
     pub(crate) fn clear(&mut self) {
         self.ids.clear();
         self.g.clear();
+        self.known.clear();
         self.last_read_s.clear();
         self.reset_phi();
     }
@@ -92,6 +102,7 @@ impl CrossCovariances {
         if let Some(k) = self.ids.iter().position(|&i| i == id) {
             self.ids.swap_remove(k);
             self.g.swap_remove(k);
+            self.known.swap_remove(k);
             self.last_read_s.swap_remove(k);
         }
         if self.ids.is_empty() {
@@ -112,14 +123,27 @@ impl CrossCovariances {
         if self.ids.len() < self.cap {
             self.ids.push(id);
             self.g.push(Cross::zeros());
+            self.known.push(false);
             self.last_read_s.push(t_s);
             return Some(self.ids.len() - 1);
         }
         let k = (0..self.ids.len()).min_by(|&a, &b| self.last_read_s[a].total_cmp(&self.last_read_s[b]))?;
         self.ids[k] = id;
         self.g[k] = Cross::zeros();
+        self.known[k] = false;
         self.last_read_s[k] = t_s;
         Some(k)
+    }
+
+    /// Whether slot `k` holds a correlation (not the zero of a new slot).
+    pub(crate) fn is_known(&self, k: usize) -> bool {
+        self.known[k]
+    }
+
+    /// Forget what slot `k` holds (it becomes a new slot's zero).
+    pub(crate) fn zero(&mut self, k: usize) {
+        self.g[k] = Cross::zeros();
+        self.known[k] = false;
     }
 
     /// `C_k`.
@@ -134,6 +158,7 @@ impl CrossCovariances {
     /// Set `C_k`.
     pub(crate) fn set(&mut self, k: usize, c: &Cross) {
         self.g[k] = if self.identity { *c } else { self.phi_inv * c };
+        self.known[k] = true;
     }
 
     /// The time update `C ← F·C` of every kept LED (`F` of §5.3 eq. (2) over `dt_s`).
@@ -191,9 +216,11 @@ impl CrossCovariances {
             }
         }
         self.readings += 1;
-        let growth = self.phi.amax() * self.phi_inv.amax();
-        if !(growth <= REBASE_CONDITION) || self.readings >= REBASE_READINGS {
-            self.rebase();
+        if self.readings % CHECK_EVERY == 0 || self.readings >= REBASE_READINGS {
+            let growth = max_abs(self.phi.as_slice()) * max_abs(self.phi_inv.as_slice());
+            if !(growth <= REBASE_CONDITION) || self.readings >= REBASE_READINGS {
+                self.rebase();
+            }
         }
     }
 
@@ -268,6 +295,7 @@ mod tests {
             eager[k_read] = fresh;
         }
         assert!(lazy.rebases > 10, "the sequence should exercise rebasing: {} rebases", lazy.rebases);
-        assert!(worst < 1e-8, "lazy and eager cross-covariances differ by {worst:e} (relative)");
+        eprintln!("worst relative difference {worst:e}, {} rebases", lazy.rebases);
+        assert!(worst < 1e-6, "lazy and eager cross-covariances differ by {worst:e} (relative)");
     }
 }

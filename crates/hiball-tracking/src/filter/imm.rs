@@ -14,9 +14,12 @@
 //! 4. **Output.** The moment-matched combination of the models' estimates.
 //!
 //! Orientation: each model keeps its own external quaternion (`world_from_ball.rotation = q·exp(φ)`,
-//! see the module docs). Mixing and combining express every model's orientation as a
-//! body-frame increment from the target model's `q` (`δᵢ = log(q⁻¹ qᵢ exp(φᵢ))`), average in that
-//! tangent space, and leave the increment in the state (the next update folds it). The
+//! see the module docs). Mixing expresses every model's orientation as a body-frame increment
+//! from the primary model's `q` (`δᵢ = log(q⁻¹ qᵢ exp(φᵢ))`), combining from the most probable
+//! model's; both average in that tangent space, and mixing leaves the increment in the mixed
+//! model's state (its next update folds it). The models' spread about the mixture is formed once
+//! per reading from their differences to one model (small, so without cancellation) and then
+//! weighted for each mixed model: no allocation per reading. The
 //! covariance is not transported between the models' tangent frames: the models differ by
 //! fractions of a milliradian, far below the filter's linearisation error.
 //!
@@ -128,15 +131,66 @@ fn relative_state(model: &ScaatFilter, q_ref: &UnitQuaternion<f64>) -> State {
     x
 }
 
-/// The weighted mixture (mean, covariance with spread) of `models` from `q_ref`.
-fn mixture<'a>(models: impl Iterator<Item = (&'a ScaatFilter, f64)> + Clone, q_ref: &UnitQuaternion<f64>) -> (State, Cov) {
-    let xs: Vec<(State, f64, &ScaatFilter)> = models.map(|(m, w)| (relative_state(m, q_ref), w, m)).collect();
-    let mean: State = xs.iter().fold(State::zeros(), |acc, (x, w, _)| acc + x * *w);
-    let cov: Cov = xs.iter().fold(Cov::zeros(), |acc, (x, w, m)| {
-        let d = x - mean;
-        acc + (m.covariance() + d * d.transpose()) * *w
-    });
-    (mean, cov)
+/// The models' estimates from one reference quaternion, ready to be mixed with any weights:
+/// each state `rᵢ`, its difference `dᵢ = rᵢ − r_b` from a base model's, and the spread `dᵢ·dᵢᵀ`
+/// (upper triangle). Fixed size: no allocation.
+struct Moments {
+    n: usize,
+    base: State,
+    d: [State; MAX_MODELS],
+    /// `dᵢ·dᵢᵀ + Pᵢ`, upper triangle in row order.
+    second: [[f64; TRIANGLE]; MAX_MODELS],
+}
+
+/// Elements of a 12×12 upper triangle.
+const TRIANGLE: usize = STATE_DIM * (STATE_DIM + 1) / 2;
+
+impl Moments {
+    fn of(models: &[ScaatFilter], q_ref: &UnitQuaternion<f64>, base: usize) -> Moments {
+        let n = models.len();
+        let base_x = relative_state(&models[base], q_ref);
+        // (Slots beyond the n models are never read: left as they come, not zeroed.)
+        let d: [State; MAX_MODELS] = std::array::from_fn(|i| if i < n { relative_state(&models[i], q_ref) - base_x } else { State::zeros() });
+        let second: [[f64; TRIANGLE]; MAX_MODELS] = std::array::from_fn(|i| {
+            let mut out = [0.0; TRIANGLE];
+            if i < n {
+                let (p, di) = (models[i].covariance(), &d[i]);
+                let mut t = 0;
+                for a in 0..STATE_DIM {
+                    for b in a..STATE_DIM {
+                        out[t] = p[(a, b)] + di[a] * di[b];
+                        t += 1;
+                    }
+                }
+            }
+            out
+        });
+        Moments { n, base: base_x, d, second }
+    }
+
+    /// The mixture with weights `w` (summing to one): mean `r_b + e`, `e = Σ wᵢ dᵢ`, and
+    /// covariance `Σ wᵢ (Pᵢ + dᵢdᵢᵀ) − e·eᵀ` (the models' covariances plus their spread about the
+    /// mean), exactly symmetric.
+    fn mix(&self, w: &[f64]) -> (State, Cov) {
+        let mut e = State::zeros();
+        for i in 0..self.n {
+            e += self.d[i] * w[i];
+        }
+        let mut cov = Cov::zeros();
+        let mut t = 0;
+        for a in 0..STATE_DIM {
+            for b in a..STATE_DIM {
+                let mut v = -e[a] * e[b];
+                for i in 0..self.n {
+                    v += w[i] * self.second[i][t];
+                }
+                cov[(a, b)] = v;
+                cov[(b, a)] = v;
+                t += 1;
+            }
+        }
+        (self.base + e, cov)
+    }
 }
 
 impl MultipleModelFilter {
@@ -217,8 +271,8 @@ impl MultipleModelFilter {
             self.combined = (q, *self.models[0].state(), *self.models[0].covariance());
             return;
         }
-        let (x, p) = mixture(self.models.iter().zip(self.probabilities.iter().copied()), &q);
-        self.combined = (q, x, 0.5 * (p + p.transpose()));
+        let (x, p) = Moments::of(&self.models, &q, k).mix(&self.probabilities);
+        self.combined = (q, x, p);
     }
 
     /// Time update of every model to `t_s`.
@@ -266,29 +320,30 @@ impl MultipleModelFilter {
             self.combine();
             return out;
         }
-        // 1. Mixing over the time since the last step.
+        // 1. Mixing over the time since the last step, every model expressed from the primary's
+        // quaternion (the primary is not mixed; see below).
         let dt = (obs.t_s - self.time_s()).max(0.0);
         let stay = if dt.is_finite() { (-dt / self.params.mean_sojourn_s).exp() } else { 0.0 };
         let leave = (1.0 - stay) / (n - 1) as f64;
         let pi = |i: usize, j: usize| if i == j { stay } else { leave };
-        let c: Vec<f64> = (0..n).map(|j| (0..n).map(|i| pi(i, j) * self.probabilities[i]).sum()).collect();
+        let mut c = [0.0; MAX_MODELS];
+        for (j, cj) in c.iter_mut().enumerate().take(n) {
+            *cj = (0..n).map(|i| pi(i, j) * self.probabilities[i]).sum();
+        }
         if leave > 0.0 {
-            let mixed: Vec<(UnitQuaternion<f64>, State, Cov)> = (0..n)
-                .map(|j| {
-                    let q = *self.models[j].external_quaternion();
-                    let w = (0..n).map(|i| pi(i, j) * self.probabilities[i] / c[j]);
-                    let (x, p) = mixture(self.models.iter().zip(w), &q);
-                    (q, x, p)
-                })
-                .collect();
+            let q = *self.models[self.primary].external_quaternion();
+            let moments = Moments::of(&self.models, &q, self.primary);
             // The primary is not mixed: it runs as the paper's single filter would, so the LEDs it
             // refines are refined from its own estimate. (Mixed, an unlikely primary is mostly
             // re-initialised from the stiffer models — IMM's normal behaviour — and the stiff
             // state it inherits soaks into the LEDs it refines.)
-            for (j, (m, (q, x, p))) in self.models.iter_mut().zip(mixed).enumerate() {
-                if j != self.primary {
-                    m.set_moments(q, &x, &p);
+            for j in (0..n).filter(|&j| j != self.primary) {
+                let mut w = [0.0; MAX_MODELS];
+                for (i, wi) in w.iter_mut().enumerate().take(n) {
+                    *wi = pi(i, j) * self.probabilities[i] / c[j];
                 }
+                let (x, p) = moments.mix(&w[..n]);
+                self.models[j].set_moments(q, &x, &p);
             }
         }
         // 2. Each model's SCAAT cycle; the primary — the most dynamic model — refines the LED.
@@ -321,28 +376,35 @@ impl MultipleModelFilter {
         // 3. Mode probabilities from the likelihoods (each d² capped at the gate, so that one
         // wild reading cannot swing the modes).
         let gate = self.models[primary].params().gate_chi2;
-        let innov: Option<Vec<(f64, f64)>> = self.models.iter().map(|m| m.last_innovation()).collect();
-        let mut post: Vec<f64> = c.clone();
-        if let Some(innov) = innov {
-            let ll: Vec<f64> = innov.iter().map(|&(d2, ln_det)| -0.5 * d2.min(gate) - 0.5 * ln_det).collect();
-            let top = ll.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut ll = [0.0; MAX_MODELS];
+        let mut all = true;
+        for (l, m) in ll.iter_mut().zip(&self.models) {
+            match m.last_innovation() {
+                Some((d2, ln_det)) => *l = -0.5 * d2.min(gate) - 0.5 * ln_det,
+                None => all = false,
+            }
+        }
+        let mut post = c;
+        if all {
+            let top = ll[..n].iter().copied().fold(f64::NEG_INFINITY, f64::max);
             if top.is_finite() {
                 for j in 0..n {
                     post[j] = c[j] * (ll[j] - top).exp();
                 }
             }
         }
+        let post = &mut post[..n];
         let floor = self.params.min_probability;
         let total: f64 = post.iter().sum();
         if total.is_finite() && total > 0.0 {
-            for p in &mut post {
+            for p in post.iter_mut() {
                 *p = (*p / total).max(floor);
             }
             let total: f64 = post.iter().sum();
-            for p in &mut post {
+            for p in post.iter_mut() {
                 *p /= total;
             }
-            self.probabilities = post;
+            self.probabilities.copy_from_slice(post);
         }
         self.note(outcome, reopens);
         self.combine();

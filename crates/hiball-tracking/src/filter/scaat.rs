@@ -4,7 +4,7 @@ use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix3x4, SMatrix, SVector, Transla
 
 use hiball_models::ball::{CameraModel, ViewId};
 use crate::filter::LedEstimate;
-use super::cross::CrossCovariances;
+use super::cross::{Cross, CrossCovariances};
 use hiball_models::{Error, Result};
 
 /// Dimension of the HiBall state `[p, v, φ, ω]`.
@@ -447,7 +447,7 @@ impl ScaatFilter {
     /// Replace the moments: external quaternion, state and covariance (the multiple-model
     /// filter's mixing step). `p_cov` is symmetrised; it must be finite.
     pub(crate) fn set_moments(&mut self, q_ext: UnitQuaternion<f64>, x: &SVector<f64, STATE_DIM>, p_cov: &SMatrix<f64, STATE_DIM, STATE_DIM>) {
-        if x.iter().chain(p_cov.iter()).all(|v| v.is_finite()) {
+        if all_finite(x.as_slice()) && all_finite(p_cov.as_slice()) {
             self.q_ext = q_ext;
             self.x = *x;
             self.p_cov = 0.5 * (p_cov + p_cov.transpose());
@@ -662,45 +662,99 @@ impl ScaatFilter {
         }
     }
 
-    /// The state augmented with one LED (§5.4): `[x; l]`, its covariance `[[P, C], [Cᵀ, P_l]]`
-    /// (`C` the pose–LED cross-covariance, zero when none is kept) and the measurement Jacobian.
-    #[allow(clippy::type_complexity)]
-    fn augmented(
-        &self,
+    /// The §5.4 update of the pose augmented with one LED, `[x; l]` with covariance
+    /// `[[P, C], [Cᵀ, P_l]]` (`C` the kept pose–LED cross-covariance, zero when none is kept),
+    /// computed block by block without forming the 15-element state: with
+    /// `H = [H_x, J_l]`, `A = H·P_a = [A_x, A_l]` where `A_x = H_x·P + J_l·Cᵀ` and
+    /// `A_l = H_x·C + J_l·P_l`; `S = A_x·H_xᵀ + A_l·J_lᵀ + R`; the gain's rows
+    /// `B = S⁻¹A`, `E = ½·S·B − A` ([`gain_rows`]); then `x += B_xᵀr`,
+    /// `P ← P + B_xᵀE_x + E_xᵀB_x` (the pose block of the Joseph form, [`kalman_update`]),
+    /// `C ← C − B_xᵀA_l` (its pose–LED block) and, when `refine`, `l += B_lᵀr`,
+    /// `P_l ← P_l + B_lᵀE_l + E_lᵀB_l`. Without `refine` the LED is a considered parameter
+    /// (Schmidt): the pose and `C` are exactly what the augmented update gives, the LED is left.
+    /// On success the pose is stored and the pose's gain `K_x = B_xᵀ`, the new `C` and the new LED
+    /// (when refined) are returned; on rejection, or a result that is not finite with a positive
+    /// diagonal, nothing changes.
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    fn led_update(
+        &mut self,
         led_m: &Vector3<f64>,
         led_cov_m2: &Matrix3<f64>,
-        cross: &SMatrix<f64, STATE_DIM, 3>,
+        cross: Option<&Cross>,
         j_p: &SMatrix<f64, 2, 3>,
         j_phi: &SMatrix<f64, 2, 3>,
         j_l: &SMatrix<f64, 2, 3>,
-    ) -> (SVector<f64, AUG_DIM>, SMatrix<f64, AUG_DIM, AUG_DIM>, SMatrix<f64, 2, AUG_DIM>) {
-        let mut xa = SVector::<f64, AUG_DIM>::zeros();
-        xa.fixed_rows_mut::<STATE_DIM>(0).copy_from(&self.x);
-        xa.fixed_rows_mut::<3>(L).copy_from(led_m);
-        let mut pa = SMatrix::<f64, AUG_DIM, AUG_DIM>::zeros();
-        pa.fixed_view_mut::<STATE_DIM, STATE_DIM>(0, 0).copy_from(&self.p_cov);
-        pa.fixed_view_mut::<STATE_DIM, 3>(0, L).copy_from(cross);
-        pa.fixed_view_mut::<3, STATE_DIM>(L, 0).copy_from(&cross.transpose());
-        pa.fixed_view_mut::<3, 3>(L, L).copy_from(led_cov_m2);
-        let mut h = SMatrix::<f64, 2, AUG_DIM>::zeros();
-        h.fixed_view_mut::<2, 3>(0, P).copy_from(j_p);
-        h.fixed_view_mut::<2, 3>(0, PHI).copy_from(j_phi);
-        h.fixed_view_mut::<2, 3>(0, L).copy_from(j_l);
-        (xa, pa, h)
-    }
-
-    /// The gated update of an augmented state ([`ScaatFilter::augmented`]): on success the pose
-    /// part of `xa`, `pa` is stored and `rᵀS⁻¹r` returned (the LED part is left in `xa`, `pa` for
-    /// the caller); on rejection, or a result that is not finite with a positive diagonal,
-    /// nothing changes.
-    fn augmented_step(&mut self, xa: &mut SVector<f64, AUG_DIM>, pa: &mut SMatrix<f64, AUG_DIM, AUG_DIM>, h: &SMatrix<f64, 2, AUG_DIM>, r: &Vector2<f64>, rm: &Matrix2<f64>, gate: f64) -> std::result::Result<f64, Rejection> {
-        let d2 = kalman_update(xa, pa, h, r, rm, gate, &mut self.last_innovation)?;
-        if !(xa.iter().chain(pa.iter()).all(|v| v.is_finite()) && (0..AUG_DIM).all(|i| pa[(i, i)] > 0.0)) {
+        r: &Vector2<f64>,
+        rm: &Matrix2<f64>,
+        gate: f64,
+        refine: bool,
+    ) -> std::result::Result<(f64, SMatrix<f64, STATE_DIM, 2>, Cross, Option<(Vector3<f64>, Matrix3<f64>)>), Rejection> {
+        // A_x = H_x·P (+ J_l·Cᵀ): P is symmetric, so row c of P is its (contiguous) column c.
+        let (mut a0, mut a1) = ([0.0; STATE_DIM], [0.0; STATE_DIM]);
+        let pc = self.p_cov.as_slice();
+        for (rows, j) in [(P, j_p), (PHI, j_phi)] {
+            for i in 0..3 {
+                let col = &pc[(rows + i) * STATE_DIM..(rows + i + 1) * STATE_DIM];
+                let (h0, h1) = (j[(0, i)], j[(1, i)]);
+                for ((a0i, a1i), &p) in a0.iter_mut().zip(a1.iter_mut()).zip(col) {
+                    *a0i += h0 * p;
+                    *a1i += h1 * p;
+                }
+            }
+        }
+        let mut a_x = [a0, a1];
+        // A_l = J_l·P_l (+ H_x·C)
+        let mut a_l = [[0.0; 3]; 2];
+        for a in 0..2 {
+            for k in 0..3 {
+                a_l[a][k] = (0..3).map(|m| j_l[(a, m)] * led_cov_m2[(m, k)]).sum();
+            }
+        }
+        if let Some(c) = cross {
+            for a in 0..2 {
+                for row in 0..STATE_DIM {
+                    a_x[a][row] += (0..3).map(|k| j_l[(a, k)] * c[(row, k)]).sum::<f64>();
+                }
+                for k in 0..3 {
+                    a_l[a][k] += (0..3).map(|i| j_p[(a, i)] * c[(P + i, k)] + j_phi[(a, i)] * c[(PHI + i, k)]).sum::<f64>();
+                }
+            }
+        }
+        // S = A·Hᵀ + R
+        let mut s = *rm;
+        for (a, b) in [(0, 0), (0, 1), (1, 1)] {
+            let mut v = 0.0;
+            for i in 0..3 {
+                v += a_x[a][P + i] * j_p[(b, i)] + a_x[a][PHI + i] * j_phi[(b, i)] + a_l[a][i] * j_l[(b, i)];
+            }
+            s[(a, b)] += v;
+        }
+        s[(1, 0)] = s[(0, 1)];
+        let (d2, l) = gate_innovation(&s, r, gate, &mut self.last_innovation)?;
+        let (b_x, e_x) = gain_rows(&a_x, &s, l);
+        let (b_l, e_l) = gain_rows(&a_l, &s, l);
+        let mut x = self.x;
+        for i in 0..STATE_DIM {
+            x[i] += b_x[0][i] * r.x + b_x[1][i] * r.y;
+        }
+        let mut p_new = self.p_cov;
+        joseph_apply(&mut p_new, &b_x, &e_x);
+        let c_old = cross.copied().unwrap_or_else(Cross::zeros);
+        let c_new = Cross::from_fn(|row, k| c_old[(row, k)] - (b_x[0][row] * a_l[0][k] + b_x[1][row] * a_l[1][k]));
+        let led_new = refine.then(|| {
+            let l_new = led_m + Vector3::from_fn(|k, _| b_l[0][k] * r.x + b_l[1][k] * r.y);
+            let mut pl = *led_cov_m2;
+            joseph_apply(&mut pl, &b_l, &e_l);
+            (l_new, pl)
+        });
+        let led_ok = led_new.as_ref().map_or(true, |(l_new, pl)| all_finite(l_new.as_slice()) && all_finite(pl.as_slice()) && (0..3).all(|i| pl[(i, i)] > 0.0));
+        if !(all_finite(x.as_slice()) && all_finite(p_new.as_slice()) && all_finite(c_new.as_slice()) && (0..STATE_DIM).all(|i| p_new[(i, i)] > 0.0) && led_ok) {
             return Err(Rejection::Numerical);
         }
-        self.x.copy_from(&xa.fixed_rows::<STATE_DIM>(0));
-        self.p_cov.copy_from(&pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0));
-        Ok(d2)
+        self.x = x;
+        self.p_cov = p_new;
+        let k_x = SMatrix::<f64, STATE_DIM, 2>::from_fn(|i, a| b_x[a][i]);
+        Ok((d2, k_x, c_new, led_new))
     }
 
     /// The §5.4 update of the state augmented with one LED, `[x; l]` with covariance
@@ -718,9 +772,9 @@ impl ScaatFilter {
         rm: &Matrix2<f64>,
         gate: f64,
     ) -> std::result::Result<(f64, Vector3<f64>, Matrix3<f64>), Rejection> {
-        let (mut xa, mut pa, h) = self.augmented(led_m, led_cov_m2, &SMatrix::zeros(), j_p, j_phi, j_l);
-        let d2 = self.augmented_step(&mut xa, &mut pa, &h, r, rm, gate)?;
-        Ok((d2, xa.fixed_rows::<3>(L).into(), pa.fixed_view::<3, 3>(L, L).into()))
+        let (d2, _, _, led) = self.led_update(led_m, led_cov_m2, None, j_p, j_phi, j_l, r, rm, gate, true)?;
+        let (l, pl) = led.ok_or(Rejection::Numerical)?;
+        Ok((d2, l, pl))
     }
 
     /// The update of [`FilterParams::correlated_leds`] for the LED in cross-covariance slot `k`:
@@ -742,29 +796,36 @@ impl ScaatFilter {
         gate: f64,
         refine: bool,
     ) -> std::result::Result<f64, Rejection> {
-        let (mut xa, mut pa, h) = self.augmented(&led.position_m, &led.covariance_m2, &self.cross.get(k), j_p, j_phi, j_l);
         // The kept C_l is an approximation (LED–LED correlations dropped): if the joint
         // covariance it makes is not positive definite, forget it (the classic §5.4 update).
-        if pa.cholesky().is_none() {
-            self.cross.set(k, &SMatrix::zeros());
-            pa.fixed_view_mut::<STATE_DIM, 3>(0, L).fill(0.0);
-            pa.fixed_view_mut::<3, STATE_DIM>(L, 0).fill(0.0);
+        // (With no correlation known the joint is blkdiag(P, P_l): positive definite already.)
+        let mut cross = None;
+        if self.cross.is_known(k) {
+            let c = self.cross.get(k);
+            if positive_definite(&self.joint_covariance(&led.covariance_m2, &c)) {
+                cross = Some(c);
+            } else {
+                self.cross.zero(k);
+            }
         }
-        // The pose's gain K_x = (P_a Hᵀ S⁻¹)[x], for the other LEDs' cross-covariances.
-        let pht = pa * h.transpose();
-        let s = h * pht + rm;
-        let k_x: SMatrix<f64, STATE_DIM, 2> = match s.try_inverse() {
-            Some(si) => (pht * si).fixed_rows::<STATE_DIM>(0).into(),
-            None => return Err(Rejection::Numerical),
-        };
-        let d2 = self.augmented_step(&mut xa, &mut pa, &h, r, rm, gate)?;
+        let (d2, k_x, c_new, led_new) = self.led_update(&led.position_m, &led.covariance_m2, cross.as_ref(), j_p, j_phi, j_l, r, rm, gate, refine)?;
         self.cross.correct_others(k, &k_x, j_p, j_phi);
-        self.cross.set(k, &pa.fixed_view::<STATE_DIM, 3>(0, L).into());
-        if refine {
-            led.position_m = xa.fixed_rows::<3>(L).into();
-            led.covariance_m2 = pa.fixed_view::<3, 3>(L, L).into();
+        self.cross.set(k, &c_new);
+        if let Some((l, pl)) = led_new {
+            led.position_m = l;
+            led.covariance_m2 = pl;
         }
         Ok(d2)
+    }
+
+    /// The joint covariance `[[P, C], [Cᵀ, P_l]]` of the pose and one LED (15×15).
+    fn joint_covariance(&self, led_cov_m2: &Matrix3<f64>, cross: &Cross) -> SMatrix<f64, AUG_DIM, AUG_DIM> {
+        let mut pa = SMatrix::<f64, AUG_DIM, AUG_DIM>::zeros();
+        pa.fixed_view_mut::<STATE_DIM, STATE_DIM>(0, 0).copy_from(&self.p_cov);
+        pa.fixed_view_mut::<STATE_DIM, 3>(0, L).copy_from(cross);
+        pa.fixed_view_mut::<3, STATE_DIM>(L, 0).copy_from(&cross.transpose());
+        pa.fixed_view_mut::<3, 3>(L, L).copy_from(led_cov_m2);
+        pa
     }
 
     /// Fold one gated reading (rejected or not) into the recent gate-rejection rate.
@@ -907,6 +968,20 @@ fn kalman_update<const D: usize>(
     gate_chi2: f64,
     innovation: &mut Option<(f64, f64)>,
 ) -> std::result::Result<f64, Rejection> {
+    kalman_update_with_gain(x, p_cov, h, r, rm, gate_chi2, innovation).map(|(d2, _)| d2)
+}
+
+/// [`kalman_update`], also returning the gain `K` (its transpose `B = S⁻¹·H·P`, 2×D) that it
+/// applied.
+fn kalman_update_with_gain<const D: usize>(
+    x: &mut SVector<f64, D>,
+    p_cov: &mut SMatrix<f64, D, D>,
+    h: &SMatrix<f64, 2, D>,
+    r: &Vector2<f64>,
+    rm: &Matrix2<f64>,
+    gate_chi2: f64,
+    innovation: &mut Option<(f64, f64)>,
+) -> std::result::Result<(f64, [[f64; D]; 2]), Rejection> {
     // A = H·P, 2×D. P is symmetric, so row c of P is its (contiguous) column c; H's zero columns
     // (the velocity blocks, in the HiBall's H) are skipped.
     let (mut a0, mut a1) = ([0.0; D], [0.0; D]);
@@ -928,7 +1003,21 @@ fn kalman_update<const D: usize>(
         s[(1, 1)] += a[1][i] * h[(1, i)];
     }
     s[(1, 0)] = s[(0, 1)]; // HPHᵀ is symmetric; R's own (1, 0) is taken to equal its (0, 1)
-    let Some((l00, l10, l11)) = cholesky2(&s) else { return Err(Rejection::Numerical) };
+    let (d2, l) = gate_innovation(&s, r, gate_chi2, innovation)?;
+    let (b, e) = gain_rows(&a, &s, l);
+    for i in 0..D {
+        x[i] += b[0][i] * r.x + b[1][i] * r.y;
+    }
+    joseph_apply(p_cov, &b, &e);
+    Ok((d2, b))
+}
+
+/// The innovation test shared by every update: `S` factored (Cholesky, 2×2), `d² = rᵀS⁻¹r`, the
+/// first innovation of an update recorded as `(d², ln det S)`, the gate. Returns `d²` and the
+/// factor as [`solve2`] takes it.
+#[inline]
+fn gate_innovation(s: &Matrix2<f64>, r: &Vector2<f64>, gate_chi2: f64, innovation: &mut Option<(f64, f64)>) -> std::result::Result<(f64, (f64, f64, f64)), Rejection> {
+    let Some((l00, l10, l11)) = cholesky2(s) else { return Err(Rejection::Numerical) };
     let l = (1.0 / l00, l10, 1.0 / l11);
     let (w0, w1) = solve2(l, r.x, r.y);
     let d2 = r.x * w0 + r.y * w1;
@@ -942,7 +1031,12 @@ fn kalman_update<const D: usize>(
     if d2 > gate_chi2 {
         return Err(Rejection::Gate);
     }
-    // K = P Hᵀ S⁻¹ = (S⁻¹ A)ᵀ = Bᵀ; E = ½ S B − A
+    Ok((d2, l))
+}
+
+/// The gain's rows from `A = H·P` (2×D) and `S`: `B = S⁻¹A` (`K = Bᵀ`) and `E = ½·S·B − A`.
+#[inline]
+fn gain_rows<const D: usize>(a: &[[f64; D]; 2], s: &Matrix2<f64>, l: (f64, f64, f64)) -> ([[f64; D]; 2], [[f64; D]; 2]) {
     let mut b = [[0.0; D]; 2];
     let mut e = [[0.0; D]; 2];
     for i in 0..D {
@@ -951,9 +1045,14 @@ fn kalman_update<const D: usize>(
         b[1][i] = b1;
         e[0][i] = 0.5 * (s[(0, 0)] * b0 + s[(0, 1)] * b1) - a[0][i];
         e[1][i] = 0.5 * (s[(1, 0)] * b0 + s[(1, 1)] * b1) - a[1][i];
-        x[i] += b0 * r.x + b1 * r.y;
     }
-    // the upper triangle, column by column (contiguous), then mirrored
+    (b, e)
+}
+
+/// The Joseph-form covariance update `P ← P + BᵀE + EᵀB` (see [`kalman_update`]): the upper
+/// triangle column by column (contiguous), then mirrored, so `P` stays exactly symmetric.
+#[inline]
+fn joseph_apply<const D: usize>(p_cov: &mut SMatrix<f64, D, D>, b: &[[f64; D]; 2], e: &[[f64; D]; 2]) {
     for (j, col) in p_cov.as_mut_slice().chunks_exact_mut(D).enumerate() {
         let (b0j, b1j, e0j, e1j) = (b[0][j], b[1][j], e[0][j], e[1][j]);
         for ((((p, b0i), b1i), e0i), e1i) in col[..=j].iter_mut().zip(&b[0]).zip(&b[1]).zip(&e[0]).zip(&e[1]) {
@@ -961,7 +1060,71 @@ fn kalman_update<const D: usize>(
         }
     }
     p_cov.fill_lower_triangle_with_upper_triangle();
-    Ok(d2)
+}
+
+/// Whether every value is finite: `v·0` is 0 for a finite `v` and NaN otherwise, summed in four
+/// lanes without a branch, which the compiler vectorises (this runs on every update).
+#[inline]
+pub(crate) fn all_finite(values: &[f64]) -> bool {
+    let mut acc = [0.0f64; 4];
+    let chunks = values.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for k in 0..4 {
+            acc[k] += c[k] * 0.0;
+        }
+    }
+    let tail: f64 = rest.iter().map(|v| v * 0.0).sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail == 0.0
+}
+
+/// The largest absolute value (NaN when any is NaN), in four lanes.
+#[inline]
+pub(crate) fn max_abs(values: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let chunks = values.chunks_exact(4);
+    let rest = chunks.remainder();
+    let mut nan = 0.0;
+    for c in chunks {
+        for k in 0..4 {
+            acc[k] = acc[k].max(c[k].abs());
+            nan += c[k] * 0.0;
+        }
+    }
+    for v in rest {
+        acc[0] = acc[0].max(v.abs());
+        nan += v * 0.0;
+    }
+    acc[0].max(acc[1]).max(acc[2].max(acc[3])) + nan
+}
+
+/// Whether the symmetric `m` is positive definite: a Cholesky factorisation in place on a copy,
+/// stopped at the first pivot that is not positive and finite (fixed size, on the stack).
+fn positive_definite<const D: usize>(m: &SMatrix<f64, D, D>) -> bool {
+    // column-major: l[j][i] is element (i, j); the lower triangle is factored
+    let mut l = [[0.0f64; D]; D];
+    for (j, col) in m.as_slice().chunks_exact(D).enumerate() {
+        l[j].copy_from_slice(col);
+    }
+    for j in 0..D {
+        let (done, rest) = l.split_at_mut(j);
+        let lj = &mut rest[0];
+        for lk in done.iter() {
+            let f = lk[j];
+            for i in j..D {
+                lj[i] -= f * lk[i];
+            }
+        }
+        let d = lj[j];
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let inv = 1.0 / d.sqrt();
+        for v in &mut lj[j..] {
+            *v *= inv;
+        }
+    }
+    true
 }
 
 #[cfg(test)]
@@ -1098,6 +1261,68 @@ mod tests {
         let pe = fm * p0 * fm.transpose() + q;
         assert!((f.p_cov - pe).abs().max() < 1e-13);
         assert!((f.x - fm * x0).abs().max() < 1e-15);
+    }
+
+    /// The block-wise LED update ([`ScaatFilter::led_update`]) is the dense 15-element augmented
+    /// Kalman update of §5.4 (`K = P_a·Hᵀ·S⁻¹`, Joseph form), with and without a kept
+    /// cross-covariance; without refining, the pose and the cross-covariance are the dense
+    /// update's and the LED is left.
+    #[test]
+    fn block_wise_led_update_is_the_dense_augmented_update() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for case in 0..8 {
+            let mut a = SMatrix::<f64, AUG_DIM, AUG_DIM>::zeros();
+            for v in a.iter_mut() {
+                *v = rng.gen_range(-1.0..1.0) * 1e-3;
+            }
+            let mut pa = a * a.transpose() + SMatrix::<f64, AUG_DIM, AUG_DIM>::identity() * 1e-7;
+            let with_cross = case % 2 == 1;
+            if !with_cross {
+                pa.fixed_view_mut::<STATE_DIM, 3>(0, L).fill(0.0);
+                pa.fixed_view_mut::<3, STATE_DIM>(L, 0).fill(0.0);
+            }
+            let p0: Cov = pa.fixed_view::<STATE_DIM, STATE_DIM>(0, 0).into();
+            let mut f = ScaatFilter::new(&Isometry3::identity(), 0.0, p0, FilterParams::default()).unwrap();
+            f.x = State::from_fn(|_, _| rng.gen_range(-1.0..1.0) * 1e-3);
+            let led_m = Vector3::new(1.0, 2.0, 3.0);
+            let led_cov: Matrix3<f64> = pa.fixed_view::<3, 3>(L, L).into();
+            let cross: Cross = pa.fixed_view::<STATE_DIM, 3>(0, L).into();
+            let m = |s: f64| SMatrix::<f64, 2, 3>::from_fn(|i, j| s * ((i * 3 + j) as f64 * 0.7 + case as f64).sin());
+            let (j_p, j_phi, j_l) = (m(0.3), m(0.5), m(-0.3));
+            let r = Vector2::new(2e-5, -1e-5);
+            let rm = Matrix2::new(4e-10, 0.0, 0.0, 4e-10);
+            // dense reference
+            let mut h = SMatrix::<f64, 2, AUG_DIM>::zeros();
+            h.fixed_view_mut::<2, 3>(0, P).copy_from(&j_p);
+            h.fixed_view_mut::<2, 3>(0, PHI).copy_from(&j_phi);
+            h.fixed_view_mut::<2, 3>(0, L).copy_from(&j_l);
+            let s = h * pa * h.transpose() + rm;
+            let k = pa * h.transpose() * s.try_inverse().unwrap();
+            let ikh = SMatrix::<f64, AUG_DIM, AUG_DIM>::identity() - k * h;
+            let pa_new = ikh * pa * ikh.transpose() + k * rm * k.transpose();
+            let mut xa = SVector::<f64, AUG_DIM>::zeros();
+            xa.fixed_rows_mut::<STATE_DIM>(0).copy_from(&f.x);
+            xa.fixed_rows_mut::<3>(L).copy_from(&led_m);
+            let xa_new = xa + k * r;
+            for refine in [true, false] {
+                let mut g = f.clone();
+                let (_, k_x, c_new, led) = g.led_update(&led_m, &led_cov, with_cross.then_some(&cross), &j_p, &j_phi, &j_l, &r, &rm, 1e300, refine).unwrap();
+                let scale = pa_new.abs().max();
+                assert!((g.p_cov - pa_new.fixed_view::<STATE_DIM, STATE_DIM>(0, 0)).abs().max() < 1e-9 * scale, "case {case}: pose covariance");
+                assert!((c_new - pa_new.fixed_view::<STATE_DIM, 3>(0, L)).abs().max() < 1e-9 * scale, "case {case}: cross-covariance");
+                assert!((g.x - xa_new.fixed_rows::<STATE_DIM>(0)).abs().max() < 1e-12, "case {case}: pose");
+                assert!((k_x - k.fixed_rows::<STATE_DIM>(0)).abs().max() < 1e-9 * k.abs().max(), "case {case}: gain");
+                match led {
+                    Some((l, pl)) => {
+                        assert!(refine);
+                        assert!((l - xa_new.fixed_rows::<3>(L)).abs().max() < 1e-12, "case {case}: LED");
+                        assert!((pl - pa_new.fixed_view::<3, 3>(L, L)).abs().max() < 1e-9 * scale, "case {case}: LED covariance");
+                    }
+                    None => assert!(!refine),
+                }
+            }
+        }
     }
 
     #[test]

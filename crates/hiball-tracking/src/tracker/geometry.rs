@@ -93,7 +93,7 @@ impl GeometryWindow {
         h.fixed_view_mut::<2, 3>(0, 3).copy_from(&j_theta);
         let Some(s_inv) = s.try_inverse() else { return };
         let info = h.transpose() * s_inv * h;
-        if !(info.iter().all(|v| v.is_finite()) && t_s.is_finite()) {
+        if !(info.as_slice().iter().fold(true, |ok, v| ok & v.is_finite()) && t_s.is_finite()) {
             return;
         }
         let entry = Pair { view, led, t_s, info };

@@ -1,0 +1,96 @@
+//! The set-ups the SCAAT benchmarks time, in one place: the criterion benchmark
+//! (`benches/scaat.rs`), the instruction counts (`examples/cycle_cost.rs`) and the peer
+//! comparison (`scripts/eval/peer_filterpy.py`, through `examples/peer_stream.rs`) all run these.
+use hiball::ball::{CameraModel, HiBall, ViewId};
+use hiball::ceiling::Ceiling;
+use hiball::filter::{FilterParams, LedEstimate, Observation, ScaatFilter, UpdateOutcome};
+use hiball::motion::{generated_path, Room};
+use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
+use hiball::tracker::{Tracker, TrackerConfig};
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::hint::black_box;
+
+/// LEDs in an [`UpdateStream`].
+pub const STREAM_LEDS: usize = 64;
+/// Time between two readings of an [`UpdateStream`], seconds.
+pub const STREAM_DT_S: f64 = 2.5e-4;
+
+/// A steady stream of updates: a filter at head height with a typical tracking covariance and,
+/// round-robin, [`STREAM_LEDS`] LEDs that the upward views see from there, each observed exactly
+/// where it projects, [`STREAM_DT_S`] apart. The filter stays converged and in cache, as in
+/// tracking; every update passes the gate. The filter's parameters are the shipped defaults
+/// ([`FilterParams::default`]) but for `use_autocal`.
+pub struct UpdateStream {
+    /// The filter.
+    pub filter: ScaatFilter,
+    /// The design pinhole camera.
+    pub camera: CameraModel,
+    /// The LEDs, in the order they are read.
+    pub leds: Vec<LedEstimate>,
+    /// Each LED's observation (its time is set when it is read).
+    pub obs: Vec<Observation>,
+    /// Half the LEPD's side, metres.
+    pub half_side_m: f64,
+    next: usize,
+}
+
+impl UpdateStream {
+    /// The stream, with autocalibration on (the 15-element augmented update of §5.4) or off.
+    pub fn new(use_autocal: bool) -> UpdateStream {
+        let camera = CameraModel::pinhole(&HiBall::design());
+        let pose = Self::initial_pose();
+        let p0 = Self::initial_covariance();
+        let filter = ScaatFilter::new(&pose, 0.0, p0, FilterParams { use_autocal, ..FilterParams::default() }).expect("filter");
+        let (mut leds, mut obs) = (Vec::new(), Vec::new());
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        while leds.len() < STREAM_LEDS {
+            let view = ViewId(rng.gen_range(0..26));
+            let uv = [rng.gen_range(-1.5e-3..1.5e-3), rng.gen_range(-1.5e-3..1.5e-3)];
+            let (origin, dir) = camera.ray_in_ball(view, uv);
+            let led_m = pose * (origin + 1.5 * dir.into_inner());
+            if led_m.z < 2.5 {
+                continue; // keep LEDs a ceiling could hold: above the ball
+            }
+            leds.push(LedEstimate { position_m: led_m.coords, covariance_m2: Matrix3::identity() * 1e-8, updates: 0, last_used_s: 0.0, gate_rejections: 0, relearn_readings: 0 });
+            obs.push(Observation { t_s: 0.0, view, uv_measured_m: uv, var_uv_m2: [3e-12, 3e-12] });
+        }
+        let half_side_m = 0.5 * camera.active_side_m(ViewId(0));
+        UpdateStream { filter, camera, leds, obs, half_side_m, next: 0 }
+    }
+
+    /// The filter's starting pose, `world_from_ball`.
+    pub fn initial_pose() -> Isometry3<f64> {
+        Isometry3::from_parts(Translation3::new(2.7, 1.9, 1.7), UnitQuaternion::from_euler_angles(0.01, -0.02, 0.3))
+    }
+
+    /// The filter's starting covariance.
+    pub fn initial_covariance() -> nalgebra::SMatrix<f64, 12, 12> {
+        ScaatFilter::diagonal_covariance(2e-4, 0.01, 0.01f64.to_radians(), 0.01)
+    }
+
+    /// The next reading: the next LED in turn, [`STREAM_DT_S`] after the last.
+    pub fn step(&mut self) -> UpdateOutcome {
+        let k = self.next;
+        self.next = (k + 1) % self.leds.len();
+        let obs = Observation { t_s: self.filter.time_s() + STREAM_DT_S, ..self.obs[k] };
+        self.filter.update(black_box(&obs), &self.camera, &mut self.leds[k], self.half_side_m)
+    }
+}
+
+/// The closed loop of `closed_loop_cycle_{stationary,walk}`: the built-in UNC lab with one ball
+/// on built-in path `path_name` (seed 1) lasting `duration_s`, and a tracker on the shipped
+/// defaults ([`TrackerConfig::default`], [`RunOptions::default`]) settled by `settle_steps`
+/// cycles.
+pub fn closed_loop(path_name: &str, duration_s: f64, settle_steps: usize) -> (Lab, Tracker) {
+    let ceiling = Ceiling::unc_default();
+    let room = Room::centred([2.7, 1.9], [4.4, 3.0], ceiling.height_m());
+    let path = generated_path(path_name, duration_s, 1, &room).expect("built-in path");
+    let mut lab = Lab::new(ceiling, vec![path], LabConfig::default()).expect("lab");
+    let mut tracker = start_tracker(&lab, TrackerConfig::default(), &RunOptions::default()).expect("tracker");
+    for _ in 0..settle_steps {
+        tracker.step(&mut lab).expect("step");
+    }
+    (lab, tracker)
+}
