@@ -383,6 +383,10 @@ def summarize(
     simulated second; ``cycles_per_second`` counts every estimate (one per measurement cycle,
     whatever its outcome). ``compute_us_per_update`` is the wall time of the whole closed loop
     (simulator included) per update: compute time only, not the hardware's measurement time.
+    ``compute_us_per_estimate`` is the same per estimate, split into the simulator's share
+    (``simulator_compute_us_per_estimate``: the lab simulating measurements) and the tracker's
+    (``tracker_compute_us_per_estimate``: the rest — selection, the filter, acquisition, the
+    lock monitor and the log). A run without ``simulator_seconds`` gives NaN for both.
     """
     t_all = np.asarray(run["t_s"], float)
     sel = np.asarray(run["ball"]) == ball
@@ -425,6 +429,7 @@ def summarize(
 
     updates = int(stats["updates"])
     wall = float(run["wall_seconds"])
+    sim_wall = float(cast("dict[str, Any]", run).get("simulator_seconds", math.nan))
     out: dict[str, Any] = {
         "duration_s": sim_s,
         "estimates": int(len(t_all)),
@@ -472,6 +477,8 @@ def summarize(
         "wall_seconds": wall,
         "compute_us_per_update": wall / updates * 1e6 if updates else float("nan"),
         "compute_us_per_estimate": wall / len(t_all) * 1e6,
+        "tracker_compute_us_per_estimate": (wall - sim_wall) / len(t_all) * 1e6,
+        "simulator_compute_us_per_estimate": sim_wall / len(t_all) * 1e6,
     }
     if not path_is_stationary:
         out["noise_position_std_mm_truth_free"] = truth_free["position_std_mm"]

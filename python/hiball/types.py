@@ -340,6 +340,7 @@ class SimulationRunRaw(RunLog):
     led_database_json: str
     led_database_warnings: list[str]
     wall_seconds: float
+    simulator_seconds: float
 
 
 class SimulationRun(RunLog):
@@ -352,6 +353,7 @@ class SimulationRun(RunLog):
     led_database_json: str
     led_database_warnings: list[str]
     wall_seconds: float
+    simulator_seconds: float
 
 
 class ScenarioCheck(TypedDict):
@@ -807,6 +809,8 @@ class RunSummary(TypedDict):
     wall_seconds: float
     compute_us_per_update: float
     compute_us_per_estimate: float
+    tracker_compute_us_per_estimate: float
+    simulator_compute_us_per_estimate: float
     noise_position_std_mm_truth_free: NotRequired[float]
     noise_orientation_std_deg_truth_free: NotRequired[float]
     series: RunSeries

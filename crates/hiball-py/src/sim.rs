@@ -473,7 +473,8 @@ fn log_dict<'py>(py: Python<'py>, log: RunLog) -> PyResult<Bound<'py, PyDict>> {
 /// `run_options.duration_s` simulated seconds. Returns a dict: the log arrays (`t_s`, `ball`,
 /// `position_m`, `quat_xyzw`, `true_position_m`, `true_quat_xyzw`, `kind`, `locked`,
 /// `state` (0 fresh, 1 locked, 2 degraded, 3 lost, 4 not tracked), `position_std_m`, `geometry_std_m`, `view`, `led`, `innovation_mahalanobis2`), `stats`, the final LED database (`led_positions_m`,
-/// `led_updates`, `led_database_json`) and `wall_seconds`.
+/// `led_updates`, `led_database_json`), `wall_seconds` and `simulator_seconds` (the part of
+/// it the lab spent simulating measurements; the rest is the tracker's).
 ///
 /// `led_database_json`, when given, is an LED database saved by an earlier run (what a restarted
 /// tracker keeps, §5.4); it is validated whole before the run starts. `camera`, when given, is
@@ -504,9 +505,11 @@ fn simulate<'py>(
     };
     let lab_inner = &mut lab.inner;
     let started = std::time::Instant::now();
+    let simulated_before = lab_inner.simulator_compute_s();
     let cameras = camera.map(|c| vec![c.inner.clone(); lab_inner.num_balls()]);
     let result = py.detach(|| sim::run_closed_loop_with_cameras(lab_inner, config, &opts, leds, cameras));
     let wall = started.elapsed().as_secs_f64();
+    let simulated = lab_inner.simulator_compute_s() - simulated_before;
     let (tracker, log) = py_result(result)?;
     let metrics_json = to_json(&log.metrics());
     let d = log_dict(py, log)?;
@@ -520,6 +523,7 @@ fn simulate<'py>(
     d.set_item("led_database_json", db.to_json())?;
     d.set_item("led_database_warnings", led_warnings)?;
     d.set_item("wall_seconds", wall)?;
+    d.set_item("simulator_seconds", simulated)?;
     Ok(d)
 }
 

@@ -95,6 +95,8 @@ pub struct Lab {
     clock_s: f64,
     /// Faults acted out by the simulated hardware; healthy by default.
     faults: FaultState,
+    /// Wall-clock time spent simulating measurements ([`Lab::simulator_compute_s`]).
+    compute_s: f64,
 }
 
 impl Lab {
@@ -135,7 +137,7 @@ impl Lab {
             .collect();
         let guard = PulseGuard::new(&ceiling);
         let faults = FaultState::new(Faults::default(), ceiling.len());
-        Ok(Lab { config, ceiling, true_led_in_world, balls, guard, rng, clock_s: 0.0, faults })
+        Ok(Lab { config, ceiling, true_led_in_world, balls, guard, rng, clock_s: 0.0, faults, compute_s: 0.0 })
     }
 
     /// The ceiling as designed: what a tracker is told (design LED positions, addresses).
@@ -249,6 +251,32 @@ impl Lab {
 
 impl Hardware for Lab {
     fn measure(&mut self, request: &MeasureRequest) -> Result<Measurement> {
+        let started = std::time::Instant::now();
+        let m = self.simulate_measurement(request);
+        self.compute_s += started.elapsed().as_secs_f64();
+        m
+    }
+
+    fn now_s(&self) -> f64 {
+        self.clock_s
+    }
+
+    fn wait(&mut self, dt_s: f64) {
+        if dt_s.is_finite() && dt_s > 0.0 {
+            self.clock_s += dt_s;
+        }
+    }
+}
+
+impl Lab {
+    /// Wall-clock seconds this lab has spent simulating measurements (the hardware's share of a
+    /// closed-loop run's compute; the rest is the tracker's).
+    pub fn simulator_compute_s(&self) -> f64 {
+        self.compute_s
+    }
+
+    /// One measurement, as the hardware would make it ([`Hardware::measure`]).
+    fn simulate_measurement(&mut self, request: &MeasureRequest) -> Result<Measurement> {
         self.check_request(request)?;
         // A panel bumped by the time of this flash has moved (the faults).
         let flash_middle_s = self.clock_s + sensor::flash_middle_offset_s(&self.config.sensor, &request.drive);
@@ -281,15 +309,5 @@ impl Hardware for Lab {
         let (strength, outcome) = sensor::interpret(params, &raw);
         self.clock_s += duration_s;
         Ok(Measurement { t_s, duration_s, request: *request, raw, strength, outcome })
-    }
-
-    fn now_s(&self) -> f64 {
-        self.clock_s
-    }
-
-    fn wait(&mut self, dt_s: f64) {
-        if dt_s.is_finite() && dt_s > 0.0 {
-            self.clock_s += dt_s;
-        }
     }
 }

@@ -384,7 +384,7 @@ def table(s: dict[str, Any]) -> str:
         (f"LED error (>= {metrics.MIN_LED_UPDATES} updates, {s[f'leds_measured_{metrics.MIN_LED_UPDATES}']} LEDs)", f"RMS {_fmt(s['led_error_rms_mm_initial'])} mm -> {_fmt(s['led_error_rms_mm_final'])} mm"),
         ("LED map shape (rigid fit)", f"RMS {_fmt(s['led_error_rms_mm_initial_rigid'])} mm -> {_fmt(s['led_error_rms_mm_final_rigid'])} mm; map drift {_fmt(s['led_map_rotation_deg'], 4)} deg, {_fmt(s['led_map_translation_mm'])} mm"),
         (f"LED error (all measured, {s['leds_measured']} LEDs)", f"RMS {_fmt(s['led_error_rms_mm_initial_all_measured'])} mm -> {_fmt(s['led_error_rms_mm_final_all_measured'])} mm" + autocal_note(s)),
-        ("wall time", f"{_fmt(s['wall_seconds'])} s ({_fmt(s['compute_us_per_update'], 2)} µs compute per update)"),
+        ("wall time", f"{_fmt(s['wall_seconds'])} s ({_fmt(s['compute_us_per_update'], 2)} µs compute per update; per estimate {_fmt(s['tracker_compute_us_per_estimate'], 2)} µs tracker, {_fmt(s['simulator_compute_us_per_estimate'], 2)} µs simulator)"),
         ("figures leave out", f"first {_fmt(s['settle_s'], 2)} s (convergence)" + (f", noise filter edges {_fmt(s['noise_edge_s'], 2)} s" if s["noise_edge_s"] else "")),
     ]
     w = max(len(k) for k, _ in rows)
