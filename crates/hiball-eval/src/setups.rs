@@ -84,10 +84,18 @@ impl UpdateStream {
 /// defaults ([`TrackerConfig::default`], [`RunOptions::default`]) settled by `settle_steps`
 /// cycles.
 pub fn closed_loop(path_name: &str, duration_s: f64, settle_steps: usize) -> (Lab, Tracker) {
-    let ceiling = Ceiling::unc_default();
-    let room = Room::centred([2.7, 1.9], [4.4, 3.0], ceiling.height_m());
-    let path = generated_path(path_name, duration_s, 1, &room).expect("built-in path");
-    let mut lab = Lab::new(ceiling, vec![path], LabConfig::default()).expect("lab");
+    closed_loop_on(Ceiling::unc_default(), Some([2.7, 1.9]), &[path_name], 1, duration_s, settle_steps)
+}
+
+/// [`closed_loop`] on `ceiling`, with one ball per entry of `path_names` (path seeds `seed`,
+/// `seed + 1`, ...; the lab's seed `seed`), in a 4.4 m × 3.0 m room centred at `centre_xy_m`
+/// (default: under the middle of the ceiling).
+pub fn closed_loop_on(ceiling: Ceiling, centre_xy_m: Option<[f64; 2]>, path_names: &[&str], seed: u64, duration_s: f64, settle_steps: usize) -> (Lab, Tracker) {
+    let (lo, hi) = ceiling.bounds_xy();
+    let centre = centre_xy_m.unwrap_or([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])]);
+    let room = Room::centred(centre, [4.4, 3.0], ceiling.height_m());
+    let paths = path_names.iter().enumerate().map(|(i, name)| generated_path(name, duration_s, seed + i as u64, &room).expect("built-in path")).collect();
+    let mut lab = Lab::new(ceiling, paths, LabConfig { seed, ..LabConfig::default() }).expect("lab");
     let mut tracker = start_tracker(&lab, TrackerConfig::default(), &RunOptions::default()).expect("tracker");
     for _ in 0..settle_steps {
         tracker.step(&mut lab).expect("step");

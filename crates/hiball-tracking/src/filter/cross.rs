@@ -15,8 +15,9 @@
 //! starts again from `Φ = I` — once `max|Φ|·max|Φ⁻¹|` passes [`REBASE_CONDITION`], and at the
 //! latest after [`REBASE_READINGS`] readings. (Measured on the walk benchmark: about 17 % fewer
 //! instructions per closed-loop cycle than updating every kept LED at each reading, with 64
-//! kept; a structure-of-arrays eager update vectorised across the LEDs was slower than both.) A reading whose `I₂ − H·K` is singular (a reading
-//! that would pin some direction exactly) is applied to every LED at once after a rebase.
+//! kept; a structure-of-arrays eager update vectorised across the LEDs was slower than both.)
+//! A reading whose `I₂ − H·K` is singular (a reading that would pin some direction exactly), or
+//! nearly so ([`EAGER_ABOVE`]), is applied to every LED at once after a rebase.
 
 use nalgebra::{Matrix2, SMatrix};
 
@@ -35,6 +36,13 @@ pub(crate) type Cross = SMatrix<f64, STATE_DIM, 3>;
 pub(crate) const REBASE_CONDITION: f64 = 1e7;
 /// Readings between two checks of the condition (each check reads both 12×12 matrices).
 const CHECK_EVERY: u32 = 2;
+/// A reading with `max|(I₂ − H·K)⁻¹|` above this is applied to every LED at once instead of
+/// through `Φ` (see [`CrossCovariances::correct_others`]). `(I₂ − H·K)⁻¹ = S·R⁻¹` (the
+/// innovation covariance over the measurement's), about 1.5–3 in tracking; a reading much more
+/// informative than the pose's prediction (a tight measurement-variance floor, or a pose that
+/// knows little) would grow `Φ`'s condition by its square in one step, faster than the check
+/// every [`CHECK_EVERY`] readings can catch. Chosen: 8, well above tracking's readings.
+const EAGER_ABOVE: f64 = 8.0;
 /// Rebase at the latest after this many readings. Chosen: well beyond the few dozen readings a
 /// well-conditioned `Φ` usually lasts in tracking, so it only bounds the worst case.
 pub(crate) const REBASE_READINGS: u32 = 4096;
@@ -189,9 +197,11 @@ impl CrossCovariances {
         }
         // H_x·K_x (2×2): H_x is j_p on the position columns and j_phi on the angle columns.
         let hk = j_p * k_x.fixed_rows::<3>(0) + j_phi * k_x.fixed_rows::<3>(6);
-        let m = (Matrix2::identity() - hk).try_inverse().filter(|m| m.iter().all(|v| v.is_finite()));
+        let m = (Matrix2::identity() - hk).try_inverse().filter(|m| max_abs(m.as_slice()) <= EAGER_ABOVE);
         let Some(m) = m else {
-            // Singular I − H·K: apply the reading to every other LED directly.
+            // A reading that pins what it sees far more than the pose knew it (I − H·K near
+            // singular: (I − K·H)⁻¹ would grow Φ⁻¹ by that much at once): apply it to every
+            // other LED directly.
             self.rebase();
             for (j, c) in self.g.iter_mut().enumerate() {
                 if j != k {
