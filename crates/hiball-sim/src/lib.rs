@@ -35,12 +35,14 @@ mod faults;
 mod lab;
 mod run;
 mod scenario;
+pub mod score;
 
 pub use coverage::{views_seeing_leds, Coverage, CoverageOptions};
 pub use faults::{Faults, Occlusion, PanelShift};
 pub use scenario::{run_scenario, scenario_info, scenario_names, table_edge_spot, usable_pairs, visibility, Check, Criteria, Scenario, ScenarioInfo, ScenarioReport, ScenarioRun, SCENARIOS, TABLE_HEIGHT_M, CALIBRATED_MAP_SIGMA_M};
+pub use score::{RunScore, ScoreOptions, StreamScorer, TumSink};
 pub use lab::{Lab, LabConfig, LabTruth, SimBall};
 pub use run::{
     camera_for, run_closed_loop, run_closed_loop_with, run_closed_loop_with_cameras, session_options, start_for_run, start_tracker, start_tracker_with_cameras, start_unlocked,
-    start_unlocked_with_cameras, CameraChoice, MeanMax, RunLog, RunMetrics, RunOptions, UnlockedInterval,
+    start_unlocked_with_cameras, run_closed_loop_streamed, CameraChoice, RunOutputs, StreamOptions, MeanMax, RunLog, RunMetrics, RunOptions, UnlockedInterval,
 };

@@ -14,7 +14,10 @@ use hiball_tracking::filter::{LedDatabase, ScaatFilter};
 use hiball_tracking::tracker::{Estimate, Tracker, TrackerConfig};
 use hiball_tracking::session::{self, EstimateSink, SessionOptions, Step, Truth};
 use hiball_models::{Error, Result};
+use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
+
+use crate::score::{RunScore, ScoreOptions, StreamScorer, TumSink};
 
 /// Which runtime camera model the tracker uses for each ball.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -268,6 +271,20 @@ impl RunLog {
         }
     }
 
+    /// The log's figures as the streaming scorer computes them ([`StreamScorer`], fed the
+    /// log in order): for comparing the two, or scoring a kept log.
+    pub fn score(&self, opts: &ScoreOptions) -> Result<RunScore> {
+        let mut s = StreamScorer::new(opts.clone(), self.start_s, self.started_locked.clone())?;
+        let pose = |p: &[f64; 3], q: &[f64; 4]| {
+            Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2])))
+        };
+        for i in 0..self.len() {
+            let led = (self.led[i] != u32::MAX).then_some(self.led[i]);
+            s.push_parts(self.t_s[i], self.ball[i], &pose(&self.position_m[i], &self.quat_xyzw[i]), &pose(&self.true_position_m[i], &self.true_quat_xyzw[i]), self.locked[i], self.kind[i] == 0, led)?;
+        }
+        s.finish_at(self.end_s, self.acquisitions.len(), self.acquisitions.iter().filter(|a| a.locked).count())
+    }
+
     /// Number of estimates.
     pub fn len(&self) -> usize {
         self.t_s.len()
@@ -414,6 +431,44 @@ pub fn run_closed_loop_with_cameras(
     leds: Option<LedDatabase>,
     cameras: Option<Vec<CameraModel>>,
 ) -> Result<(Tracker, RunLog)> {
+    let (tracker, out) = run_closed_loop_streamed(lab, config, opts, leds, cameras, &StreamOptions { keep_log: true, ..StreamOptions::default() })?;
+    Ok((tracker, out.log.expect("the log was asked for")))
+}
+
+/// What a [`run_closed_loop_streamed`] run keeps and writes as it goes.
+#[derive(Debug, Clone, Default)]
+pub struct StreamOptions {
+    /// Keep every estimate beside the truth (a [`RunLog`], O(duration) memory).
+    pub keep_log: bool,
+    /// Score the run as it goes ([`crate::StreamScorer`], memory O(1) in the duration).
+    pub score: Option<ScoreOptions>,
+    /// Write `estimate.tum` and `truth.tum` for one ball into a folder as the run goes
+    /// ([`crate::TumSink`]): `(folder, ball, header comment lines)`.
+    pub tum: Option<(PathBuf, u8, String)>,
+}
+
+/// What a [`run_closed_loop_streamed`] run kept.
+#[derive(Debug, Clone, Default)]
+pub struct RunOutputs {
+    /// The log, when [`StreamOptions::keep_log`].
+    pub log: Option<RunLog>,
+    /// The figures, when [`StreamOptions::score`].
+    pub score: Option<RunScore>,
+    /// The TUM files written (`estimate`, `truth`), when [`StreamOptions::tum`].
+    pub tum: Option<(PathBuf, PathBuf)>,
+}
+
+/// Run the closed loop as [`run_closed_loop_with_cameras`] does, keeping the log, scoring and
+/// writing TUM files as `stream` asks. The TUM files appear under their names only when the run
+/// and its scoring succeed.
+pub fn run_closed_loop_streamed(
+    lab: &mut Lab,
+    config: TrackerConfig,
+    opts: &RunOptions,
+    leds: Option<LedDatabase>,
+    cameras: Option<Vec<CameraModel>>,
+    stream: &StreamOptions,
+) -> Result<(Tracker, RunOutputs)> {
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
         return Err(Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s)));
     }
@@ -422,11 +477,43 @@ pub fn run_closed_loop_with_cameras(
     if let Some(db) = leds {
         tracker.set_led_database(db)?;
     }
-    let mut log = RunLog { start_s: lab.now_s_internal(), ..RunLog::default() };
-    log.started_locked = (0..tracker.num_balls()).map(|b| tracker.is_locked(b)).collect();
+    let start_s = lab.now_s_internal();
+    let started_locked: Vec<bool> = (0..tracker.num_balls()).map(|b| tracker.is_locked(b)).collect();
+    let mut log = RunLog { start_s, started_locked: started_locked.clone(), ..RunLog::default() };
+    let mut log_sink = LogSink { log: &mut log };
+    let mut scorer = match &stream.score {
+        Some(o) => Some(StreamScorer::new(o.clone(), start_s, started_locked)?),
+        None => None,
+    };
+    let mut tum = match &stream.tum {
+        Some((dir, ball, header)) => Some(TumSink::create(dir, *ball, header)?),
+        None => None,
+    };
+    let mut sinks: Vec<&mut dyn EstimateSink> = Vec::new();
+    if stream.keep_log {
+        sinks.push(&mut log_sink);
+    }
+    if let Some(s) = scorer.as_mut() {
+        sinks.push(s);
+    }
+    if let Some(t) = tum.as_mut() {
+        sinks.push(t);
+    }
     let stop = AtomicBool::new(false);
-    session::run_scored(lab, &mut tracker, &session, &mut [&mut LogSink { log: &mut log }], &stop, &serde_json::Value::Null)?;
-    log.end_s = lab.now_s_internal();
-    log.acquisitions = tracker.acquisitions().to_vec();
-    Ok((tracker, log))
+    session::run_scored(lab, &mut tracker, &session, &mut sinks, &stop, &serde_json::Value::Null)?;
+    drop(sinks);
+    let score = match scorer.as_mut() {
+        Some(s) => Some(s.finish()?),
+        None => None,
+    };
+    let tum = match tum {
+        Some(t) => Some(t.commit()?),
+        None => None,
+    };
+    let log = stream.keep_log.then(|| {
+        log.end_s = lab.now_s_internal();
+        log.acquisitions = tracker.acquisitions().to_vec();
+        log
+    });
+    Ok((tracker, RunOutputs { log, score, tum }))
 }
