@@ -25,6 +25,7 @@ the built module and its typed table; do not edit by hand)."""
 
 import os
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -286,6 +287,7 @@ TYPES: dict[str, str] = {
     "simulated_unit": "(seed: int, ball: int) -> str",
     "site_load": "(dir: StrPath) -> str",
     "simulate": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., camera: CameraModel | None = ..., led_database_source: str | None = ...) -> SimulationRunRaw",
+    "simulate_streamed": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., camera: CameraModel | None = ..., led_database_source: str | None = ..., score_options_json: str | None = ..., keep_log: bool = ..., tum_dir: StrPath | None = ..., tum_ball: int = ..., tum_header: str | None = ...) -> dict[str, Any]",
     "tracker_config_default_json": "() -> str",
     "view_footprints": "(camera: CameraModel, position: Vec3, quat_xyzw: Vec4, height_m: float) -> F64Array",
     "write_tum": "(path: StrPath, traj: Trajectory) -> None",

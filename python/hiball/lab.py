@@ -36,6 +36,7 @@ from ._hiball import (
     run_scenario as _run_scenario,
     scenario_list,
     simulate as _simulate,
+    simulate_streamed as _simulate_streamed,
     tracker_config_default_json,
     view_footprints,
 )
@@ -57,6 +58,7 @@ __all__ = [
     "scenarios",
     "set_faults",
     "simulate",
+    "simulate_streamed",
     "tracker_config",
     "view_footprints",
 ]
@@ -339,6 +341,56 @@ def simulate(
     out: dict[str, Any] = dict(_simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source))
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
     return cast(SimulationRun, out)
+
+
+def simulate_streamed(
+    the_lab: Lab,
+    tracker: dict[str, Any] | None = None,
+    led_database: str | os.PathLike[str] | None = None,
+    camera_model: CameraModel | None = None,
+    *,
+    score: dict[str, Any] | None = None,
+    keep_log: bool = False,
+    tum_dir: str | os.PathLike[str] | None = None,
+    tum_ball: int = 0,
+    tum_header: str = "",
+    **options: Any,
+) -> dict[str, Any]:
+    """:func:`simulate` scored as it runs, in Rust, in memory that does not grow with
+    ``duration_s``: the figures of :func:`hiball.metrics.summarize` (the array reference) for one
+    ball, computed with running sums and a block-wise noise high-pass (``hiball::sim::score``),
+    come back as ``score`` (a dict: lengths in metres, angles in radians, the lock figures under
+    ``lock``, and ``bins``, the figures per equal time bin when ``score["bins"]`` asks for them).
+    ``score`` holds the scorer's options (``ball``, ``stationary``, ``point_distance_m``,
+    ``settle_s``, ``edge_s``, ``cutoff_hz``, ``filter_order``, ``block_s``, ``margin_s``,
+    ``bins``, ``bin_span_s``). The log arrays are returned only with ``keep_log`` (then as
+    :func:`simulate` returns them). With ``tum_dir`` (an existing folder) ``estimate.tum`` and
+    ``truth.tum`` of ball ``tum_ball`` are written there as the run goes, each starting with
+    ``tum_header`` (``#`` comment lines), and appear under those names only when the run has
+    succeeded (``tum_files`` gives their paths). Also ``stats``, ``run_metrics``, the final LED
+    database and ``wall_seconds``, as :func:`simulate`."""
+    if the_lab.now_s > 0.0:
+        raise ValueError(
+            f"the_lab: this Lab has already run ({the_lab.now_s:.3f} s of its clock are spent) and a run starts at time 0; "
+            "build a fresh one (lab.build_lab) for each run"
+        )
+    cfg = _only_overrides(tracker_config_default_json(), dict(tracker or {}), "tracker config")
+    opts = _only_overrides(run_options_default_json(), options, "run options")
+    db_json = None
+    if led_database is not None:
+        with open(led_database, encoding="utf-8") as f:
+            db_json = f.read()
+    source = os.fspath(led_database) if led_database is not None else None
+    out: dict[str, Any] = dict(
+        _simulate_streamed(
+            the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source,
+            score_options_json=json.dumps(dict(score or {})), keep_log=bool(keep_log),
+            tum_dir=os.fspath(tum_dir) if tum_dir is not None else None, tum_ball=int(tum_ball), tum_header=tum_header,
+        )
+    )
+    out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
+    out["score"] = json.loads(out.pop("score_json"))
+    return out
 
 
 def set_faults(

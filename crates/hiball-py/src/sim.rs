@@ -502,15 +502,50 @@ fn simulate<'py>(
         }
         None => None,
     };
+    let stream = sim::StreamOptions { keep_log: true, ..sim::StreamOptions::default() };
+    run_to_dict(py, lab, config, opts, leds, camera, lab_identity, led_warnings, &stream)
+}
+
+/// Run the closed loop as `stream` asks and return the `simulate` dict: the log arrays when kept,
+/// `run_metrics_json` (from the streaming scorer when it ran, else from the log), `score_json`
+/// (the streaming scorer's figures), `tum_files` (the TUM files written), `stats`, the final LED
+/// database and `wall_seconds`.
+#[allow(clippy::too_many_arguments)]
+fn run_to_dict<'py>(
+    py: Python<'py>,
+    lab: &mut PyLab,
+    config: TrackerConfig,
+    opts: RunOptions,
+    leds: Option<hiball::filter::LedDatabase>,
+    camera: Option<PyRef<'_, PyCameraModel>>,
+    lab_identity: hiball::identity::FileIdentity,
+    led_warnings: Vec<String>,
+    stream: &sim::StreamOptions,
+) -> PyResult<Bound<'py, PyDict>> {
     let lab_inner = &mut lab.inner;
     let started = std::time::Instant::now();
     let cameras = camera.map(|c| vec![c.inner.clone(); lab_inner.num_balls()]);
-    let result = py.detach(|| sim::run_closed_loop_with_cameras(lab_inner, config, &opts, leds, cameras));
+    let result = py.detach(|| sim::run_closed_loop_streamed(lab_inner, config, &opts, leds, cameras, stream));
     let wall = started.elapsed().as_secs_f64();
-    let (tracker, log) = py_result(result)?;
-    let metrics_json = to_json(&log.metrics());
-    let d = log_dict(py, log)?;
-    d.set_item("run_metrics_json", metrics_json)?;
+    let (tracker, out) = py_result(result)?;
+    let metrics_json = match (&out.score, &out.log) {
+        (Some(s), _) => Some(to_json(&s.lock)),
+        (None, Some(log)) => Some(to_json(&log.metrics())),
+        (None, None) => None,
+    };
+    let d = match out.log {
+        Some(log) => log_dict(py, log)?,
+        None => PyDict::new(py),
+    };
+    if let Some(m) = metrics_json {
+        d.set_item("run_metrics_json", m)?;
+    }
+    if let Some(s) = &out.score {
+        d.set_item("score_json", to_json(s))?;
+    }
+    if let Some((e, t)) = &out.tum {
+        d.set_item("tum_files", (e.clone(), t.clone()))?;
+    }
     d.set_item("stats", stats_dict(py, &tracker)?)?;
     let (pos, upd) = led_db_arrays(py, &tracker);
     d.set_item("led_positions_m", pos)?;
@@ -521,6 +556,59 @@ fn simulate<'py>(
     d.set_item("led_database_warnings", led_warnings)?;
     d.set_item("wall_seconds", wall)?;
     Ok(d)
+}
+
+/// `simulate` that scores as it goes (`hiball::sim::StreamScorer`, memory flat in the run's
+/// length) and keeps the log only when `keep_log`. `score_options_json` are the scorer's options
+/// (`ball`, `stationary`, `point_distance_m`, `settle_s`, `edge_s`, `cutoff_hz`, `filter_order`,
+/// `block_s`, `margin_s`, `bins`, `bin_span_s`; defaults when absent); the figures come back as
+/// `score_json`. With `tum_dir`, `estimate.tum` and `truth.tum` of ball `tum_ball` are written
+/// there as the run goes (beginning with the comment lines `tum_header`), under exclusive
+/// temporary names renamed into place when the run has succeeded; their paths come back as
+/// `tum_files`. Other arguments and the rest of the dict as `simulate`.
+#[pyfunction]
+#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, camera=None, led_database_source=None, score_options_json=None, keep_log=false, tum_dir=None, tum_ball=0, tum_header=None))]
+#[allow(clippy::too_many_arguments)]
+fn simulate_streamed<'py>(
+    py: Python<'py>,
+    lab: &mut PyLab,
+    tracker_config_json: Option<&str>,
+    run_options_json: Option<&str>,
+    led_database_json: Option<&str>,
+    camera: Option<PyRef<'_, PyCameraModel>>,
+    led_database_source: Option<&str>,
+    score_options_json: Option<&str>,
+    keep_log: bool,
+    tum_dir: Option<std::path::PathBuf>,
+    tum_ball: u8,
+    tum_header: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (config, opts) = configs(tracker_config_json, run_options_json)?;
+    let score: sim::ScoreOptions = match score_options_json {
+        Some(t) => from_json("score options", t)?,
+        None => sim::ScoreOptions::default(),
+    };
+    py_result(score.validate())?;
+    if score.ball as usize >= lab.inner.num_balls() || tum_ball as usize >= lab.inner.num_balls() {
+        return Err(invalid("ball", format!("ball {} / {} out of range (the lab has {})", score.ball, tum_ball, lab.inner.num_balls())));
+    }
+    if let Some(dir) = &tum_dir {
+        if !dir.is_dir() {
+            return Err(invalid("tum_dir", format!("{} is not a folder", dir.display())));
+        }
+    }
+    let lab_identity = hiball::identity::FileIdentity::for_ceiling(lab.inner.ceiling(), Some(lab.inner.config().seed));
+    let mut led_warnings: Vec<String> = Vec::new();
+    let leds = match led_database_json {
+        Some(text) => {
+            let (db, w) = py_result(hiball::filter::LedDatabase::from_json_for(text, led_database_source.unwrap_or("LED database"), &lab_identity, Some(lab.inner.ceiling().len())))?;
+            led_warnings = w;
+            Some(db)
+        }
+        None => None,
+    };
+    let stream = sim::StreamOptions { keep_log, score: Some(score), tum: tum_dir.map(|d| (d, tum_ball, tum_header.unwrap_or("").to_string())) };
+    run_to_dict(py, lab, config, opts, leds, camera, lab_identity, led_warnings, &stream)
 }
 
 /// The fault scenarios: a list of `(name, summary, criterion)`, in order.
@@ -688,6 +776,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyLab>()?;
     m.add_class::<PyTracker>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_streamed, m)?)?;
     m.add_function(wrap_pyfunction!(scenario_list, m)?)?;
     m.add_function(wrap_pyfunction!(run_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(view_footprints, m)?)?;

@@ -996,7 +996,10 @@ impl TumFile {
     }
 
     fn row(&mut self, t: f64, pose: &Isometry3<f64>) -> Result<()> {
-        let (p, mut q) = pose_parts(pose);
+        // normalised as a trajectory built from the pose's components is (the tracker's
+        // quaternion may be off unit by ~1e-12)
+        let unit = nalgebra::UnitQuaternion::new_normalize(*pose.rotation.quaternion());
+        let (p, mut q) = pose_parts(&Isometry3::from_parts(pose.translation, unit));
         if let Some(qp) = self.prev_q {
             if qp[0] * q[0] + qp[1] * q[1] + qp[2] * q[2] + qp[3] * q[3] < 0.0 {
                 q = [-q[0], -q[1], -q[2], -q[3]];

@@ -6,11 +6,14 @@ scored against the simulator's truth (:mod:`hiball.metrics`).
     hiball simulate --scenario occlusion --json          # a fault scenario
     hiball simulate --scenario list                      # the scenarios, one line each
 
-The run itself is one call into Rust (:func:`hiball.lab.simulate`); this module builds the lab,
-scores the log and prints it (a table, or one JSON object with ``--json``). ``--out DIR`` writes
-``estimate.tum`` and ``truth.tum`` (world_from_ball, TUM: ``t tx ty tz qx qy qz qw``) and
-``leds.json`` (the tracker's LED database after the run, the file a restarted tracker loads),
-each atomically.
+The run itself is one call into Rust (:func:`hiball.lab.simulate_streamed`), which scores it as
+it goes (the figures of :func:`hiball.metrics.summarize`, the array reference, in memory that does
+not grow with ``--duration``); this module builds the lab and prints the figures (a table, or one
+JSON object with ``--json``). ``--bins N`` adds the figures over N equal time bins of the run
+(``error_by_bin``: drift over a long run). ``--out DIR`` writes ``estimate.tum`` and ``truth.tum``
+(world_from_ball, TUM: ``t tx ty tz qx qy qz qw``) as the run goes, under temporary names renamed
+into place when it has succeeded, and ``leds.json`` (the tracker's LED database after the run, the
+file a restarted tracker loads), atomically.
 
 ``--scenario NAME`` runs one of the fault scenarios instead (:func:`hiball.lab.run_scenario`:
 its own path, faults, duration and pass criterion; ``--seed`` picks the variant) and exits 1 when
@@ -31,7 +34,7 @@ import os
 import sys
 import textwrap
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -50,6 +53,7 @@ UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 #: argparse types for the numbers every command takes.
 positive_float = number(float, "a number", lambda v: math.isfinite(v) and v > 0, "must be a finite number > 0")
 nonnegative_float = number(float, "a number", lambda v: math.isfinite(v) and v >= 0, "must be a finite number >= 0")
+nonnegative_int = number(int, "an integer", lambda v: 0 <= v <= 100_000, "must be an integer from 0 to 100000")
 seed_int = number(lambda t: int(t, 0), "an integer", lambda v: 0 <= v < 2**64, "must be in [0, 2^64)")
 
 
@@ -102,6 +106,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--start-from-truth", action="store_true", help="start the tracker from the simulator's true pose (plus a small error) instead of acquiring each ball from nothing (§5.5): the privileged start, for studies of the filter")
     p.add_argument("--out", type=output_folder, default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
+    p.add_argument("--bins", type=nonnegative_int, default=0, metavar="N", help="also report the figures over N equal time bins of the run (error_by_bin; e.g. 24 for a day's hours; default: 0, none)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--site", default=None, metavar="DIR", help="run the site in DIR (hiball site init): its ceiling, seed, first ball's path (unless --path) and camera file, tuning and tracker options, and its LED database when it has one (--layout is refused with it)")
     p.set_defaults(func=run)
@@ -211,6 +216,9 @@ def run_path(
     up_axis: str | None = None,
     ceiling: Any = None,
     start_from_truth: bool = False,
+    keep_log: bool = True,
+    out_dir: str | None = None,
+    bins: int = 0,
 ) -> tuple[dict[str, Any], SimulationRun, Lab]:
     """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
@@ -223,7 +231,18 @@ def run_path(
     ``up_axis`` is a trajectory file's up axis (default +z). ``camera`` None is the default
     camera (the bench calibration); it may not be given with ``camera_file``. The run starts from
     nothing (each ball acquired, §5.5, before it is tracked) unless ``start_from_truth`` gives the
-    tracker the simulator's true start pose (a study of the filter, not of a real start)."""
+    tracker the simulator's true start pose (a study of the filter, not of a real start).
+
+    ``keep_log`` False scores the run as it goes in Rust (:func:`hiball.lab.simulate_streamed`,
+    memory flat in the duration: what ``hiball simulate`` does): the summary has the same keys
+    but no ``series`` (the arrays for plots), and ``run`` no log arrays. Then ``out_dir`` has
+    ``estimate.tum`` and ``truth.tum`` written as the run goes (``leds.json`` is
+    :func:`write_leds`' to write), and ``bins`` > 0 adds ``error_by_bin``: the figures per that
+    many equal time bins of the run."""
+    if not keep_log and bins < 0:
+        raise ValueError(f"bins must be >= 0, got {bins}")
+    if keep_log and (out_dir is not None or bins):
+        raise ValueError("out_dir and bins are for a streamed run (keep_log=False); with the log use write_outputs")
     if camera is not None and camera_file is not None:
         raise ValueError(f"camera {camera!r} and camera_file {camera_file!r}: give one or the other")
     if ceiling is None and layout is not None:
@@ -257,10 +276,23 @@ def run_path(
         from ..site import identity_warnings
 
         file_warnings += identity_warnings(camera_file, _hiball.identity_for_unit(_hiball.simulated_unit(int(seed), 0), int(seed)), "camera model")
-    run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, duration_s=sim_s, seed=int(seed), **({} if camera is None else {"camera": camera}), **({"start_from_truth": True} if start_from_truth else {}))
-    file_warnings += list(run.get("led_database_warnings", []))
+    run_opts: dict[str, Any] = dict(duration_s=sim_s, seed=int(seed), **({} if camera is None else {"camera": camera}), **({"start_from_truth": True} if start_from_truth else {}))
     stationary = is_stationary(info)
-    summary: dict[str, Any] = dict(metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m))
+    summary: dict[str, Any]
+    if keep_log:
+        run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, **run_opts)
+        summary = dict(metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m))
+    else:
+        score = score_options(stationary, metric_distance_m, bins, sim_s)
+        if out_dir is not None:
+            os.makedirs(out_dir, exist_ok=True)
+        streamed = lab_mod.simulate_streamed(
+            the_lab, tracker, led_database=led_database, camera_model=model, score=score,
+            tum_dir=out_dir, tum_header=tum_header(the_lab) if out_dir is not None else "", **run_opts,
+        )
+        summary = summary_from_score(streamed, the_lab, stationary, sim_s, metric_distance_m)
+        run = cast(SimulationRun, streamed)
+    file_warnings += list(run.get("led_database_warnings", []))
     lab_cfg = json.loads(the_lab.config_json())
     path_info: dict[str, Any] = {
         "name": info.get("name"),
@@ -297,6 +329,153 @@ def run_path(
         "start": "truth" if start_from_truth else "acquisition",
     }
     return summary, run, the_lab
+
+
+def score_options(stationary: bool, metric_distance_m: float, bins: int, duration_s: float) -> dict[str, Any]:
+    """The streaming scorer's options for the figures :func:`hiball.metrics.summarize` gives
+    (its definitions and windows: the metric constants are the array reference's)."""
+    return {
+        "ball": 0,
+        "stationary": bool(stationary),
+        "point_distance_m": float(metric_distance_m),
+        "settle_s": 1.0,
+        "edge_s": 1.0,
+        "cutoff_hz": metrics.HIGHPASS_CUTOFF_HZ,
+        "filter_order": metrics.FILTER_ORDER,
+        "bins": int(bins),
+        "bin_span_s": float(duration_s),
+    }
+
+
+def tum_header(the_lab: Lab) -> str:
+    """The comment lines that begin ``estimate.tum`` and ``truth.tum``: the frame and units, and
+    the identity of what the trajectory belongs to (the lab's, as the LED database records it)."""
+    from .. import _hiball
+
+    ident = json.loads(_hiball.identity_for_ceiling(the_lab.ceiling, int(json.loads(the_lab.config_json())["seed"])))
+    return TUM_HEADER + f"# identity: {json.dumps(ident, sort_keys=True)}\n"
+
+
+#: The first comment line of the TUM files ``--out`` writes.
+TUM_HEADER = "# hiball trajectory: world_from_ball, t tx ty tz qx qy qz qw (s, m, Hamilton quaternion w last)\n"
+
+
+def _mm(v: float | None) -> float:
+    return float("nan") if v is None else float(v) * 1e3
+
+
+def _deg(v: float | None) -> float:
+    return float("nan") if v is None else math.degrees(float(v))
+
+
+def _noise_method(kind: str, cutoff_hz: float) -> str:
+    return {
+        "stationary": "standard deviation (stationary)",
+        "highpass": f"high-pass {cutoff_hz:g} Hz (reference: truth)",
+        "highpass_truth_free": f"high-pass {cutoff_hz:g} Hz (reference: low-passed estimate)",
+        "too_short_stationary": "run too short for a standard deviation",
+        "too_short_highpass": f"run too short for the {cutoff_hz:g} Hz high-pass (needs {2.0 / cutoff_hz:g} s after convergence and filter edges)",
+    }[kind]
+
+
+def summary_from_score(
+    run: Mapping[str, Any], the_lab: Lab, stationary: bool, duration_s: float, point_distance_m: float, min_led_updates: int = metrics.MIN_LED_UPDATES
+) -> dict[str, Any]:
+    """The summary :func:`hiball.metrics.summarize` gives (the same keys and units, without
+    ``series``), from a streamed run's ``score`` (:func:`hiball.lab.simulate_streamed`), plus
+    ``error_by_bin`` when the scorer binned the run."""
+    sc = run["score"]
+    stats = run["stats"]
+    n_leds = len(np.asarray(run["led_positions_m"]))
+    measured = np.zeros(n_leds, dtype=np.int64)
+    counts = np.asarray(sc["led_updates"], dtype=np.int64)[:n_leds]
+    measured[: len(counts)] = counts
+    cal = metrics.led_calibration(the_lab.ceiling.positions(), the_lab.true_led_positions(), run["led_positions_m"], measured, min_led_updates)
+    cutoff = metrics.HIGHPASS_CUTOFF_HZ
+    noise, free = sc["noise"], sc["noise_truth_free"]
+    nan3 = [float("nan")] * 3
+    em = sc["error_metric"]
+    sim_s = float(duration_s)
+    n_all = int(sc["estimates"])
+    updates = int(stats["updates"])
+    wall = float(run["wall_seconds"])
+    out: dict[str, Any] = {
+        "duration_s": sim_s,
+        "estimates": n_all,
+        "estimates_per_second": float(sc["updated"] / sim_s) if sim_s > 0 else float("nan"),
+        "cycles_per_second": float(n_all / sim_s) if sim_s > 0 else float("nan"),
+        "measurements": int(stats["measurements"]),
+        "updates": updates,
+        "rejected": int(stats["rejected"]),
+        "rejected_by_reason": dict(stats["rejected_by_reason"]),
+        "not_seen": int(stats["not_seen"]),
+        "saturated": int(stats["saturated"]),
+        "no_candidate": int(stats["no_candidate"]),
+        "lost_lock": int(stats["lost_lock"]),
+        "lost_lock_by_reason": dict(stats.get("lost_lock_by_reason", {})),
+        "locked_fraction": float(sc["locked_fraction"]),
+        "settle_s": float(sc["settle_s"]),
+        "noise_edge_s": 0.0 if stationary else float(sc["edge_s"]),
+        "position_rmse_mm": _mm(sc["position_rmse_m"]),
+        "position_peak_mm": _mm(sc["position_peak_m"]),
+        "orientation_rmse_deg": _deg(sc["orientation_rmse_rad"]),
+        "orientation_peak_deg": _deg(sc["orientation_peak_rad"]),
+        "error_metric_rss": _mm(em["rss_m"]),
+        "error_metric_peak": _mm(em["peak_m"]),
+        "error_metric_rms": _mm(em["rms_m"]),
+        "error_metric_sum_mean": _mm(em["sum_mean_m"]),
+        "error_metric_sum_peak": _mm(em["sum_peak_m"]),
+        "error_metric_units": "mm",
+        "error_metric_points": int(em["points"]),
+        "error_metric_point_distance_m": float(point_distance_m),
+        "noise_position_std_mm": _mm(noise["position_std_m"]),
+        "noise_orientation_std_deg": _deg(noise["orientation_std_rad"]),
+        "noise_position_std_mm_per_axis": [_mm(v) for v in noise["position_std_m_per_axis"]] if noise["position_std_m_per_axis"] else nan3,
+        "noise_orientation_std_deg_per_axis": [_deg(v) for v in noise["orientation_std_rad_per_axis"]] if noise["orientation_std_rad_per_axis"] else nan3,
+        "noise_method": _noise_method(noise["kind"], cutoff),
+        "led_error_rms_mm_initial": cal["initial_rms_mm"],
+        "led_error_rms_mm_final": cal["final_rms_mm"],
+        "led_error_rms_mm_initial_all_measured": cal["initial_rms_mm_all_measured"],
+        "led_error_rms_mm_final_all_measured": cal["final_rms_mm_all_measured"],
+        "led_error_rms_mm_initial_rigid": cal["initial_rms_mm_rigid"],
+        "led_error_rms_mm_final_rigid": cal["final_rms_mm_rigid"],
+        "led_map_rotation_deg": cal["final_rigid_rotation_deg"],
+        "led_map_translation_mm": cal["final_rigid_translation_mm"],
+        "leds_measured": cal["leds_measured"],
+        f"leds_measured_{min_led_updates}": cal["leds_measured_min"],
+        "wall_seconds": wall,
+        "compute_us_per_update": wall / updates * 1e6 if updates else float("nan"),
+        "compute_us_per_estimate": wall / n_all * 1e6,
+    }
+    if not stationary and free is not None:
+        out["noise_position_std_mm_truth_free"] = _mm(free["position_std_m"])
+        out["noise_orientation_std_deg_truth_free"] = _deg(free["orientation_std_rad"])
+    if sc["bins"]:
+        out["error_by_bin"] = [
+            {
+                "from_s": b["from_s"],
+                "to_s": b["to_s"],
+                "estimates": b["estimates"],
+                "locked_fraction": b["locked_fraction"],
+                "lock_losses": b["lock_losses"],
+                "position_rmse_mm": _mm(b["position_rmse_m"]),
+                "position_peak_mm": _mm(b["position_peak_m"]),
+                "orientation_rmse_deg": _deg(b["orientation_rmse_rad"]),
+                "error_metric_rms_mm": _mm(b["error_metric_rms_m"]),
+                "error_metric_peak_mm": _mm(b["error_metric_peak_m"]),
+            }
+            for b in sc["bins"]
+        ]
+    return out
+
+
+def write_leds(out_dir: str, run: Mapping[str, Any]) -> str:
+    """Write ``leds.json`` (the tracker's LED database after the run) into ``out_dir``
+    atomically; returns its path."""
+    os.makedirs(out_dir, exist_ok=True)
+    path = os.path.join(out_dir, "leds.json")
+    write_text_atomic(path, run["led_database_json"])
+    return path
 
 
 def lock_fields(run_metrics: Mapping[str, Any]) -> dict[str, Any]:
@@ -341,7 +520,7 @@ def write_outputs(out_dir: str, run: Mapping[str, Any], ball: int = 0) -> dict[s
     # TUM allows '#' comments: the header says what the trajectory belongs to (the LED
     # database's identity: ceiling digest, simulated seed, software, units) and its frame.
     ident = json.loads(run["led_database_json"]).get("identity")
-    header = "# hiball trajectory: world_from_ball, t tx ty tz qx qy qz qw (s, m, Hamilton quaternion w last)\n"
+    header = TUM_HEADER
     if ident is not None:
         header += f"# identity: {json.dumps(ident, sort_keys=True)}\n"
     for key, pos, quat in (("estimate", "position_m", "quat_xyzw"), ("truth", "true_position_m", "true_quat_xyzw")):
@@ -387,6 +566,12 @@ def table(s: dict[str, Any]) -> str:
         ("wall time", f"{_fmt(s['wall_seconds'])} s ({_fmt(s['compute_us_per_update'], 2)} µs compute per update)"),
         ("figures leave out", f"first {_fmt(s['settle_s'], 2)} s (convergence)" + (f", noise filter edges {_fmt(s['noise_edge_s'], 2)} s" if s["noise_edge_s"] else "")),
     ]
+    for b in s.get("error_by_bin", []):
+        locked = "n/a" if b["locked_fraction"] is None else f"{100 * b['locked_fraction']:.1f} %"
+        rows.append((
+            f"  {_fmt(b['from_s'], 0)}-{_fmt(b['to_s'], 0)} s",
+            f"error metric RMS {_fmt(b['error_metric_rms_mm'])} mm, position RMSE {_fmt(b['position_rmse_mm'])} mm, locked {locked}, lock losses {b['lock_losses']}",
+        ))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
@@ -599,13 +784,13 @@ def run(args: argparse.Namespace) -> int:
         run_path,
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, camera_choice(args), args.metric_distance_m, args.leds,
         camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, layout=args.layout, up_axis=args.up_axis, ceiling=ceiling,
-        start_from_truth=args.start_from_truth,
+        start_from_truth=args.start_from_truth, keep_log=False, out_dir=args.out, bins=args.bins,
     )
     for w in summary.get("warnings", []):
         print(f"hiball simulate: warning: {w}", file=sys.stderr)
-    summary.pop("series", None)
     if args.out:
-        summary["files"] = write_outputs(args.out, result)
+        est, truth = result["tum_files"]
+        summary["files"] = {"estimate": os.fspath(est), "truth": os.fspath(truth), "leds": write_leds(args.out, result)}
     if args.json:
         print(json.dumps(jsonable(summary), allow_nan=False))
     else:
