@@ -789,7 +789,7 @@ def run(args: argparse.Namespace) -> int:
     for w in summary.get("warnings", []):
         print(f"hiball simulate: warning: {w}", file=sys.stderr)
     if args.out:
-        est, truth = result["tum_files"]
+        est, truth = cast(Mapping[str, Any], result)["tum_files"]  # a streamed run (keep_log=False)
         summary["files"] = {"estimate": os.fspath(est), "truth": os.fspath(truth), "leds": write_leds(args.out, result)}
     if args.json:
         print(json.dumps(jsonable(summary), allow_nan=False))
