@@ -25,7 +25,6 @@ the built module and its typed table; do not edit by hand)."""
 
 import os
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -53,6 +52,7 @@ from hiball.types import (
     ScenarioRunRaw,
     ServeSummary,
     SimulationRunRaw,
+    StreamedRunRaw,
     StepEstimate,
     TrackerStats,
     U32Array,
@@ -275,6 +275,7 @@ TYPES: dict[str, str] = {
     "replay_recording": "(path: str, tracker_config_json: str | None = ..., allow_truncated: bool = ..., ceiling: Ceiling | None = ...) -> ReplayReport",
     "run_device": "(device: str, tracker_config_json: str | None = ..., run_options_json: str | None = ..., server: VrpnServer | None = ..., web: WebServer | None = ..., ball_names: Sequence[str] | None = ..., display_rate_hz: float | None = ..., record: str | None = ..., camera_file: str | None = ..., real_time: bool = ..., keep_estimates: bool = ..., connect_timeout_s: float | None = ..., site: StrPath | None = ...) -> DeviceRunSummary",
     "run_options_default_json": "() -> str",
+    "score_options_default_json": "() -> str",
     "run_scenario": "(name: str, seed: int = ...) -> ScenarioRunRaw",
     "scenario_list": "() -> list[tuple[str, str, str]]",
     "sensor_cycle_duration_s": "(params: SensorParams | None, integrations: int, current_a: float | None = ...) -> float",
@@ -287,7 +288,7 @@ TYPES: dict[str, str] = {
     "simulated_unit": "(seed: int, ball: int) -> str",
     "site_load": "(dir: StrPath) -> str",
     "simulate": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., camera: CameraModel | None = ..., led_database_source: str | None = ...) -> SimulationRunRaw",
-    "simulate_streamed": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., camera: CameraModel | None = ..., led_database_source: str | None = ..., score_options_json: str | None = ..., keep_log: bool = ..., tum_dir: StrPath | None = ..., tum_ball: int = ..., tum_header: str | None = ...) -> dict[str, Any]",
+    "simulate_streamed": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., camera: CameraModel | None = ..., led_database_source: str | None = ..., score_options_json: str | None = ..., keep_log: bool = ..., tum_dir: StrPath | None = ..., tum_ball: int | None = ..., tum_header: str | None = ...) -> StreamedRunRaw",
     "tracker_config_default_json": "() -> str",
     "view_footprints": "(camera: CameraModel, position: Vec3, quat_xyzw: Vec4, height_m: float) -> F64Array",
     "write_tum": "(path: StrPath, traj: Trajectory) -> None",

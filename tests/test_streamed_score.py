@@ -33,7 +33,7 @@ NOISE = {
 }
 
 
-def both(path: str, duration_s: float, seed: int, score: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+def both(path: str, duration_s: float, seed: int, score: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any], Any]:
     """One run, scored by both: ``(reference summary, streamed summary, raw run)``."""
     the_lab, info = lab.build_lab(path=path, duration_s=duration_s, seed=seed)
     stationary = sim_cmd.is_stationary(info)
@@ -86,6 +86,20 @@ def test_one_block_agrees_to_rounding_and_the_stationary_and_short_cases_too() -
     ref, got, _ = both("slow", 1.5, 1)
     assert got["settle_s"] < 1.0 and got["noise_method"].startswith("run too short")
     assert_agree(ref, got, noise_rel=1e-9)
+
+
+def test_the_scorers_defaults_are_the_array_references() -> None:
+    import inspect
+
+    from hiball import _hiball
+
+    d = json.loads(_hiball.score_options_default_json())
+    sig = inspect.signature(metrics.summarize).parameters
+    assert d["cutoff_hz"] == metrics.HIGHPASS_CUTOFF_HZ == sig["cutoff_hz"].default
+    assert d["filter_order"] == metrics.FILTER_ORDER
+    assert d["point_distance_m"] == metrics.DEFAULT_POINT_DISTANCE_M == sig["point_distance_m"].default
+    assert d["settle_s"] == sig["settle_s"].default and d["edge_s"] == sig["edge_s"].default
+    assert d["margin_s"] >= d["edge_s"]
 
 
 def test_bins_partition_the_run() -> None:

@@ -24,7 +24,7 @@ from typing import Any, cast
 import numpy as np
 
 from . import motion
-from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, TrackerStats, U32Array
+from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, StreamedRun, TrackerStats, U32Array
 from ._hiball import (
     CameraModel,
     Ceiling,
@@ -352,10 +352,10 @@ def simulate_streamed(
     score: dict[str, Any] | None = None,
     keep_log: bool = False,
     tum_dir: str | os.PathLike[str] | None = None,
-    tum_ball: int = 0,
+    tum_ball: int | None = None,
     tum_header: str = "",
     **options: Any,
-) -> dict[str, Any]:
+) -> StreamedRun:
     """:func:`simulate` scored as it runs, in Rust, in memory that does not grow with
     ``duration_s``: the figures of :func:`hiball.metrics.summarize` (the array reference) for one
     ball, computed with running sums and a block-wise noise high-pass (``hiball::sim::score``),
@@ -365,7 +365,7 @@ def simulate_streamed(
     ``settle_s``, ``edge_s``, ``cutoff_hz``, ``filter_order``, ``block_s``, ``margin_s``,
     ``bins``, ``bin_span_s``). The log arrays are returned only with ``keep_log`` (then as
     :func:`simulate` returns them). With ``tum_dir`` (an existing folder) ``estimate.tum`` and
-    ``truth.tum`` of ball ``tum_ball`` are written there as the run goes, each starting with
+    ``truth.tum`` of ball ``tum_ball`` (default: the scored ball) are written there as the run goes, each starting with
     ``tum_header`` (``#`` comment lines), and appear under those names only when the run has
     succeeded (``tum_files`` gives their paths). Also ``stats``, ``run_metrics``, the final LED
     database and ``wall_seconds``, as :func:`simulate`."""
@@ -385,12 +385,12 @@ def simulate_streamed(
         _simulate_streamed(
             the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source,
             score_options_json=json.dumps(dict(score or {})), keep_log=bool(keep_log),
-            tum_dir=os.fspath(tum_dir) if tum_dir is not None else None, tum_ball=int(tum_ball), tum_header=tum_header,
+            tum_dir=os.fspath(tum_dir) if tum_dir is not None else None, tum_ball=None if tum_ball is None else int(tum_ball), tum_header=tum_header,
         )
     )
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
     out["score"] = json.loads(out.pop("score_json"))
-    return out
+    return cast(StreamedRun, out)
 
 
 def set_faults(

@@ -62,6 +62,8 @@ __all__ = [
     "ServeSummary",
     "SimulationRun",
     "SimulationRunRaw",
+    "StreamedRun",
+    "StreamedRunRaw",
     "StepEstimate",
     "LostLockByReason",
     "TrackerStats",
@@ -352,6 +354,48 @@ class SimulationRun(RunLog):
     led_database_json: str
     led_database_warnings: list[str]
     wall_seconds: float
+
+
+class _StreamedRunBase(TypedDict):
+    stats: TrackerStats
+    led_positions_m: F64Array  # (L, 3)
+    led_updates: U32Array  # (L,)
+    led_database_json: str
+    led_database_warnings: list[str]
+    wall_seconds: float
+    tum_files: NotRequired[tuple[str, str]]  # (estimate.tum, truth.tum), with tum_dir
+    # the log (as RunLog), with keep_log
+    t_s: NotRequired[F64Array]
+    ball: NotRequired[U8Array]
+    position_m: NotRequired[F64Array]
+    quat_xyzw: NotRequired[F64Array]
+    true_position_m: NotRequired[F64Array]
+    true_quat_xyzw: NotRequired[F64Array]
+    kind: NotRequired[U8Array]
+    locked: NotRequired[BoolArray]
+    state: NotRequired[U8Array]
+    position_std_m: NotRequired[F64Array]
+    geometry_std_m: NotRequired[F64Array]
+    view: NotRequired[U8Array]
+    led: NotRequired[U32Array]
+    innovation_mahalanobis2: NotRequired[F64Array]
+
+
+class StreamedRunRaw(_StreamedRunBase):
+    """What the extension's ``simulate_streamed`` returns: the streaming scorer's figures and the
+    lock figures as JSON text, the final LED database, the TUM files written and, when kept, the
+    log."""
+
+    score_json: str
+    run_metrics_json: str
+
+
+class StreamedRun(_StreamedRunBase):
+    """A closed-loop run scored as it went (:func:`hiball.lab.simulate_streamed`): ``score`` is
+    the streaming scorer's figures (``hiball::sim::score::RunScore``: metres, radians)."""
+
+    score: JsonObject
+    run_metrics: RunMetrics
 
 
 class ScenarioCheck(TypedDict):

@@ -171,6 +171,12 @@ fn run_options_default_json() -> String {
     to_json(&RunOptions::default())
 }
 
+/// The streaming scorer's default options as JSON (`hiball::sim::ScoreOptions`).
+#[pyfunction]
+fn score_options_default_json() -> String {
+    to_json(&sim::ScoreOptions::default())
+}
+
 /// A simulated lab (paper §6.2.2): the ceiling with perturbed true LED positions, one to four
 /// HiBalls with their true optics and motion paths, and the sensor physics. It stands in for the
 /// hardware: `measure` returns only what real hardware would; the truth is reached through the
@@ -544,7 +550,7 @@ fn run_to_dict<'py>(
         d.set_item("score_json", to_json(s))?;
     }
     if let Some((e, t)) = &out.tum {
-        d.set_item("tum_files", (e.clone(), t.clone()))?;
+        d.set_item("tum_files", (e.to_string_lossy().into_owned(), t.to_string_lossy().into_owned()))?;
     }
     d.set_item("stats", stats_dict(py, &tracker)?)?;
     let (pos, upd) = led_db_arrays(py, &tracker);
@@ -563,11 +569,11 @@ fn run_to_dict<'py>(
 /// (`ball`, `stationary`, `point_distance_m`, `settle_s`, `edge_s`, `cutoff_hz`, `filter_order`,
 /// `block_s`, `margin_s`, `bins`, `bin_span_s`; defaults when absent); the figures come back as
 /// `score_json`. With `tum_dir`, `estimate.tum` and `truth.tum` of ball `tum_ball` are written
-/// there as the run goes (beginning with the comment lines `tum_header`), under exclusive
+/// there as the run goes (default: the scored ball; beginning with the comment lines `tum_header`), under exclusive
 /// temporary names renamed into place when the run has succeeded; their paths come back as
 /// `tum_files`. Other arguments and the rest of the dict as `simulate`.
 #[pyfunction]
-#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, camera=None, led_database_source=None, score_options_json=None, keep_log=false, tum_dir=None, tum_ball=0, tum_header=None))]
+#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, camera=None, led_database_source=None, score_options_json=None, keep_log=false, tum_dir=None, tum_ball=None, tum_header=None))]
 #[allow(clippy::too_many_arguments)]
 fn simulate_streamed<'py>(
     py: Python<'py>,
@@ -580,7 +586,7 @@ fn simulate_streamed<'py>(
     score_options_json: Option<&str>,
     keep_log: bool,
     tum_dir: Option<std::path::PathBuf>,
-    tum_ball: u8,
+    tum_ball: Option<u8>,
     tum_header: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
@@ -589,6 +595,7 @@ fn simulate_streamed<'py>(
         None => sim::ScoreOptions::default(),
     };
     py_result(score.validate())?;
+    let tum_ball = tum_ball.unwrap_or(score.ball);
     if score.ball as usize >= lab.inner.num_balls() || tum_ball as usize >= lab.inner.num_balls() {
         return Err(invalid("ball", format!("ball {} / {} out of range (the lab has {})", score.ball, tum_ball, lab.inner.num_balls())));
     }
@@ -784,6 +791,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(tracker_config_default_json, m)?)?;
     m.add_function(wrap_pyfunction!(shipped_tuning_json, m)?)?;
     m.add_function(wrap_pyfunction!(run_options_default_json, m)?)?;
+    m.add_function(wrap_pyfunction!(score_options_default_json, m)?)?;
     register_acquisition(m)?;
     Ok(())
 }

@@ -265,6 +265,8 @@ pub struct RunScore {
     pub bins: Vec<BinScore>,
     /// High-pass blocks filtered.
     pub highpass_blocks: u64,
+    /// The noise cutoff used, Hz.
+    pub cutoff_hz: f64,
 }
 
 // --- small quaternion helpers on [x, y, z, w], as the array reference writes them -------------
@@ -933,6 +935,7 @@ impl StreamScorer {
             lock: self.lock.metrics(end_s, acquisitions, acquisitions_locked),
             bins,
             highpass_blocks: blocks,
+            cutoff_hz: self.opts.cutoff_hz,
         })
     }
 

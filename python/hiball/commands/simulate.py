@@ -42,7 +42,7 @@ from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import write_text_atomic
 from .._hiball import Lab, layout_digest
-from ..types import SimulationRun
+from ..types import SimulationRun, StreamedRun
 from ._checks import input_file, interruptible, load_layout, number, output_folder, refuse_with_site
 
 CAMERAS = ("bench", "true-optics", "fitted-pinhole", "design-pinhole")
@@ -200,7 +200,27 @@ def is_stationary(info: dict[str, Any]) -> bool:
     return bool(st.get("speed_max_m_s", 1.0) == 0.0 and st.get("turn_rate_max_deg_s", 1.0) == 0.0)
 
 
-def run_path(
+def run_path(path: str, duration_s: float, seed: int, *args: Any, **kwargs: Any) -> tuple[dict[str, Any], SimulationRun, Lab]:
+    """Build the lab for ``path``, run it keeping the log, and score the log with
+    :func:`hiball.metrics.summarize` (the array reference; ``series`` holds the arrays for
+    plots). Returns ``(summary, run, lab)``; the arguments as :func:`_run`'s."""
+    summary, run, the_lab = _run(path, duration_s, seed, *args, keep_log=True, **kwargs)
+    return summary, cast(SimulationRun, run), the_lab
+
+
+def run_path_streamed(
+    path: str, duration_s: float, seed: int, *args: Any, out_dir: str | None = None, bins: int = 0, **kwargs: Any
+) -> tuple[dict[str, Any], StreamedRun, Lab]:
+    """Build the lab for ``path`` and run it scored as it goes, in Rust, in memory flat in the
+    duration (what ``hiball simulate`` does): the summary has :func:`run_path`'s keys but no
+    ``series``, and the run no log. ``out_dir`` gets ``estimate.tum`` and ``truth.tum`` written
+    as the run goes (``leds.json`` is :func:`write_leds`' to write); ``bins`` > 0 adds
+    ``error_by_bin``, the figures per that many equal time bins. Other arguments as :func:`_run`'s."""
+    summary, run, the_lab = _run(path, duration_s, seed, *args, keep_log=False, out_dir=out_dir, bins=bins, **kwargs)
+    return summary, cast(StreamedRun, run), the_lab
+
+
+def _run(
     path: str,
     duration_s: float,
     seed: int,
@@ -216,11 +236,13 @@ def run_path(
     up_axis: str | None = None,
     ceiling: Any = None,
     start_from_truth: bool = False,
+    *,
     keep_log: bool = True,
     out_dir: str | None = None,
     bins: int = 0,
-) -> tuple[dict[str, Any], SimulationRun, Lab]:
-    """Build the lab for ``path``, run it and score it. Returns ``(summary, run, lab)``:
+) -> tuple[dict[str, Any], SimulationRun | StreamedRun, Lab]:
+    """Build the lab for ``path``, run it and score it (see :func:`run_path` and
+    :func:`run_path_streamed`, which call this). Returns ``(summary, run, lab)``:
     ``summary`` as :func:`hiball.metrics.summarize` plus ``path`` and ``config`` entries.
     ``led_database`` (a ``leds.json`` saved by an earlier run on the same lab and seed) starts the
     tracker from what that run learned instead of the design positions. ``camera_file`` is a
@@ -233,12 +255,8 @@ def run_path(
     nothing (each ball acquired, §5.5, before it is tracked) unless ``start_from_truth`` gives the
     tracker the simulator's true start pose (a study of the filter, not of a real start).
 
-    ``keep_log`` False scores the run as it goes in Rust (:func:`hiball.lab.simulate_streamed`,
-    memory flat in the duration: what ``hiball simulate`` does): the summary has the same keys
-    but no ``series`` (the arrays for plots), and ``run`` no log arrays. Then ``out_dir`` has
-    ``estimate.tum`` and ``truth.tum`` written as the run goes (``leds.json`` is
-    :func:`write_leds`' to write), and ``bins`` > 0 adds ``error_by_bin``: the figures per that
-    many equal time bins of the run."""
+    ``keep_log`` False scores the run as it goes (:func:`run_path_streamed`); ``out_dir`` and
+    ``bins`` are its."""
     if not keep_log and bins < 0:
         raise ValueError(f"bins must be >= 0, got {bins}")
     if keep_log and (out_dir is not None or bins):
@@ -279,6 +297,7 @@ def run_path(
     run_opts: dict[str, Any] = dict(duration_s=sim_s, seed=int(seed), **({} if camera is None else {"camera": camera}), **({"start_from_truth": True} if start_from_truth else {}))
     stationary = is_stationary(info)
     summary: dict[str, Any]
+    run: SimulationRun | StreamedRun
     if keep_log:
         run = lab_mod.simulate(the_lab, tracker, led_database=led_database, camera_model=model, **run_opts)
         summary = dict(metrics.summarize(run, the_lab, stationary, duration_s=sim_s, point_distance_m=metric_distance_m))
@@ -291,7 +310,7 @@ def run_path(
             tum_dir=out_dir, tum_header=tum_header(the_lab) if out_dir is not None else "", **run_opts,
         )
         summary = summary_from_score(streamed, the_lab, stationary, sim_s, metric_distance_m)
-        run = cast(SimulationRun, streamed)
+        run = streamed
     file_warnings += list(run.get("led_database_warnings", []))
     lab_cfg = json.loads(the_lab.config_json())
     path_info: dict[str, Any] = {
@@ -332,19 +351,14 @@ def run_path(
 
 
 def score_options(stationary: bool, metric_distance_m: float, bins: int, duration_s: float) -> dict[str, Any]:
-    """The streaming scorer's options for the figures :func:`hiball.metrics.summarize` gives
-    (its definitions and windows: the metric constants are the array reference's)."""
-    return {
-        "ball": 0,
-        "stationary": bool(stationary),
-        "point_distance_m": float(metric_distance_m),
-        "settle_s": 1.0,
-        "edge_s": 1.0,
-        "cutoff_hz": metrics.HIGHPASS_CUTOFF_HZ,
-        "filter_order": metrics.FILTER_ORDER,
-        "bins": int(bins),
-        "bin_span_s": float(duration_s),
-    }
+    """The streaming scorer's options for a run: the core's defaults (the windows, cutoff and
+    filter order of :func:`hiball.metrics.summarize`, which a test holds equal) with the path's
+    stillness, the error-metric distance and the bins over ``duration_s``."""
+    from .. import _hiball
+
+    opts: dict[str, Any] = json.loads(_hiball.score_options_default_json())
+    opts.update(stationary=bool(stationary), point_distance_m=float(metric_distance_m), bins=int(bins), bin_span_s=float(duration_s))
+    return opts
 
 
 def tum_header(the_lab: Lab) -> str:
@@ -391,7 +405,7 @@ def summary_from_score(
     counts = np.asarray(sc["led_updates"], dtype=np.int64)[:n_leds]
     measured[: len(counts)] = counts
     cal = metrics.led_calibration(the_lab.ceiling.positions(), the_lab.true_led_positions(), run["led_positions_m"], measured, min_led_updates)
-    cutoff = metrics.HIGHPASS_CUTOFF_HZ
+    cutoff = float(sc["cutoff_hz"])
     noise, free = sc["noise"], sc["noise_truth_free"]
     nan3 = [float("nan")] * 3
     em = sc["error_metric"]
@@ -781,16 +795,16 @@ def run(args: argparse.Namespace) -> int:
         args.path = "stationary"
     # On a helper thread, so that Ctrl-C stops the run at once (see _checks.interruptible).
     summary, result, _ = interruptible(
-        run_path,
+        run_path_streamed,
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, camera_choice(args), args.metric_distance_m, args.leds,
         camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, layout=args.layout, up_axis=args.up_axis, ceiling=ceiling,
-        start_from_truth=args.start_from_truth, keep_log=False, out_dir=args.out, bins=args.bins,
+        start_from_truth=args.start_from_truth, out_dir=args.out, bins=args.bins,
     )
     for w in summary.get("warnings", []):
         print(f"hiball simulate: warning: {w}", file=sys.stderr)
     if args.out:
-        est, truth = cast(Mapping[str, Any], result)["tum_files"]  # a streamed run (keep_log=False)
-        summary["files"] = {"estimate": os.fspath(est), "truth": os.fspath(truth), "leds": write_leds(args.out, result)}
+        est, truth = result["tum_files"]
+        summary["files"] = {"estimate": est, "truth": truth, "leds": write_leds(args.out, result)}
     if args.json:
         print(json.dumps(jsonable(summary), allow_nan=False))
     else:
