@@ -5,8 +5,9 @@ writes as the run goes.
 Tolerances, stated: figures computed the same way in both (sums, maxima, moments, the lock and
 LED figures) agree to 1e-9 relative (float summation order and Welford's running moments against
 numpy's two-pass ones); the noise high-pass, computed block-wise in the streaming scorer, to
-1e-4 relative when the run is cut into several blocks (measured: ~3e-6 with 4 s blocks on a 14 s
-walk) and to 1e-9 when the run fits in one block."""
+1e-4 relative when the run is cut into several blocks (measured: 2.7e-5 with 4 s blocks on this
+14 s walk; 1.2e-5 per axis and 1.3e-6 combined on a 60 s vigorous run with the default 30 s
+blocks) and to 1e-9 when the run fits in one block."""
 
 from __future__ import annotations
 
