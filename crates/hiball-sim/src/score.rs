@@ -33,9 +33,9 @@
 //! edges are kept: the filter's response to a block's cut has decayed by then (its impulse
 //! response falls by about 14 time constants in 3 s at 2 Hz). The record's own first and last
 //! samples are filtered as the reference filters them (point-reflection padding). Memory: one block.
-Measured against the whole-record figure on the same runs: 1.3e-6 relative (1.2e-5 per axis) on
-a 60 s vigorous run with the default blocks, 2.7e-5 with 4 s blocks on a 14 s walk (the tests in
-`tests/score.rs` and the Python `tests/test_streamed_score.py` hold it).
+//! Measured against the whole-record figure on the same runs: 1.3e-6 relative (1.2e-5 per axis)
+//! on a 60 s vigorous run with the default blocks, 2.7e-5 with 4 s blocks on a 14 s walk (the
+//! tests in `tests/score.rs` and the Python `tests/test_streamed_score.py` hold it).
 //!
 //! Moments use Welford's running update (the reference uses two passes); sums are plain `f64`.
 //! No percentiles are reported, so no reservoir is kept.
