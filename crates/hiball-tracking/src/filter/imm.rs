@@ -14,12 +14,11 @@
 //! 4. **Output.** The moment-matched combination of the models' estimates.
 //!
 //! Orientation: each model keeps its own external quaternion (`world_from_ball.rotation = q·exp(φ)`,
-//! see the module docs). Mixing expresses every model's orientation as a body-frame increment
-//! from the primary model's `q` (`δᵢ = log(q⁻¹ qᵢ exp(φᵢ))`), combining from the most probable
-//! model's; both average in that tangent space, and mixing leaves the increment in the mixed
-//! model's state (its next update folds it). The models' spread about the mixture is formed once
-//! per reading from their differences to one model (small, so without cancellation) and then
-//! weighted for each mixed model: no allocation per reading. The
+//! see the module docs). Mixing and combining express every model's orientation as a
+//! body-frame increment from the target model's `q` (`δᵢ = log(q⁻¹ qᵢ exp(φᵢ))`), average in that
+//! tangent space, and leave the increment in the state (the next update folds it). The models'
+//! spread about the mixture is formed from their differences to the target model (small, so
+//! without cancellation): no allocation per reading. The
 //! covariance is not transported between the models' tangent frames: the models differ by
 //! fractions of a milliradian, far below the filter's linearisation error.
 //!
@@ -320,7 +319,7 @@ impl MultipleModelFilter {
             self.combine();
             return out;
         }
-        // 1. Mixing over the time since the last step, every model expressed from the primary's
+        // 1. Mixing over the time since the last step, each mixed model's estimate from its own
         // quaternion (the primary is not mixed; see below).
         let dt = (obs.t_s - self.time_s()).max(0.0);
         let stay = if dt.is_finite() { (-dt / self.params.mean_sojourn_s).exp() } else { 0.0 };
@@ -331,8 +330,6 @@ impl MultipleModelFilter {
             *cj = (0..n).map(|i| pi(i, j) * self.probabilities[i]).sum();
         }
         if leave > 0.0 {
-            let q = *self.models[self.primary].external_quaternion();
-            let moments = Moments::of(&self.models, &q, self.primary);
             // The primary is not mixed: it runs as the paper's single filter would, so the LEDs it
             // refines are refined from its own estimate. (Mixed, an unlikely primary is mostly
             // re-initialised from the stiffer models — IMM's normal behaviour — and the stiff
@@ -342,7 +339,13 @@ impl MultipleModelFilter {
                 for (i, wi) in w.iter_mut().enumerate().take(n) {
                     *wi = pi(i, j) * self.probabilities[i] / c[j];
                 }
-                let (x, p) = moments.mix(&w[..n]);
+                // From model j's own quaternion: expressed from the primary's instead, a
+                // stiff model's orientation would be re-based every reading, and with a tight
+                // measurement-variance floor that changed what the models learn (measured:
+                // `a_tiny_variance_floor_with_a_stiff_orientation_model_slows_autocalibration`
+                // in tests/scaat.rs went from 5.5x to 10.8x).
+                let q = *self.models[j].external_quaternion();
+                let (x, p) = Moments::of(&self.models, &q, j).mix(&w[..n]);
                 self.models[j].set_moments(q, &x, &p);
             }
         }
