@@ -222,6 +222,10 @@ TYPES: dict[str, str] = {
     "Trajectory.t": "F64Array",
     "Trajectory.write_tum": "(self, path: StrPath) -> None",
     # --- TrueOptics
+    "TuneRuns.__init__": "(self, labs: Sequence[Lab], run_options_json: Sequence[str], tracker_seeds: Sequence[int], workers: int | None = ...) -> None",
+    "TuneRuns.__len__": "(self, /) -> int",
+    "TuneRuns.score": "(self, tracker_config_json: str) -> list[dict[str, float | int | str | None]]",
+    "TuneRuns.workers": "int",
     "TrueOptics.from_json": "(text: str, source: str = ...) -> TrueOptics",
     "TrueOptics.ideal": "(ball: HiBall | None = ...) -> TrueOptics",
     "TrueOptics.image": "(self, view: int, points_in_ball: ArrayLike) -> tuple[F64Array, F64Array, F64Array]",
@@ -287,6 +291,7 @@ TYPES: dict[str, str] = {
     "site_load": "(dir: StrPath) -> str",
     "simulate": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., camera: CameraModel | None = ..., led_database_source: str | None = ...) -> SimulationRunRaw",
     "tracker_config_default_json": "() -> str",
+    "tune_default_workers": "() -> int",
     "view_footprints": "(camera: CameraModel, position: Vec3, quat_xyzw: Vec4, height_m: float) -> F64Array",
     "write_tum": "(path: StrPath, traj: Trajectory) -> None",
 }

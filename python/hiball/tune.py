@@ -29,10 +29,15 @@ run. The optimizer makes a small adjustment to the parameters and the process is
   in ``log10`` with steps of half a decade and stops at 0.1 decade (finer is below the noise),
   over three parameters, not seven. The figures: ``docs/decisions.md``, "The process noise and
   the measurement-variance floor are tuned by Powell's method".
-- **Parallel**: each evaluation runs its paths × seeds at once, one process each
-  (:class:`concurrent.futures.ProcessPoolExecutor` over all local cores), or on a Dask cluster
-  given its scheduler's address (``distributed.Client(...).get_executor()``); each run is one
-  call into Rust (:func:`hiball.lab.simulate`).
+- **Parallel**: the runs of paths × seeds are made ready once (:class:`LocalRuns`: each lab
+  built, its tracker's camera models made) and every evaluation scores them all at once in Rust
+  (:class:`hiball._hiball.TuneRuns`), one run per thread on a pool of threads (one per local
+  core, or ``workers``) with the GIL released; each run starts from a copy of its fresh lab and
+  is scored as it goes (the §6.2.2 metric streamed, no log kept), so an evaluation costs its
+  simulated runs and nothing else. On a Dask cluster (given its scheduler's address) each run is
+  a task instead (``distributed.Client(...).get_executor()``), scored the same way on a worker.
+  :func:`run_metric` is the same metric computed in Python from a whole run's log, the
+  definition the Rust scoring is checked against.
 - **Result**: a tuning file (JSON, format ``hiball-tuning`` v1) whose ``tracker`` entry is a
   :func:`hiball.lab.tracker_config` fragment; ``hiball simulate --tuning FILE`` loads it
   (:func:`load_tuning`). The shipped defaults of the Rust ``FilterParams`` are the result of
@@ -54,7 +59,7 @@ import json
 import math
 import os
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -62,7 +67,7 @@ import numpy as np
 from . import lab as lab_mod
 from . import _hiball, metrics
 from .types import TuneEvaluation, TuneResult, TuneRun
-from ._hiball import run_options_default_json
+from ._hiball import TuneRuns, run_options_default_json, tracker_config_default_json, tune_default_workers
 from ._hiball import shipped_tuning_json as _shipped_tuning_json
 
 __all__ = [
@@ -76,6 +81,7 @@ __all__ = [
     "evaluate",
     "expand",
     "holdout_warnings",
+    "LocalRuns",
     "load_tuning",
     "parse_tuning",
     "run_metric",
@@ -175,7 +181,11 @@ def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any],
     """One whole run of ``path`` with a (partial) tracker configuration (``up_axis``: a
     trajectory file's, :func:`hiball.lab.make_path`) in the lab on the ceiling of
     ``layout_toml`` (a layout file's text; default: the built-in UNC lab); returns its error
-    metric (``rms``, ``peak``, mm), position and orientation RMSE, lock losses and wall time."""
+    metric (``rms``, ``peak``, mm), position and orientation RMSE, lock losses and wall time.
+
+    This is the metric computed in Python from the run's whole log (:func:`hiball.lab.simulate`,
+    :func:`hiball.metrics.error_metric`): the definition the tuner's own scoring
+    (:class:`LocalRuns`, in Rust, streamed) is checked against."""
     started = time.perf_counter()
     # The layout travels as text: a worker process (or a Dask worker) rebuilds the ceiling from
     # it, since a Ceiling does not pickle.
@@ -205,8 +215,73 @@ def run_metric(path: str, duration_s: float, seed: int, tracker: dict[str, Any],
     }
 
 
-def _run_metric_args(args: tuple[str, float, int, dict[str, Any], str | None, str | None]) -> TuneRun:
-    return run_metric(*args)
+def _run_options_json(duration_s: float, seed: int) -> str:
+    return json.dumps(lab_mod._only_overrides(run_options_default_json(), {"duration_s": float(duration_s), "seed": int(seed)}, "run options"))
+
+
+class LocalRuns:
+    """The runs of ``paths`` × ``seeds`` (``duration_s`` each, at most a path's length) made
+    ready in this process — each one's lab built as :func:`run_metric` builds it, on the ceiling
+    of ``layout_toml`` (default: the built-in UNC lab), and its tracker's camera models made once
+    — and scored with any tracker configuration by :meth:`evaluate`, in Rust, on ``workers``
+    threads (default: one per core) with the GIL released (:class:`hiball._hiball.TuneRuns`).
+    Every evaluation starts each run from a copy of the same fresh lab: common random numbers."""
+
+    def __init__(
+        self,
+        paths: Sequence[str],
+        duration_s: float,
+        seeds: Sequence[int],
+        up_axis: str | None = None,
+        layout_toml: str | None = None,
+        workers: int | None = None,
+    ) -> None:
+        ceiling = lab_mod.Ceiling.from_toml(layout_toml, "layout") if layout_toml is not None else None
+        self.labels = [(str(p), int(sd)) for p in paths for sd in seeds]
+        labs, options = [], []
+        for p, sd in self.labels:
+            the_lab, _ = lab_mod.build_lab(path=p, duration_s=duration_s, seed=sd, up_axis=up_axis, ceiling=ceiling)
+            labs.append(the_lab)
+            options.append(_run_options_json(min(float(duration_s), float(the_lab.duration_s)), sd))
+        self.runs = TuneRuns(labs, options, [sd for _, sd in self.labels], workers)
+
+    @property
+    def workers(self) -> int:
+        """Threads the runs are scored on."""
+        return int(self.runs.workers)
+
+    def evaluate(self, tracker: dict[str, Any], how: str = "geometric") -> tuple[float, list[TuneRun]]:
+        """The objective with the (partial) tracker configuration ``tracker``: every run's §6.2.2
+        error metric, combined by :func:`aggregate` (``how``). Returns ``(value, per-run
+        results)``, each with its ``path`` and ``seed``."""
+        cfg = json.dumps(lab_mod._only_overrides(tracker_config_default_json(), dict(tracker), "tracker config"))
+        results = [_tune_run(p, sd, r) for (p, sd), r in zip(self.labels, self.runs.score(cfg))]
+        return aggregate([r["rms"] for r in results], how), results
+
+
+def _tune_run(path: str, seed: int, r: dict[str, Any]) -> TuneRun:
+    """A :class:`TuneRun` of a score from Rust; a failed run (the filter refused the parameters)
+    or one with no estimate after the settle window scores :data:`FAILED_RUN_MM`."""
+    if r["error"] is not None:
+        return {"path": path, "rms": FAILED_RUN_MM, "peak": FAILED_RUN_MM, "error": str(r["error"]), "wall_seconds": float(r["wall_seconds"]), "seed": seed}
+    rms = float(r["rms"])
+    return {
+        "path": path,
+        "rms": rms if math.isfinite(rms) else FAILED_RUN_MM,
+        "peak": float(r["peak"]),
+        "position_rmse_mm": float(r["position_rmse_mm"]),
+        "orientation_rmse_deg": float(r["orientation_rmse_deg"]),
+        "lost_lock": int(r["lost_lock"]),
+        "wall_seconds": float(r["wall_seconds"]),
+        "seed": seed,
+    }
+
+
+def _score_one(args: tuple[str, float, int, dict[str, Any], str | None, str | None]) -> TuneRun:
+    """One run scored on a Dask worker: :class:`LocalRuns` of that run alone, on one thread."""
+    path, duration_s, seed, tracker, up_axis, layout_toml = args
+    _, (result,) = LocalRuns([path], duration_s, [seed], up_axis, layout_toml, workers=1).evaluate(tracker)
+    return result
 
 
 def aggregate(values: Sequence[float], how: str = "geometric") -> float:
@@ -230,18 +305,21 @@ def evaluate(
     how: str = "geometric",
     up_axis: str | None = None,
     layout_toml: str | None = None,
+    workers: int | None = None,
 ) -> tuple[float, list[TuneRun]]:
     """The objective: the error-metric RMS (mm) of every run of ``paths`` × seeds (``seed``: one
-    or several), combined by :func:`aggregate` (``how``), each run in ``pool`` (in this process
-    if ``None``), on the ceiling of ``layout_toml`` (a layout file's text; default: the built-in
-    UNC lab). The same seeds at every call are the common random numbers: lab, LED errors,
-    path and the first measurements' noise are the same for every parameter vector. Returns
-    ``(value, per-run results)``, each result carrying its ``path`` and ``seed``."""
+    or several), combined by :func:`aggregate` (``how``), on the ceiling of ``layout_toml`` (a
+    layout file's text; default: the built-in UNC lab). The runs go to ``pool`` (an executor,
+    e.g. a Dask cluster's: one task per run) or, if ``None``, to a pool of ``workers`` threads
+    in this process (:class:`LocalRuns`, made for this call; :func:`tune` makes its own once).
+    The same seeds at every call are the common random numbers: lab, LED errors, path and the
+    first measurements' noise are the same for every parameter vector. Returns ``(value,
+    per-run results)``, each result carrying its ``path`` and ``seed``."""
     seeds = [int(seed)] if isinstance(seed, (int, np.integer)) else [int(v) for v in seed]
-    jobs = [(p, float(duration_s), sd, tracker, up_axis, layout_toml) for p in paths for sd in seeds]
-    results = list(pool.map(_run_metric_args, jobs)) if pool is not None else [run_metric(*j) for j in jobs]
-    for (_, _, sd, _, _, _), r in zip(jobs, results):
-        r["seed"] = sd
+    if pool is None:
+        return LocalRuns(paths, duration_s, seeds, up_axis, layout_toml, workers).evaluate(tracker, how)
+    jobs = [(str(p), float(duration_s), sd, tracker, up_axis, layout_toml) for p in paths for sd in seeds]
+    results = list(pool.map(_score_one, jobs))
     return aggregate([r["rms"] for r in results], how), results
 
 
@@ -275,8 +353,8 @@ def tune(
     ``holdout_duration_s`` (default: ``duration_s``) but never seen by the optimiser.
     ``progress(evals, value, best)`` is called after each evaluation. ``scheduler`` is the
     address of a Dask scheduler (``tcp://host:8786``): the runs then go to its workers (which
-    need this package installed) instead of local processes; ``workers`` (at least 1; default all
-    local cores) the local processes. ``layout`` is a ceiling layout file: every training and
+    need this package installed) instead of local threads; ``workers`` (at least 1; default one
+    per local core) the threads the local runs are scored on (:class:`LocalRuns`). ``layout`` is a ceiling layout file: every training and
     held-out run is in the lab on its ceiling (default: the built-in UNC lab), and the result's
     ``identity`` records that ceiling's layout digest. Every path and the layout are checked
     first (:func:`check_paths`), before any run. Returns a JSON-ready dict (see :func:`write_tuning`) whose ``warnings`` say what the
@@ -320,47 +398,59 @@ def tune(
         ceiling = lab_mod.Ceiling.from_file(os.fspath(layout))  # errors name the file and line
         with open(os.fspath(layout), encoding="utf-8") as f:
             layout_toml = f.read()
-    n_workers = workers or os.cpu_count() or 1
+    n_workers = int(workers) if workers is not None else tune_default_workers()
     history: list[TuneEvaluation] = []
     best = [math.inf]
     client = None
-    if scheduler is not None:
-        from distributed import Client
-
-        client = Client(scheduler)  # type: ignore[no-untyped-call]
-        n_workers = sum(client.nthreads().values())  # type: ignore[no-untyped-call]
-        pool_cm: Any = client.get_executor()  # type: ignore[no-untyped-call]
-    else:
-        pool_cm = ProcessPoolExecutor(
-            max_workers=max(1, min(n_workers, max(len(paths) * len(seeds), len(holdout) * len(hold_seeds)))), initializer=_worker_ignores_sigint
-        )
     try:
-        with _stopped_on_interrupt(pool_cm) as pool:
+        if scheduler is not None:
+            from distributed import Client
 
-            def objective(x: np.ndarray) -> float:
-                x7 = full(x)
-                value, _ = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how, up_axis=up_axis, layout_toml=layout_toml)
-                best[0] = min(best[0], value)
-                history.append({"x_log10": [float(v) for v in x7], "value": value})
-                if progress is not None:
-                    progress(len(history), value, best[0])
-                return value
+            client = Client(scheduler)  # type: ignore[no-untyped-call]
+            n_workers = sum(client.nthreads().values())  # type: ignore[no-untyped-call]
+            pool = client.get_executor()  # type: ignore[no-untyped-call]
 
-            def score(x7: np.ndarray) -> tuple[tuple[float, list[TuneRun]], tuple[float, list[TuneRun]]]:
-                train = evaluate(paths, duration_s, seeds, tracker_fragment(x7), pool, how, up_axis=up_axis, layout_toml=layout_toml)
-                hold = evaluate(holdout, hold_s, hold_seeds, tracker_fragment(x7), pool, how, up_axis=up_axis, layout_toml=layout_toml) if holdout else (float("nan"), [])
-                return train, hold
+            def train(frag: dict[str, Any]) -> tuple[float, list[TuneRun]]:
+                return evaluate(paths, duration_s, seeds, frag, pool, how, up_axis=up_axis, layout_toml=layout_toml)
 
-            before_train, before_hold = score(x_start)
-            res = minimize(
-                objective, search_start, method="Powell", bounds=bounds,
-                options={"maxfev": int(max_evals), "xtol": xtol, "ftol": ftol, "direc": np.eye(len(groups)) * step_decades},
-            )
-            x_best = full(res.x)
-            # Powell's result is its current point; keep the best point evaluated if it beat it.
-            if history and min(h["value"] for h in history) < float(res.fun):
-                x_best = np.asarray(min(history, key=lambda h: h["value"])["x_log10"], float)
-            after_train, after_hold = score(x_best)
+            def held(frag: dict[str, Any]) -> tuple[float, list[TuneRun]]:
+                return evaluate(holdout, hold_s, hold_seeds, frag, pool, how, up_axis=up_axis, layout_toml=layout_toml)
+
+        else:
+            # Made once: every evaluation scores copies of the same labs, on threads in Rust.
+            train_runs = LocalRuns(paths, duration_s, seeds, up_axis, layout_toml, n_workers)
+            hold_runs = LocalRuns(holdout, hold_s, hold_seeds, up_axis, layout_toml, n_workers) if holdout else None
+
+            def train(frag: dict[str, Any]) -> tuple[float, list[TuneRun]]:
+                return train_runs.evaluate(frag, how)
+
+            def held(frag: dict[str, Any]) -> tuple[float, list[TuneRun]]:
+                assert hold_runs is not None
+                return hold_runs.evaluate(frag, how)
+
+        def objective(x: np.ndarray) -> float:
+            x7 = full(x)
+            value, _ = train(tracker_fragment(x7))
+            best[0] = min(best[0], value)
+            history.append({"x_log10": [float(v) for v in x7], "value": value})
+            if progress is not None:
+                progress(len(history), value, best[0])
+            return value
+
+        def score(x7: np.ndarray) -> tuple[tuple[float, list[TuneRun]], tuple[float, list[TuneRun]]]:
+            frag = tracker_fragment(x7)
+            return train(frag), (held(frag) if holdout else (float("nan"), []))
+
+        before_train, before_hold = score(x_start)
+        res = minimize(
+            objective, search_start, method="Powell", bounds=bounds,
+            options={"maxfev": int(max_evals), "xtol": xtol, "ftol": ftol, "direc": np.eye(len(groups)) * step_decades},
+        )
+        x_best = full(res.x)
+        # Powell's result is its current point; keep the best point evaluated if it beat it.
+        if history and min(h["value"] for h in history) < float(res.fun):
+            x_best = np.asarray(min(history, key=lambda h: h["value"])["x_log10"], float)
+        after_train, after_hold = score(x_best)
     finally:
         if client is not None:
             client.close()  # type: ignore[no-untyped-call]
@@ -429,33 +519,6 @@ def check_paths(paths: Sequence[str]) -> None:
         traj = motion.read_tum(name)
         if len(traj.t) < 2:
             raise ValueError(f"{name}: holds one pose; a motion path needs at least two, at different times")
-
-
-def _worker_ignores_sigint() -> None:
-    """Pool workers leave Ctrl-C to the parent, which stops them (:func:`_stopped_on_interrupt`):
-    a worker interrupted on its own would print a traceback of its idle loop."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-class _stopped_on_interrupt:
-    """``with`` an executor; on :class:`KeyboardInterrupt` the local pool's worker processes are
-    terminated at once (leaving the block would otherwise wait for their runs to finish)."""
-
-    def __init__(self, pool: Any) -> None:
-        self.pool = pool
-
-    def __enter__(self) -> Any:
-        return self.pool.__enter__()
-
-    def __exit__(self, kind: Any, value: Any, tb: Any) -> Any:
-        if kind is not None and issubclass(kind, KeyboardInterrupt) and isinstance(self.pool, ProcessPoolExecutor):
-            for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
-                proc.terminate()
-            self.pool.shutdown(wait=False, cancel_futures=True)
-            return False
-        return self.pool.__exit__(kind, value, tb)
 
 
 def write_tuning(path: str | os.PathLike[str], result: TuneResult | dict[str, Any]) -> None:

@@ -14,6 +14,7 @@ mod sensor;
 mod server;
 mod sim;
 mod site;
+mod tune;
 
 #[pymodule]
 fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -28,5 +29,6 @@ fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
     cib::register(m)?;
     record::register(m)?;
     site::register(m)?;
+    tune::register(m)?;
     Ok(())
 }

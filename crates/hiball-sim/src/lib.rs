@@ -35,6 +35,7 @@ mod faults;
 mod lab;
 mod run;
 mod scenario;
+pub mod tune;
 
 pub use coverage::{views_seeing_leds, Coverage, CoverageOptions};
 pub use faults::{Faults, Occlusion, PanelShift};

@@ -4,8 +4,8 @@
     hiball tune --paths walk,vigorous --seeds 1,2 --holdout head.tum --holdout-seeds 11,12 --holdout-duration 20 --out tuning.json
     hiball simulate --path slow --duration 20 --tuning tuning.json
 
-Minimises the §6.2.2 error metric over the training paths × seeds (run in parallel, one process
-each) with Powell's method (:mod:`hiball.tune`), then reports the metric before and after on the
+Minimises the §6.2.2 error metric over the training paths × seeds (run in parallel on threads,
+one run each) with Powell's method (:mod:`hiball.tune`), then reports the metric before and after on the
 training paths and on the held-out ones, and the wall time.
 """
 
@@ -27,9 +27,9 @@ def _workers(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of processes") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of threads") from None
     if n < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: give at least 1 process (leave --workers out to use every local core)")
+        raise argparse.ArgumentTypeError(f"{text!r}: give at least 1 thread (leave --workers out to use one per local core)")
     return n
 
 
@@ -66,7 +66,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--max-evals", type=int, default=80, metavar="N", help="budget of objective evaluations (default: 80)")
     p.add_argument("--space", choices=list(tune_mod.SPACES), default=tune_mod.DEFAULT_SPACE, help="what is searched: 'tied' one noise magnitude for the three position axes and one for the three orientation axes; 'six' each axis; '+floor' also the measurement-variance floor (default: %(default)s)")
     p.add_argument("--aggregate", choices=list(tune_mod.AGGREGATES), default="geometric", help="how the runs' metrics combine: geometric mean (each run weighs by its relative change) or plain mean (default: %(default)s)")
-    p.add_argument("--workers", type=_workers, default=None, metavar="N", help="processes (default: all local cores)")
+    p.add_argument("--workers", type=_workers, default=None, metavar="N", help="threads the runs are scored on (default: one per local core)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on a Dask cluster: its scheduler's address (tcp://host:8786); its workers need hiball installed")
     from .simulate import add_up_axis_argument
 
@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
             rows.append((name, f"{10 ** v0:.4g} -> {10 ** v1:.4g}"))
         rows += [
             ("optimizer", f"Powell over {len(result['searched'])} parameters ({result['space']}), {result['evaluations']} evaluations, {result['optimizer']['message']}"),
-            ("wall time", f"{_fmt(result['wall_seconds'], 1)} s on {result['workers']} workers" + (f" of {result['scheduler']}" if result["scheduler"] else f" (local processes, {result['cpu_count']} cores)")),
+            ("wall time", f"{_fmt(result['wall_seconds'], 1)} s on {result['workers']} workers" + (f" of {result['scheduler']}" if result["scheduler"] else f" (local threads, {result['cpu_count']} cores)")),
             ("wrote", args.out),
         ]
         w = max(len(k) for k, _ in rows)
