@@ -251,15 +251,16 @@ def test_a_demo_of_one_path_says_the_one_path(tmp_path, capsys):
 
 
 def test_ctrl_c_from_a_terminal_stops_a_parallel_tune_and_its_workers(tmp_path):
-    """A terminal's Ctrl-C signals the whole process group, pool workers included: one line,
-    exit status 130, no traceback from any process, no worker left running, nothing written."""
+    """A terminal's Ctrl-C signals the whole process group: one line, exit status 130, no
+    traceback, no process left running, nothing written, though the runs are on the Rust pool's
+    threads when it comes."""
     argv = [sys.executable, "-m", "hiball.cli", "tune", "--out", "t.json", "--paths", "walk,slow", "--seeds", "1", "--duration", "600", "--workers", "2"]
     proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     pgid = proc.pid
     try:
         deadline = time.monotonic() + 120
-        # Working: the pool's workers exist (more than the parent in the group).
-        while len(_group_members(pgid)) < 3:
+        # Working: the pool's worker threads exist (more than the main thread).
+        while len(_threads(pgid)) < 3:
             assert proc.poll() is None, f"exited early: {proc.returncode} {proc.stderr.read() if proc.stderr else ''}"
             assert time.monotonic() < deadline, "the workers never started"
             time.sleep(0.1)
@@ -282,6 +283,14 @@ def test_ctrl_c_from_a_terminal_stops_a_parallel_tune_and_its_workers(tmp_path):
     assert took < 30, took
     assert not left, f"worker processes left running: {left}"
     assert not (tmp_path / "t.json").exists()
+
+
+def _threads(pid: int) -> list[str]:
+    """The threads of process ``pid`` (none once it has gone)."""
+    try:
+        return [t.name for t in Path(f"/proc/{pid}/task").iterdir()]
+    except OSError:
+        return []
 
 
 def _group_members(pgid: int) -> list[int]:

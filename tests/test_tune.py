@@ -103,7 +103,7 @@ def test_cli_tune_rejects_bad_budget(tmp_path, capsys):
     assert "--max-evals" in capsys.readouterr().err
 
 
-def test_tune_on_a_local_dask_cluster_matches_local_processes():
+def test_tune_on_a_local_dask_cluster_matches_local_threads():
     import distributed  # a test dependency (pyproject: test extras)
 
     x0 = tune.default_vector()
@@ -112,7 +112,7 @@ def test_tune_on_a_local_dask_cluster_matches_local_processes():
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
         remote = tune.tune(["walk", "slow"], duration_s=2.0, seed=5, x0=x0, max_evals=4, scheduler=cluster.scheduler_address)
     assert remote["scheduler"] == cluster.scheduler_address and remote["workers"] == 2
-    # Deterministic runs: the cluster computes exactly what local processes do.
+    # Deterministic runs: the cluster computes exactly what the local threads do.
     assert [h["value"] for h in remote["history"]] == [h["value"] for h in local["history"]]
     assert remote["x_log10"] == local["x_log10"]
 
