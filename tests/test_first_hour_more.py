@@ -281,7 +281,7 @@ def test_ctrl_c_from_a_terminal_stops_a_parallel_tune_and_its_workers(tmp_path):
     assert proc.returncode == 130, (proc.returncode, err)
     assert err.splitlines()[-1] == "hiball tune: interrupted", err
     assert took < 30, took
-    assert not left, f"worker processes left running: {left}"
+    assert not left, f"processes left running: {left}"
     assert not (tmp_path / "t.json").exists()
 
 

@@ -76,7 +76,7 @@ def test_tune_trains_and_holds_out_on_the_layout_in_its_workers_and_records_it(t
     assert doc["identity"]["ceiling"] == "rectangle 6x8"
     assert "sim_seed" not in doc["identity"]  # the runs span several seeds
     assert tune.load_tuning(tmp_path / "t.json")  # still a tuning file simulate loads
-    # The scores came from worker processes; the same runs here, on the rectangle and on the
+    # The scores came from the worker threads; the same runs here, on the rectangle and on the
     # built-in lab, say which ceiling the workers used.
     frag = tune.tracker_fragment(doc["x0_log10"])
     text = RECTANGLE.read_text()
