@@ -223,6 +223,10 @@ TYPES: dict[str, str] = {
     "Trajectory.t": "F64Array",
     "Trajectory.write_tum": "(self, path: StrPath) -> None",
     # --- TrueOptics
+    "TuneRuns.__init__": "(self, labs: Sequence[Lab], run_options_json: Sequence[str], tracker_seeds: Sequence[int], workers: int | None = ...) -> None",
+    "TuneRuns.__len__": "(self, /) -> int",
+    "TuneRuns.score": "(self, tracker_config_json: str) -> list[dict[str, float | int | str | None]]",
+    "TuneRuns.workers": "int",
     "TrueOptics.from_json": "(text: str, source: str = ...) -> TrueOptics",
     "TrueOptics.ideal": "(ball: HiBall | None = ...) -> TrueOptics",
     "TrueOptics.image": "(self, view: int, points_in_ball: ArrayLike) -> tuple[F64Array, F64Array, F64Array]",
@@ -290,6 +294,7 @@ TYPES: dict[str, str] = {
     "simulate": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., camera: CameraModel | None = ..., led_database_source: str | None = ...) -> SimulationRunRaw",
     "simulate_streamed": "(lab: Lab, tracker_config_json: str | None = ..., run_options_json: str | None = ..., led_database_json: str | None = ..., camera: CameraModel | None = ..., led_database_source: str | None = ..., score_options_json: str | None = ..., keep_log: bool = ..., tum_dir: StrPath | None = ..., tum_ball: int | None = ..., tum_header: str | None = ...) -> StreamedRunRaw",
     "tracker_config_default_json": "() -> str",
+    "tune_default_workers": "() -> int",
     "view_footprints": "(camera: CameraModel, position: Vec3, quat_xyzw: Vec4, height_m: float) -> F64Array",
     "write_tum": "(path: StrPath, traj: Trajectory) -> None",
 }

@@ -36,6 +36,7 @@ mod lab;
 mod run;
 mod scenario;
 pub mod score;
+pub mod tune;
 
 pub use coverage::{views_seeing_leds, Coverage, CoverageOptions};
 pub use faults::{Faults, Occlusion, PanelShift};
