@@ -91,11 +91,14 @@ def test_cli_tune_then_simulate_with_the_file(tmp_path, capsys):
 
     tuned = sim("--tuning", str(out))
     assert tuned["config"]["tuning"] == str(out)
-    # The file changes what the tracker does exactly as the same fragment given directly.
-    from hiball.commands.simulate import run_path
+    # The file changes what the tracker does exactly as the same fragment given directly (scored
+    # the same way: `hiball simulate` scores as it runs; the array scorer agrees to round-off).
+    from hiball.commands.simulate import run_path, run_path_streamed
 
-    direct, _, _ = run_path("walk", 2.0, 1, tuning=frag)
+    direct, _, _ = run_path_streamed("walk", 2.0, 1, tuning=frag)
     assert tuned["position_rmse_mm"] == pytest.approx(direct["position_rmse_mm"], rel=0, abs=0)
+    from_log, _, _ = run_path("walk", 2.0, 1, tuning=frag)
+    assert tuned["position_rmse_mm"] == pytest.approx(from_log["position_rmse_mm"], rel=1e-12)
 
 
 def test_cli_tune_rejects_bad_budget(tmp_path, capsys):
