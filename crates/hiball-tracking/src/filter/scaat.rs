@@ -1062,40 +1062,31 @@ fn joseph_apply<const D: usize>(p_cov: &mut SMatrix<f64, D, D>, b: &[[f64; D]; 2
     p_cov.fill_lower_triangle_with_upper_triangle();
 }
 
-/// Whether every value is finite: `v·0` is 0 for a finite `v` and NaN otherwise, summed in four
-/// lanes without a branch, which the compiler vectorises (this runs on every update).
+/// Whether every value is finite (one branch-free pass, [`max_abs`]; this runs on every update).
 #[inline]
 pub(crate) fn all_finite(values: &[f64]) -> bool {
-    let mut acc = [0.0f64; 4];
-    let chunks = values.chunks_exact(4);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for k in 0..4 {
-            acc[k] += c[k] * 0.0;
-        }
-    }
-    let tail: f64 = rest.iter().map(|v| v * 0.0).sum();
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail == 0.0
+    max_abs(values).is_finite()
 }
 
-/// The largest absolute value (NaN when any is NaN), in four lanes.
+/// The largest absolute value, or NaN when any value is not finite: in four lanes without a
+/// branch, which the compiler vectorises (`v·0` is 0 for a finite `v` and NaN otherwise).
 #[inline]
 pub(crate) fn max_abs(values: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
     let chunks = values.chunks_exact(4);
     let rest = chunks.remainder();
-    let mut nan = 0.0;
+    let mut nan = [0.0f64; 4];
     for c in chunks {
         for k in 0..4 {
             acc[k] = acc[k].max(c[k].abs());
-            nan += c[k] * 0.0;
+            nan[k] += c[k] * 0.0;
         }
     }
     for v in rest {
         acc[0] = acc[0].max(v.abs());
-        nan += v * 0.0;
+        nan[0] += v * 0.0;
     }
-    acc[0].max(acc[1]).max(acc[2].max(acc[3])) + nan
+    acc[0].max(acc[1]).max(acc[2].max(acc[3])) + ((nan[0] + nan[1]) + (nan[2] + nan[3]))
 }
 
 /// Whether the symmetric `m` is positive definite: a Cholesky factorisation in place on a copy,
@@ -1320,6 +1311,24 @@ mod tests {
                         assert!((pl - pa_new.fixed_view::<3, 3>(L, L)).abs().max() < 1e-9 * scale, "case {case}: LED covariance");
                     }
                     None => assert!(!refine),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn max_abs_and_all_finite_see_every_value() {
+        for n in [0usize, 1, 3, 4, 5, 15, 144, 225] {
+            let mut v: Vec<f64> = (0..n).map(|i| (i as f64 - 7.0) * 0.5).collect();
+            let expect = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            assert_eq!(max_abs(&v), expect);
+            assert!(all_finite(&v));
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                for at in 0..n {
+                    let keep = v[at];
+                    v[at] = bad;
+                    assert!(!all_finite(&v), "{bad} at {at} of {n}");
+                    v[at] = keep;
                 }
             }
         }
