@@ -140,7 +140,18 @@ class FilterpyScaat:
         p[12:, 12:] = led_cov
         ekf.P = p
         ekf.predict()  # the pose's time update; the LED does not move (its rows of F and Q are I and 0)
-        ekf.update(uv, lambda x: self._jacobian(x, view)[1], lambda x: self._jacobian(x, view)[0], R=np.diag(var + self.floor))
+        # filterpy asks for the Jacobian and then the prediction at the same prior state: both
+        # come from one evaluation of the model, as in hiball's step.
+        cache: dict[str, np.ndarray] = {}
+
+        def jacobian(x: np.ndarray) -> np.ndarray:
+            cache["uv"], h = self._jacobian(x, view)
+            return h
+
+        def predicted(x: np.ndarray) -> np.ndarray:
+            return cache["uv"] if "uv" in cache else self._jacobian(x, view)[0]
+
+        ekf.update(uv, jacobian, predicted, R=np.diag(var + self.floor))
         x = ekf.x
         self.q = quat_mul(self.q, quat_exp(x[6:9]))
         self.q /= np.linalg.norm(self.q)
