@@ -26,8 +26,9 @@
 //! `hiball_tracking::session`, and is the only provider of its `Truth`), and nothing in tracking,
 //! io or the server depends on it. Its parts: the lab ([`Lab`], its truth and the balls),
 //! [`bench`](mod@bench) (the simulated goniometer and its cached calibration), [`Faults`], coverage
-//! ([`views_seeing_leds`]), the closed-loop runner ([`run_closed_loop`], [`RunLog`]) and the
-//! scenarios ([`run_scenario`]).
+//! ([`views_seeing_leds`]), the closed-loop runner ([`run_closed_loop`], [`RunLog`], and
+//! [`run_closed_loop_streamed`], which scores as it runs: [`score`](mod@score)), the tuner's
+//! batch scoring ([`tune`](mod@tune)) and the scenarios ([`run_scenario`]).
 
 pub mod bench;
 mod coverage;

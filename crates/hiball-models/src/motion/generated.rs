@@ -161,8 +161,41 @@ struct Step {
     amplitude: f64,
 }
 
-fn sum_steps(steps: &[Step], t: f64) -> f64 {
-    steps.iter().map(|s| s.amplitude * min_jerk((t - s.start_s) / s.duration_s)).sum()
+/// A sequence of [`Step`]s in time order that do not overlap, and the running sums of their
+/// amplitudes, so that the sum at a time costs a binary search instead of a pass over every
+/// step (a long path has thousands).
+struct Steps {
+    steps: Vec<Step>,
+    /// `done[k]`: the sum of the first `k` amplitudes, added in order from the empty sum.
+    done: Vec<f64>,
+}
+
+impl Steps {
+    fn new(steps: Vec<Step>) -> Steps {
+        debug_assert!(steps.windows(2).all(|w| w[0].start_s + w[0].duration_s < w[1].start_s), "steps overlap");
+        let mut done = Vec::with_capacity(steps.len() + 1);
+        let mut sum: f64 = std::iter::empty::<f64>().sum();
+        done.push(sum);
+        for s in &steps {
+            sum += s.amplitude;
+            done.push(sum);
+        }
+        Steps { steps, done }
+    }
+
+    /// `Σ amplitude · min_jerk((t − start) / duration)`: the steps before the last one started
+    /// are complete (`min_jerk` is exactly 1 there), those after it not begun (exactly 0), so this
+    /// is the same sum, term for term, as adding every step's value in order.
+    fn at(&self, t: f64) -> f64 {
+        let m = self.steps.partition_point(|s| s.start_s <= t);
+        match m.checked_sub(1) {
+            None => self.done[0],
+            Some(k) => {
+                let s = &self.steps[k];
+                self.done[k] + s.amplitude * min_jerk((t - s.start_s) / s.duration_s)
+            }
+        }
+    }
 }
 
 /// One sample's head state before it becomes a ball pose.
@@ -295,7 +328,7 @@ fn walking(t: &[f64], rng: &mut ChaCha8Rng, room: &Room, vigorous: bool) -> Resu
     let swander = Sines::new(rng, 8, 0.05, 0.5, wander_rms);
 
     // vigorous events: fast turns (added to the direction of travel), crouches and jumps
-    let mut turns: Vec<Step> = Vec::new();
+    let mut turn_list: Vec<Step> = Vec::new();
     let mut vertical: Vec<(f64, f64, f64, f64, f64)> = Vec::new(); // start, down, hold, up, depth | jump
     let mut jumps: Vec<(f64, f64, f64)> = Vec::new(); // start, stroke duration, height
     const JUMP_TAKEOFF_S: f64 = 0.35; // from the start of the dip to the start of the rise
@@ -304,7 +337,7 @@ fn walking(t: &[f64], rng: &mut ChaCha8Rng, room: &Room, vigorous: bool) -> Resu
         while s < duration {
             let d = rng.gen_range(0.7..1.0);
             let a = rng.gen_range(60f64..160.0).to_radians() * if rng.gen::<bool>() { 1.0 } else { -1.0 };
-            turns.push(Step { start_s: s, duration_s: d, amplitude: a });
+            turn_list.push(Step { start_s: s, duration_s: d, amplitude: a });
             s += d + rng.gen_range(1.0..4.0);
         }
         let mut s = rng.gen_range(1.0..3.0);
@@ -322,22 +355,26 @@ fn walking(t: &[f64], rng: &mut ChaCha8Rng, room: &Room, vigorous: bool) -> Resu
             s += rng.gen_range(1.0..4.0);
         }
     }
-    // crouch offset (≤ 0) at time t
+    let turns = Steps::new(turn_list);
+    // crouch offset (≤ 0) at time t: the crouches follow one another without overlap, so only
+    // the last one begun can be under way
     let crouch = |t: f64| -> f64 {
         let mut z = 0.0;
-        for &(s, down, hold, up, depth) in &vertical {
-            if t < s || t > s + down + hold + up {
-                continue;
+        let m = vertical.partition_point(|v| v.0 <= t);
+        if let Some(&(s, down, hold, up, depth)) = m.checked_sub(1).map(|k| &vertical[k]) {
+            if t <= s + down + hold + up {
+                z -= depth * (min_jerk((t - s) / down) - min_jerk((t - s - down - hold) / up));
             }
-            z -= depth * (min_jerk((t - s) / down) - min_jerk((t - s - down - hold) / up));
         }
         z
     };
     // a jump: a 6 cm dip (two 0.25 s minimum-jerk strokes), then up by h and down again, each
     // stroke `up` seconds: the head's path as a 2 Hz low-pass leaves it (a free flight's corners
     // at take-off and landing are above 2 Hz)
+    // (Only the last jump begun can be under way: the others add exactly 0.)
     let jump = |t: f64| -> f64 {
-        jumps
+        let m = jumps.partition_point(|j| j.0 <= t);
+        jumps[m.saturating_sub(1)..m]
             .iter()
             .map(|&(s, up, h)| {
                 let dip = -0.06 * (min_jerk((t - s) / 0.25) - min_jerk((t - s - 0.25) / 0.25));
@@ -376,7 +413,7 @@ fn walking(t: &[f64], rng: &mut ChaCha8Rng, room: &Room, vigorous: bool) -> Resu
         xs.push(x);
         ys.push(y);
         psis.push(psi);
-        let travel = psi + sum_steps(&turns, tk);
+        let travel = psi + turns.at(tk);
         let (c, s) = (travel.cos(), travel.sin());
         let ahead = outside(x + lookahead * c, y + lookahead * s).max(2.0 * outside(x, y));
         let w = (ahead / 0.5).min(1.0);
@@ -408,7 +445,7 @@ fn walking(t: &[f64], rng: &mut ChaCha8Rng, room: &Room, vigorous: bool) -> Resu
         // step frequency ≈1.75 Hz at 1 m/s (human cadence), smoothly kept within 1.2–1.9 Hz,
         // under 2 Hz
         let f_step = 1.55 + soft_limit(0.2 + 0.25 * (v - 1.0), 0.35);
-        let travel = psis[k] + sum_steps(&turns, tk);
+        let travel = psis[k] + turns.at(tk);
         // bob and sway fade when slow (smoothly: a kink here would be a kink in the velocity)
         let gait = (v / 0.6).tanh();
         let sway = 0.02 * gait * (0.5 * step_phase).sin();
@@ -446,6 +483,26 @@ mod tests {
             assert_eq!(a.t_s[1], 0.001);
             let c = generated_path(name, 5.0, 8, &lab()).unwrap();
             assert_eq!(a == c, name == "stationary", "{name}");
+        }
+    }
+
+    /// The running-sum lookup gives the sum over every step exactly (bit for bit), before,
+    /// during, between and after the steps.
+    #[test]
+    fn steps_at_is_the_sum_over_every_step() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut list = Vec::new();
+        let mut s = 0.3;
+        while s < 200.0 {
+            let d = rng.gen_range(0.7..1.0);
+            list.push(Step { start_s: s, duration_s: d, amplitude: rng.gen_range(-3.0..3.0) });
+            s += d + rng.gen_range(1.0..4.0);
+        }
+        let naive = |t: f64| -> f64 { list.iter().map(|s| s.amplitude * min_jerk((t - s.start_s) / s.duration_s)).sum() };
+        let steps = Steps::new(list.clone());
+        for k in 0..=210_000 {
+            let t = k as f64 * 1e-3;
+            assert_eq!(steps.at(t), naive(t), "t = {t}");
         }
     }
 
