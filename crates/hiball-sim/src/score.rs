@@ -84,13 +84,20 @@ pub struct ScoreOptions {
     pub bin_span_s: f64,
 }
 
+/// Distance of the error metric's 8 points from the ball's centre, metres (§6.2.2: "a set of
+/// points fixed relative to the HiBall"; 1 m, the scale of a head-mounted display's optics).
+pub const ERROR_METRIC_POINT_DISTANCE_M: f64 = 1.0;
+/// Every pose figure leaves out this long after a run's first estimate, seconds: the filter's
+/// convergence (shrunk for short runs).
+pub const ERROR_METRIC_SETTLE_S: f64 = 1.0;
+
 impl Default for ScoreOptions {
     fn default() -> Self {
         ScoreOptions {
             ball: 0,
             stationary: false,
-            point_distance_m: 1.0,
-            settle_s: 1.0,
+            point_distance_m: ERROR_METRIC_POINT_DISTANCE_M,
+            settle_s: ERROR_METRIC_SETTLE_S,
             edge_s: 1.0,
             cutoff_hz: 2.0,
             filter_order: 4,

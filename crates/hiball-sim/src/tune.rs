@@ -30,27 +30,12 @@ use hiball_models::{Error, Result};
 use hiball_tracking::session::{self, EstimateSink, Step};
 use hiball_tracking::tracker::TrackerConfig;
 
-/// Distance of the error metric's 8 points from the ball's centre, metres (§6.2.2: "a set of
-/// points fixed relative to the HiBall"; 1 m, the scale of a head-mounted display's optics).
-pub const ERROR_METRIC_POINT_DISTANCE_M: f64 = 1.0;
-/// The error metric leaves out this long after a run's first estimate, seconds: the filter's
-/// convergence (for runs shorter than 4 s of estimates, a quarter of their span instead).
-pub const ERROR_METRIC_SETTLE_S: f64 = 1.0;
+/// The error metric's point distance and settle window: the scorer's ([`crate::score`]).
+pub use crate::score::{ERROR_METRIC_POINT_DISTANCE_M, ERROR_METRIC_SETTLE_S};
 
-/// The 8 corners of a cube centred on the ball, each `distance_m` from its centre (ball frame).
-pub fn cube_points(distance_m: f64) -> [Point3<f64>; 8] {
-    let s = distance_m / 3f64.sqrt();
-    let mut out = [Point3::origin(); 8];
-    let mut k = 0;
-    for x in [-s, s] {
-        for y in [-s, s] {
-            for z in [-s, s] {
-                out[k] = Point3::new(x, y, z);
-                k += 1;
-            }
-        }
-    }
-    out
+/// The scorer's 8 cube points ([`crate::score::cube_points`]) as points.
+fn cube_points(distance_m: f64) -> [Point3<f64>; 8] {
+    crate::score::cube_points(distance_m).map(Point3::from)
 }
 
 /// One estimate's share of the metric.

@@ -968,20 +968,6 @@ fn kalman_update<const D: usize>(
     gate_chi2: f64,
     innovation: &mut Option<(f64, f64)>,
 ) -> std::result::Result<f64, Rejection> {
-    kalman_update_with_gain(x, p_cov, h, r, rm, gate_chi2, innovation).map(|(d2, _)| d2)
-}
-
-/// [`kalman_update`], also returning the gain `K` (its transpose `B = S⁻¹·H·P`, 2×D) that it
-/// applied.
-fn kalman_update_with_gain<const D: usize>(
-    x: &mut SVector<f64, D>,
-    p_cov: &mut SMatrix<f64, D, D>,
-    h: &SMatrix<f64, 2, D>,
-    r: &Vector2<f64>,
-    rm: &Matrix2<f64>,
-    gate_chi2: f64,
-    innovation: &mut Option<(f64, f64)>,
-) -> std::result::Result<(f64, [[f64; D]; 2]), Rejection> {
     // A = H·P, 2×D. P is symmetric, so row c of P is its (contiguous) column c; H's zero columns
     // (the velocity blocks, in the HiBall's H) are skipped.
     let (mut a0, mut a1) = ([0.0; D], [0.0; D]);
@@ -1009,7 +995,7 @@ fn kalman_update_with_gain<const D: usize>(
         x[i] += b[0][i] * r.x + b[1][i] * r.y;
     }
     joseph_apply(p_cov, &b, &e);
-    Ok((d2, b))
+    Ok(d2)
 }
 
 /// The innovation test shared by every update: `S` factored (Cholesky, 2×2), `d² = rᵀS⁻¹r`, the
