@@ -139,20 +139,40 @@ impl Butterworth {
     /// constant input `x[0]` (unit DC gain, so every section's steady state uses `x[0]`).
     pub fn filter_in_place(&self, x: &mut [f64]) {
         let Some(&x0) = x.first() else { return };
-        for s in &self.sections {
+        let mut state = self.rest_state(x0);
+        for v in x.iter_mut() {
+            *v = self.step(&mut state, *v);
+        }
+    }
+
+    /// Every section's state (transposed direct form II) at rest with input = output = `x0`:
+    /// where a pass over a signal that begins at `x0` starts ([`Butterworth::filter_in_place`]).
+    pub fn rest_state(&self, x0: f64) -> Vec<[f64; 2]> {
+        self.sections
+            .iter()
+            .map(|s| {
+                let z2 = (s.b[2] - s.a[1]) * x0;
+                [(s.b[1] - s.a[0]) * x0 + z2, z2]
+            })
+            .collect()
+    }
+
+    /// One sample through the cascade: `state` (one entry per section, from
+    /// [`Butterworth::rest_state`]) advances, and the output is returned. A pass sample by
+    /// sample gives the same numbers as section by section: each section sees the same inputs
+    /// in the same order.
+    #[inline]
+    pub fn step(&self, state: &mut [[f64; 2]], x: f64) -> f64 {
+        let mut v = x;
+        for (s, z) in self.sections.iter().zip(state.iter_mut()) {
             let [b0, b1, b2] = s.b;
             let [a1, a2] = s.a;
-            // transposed direct form II steady state for input = output = x0
-            let mut z2 = (b2 - a2) * x0;
-            let mut z1 = (b1 - a1) * x0 + z2;
-            for v in x.iter_mut() {
-                let xin = *v;
-                let y = b0 * xin + z1;
-                z1 = b1 * xin - a1 * y + z2;
-                z2 = b2 * xin - a2 * y;
-                *v = y;
-            }
+            let y = b0 * v + z[0];
+            z[0] = b1 * v - a1 * y + z[1];
+            z[1] = b2 * v - a2 * y;
+            v = y;
         }
+        v
     }
 
     /// Number of reflection-padding samples used by [`filtfilt`].
