@@ -156,7 +156,7 @@ TYPES: dict[str, str] = {
     "LedStore.current_json": "(self) -> str | None",
     "LedStore.history": "(self) -> list[str]",
     "LedStore.offer": "(self, led_database_json: str, recent_nis: Sequence[float] = ...) -> str",
-    "Lab.__init__": "(self, ceiling: Ceiling, paths: Sequence[Trajectory], config_json: str | None = ..., sensor: SensorParams | None = ...) -> None",
+    "Lab.__init__": "(self, ceiling: Ceiling, paths: Sequence[Trajectory | GeneratedPath], config_json: str | None = ..., sensor: SensorParams | None = ...) -> None",
     "Lab.camera_model": "(self, kind: str = ..., ball: int = ...) -> CameraModel",
     "Lab.ceiling": "Ceiling",
     "Lab.config_json": "(self) -> str",
@@ -210,6 +210,14 @@ TYPES: dict[str, str] = {
     "Tracker.stats": "(self) -> TrackerStats",
     "Tracker.step": "(self, lab: Lab) -> StepEstimate",
     "Tracker.step_device": "(self) -> StepEstimate",
+    # --- GeneratedPath
+    "GeneratedPath.__init__": "(self, name: str, duration_s: float, seed: int, *, centre_xy: Vec2, floor_min_xy: Vec2, floor_max_xy: Vec2, ceiling_height_m: float) -> None",
+    "GeneratedPath.__len__": "(self, /) -> int",
+    "GeneratedPath.__repr__": "(self, /) -> str",
+    "GeneratedPath.duration_s": "float",
+    "GeneratedPath.name": "str",
+    "GeneratedPath.slice": "(self, start: int, stop: int) -> Trajectory",
+    "GeneratedPath.trajectory": "(self) -> Trajectory",
     # --- Trajectory
     "Trajectory.__init__": "(self, t: ArrayLike, pos: ArrayLike, quat_xyzw: ArrayLike) -> None",
     "Trajectory.__eq__": "(self, value: object, /) -> bool",

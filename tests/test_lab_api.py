@@ -127,3 +127,40 @@ def test_notebook_tracker_takes_the_privileged_start_only_when_asked():
     for _ in range(200):
         t.step()
     assert t.stats()["acquisitions"] == 0
+
+
+def test_a_lab_streams_built_in_paths_and_runs_as_on_the_path_held_in_memory():
+    """build_lab streams a built-in path (the lab holds two chunks of it, whatever the
+    duration); the same path held in memory as a Trajectory gives the same run, bit for bit."""
+    from hiball import ceiling as hc, motion
+    from hiball._hiball import Lab
+
+    streamed, info = lab.build_lab(path="vigorous", duration_s=12.0, seed=4)
+    unc = hc.Ceiling.unc_default()
+    held, info2 = lab.make_path("vigorous", 12.0, 4, unc)
+    assert isinstance(held, motion.Trajectory) and len(held) == 12_001
+    assert info["stats"] == info2["stats"] and info["fraction_under_ceiling"] == info2["fraction_under_ceiling"]
+    in_memory = Lab(unc, [held], streamed.config_json())
+    a = lab.simulate(streamed, duration_s=12.0, start_from_truth=True)
+    b = lab.simulate(in_memory, duration_s=12.0, start_from_truth=True)
+    for key in ("t_s", "position_m", "quat_xyzw", "true_position_m"):
+        assert np.array_equal(a[key], b[key]), key
+    with pytest.raises(TypeError, match=r"paths\[0\]: a Trajectory or a GeneratedPath"):
+        Lab(unc, ["walk"])
+
+
+def test_long_built_in_paths_are_streamed_with_their_statistics_over_pieces():
+    """A path longer than a Trajectory may hold (an hour) is streamed; its statistics come
+    from pieces of a minute, and match the whole path's where both exist."""
+    from hiball import ceiling as hc
+
+    unc = hc.Ceiling.unc_default()
+    with pytest.raises(ValueError, match="a lab streams it"):
+        lab.make_path("walk", 3601.0, 1, unc)
+    gen, info = lab._builtin_path("walk", 150.0, 2, unc)
+    whole = lab.motion.motion_stats(gen.slice(0, len(gen)))
+    st = info["stats"]
+    assert st["duration_s"] == whole["duration_s"] == 150.0
+    for key in ("speed_rms_m_s", "turn_rate_rms_deg_s", "speed_max_m_s", "height_min_m", "height_max_m"):
+        assert abs(st[key] - whole[key]) <= 1e-3 * abs(whole[key]), (key, st[key], whole[key])
+    assert info["fraction_under_ceiling"] == lab.placement_check(gen.slice(0, len(gen)), unc)["fraction_under_ceiling"]

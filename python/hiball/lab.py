@@ -147,30 +147,91 @@ MAX_MEAN_TILT_DEG = 60.0
 MAX_FRACTION_OUTSIDE = 0.05
 
 
-def placement_check(traj: motion.Trajectory, ceiling: Ceiling, cell_m: float = 0.1) -> dict[str, Any]:
-    """How a placed path sits in the lab: ``mean_tilt_deg`` (the mean angle of the ball's top
-    lens, ball +z, from the vertical), ``fraction_under_ceiling`` (of its samples, which are
-    evenly timed, whose position lies over a floor cell under the ceiling's LEDs, as
-    :func:`default_room` finds them) and ``warnings``, lines naming what looks wrong."""
+def _placement_sums(traj: motion.Trajectory, ceiling: Ceiling, cell_m: float) -> tuple[float, int, int]:
+    """For :func:`placement_check`, over one piece of a path: the sum of the top lens's angles
+    from vertical (degrees), the samples over a covered cell, and the samples."""
     from .quat import quat_rotate
 
     q = np.asarray(traj.quat_xyzw, float)
     p = np.asarray(traj.pos, float)
     up = quat_rotate(q, np.broadcast_to([0.0, 0.0, 1.0], (len(q), 3)))[:, 2]
-    tilt = float(np.degrees(np.mean(np.arccos(np.clip(up, -1.0, 1.0)))))
+    tilt_sum = float(np.sum(np.degrees(np.arccos(np.clip(up, -1.0, 1.0)))))
     covered, lo, nx, ny = _covered_cells(ceiling, cell_m)
     ix = np.floor((p[:, 0] - lo[0]) / cell_m).astype(int)
     iy = np.floor((p[:, 1] - lo[1]) / cell_m).astype(int)
     inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
     under = np.zeros(len(p), dtype=bool)
     under[inside] = covered[iy[inside], ix[inside]]
-    frac = float(np.mean(under)) if len(p) else 0.0
+    return tilt_sum, int(np.count_nonzero(under)), len(p)
+
+
+def _placement_verdict(tilt_sum: float, under: int, n: int) -> dict[str, Any]:
+    tilt = tilt_sum / n if n else float("nan")
+    frac = under / n if n else 0.0
     warnings = []
     if tilt > MAX_MEAN_TILT_DEG:
         warnings.append(f"the top lens points {tilt:.0f} deg from vertical on average (more than {MAX_MEAN_TILT_DEG:g})")
     if 1.0 - frac > MAX_FRACTION_OUTSIDE:
         warnings.append(f"the path is outside the ceiling's footprint for {100 * (1 - frac):.0f} % of its time (more than {100 * MAX_FRACTION_OUTSIDE:g} %)")
     return {"mean_tilt_deg": tilt, "fraction_under_ceiling": frac, "warnings": warnings}
+
+
+def placement_check(traj: motion.Trajectory, ceiling: Ceiling, cell_m: float = 0.1) -> dict[str, Any]:
+    """How a placed path sits in the lab: ``mean_tilt_deg`` (the mean angle of the ball's top
+    lens, ball +z, from the vertical), ``fraction_under_ceiling`` (of its samples, which are
+    evenly timed, whose position lies over a floor cell under the ceiling's LEDs, as
+    :func:`default_room` finds them) and ``warnings``, lines naming what looks wrong."""
+    return _placement_verdict(*_placement_sums(traj, ceiling, cell_m))
+
+
+#: Samples of a streamed built-in path looked at at once for its statistics (60 s at 1 kHz).
+STATS_PIECE_SAMPLES = 60_001
+
+
+def _builtin_path(name: str, duration_s: float, seed: int, ceiling: Ceiling) -> tuple[motion.GeneratedPath, dict[str, Any]]:
+    """A built-in path streamed (:class:`hiball.motion.GeneratedPath`), and its info: the
+    placement check and the statistics over pieces of :data:`STATS_PIECE_SAMPLES` (exactly
+    :func:`placement_check` and :func:`hiball.motion.motion_stats` of the whole path when it
+    fits one piece; RMS and extremes over the pieces otherwise), so no duration needs the whole
+    path in memory."""
+    room = default_room(ceiling)
+    gen = motion.GeneratedPath(name, float(duration_s), int(seed), **room)
+    return gen, _builtin_info(gen, room, ceiling)
+
+
+def _builtin_info(gen: motion.GeneratedPath, room: dict[str, Any], ceiling: Ceiling) -> dict[str, Any]:
+    name = gen.name
+    n = len(gen)
+    sums = [0.0, 0, 0]
+    pieces: list[tuple[int, dict[str, Any]]] = []
+    for start in range(0, n, STATS_PIECE_SAMPLES):
+        piece = gen.slice(start, min(n, start + STATS_PIECE_SAMPLES))
+        t, u, m = _placement_sums(piece, ceiling, 0.1)
+        sums = [sums[0] + t, sums[1] + u, sums[2] + m]
+        pieces.append((len(piece), dict(motion.motion_stats(piece))))
+    check = _placement_verdict(float(sums[0]), int(sums[1]), int(sums[2]))
+    stats = pieces[0][1]
+    if len(pieces) > 1:
+        w = np.array([k for k, _ in pieces], float)
+
+        def col(key: str) -> F64Array:
+            return np.array([st[key] for _, st in pieces], float)
+
+        stats = dict(
+            stats,
+            duration_s=gen.duration_s,
+            speed_rms_m_s=float(np.sqrt(np.sum(w * col("speed_rms_m_s") ** 2) / w.sum())),
+            turn_rate_rms_deg_s=float(np.sqrt(np.sum(w * col("turn_rate_rms_deg_s") ** 2) / w.sum())),
+            speed_max_m_s=float(col("speed_max_m_s").max()),
+            turn_rate_max_deg_s=float(col("turn_rate_max_deg_s").max()),
+            height_min_m=float(col("height_min_m").min()),
+            height_max_m=float(col("height_max_m").max()),
+            drop_outs=int(col("drop_outs").sum()),
+        )
+    return {
+        "source": "built-in", "name": name, "room": room, "stats": stats,
+        "up_axis": "+z", "fraction_under_ceiling": check["fraction_under_ceiling"], "mean_tilt_deg": check["mean_tilt_deg"], "warnings": [],
+    }
 
 
 def default_room(
@@ -223,6 +284,13 @@ def default_room(
 UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
+def _check_up_axis(up_axis: str | None) -> bool:
+    """True, or a :class:`ValueError` naming a bad up axis."""
+    if up_axis is not None and up_axis not in UP_AXES:
+        raise ValueError(f"up_axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
+    return True
+
+
 def make_path(
     path: str | os.PathLike[str],
     duration_s: float,
@@ -240,17 +308,13 @@ def make_path(
     ``info["fraction_under_ceiling"]``, ``info["mean_tilt_deg"]`` and ``info["warnings"]`` (lines
     naming the file when the placed path looks wrongly placed, :func:`placement_check`) how it
     sits in the lab."""
-    if up_axis is not None and up_axis not in UP_AXES:
-        raise ValueError(f"up_axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
+    _check_up_axis(up_axis)
     room = default_room(ceiling)
     name = os.fspath(path)
     if name in motion.GENERATED_PATH_NAMES:
-        traj = motion.generated_path(name, float(duration_s), int(seed), **room)
-        check = placement_check(traj, ceiling)
-        return traj, {
-            "source": "built-in", "name": name, "room": room, "stats": motion.motion_stats(traj),
-            "up_axis": "+z", "fraction_under_ceiling": check["fraction_under_ceiling"], "mean_tilt_deg": check["mean_tilt_deg"], "warnings": [],
-        }
+        gen = motion.GeneratedPath(name, float(duration_s), int(seed), **room)
+        traj = gen.trajectory()  # refused past an hour, before any other work
+        return traj, _builtin_info(gen, room, ceiling)
     if not os.path.exists(name):
         raise FileNotFoundError(
             f"{name}: no such motion file, and not a built-in path ({', '.join(motion.GENERATED_PATH_NAMES)})"
@@ -301,7 +365,12 @@ def build_lab(
     ups = list(up_axis) if isinstance(up_axis, (list, tuple)) else [up_axis] * len(paths)
     if len(ups) != len(paths):
         raise ValueError(f"up_axis: {len(ups)} axes for {len(paths)} paths")
-    made = [make_path(p, duration_s, int(seed) + i, ceiling, up_axis=u) for i, (p, u) in enumerate(zip(paths, ups))]
+    # built-in paths are streamed: a lab holds two chunks of each, whatever the duration
+    made = [
+        _builtin_path(os.fspath(p), duration_s, int(seed) + i, ceiling) if os.fspath(p) in motion.GENERATED_PATH_NAMES and _check_up_axis(u)
+        else make_path(p, duration_s, int(seed) + i, ceiling, up_axis=u)
+        for i, (p, u) in enumerate(zip(paths, ups))
+    ]
     overrides = dict(config)
     overrides.setdefault("seed", int(seed))
     if led_error_mm is not None:

@@ -414,9 +414,19 @@ fn place_in_lab<'py>(
     Ok((PyTrajectory::from_core(out), d))
 }
 
+fn room(centre_xy: (f64, f64), floor_min_xy: (f64, f64), floor_max_xy: (f64, f64), ceiling_height_m: f64) -> m::Room {
+    m::Room {
+        centre_xy_m: [centre_xy.0, centre_xy.1],
+        floor_min_xy_m: [floor_min_xy.0, floor_min_xy.1],
+        floor_max_xy_m: [floor_max_xy.0, floor_max_xy.1],
+        ceiling_height_m,
+    }
+}
+
 /// A built-in path ("stationary", "slow", "walk", "vigorous") of ``duration_s`` seconds at
 /// 1 kHz for ``seed``, placed in the room: the standing paths at ``centre_xy``, the walking ones
-/// inside the floor rectangle ``floor_min_xy``–``floor_max_xy``, all below the ceiling.
+/// inside the floor rectangle ``floor_min_xy``–``floor_max_xy``, all below the ceiling. Held in
+/// memory (up to an hour); :class:`GeneratedPath` streams the same poses for longer runs.
 #[pyfunction]
 #[pyo3(signature = (name, duration_s, seed, *, centre_xy, floor_min_xy, floor_max_xy, ceiling_height_m))]
 fn generated_path(
@@ -428,13 +438,83 @@ fn generated_path(
     floor_max_xy: (f64, f64),
     ceiling_height_m: f64,
 ) -> PyResult<PyTrajectory> {
-    let room = m::Room {
-        centre_xy_m: [centre_xy.0, centre_xy.1],
-        floor_min_xy_m: [floor_min_xy.0, floor_min_xy.1],
-        floor_max_xy_m: [floor_max_xy.0, floor_max_xy.1],
-        ceiling_height_m,
-    };
+    let room = room(centre_xy, floor_min_xy, floor_max_xy, ceiling_height_m);
     py_result(m::generated_path(name, duration_s, seed, &room)).map(PyTrajectory::from_core)
+}
+
+/// A built-in path made as it is read: the poses of :func:`generated_path`, bit for bit, in
+/// constant memory for any duration up to a week (a lab given one streams it). Making one checks
+/// the whole path against the room.
+///
+/// ``GeneratedPath(name, duration_s, seed, *, centre_xy, floor_min_xy, floor_max_xy,
+/// ceiling_height_m)``, as :func:`generated_path`.
+#[pyclass(name = "GeneratedPath", module = "hiball._hiball", frozen)]
+pub struct PyGeneratedPath {
+    /// The core path (the lab binding takes it from here).
+    pub inner: m::GeneratedPath,
+}
+
+#[pymethods]
+impl PyGeneratedPath {
+    #[new]
+    #[pyo3(signature = (name, duration_s, seed, *, centre_xy, floor_min_xy, floor_max_xy, ceiling_height_m))]
+    fn new(
+        py: Python<'_>,
+        name: &str,
+        duration_s: f64,
+        seed: u64,
+        centre_xy: (f64, f64),
+        floor_min_xy: (f64, f64),
+        floor_max_xy: (f64, f64),
+        ceiling_height_m: f64,
+    ) -> PyResult<Self> {
+        let room = room(centre_xy, floor_min_xy, floor_max_xy, ceiling_height_m);
+        let inner = py.detach(|| m::GeneratedPath::new(name, duration_s, seed, &room));
+        Ok(PyGeneratedPath { inner: py_result(inner)? })
+    }
+
+    /// The built-in path's name.
+    #[getter]
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+
+    /// Duration, seconds.
+    #[getter]
+    fn duration_s(&self) -> f64 {
+        self.inner.duration_s()
+    }
+
+    /// Number of samples.
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+
+    /// Samples ``start`` to ``stop`` (exclusive, clamped to the path) as a
+    /// :class:`Trajectory`, at most an hour of them.
+    fn slice(&self, py: Python<'_>, start: usize, stop: usize) -> PyResult<PyTrajectory> {
+        let max = (m::generated::MAX_GENERATED_DURATION_S * m::generated::GENERATED_RATE_HZ) as usize + 1;
+        if stop.saturating_sub(start) > max {
+            return Err(invalid("slice", format!("{} samples asked, at most {max} are made at once", stop - start)));
+        }
+        Ok(PyTrajectory::from_core(py.detach(|| self.inner.slice(start..stop))))
+    }
+
+    /// The whole path as a :class:`Trajectory` (at most an hour: longer paths are streamed).
+    fn trajectory(&self, py: Python<'_>) -> PyResult<PyTrajectory> {
+        let max_s = m::generated::MAX_GENERATED_DURATION_S;
+        if self.inner.duration_s() > max_s {
+            return Err(invalid(
+                "duration_s",
+                format!("{} s is longer than the {max_s} s a path held in memory may be; a lab streams it", self.inner.duration_s()),
+            ));
+        }
+        Ok(PyTrajectory::from_core(py.detach(|| self.inner.trajectory())))
+    }
+
+    fn __repr__(&self) -> String {
+        format!("GeneratedPath({:?}, {} s)", self.inner.name(), self.inner.duration_s())
+    }
 }
 
 /// Speed and turn-rate statistics (after a 5 Hz zero-phase low-pass, cut at drop-outs), as a
@@ -469,6 +549,7 @@ pub fn register(module: &Bound<'_, PyModule>) -> PyResult<()> {
     module.add_function(wrap_pyfunction!(filtfilt, module)?)?;
     module.add_function(wrap_pyfunction!(place_in_lab, module)?)?;
     module.add_function(wrap_pyfunction!(generated_path, module)?)?;
+    module.add_class::<PyGeneratedPath>()?;
     module.add_function(wrap_pyfunction!(motion_stats, module)?)?;
     module.add("GENERATED_PATH_NAMES", m::GENERATED_PATH_NAMES.to_vec())?;
     module.add("STANDING_HEAD_HEIGHT_M", m::generated::STANDING_HEAD_HEIGHT_M)?;

@@ -20,7 +20,8 @@ use hiball::tracker::{StepKind, Tracker, TrackerConfig};
 use crate::ball::{PyCameraModel, PyTrueOptics};
 use crate::ceiling::PyCeiling;
 use crate::errors::{py_result, to_py};
-use crate::motion::PyTrajectory;
+use crate::motion::{PyGeneratedPath, PyTrajectory};
+use hiball::motion::BallPath;
 use crate::sensor::PySensorParams;
 
 fn invalid(what: &str, msg: impl Into<String>) -> PyErr {
@@ -192,7 +193,7 @@ pub struct PyLab {
 impl PyLab {
     #[new]
     #[pyo3(signature = (ceiling, paths, config_json=None, sensor=None))]
-    fn new(ceiling: &PyCeiling, paths: Vec<PyRef<'_, PyTrajectory>>, config_json: Option<&str>, sensor: Option<&PySensorParams>) -> PyResult<Self> {
+    fn new(ceiling: &PyCeiling, paths: Vec<Bound<'_, PyAny>>, config_json: Option<&str>, sensor: Option<&PySensorParams>) -> PyResult<Self> {
         let mut config: LabConfig = match config_json {
             Some(text) => from_json("lab config", text)?,
             None => LabConfig::default(),
@@ -201,7 +202,22 @@ impl PyLab {
             config.sensor = s.inner.clone();
         }
         py_result(config.sensor.validate())?;
-        let paths = paths.iter().map(|p| p.inner.clone()).collect();
+        let paths = paths
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                if let Ok(t) = p.cast::<PyTrajectory>() {
+                    Ok(BallPath::Sampled(t.get().inner.clone()))
+                } else if let Ok(g) = p.cast::<PyGeneratedPath>() {
+                    Ok(BallPath::Generated(g.get().inner.clone()))
+                } else {
+                    Err(pyo3::exceptions::PyTypeError::new_err(format!(
+                        "paths[{i}]: a Trajectory or a GeneratedPath, got {}",
+                        p.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+                    )))
+                }
+            })
+            .collect::<PyResult<Vec<BallPath>>>()?;
         Ok(PyLab { inner: py_result(Lab::new((*ceiling.inner).clone(), paths, config))? })
     }
 

@@ -8,7 +8,7 @@ use rand_distr::{Distribution, Normal};
 use hiball_models::ball::{HiBall, TrueOptics, ViewId, NUM_VIEWS};
 use hiball_models::ceiling::{radiant_intensity_w_per_sr, Ceiling, LedId, PulseGuard};
 use hiball_models::device::{BallIndex, Hardware, MeasureRequest, Measurement};
-use hiball_models::motion::Trajectory;
+use hiball_models::motion::BallPath;
 use hiball_models::sensor::{self, SensorParams, Spot};
 use hiball_models::{Error, Result};
 
@@ -58,7 +58,7 @@ pub struct SimBall {
     /// The unit's true optics (the simulator's truth).
     pub optics: TrueOptics,
     /// The true motion, `world_from_ball` over time; lab time 0 is the path's first sample.
-    pub path: Trajectory,
+    pub path: BallPath,
 }
 
 /// The simulator's truth, kept aside from everything the [`Hardware`] trait gives out.
@@ -71,7 +71,7 @@ impl<'a> LabTruth<'a> {
     /// True `world_from_ball` of ball `ball` at lab time `t_s`.
     pub fn world_from_ball(&self, ball: BallIndex, t_s: f64) -> Isometry3<f64> {
         let b = &self.lab.balls[ball as usize];
-        b.path.pose_at(b.path.t_s[0] + t_s)
+        b.path.pose_at(t_s)
     }
     /// True LED positions, world frame, indexed by [`LedId`].
     pub fn led_positions_m(&self) -> &'a [Point3<f64>] {
@@ -102,7 +102,10 @@ pub struct Lab {
 impl Lab {
     /// Build a lab: perturb every LED of `ceiling` by `config.led_error_sigma_m` per axis, make a
     /// manufactured unit (or ideal optics) for each path, all from `config.seed`.
-    pub fn new(ceiling: Ceiling, paths: Vec<Trajectory>, config: LabConfig) -> Result<Lab> {
+    /// `paths` are [`Trajectory`](hiball_models::motion::Trajectory)s, streamed built-in paths
+    /// ([`hiball_models::motion::GeneratedPath`]) or both ([`BallPath`]).
+    pub fn new<P: Into<BallPath>>(ceiling: Ceiling, paths: Vec<P>, config: LabConfig) -> Result<Lab> {
+        let paths: Vec<BallPath> = paths.into_iter().map(Into::into).collect();
         if !(config.led_error_sigma_m.is_finite() && config.led_error_sigma_m >= 0.0) {
             return Err(Error::invalid("led_error_sigma_m", format!("must be finite and >= 0, got {}", config.led_error_sigma_m)));
         }
@@ -113,7 +116,7 @@ impl Lab {
             return Err(Error::invalid("paths", format!("a CIB serves 1 to 4 HiBalls (§4.3), got {}", paths.len())));
         }
         for (i, p) in paths.iter().enumerate() {
-            if p.t_s.is_empty() {
+            if p.is_empty() {
                 return Err(Error::invalid("paths", format!("path {i} is empty")));
             }
         }

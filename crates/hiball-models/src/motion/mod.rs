@@ -54,7 +54,7 @@ pub mod tum;
 
 pub use filter::{butterworth_low_pass, filtfilt, preprocess, preprocess_with_report, resample, Butterworth, PreprocessOptions};
 pub use gaps::{detect_gaps, handle_gaps, Gap, GapAction, GapOptions, GapReport, SplitPolicy};
-pub use generated::{generated_path, Room, GENERATED_PATH_NAMES};
+pub use generated::{generated_path, GeneratedPath, Room, GENERATED_PATH_NAMES};
 pub use place::{place_in_lab, Centring, Mounting, PlaceOptions, Placement, UpAxis};
 pub use stats::{motion_stats, MotionStats};
 pub use tum::{format_tum, parse_tum, parse_tum_detailed, read_tum, write_tum, TumReadReport};
@@ -176,6 +176,55 @@ impl Trajectory {
                 *q = UnitQuaternion::new_unchecked(-q.into_inner());
             }
         }
+    }
+}
+
+/// A ball's true motion in a simulated lab: a sampled [`Trajectory`] (a recorded path, or any
+/// other), or a built-in path streamed as it is read ([`GeneratedPath`], constant memory for
+/// any duration). Lab time 0 is the path's first sample.
+#[derive(Debug, Clone)]
+pub enum BallPath {
+    /// Samples held in memory.
+    Sampled(Trajectory),
+    /// A built-in path, made a chunk at a time.
+    Generated(GeneratedPath),
+}
+
+impl BallPath {
+    /// `world_from_body` at `t_s` seconds after the path's first sample (clamped to its span).
+    pub fn pose_at(&self, t_s: f64) -> Isometry3<f64> {
+        match self {
+            BallPath::Sampled(t) => t.pose_at(t.t_s[0] + t_s),
+            BallPath::Generated(g) => g.pose_at(t_s),
+        }
+    }
+
+    /// Duration, seconds.
+    pub fn duration_s(&self) -> f64 {
+        match self {
+            BallPath::Sampled(t) => t.duration_s(),
+            BallPath::Generated(g) => g.duration_s(),
+        }
+    }
+
+    /// Whether it has no sample.
+    pub fn is_empty(&self) -> bool {
+        match self {
+            BallPath::Sampled(t) => t.is_empty(),
+            BallPath::Generated(_) => false,
+        }
+    }
+}
+
+impl From<Trajectory> for BallPath {
+    fn from(t: Trajectory) -> Self {
+        BallPath::Sampled(t)
+    }
+}
+
+impl From<GeneratedPath> for BallPath {
+    fn from(g: GeneratedPath) -> Self {
+        BallPath::Generated(g)
     }
 }
 
