@@ -859,7 +859,7 @@ fn garbage_from_one_client_drops_it_and_the_other_keeps_receiving() {
     assert_eq!(dropped.len(), 2, "one line per dropped client: {lines:?}");
     assert!(dropped.iter().any(|l| l.contains("bad cookie")), "{lines:?}");
     assert!(dropped.iter().any(|l| l.contains("length word 5")), "{lines:?}");
-    assert!(lines.iter().any(|l| l.contains("hello there") && l.contains("logged once")), "{lines:?}");
+    assert!(lines.iter().any(|l| l.contains("hello there")), "{lines:?}");
     // The good client is still served.
     publish_until_received(&server, &mut [&mut good], &report(0, 99));
     assert!(!good.eof);

@@ -1,6 +1,7 @@
 //! The viewer's server on 127.0.0.1: HTTP answers (pages, 404, bad requests), the WebSocket
-//! handshake and framing against a scripted client, pings, closes, clients leaving mid-stream,
-//! slow clients dropped, and the live feed of a served simulation.
+//! feed against a stock client (tungstenite), pings, closes, clients leaving mid-stream,
+//! slow clients dropped, `Host`/`Origin` checks, bounded connections, and the live feed of a
+//! served simulation.
 
 use std::io::{Read, Write};
 use std::net::{Ipv4Addr, TcpStream};
@@ -8,8 +9,10 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use hiball::server::ws::{self, Opcode};
 use hiball::server::{FeedConfig, ViewerFeed, WebConfig, WebServer};
+use tungstenite::client::IntoClientRequest;
+use tungstenite::protocol::frame::coding::CloseCode;
+use tungstenite::Message;
 
 fn server_with_log(config: WebConfig) -> (WebServer, Arc<Mutex<Vec<String>>>) {
     let log = Arc::new(Mutex::new(Vec::new()));
@@ -18,18 +21,23 @@ fn server_with_log(config: WebConfig) -> (WebServer, Arc<Mutex<Vec<String>>>) {
     (WebServer::bind_with(Ipv4Addr::LOCALHOST, 0, config).unwrap(), log)
 }
 
-/// Send `request` bytes and read the whole response (the server closes after it).
+/// Send `request` bytes and read the whole response (until the server closes).
 fn http(port: u16, request: &[u8]) -> String {
     let mut s = TcpStream::connect((Ipv4Addr::LOCALHOST, port)).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     s.write_all(request).unwrap();
     let mut out = Vec::new();
-    s.read_to_end(&mut out).unwrap();
+    let _ = s.read_to_end(&mut out);
     String::from_utf8_lossy(&out).into_owned()
 }
 
 fn get(port: u16, path: &str) -> String {
-    http(port, format!("GET {path} HTTP/1.1\r\nHost: localhost\r\n\r\n").as_bytes())
+    http(port, format!("GET {path} HTTP/1.1\r\nHost: localhost:{port}\r\nConnection: close\r\n\r\n").as_bytes())
+}
+
+fn header<'a>(response: &'a str, name: &str) -> Option<&'a str> {
+    let head = response.split("\r\n\r\n").next()?;
+    head.lines().find_map(|l| l.split_once(':').filter(|(n, _)| n.eq_ignore_ascii_case(name)).map(|(_, v)| v.trim()))
 }
 
 #[test]
@@ -38,100 +46,71 @@ fn pages_404s_and_bad_requests() {
     let p = web.port();
     let page = get(p, "/");
     assert!(page.starts_with("HTTP/1.1 200 OK\r\n"), "{page}");
-    assert!(page.contains("Content-Type: text/html") && page.contains("<canvas id=\"scene\""));
+    assert!(header(&page, "content-type").unwrap().starts_with("text/html") && page.contains("<canvas id=\"scene\""));
     let js = get(p, "/viewer.js?v=1");
     assert!(js.starts_with("HTTP/1.1 200") && js.contains("window.hiballState"));
     // The body length matches Content-Length.
-    let (head, body) = js.split_once("\r\n\r\n").unwrap();
-    let len: usize = head.lines().find_map(|l| l.strip_prefix("Content-Length: ")).unwrap().parse().unwrap();
+    let (_, body) = js.split_once("\r\n\r\n").unwrap();
+    let len: usize = header(&js, "content-length").unwrap().parse().unwrap();
     assert_eq!(body.len(), len);
     assert!(get(p, "/viewer.css").starts_with("HTTP/1.1 200"));
     let missing = get(p, "/secret.txt");
     assert!(missing.starts_with("HTTP/1.1 404 Not Found\r\n") && missing.contains("/secret.txt"), "{missing}");
     assert!(get(p, "/../Cargo.toml").starts_with("HTTP/1.1 404"));
-    let head = http(p, b"HEAD / HTTP/1.1\r\nHost: x\r\n\r\n");
+    let host = format!("Host: 127.0.0.1:{p}\r\nConnection: close");
+    let head = http(p, format!("HEAD / HTTP/1.1\r\n{host}\r\n\r\n").as_bytes());
     assert!(head.starts_with("HTTP/1.1 200") && head.ends_with("\r\n\r\n"), "HEAD has no body: {head}");
-    assert!(http(p, b"POST / HTTP/1.1\r\nHost: x\r\n\r\n").starts_with("HTTP/1.1 405"));
+    assert!(http(p, format!("POST / HTTP/1.1\r\n{host}\r\n\r\n").as_bytes()).starts_with("HTTP/1.1 405"));
     assert!(http(p, b"GARBAGE\r\n\r\n").starts_with("HTTP/1.1 400"));
-    assert!(http(p, b"GET / HTTP/1.1\r\n\r\n").starts_with("HTTP/1.1 400"), "no Host");
-    assert!(http(p, b"GET / HTTP/3\r\nHost: x\r\n\r\n").starts_with("HTTP/1.1 505"));
-    let big = format!("GET / HTTP/1.1\r\nHost: x\r\nX-Big: {}\r\n\r\n", "b".repeat(10_000));
-    assert!(http(p, big.as_bytes()).starts_with("HTTP/1.1 431"));
-    // /ws without the upgrade headers: 426 with the version we speak.
+    assert!(http(p, b"GET / HTTP/1.1\r\nConnection: close\r\n\r\n").starts_with("HTTP/1.1 403"), "no Host");
+    let big = format!("GET / HTTP/1.1\r\n{host}\r\nX-Big: {}\r\n\r\n", "b".repeat(40_000));
+    assert!(!http(p, big.as_bytes()).starts_with("HTTP/1.1 200"), "a huge head is refused");
+    // /ws without the upgrade headers: refused (a 4xx).
     let plain = get(p, "/ws");
-    assert!(plain.starts_with("HTTP/1.1 426") && plain.contains("Sec-WebSocket-Version: 13"), "{plain}");
+    assert!(plain.starts_with("HTTP/1.1 4"), "{plain}");
     // Binary junk, and a connection that says nothing and leaves: the server carries on.
     let _ = http(p, &[0xff, 0x00, 0x13, 0x37, b'\r', b'\n', b'\r', b'\n']);
     drop(TcpStream::connect((Ipv4Addr::LOCALHOST, p)).unwrap());
     assert!(get(p, "/").starts_with("HTTP/1.1 200"));
     let s = web.stats();
-    assert!(s.http_requests >= 14 && s.http_errors >= 9, "{s:?}");
+    assert!(s.http_requests >= 10 && s.http_errors >= 5, "{s:?}");
 }
 
-/// A scripted WebSocket client: the RFC 6455 example key, masked frames.
+/// A WebSocket client (tungstenite) on the feed.
 struct Client {
-    stream: TcpStream,
-    buf: Vec<u8>,
+    ws: tungstenite::WebSocket<TcpStream>,
+}
+
+fn ws_connect(port: u16, host: Option<&str>, origin: Option<&str>) -> Result<Client, tungstenite::Error> {
+    let mut req = format!("ws://127.0.0.1:{port}/ws").into_client_request()?;
+    if let Some(h) = host {
+        req.headers_mut().insert("Host", h.parse().unwrap());
+    }
+    if let Some(o) = origin {
+        req.headers_mut().insert("Origin", o.parse().unwrap());
+    }
+    let stream = TcpStream::connect((Ipv4Addr::LOCALHOST, port)).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    match tungstenite::client(req, stream) {
+        Ok((ws, _)) => Ok(Client { ws }),
+        Err(tungstenite::HandshakeError::Failure(e)) => Err(e),
+        Err(tungstenite::HandshakeError::Interrupted(_)) => panic!("blocking handshake interrupted"),
+    }
 }
 
 impl Client {
     fn connect(port: u16) -> Client {
-        let mut stream = TcpStream::connect((Ipv4Addr::LOCALHOST, port)).unwrap();
-        stream.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
-        stream
-            .write_all(b"GET /ws HTTP/1.1\r\nHost: localhost\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n")
-            .unwrap();
-        let mut c = Client { stream, buf: Vec::new() };
-        let deadline = Instant::now() + Duration::from_secs(10);
-        let end = loop {
-            if let Some(p) = c.buf.windows(4).position(|w| w == b"\r\n\r\n") {
-                break p + 4;
-            }
-            assert!(Instant::now() < deadline, "no handshake response");
-            c.fill();
-        };
-        let head = String::from_utf8(c.buf[..end].to_vec()).unwrap();
-        assert!(head.starts_with("HTTP/1.1 101 Switching Protocols\r\n"), "{head}");
-        // RFC 6455 §1.3: the accept value for this key.
-        assert!(head.contains("Sec-WebSocket-Accept: s3pPLMBiTxaQ9kYGzzhZRbK+xOo=\r\n"), "{head}");
-        c.buf.drain(..end);
-        c
+        ws_connect(port, None, None).unwrap()
     }
-    /// Read what has arrived; false at end of stream.
-    fn fill(&mut self) -> bool {
-        let mut chunk = [0u8; 65536];
-        match self.stream.read(&mut chunk) {
-            Ok(0) => false,
-            Ok(n) => {
-                self.buf.extend_from_slice(&chunk[..n]);
-                true
-            }
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => true,
-            Err(_) => false,
-        }
-    }
-    /// The next frame from the server (unmasked, as servers must send), within 10 s.
-    fn frame(&mut self) -> Option<ws::Frame> {
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            if let Some((f, used)) = ws::decode_frame(&self.buf, false, 1 << 24).unwrap() {
-                self.buf.drain(..used);
-                return Some(f);
-            }
-            if !self.fill() || Instant::now() > deadline {
-                return None;
-            }
-        }
+    /// The next message from the server, `None` once closed.
+    fn message(&mut self) -> Option<Message> {
+        self.ws.read().ok()
     }
     fn text(&mut self) -> String {
-        let f = self.frame().expect("a frame");
-        assert_eq!(f.opcode, Opcode::Text);
-        String::from_utf8(f.payload).unwrap()
-    }
-    fn send(&mut self, op: Opcode, payload: &[u8]) {
-        let mut out = Vec::new();
-        ws::encode_frame(&mut out, op, payload, Some([0x37, 0xfa, 0x21, 0x3d]));
-        self.stream.write_all(&out).unwrap();
+        match self.message() {
+            Some(Message::Text(t)) => t.to_string(),
+            other => panic!("expected a text message, got {other:?}"),
+        }
     }
 }
 
@@ -151,31 +130,33 @@ fn websocket_greeting_broadcast_ping_and_close() {
     assert_eq!(c.text(), "{\"type\":\"hello\"}");
     assert_eq!(c.text(), "second");
     wait_for("the client to register", || web.stats().ws_clients == 1);
-    // A long message (16-bit length form) and a short one, in order.
-    let long = "x".repeat(1000);
+    // A long message and a short one, in order.
+    let long = "x".repeat(100_000);
     web.broadcast(long.as_str().into());
     web.broadcast("short".into());
     assert_eq!(c.text(), long);
     assert_eq!(c.text(), "short");
     // Ping: a pong with the same payload.
-    c.send(Opcode::Ping, b"Hello");
-    let f = c.frame().unwrap();
-    assert_eq!((f.opcode, f.payload.as_slice()), (Opcode::Pong, &b"Hello"[..]));
-    // A fragmented text message from the client is accepted (and ignored).
-    let mut frag = Vec::new();
-    frag.extend_from_slice(&[0x01, 0x83, 1, 2, 3, 4]);
-    frag.extend(b"Hel".iter().enumerate().map(|(i, b)| b ^ [1, 2, 3, 4][i % 4]));
-    frag.extend_from_slice(&[0x80, 0x82, 1, 2, 3, 4]);
-    frag.extend(b"lo".iter().enumerate().map(|(i, b)| b ^ [1, 2, 3, 4][i % 4]));
-    c.stream.write_all(&frag).unwrap();
+    c.ws.send(Message::Ping(b"Hello".to_vec().into())).unwrap();
+    match c.message() {
+        Some(Message::Pong(p)) => assert_eq!(&p[..], b"Hello"),
+        other => panic!("expected a pong, got {other:?}"),
+    }
+    // A text message from the client is accepted (and ignored).
+    c.ws.send(Message::Text("Hello".into())).unwrap();
     web.broadcast("after".into());
     assert_eq!(c.text(), "after");
-    // Close: echoed with the client's code, then the server closes the connection.
-    c.send(Opcode::Close, &ws::close_payload(1000, "bye"));
-    let f = c.frame().unwrap();
-    assert_eq!(f.opcode, Opcode::Close);
-    assert_eq!(ws::parse_close(&f.payload).unwrap(), Some(1000));
-    assert!(c.frame().is_none(), "connection closed after the close frame");
+    // Close: echoed, then the server closes the connection.
+    c.ws.close(Some(tungstenite::protocol::CloseFrame { code: CloseCode::Normal, reason: "bye".into() })).unwrap();
+    let mut echoed = false;
+    loop {
+        match c.ws.read() {
+            Ok(Message::Close(f)) => echoed = f.is_some_and(|f| f.code == CloseCode::Normal),
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    assert!(echoed, "the close is echoed with the client's code");
     wait_for("the client to leave", || web.stats().ws_clients == 0);
     let s = web.stats();
     assert_eq!((s.ws_clients_total, s.ws_clients_dropped), (1, 0), "{s:?}");
@@ -183,29 +164,23 @@ fn websocket_greeting_broadcast_ping_and_close() {
 }
 
 #[test]
-fn protocol_violations_are_closed_with_their_code_and_logged_once() {
+fn protocol_violations_drop_the_client_and_are_logged_once() {
     let (web, log) = server_with_log(WebConfig::default());
-    // An unmasked frame from a client: 1002.
+    // An unmasked frame from a client (raw bytes after the handshake).
+    let c = Client::connect(web.port());
+    let mut raw = c.ws.into_inner();
+    raw.write_all(&[0x81, 0x05, b'H', b'e', b'l', b'l', b'o']).unwrap();
+    let mut rest = Vec::new();
+    let _ = raw.read_to_end(&mut rest);
+    // A message over the limit.
     let mut c = Client::connect(web.port());
-    let mut out = Vec::new();
-    ws::encode_frame(&mut out, Opcode::Text, b"Hello", None);
-    c.stream.write_all(&out).unwrap();
-    let f = c.frame().unwrap();
-    assert_eq!(f.opcode, Opcode::Close);
-    assert_eq!(u16::from_be_bytes([f.payload[0], f.payload[1]]), ws::close_code::PROTOCOL_ERROR);
-    assert!(c.frame().is_none());
-    // A message over the limit: 1009.
-    let mut c = Client::connect(web.port());
-    let mut out = Vec::new();
-    ws::encode_header(&mut out, Opcode::Binary, 1 << 20, Some([1, 2, 3, 4]));
-    c.stream.write_all(&out).unwrap();
-    let f = c.frame().unwrap();
-    assert_eq!(u16::from_be_bytes([f.payload[0], f.payload[1]]), ws::close_code::TOO_BIG);
+    let _ = c.ws.send(Message::Binary(vec![7u8; 1 << 20].into()));
+    while c.message().is_some() {}
     wait_for("both to leave", || web.stats().ws_clients == 0);
+    wait_for("both drops", || web.stats().ws_clients_dropped == 2);
     let lines = log.lock().unwrap().clone();
     assert_eq!(lines.len(), 2, "{lines:?}");
-    assert!(lines[0].contains("unmasked") && lines[1].contains("1009"), "{lines:?}");
-    assert_eq!(web.stats().ws_clients_dropped, 2);
+    assert!(lines.iter().all(|l| l.contains("dropped") && l.contains("protocol error")), "{lines:?}");
 }
 
 #[test]
@@ -271,9 +246,10 @@ fn shutdown_sends_going_away() {
     let mut c = Client::connect(web.port());
     wait_for("the client", || web.stats().ws_clients == 1);
     web.shutdown();
-    let f = c.frame().unwrap();
-    assert_eq!(f.opcode, Opcode::Close);
-    assert_eq!(u16::from_be_bytes([f.payload[0], f.payload[1]]), ws::close_code::GOING_AWAY);
+    match c.message() {
+        Some(Message::Close(Some(f))) => assert_eq!(f.code, CloseCode::Away),
+        other => panic!("expected a close frame, got {other:?}"),
+    }
 }
 
 #[test]
@@ -317,11 +293,8 @@ fn served_simulation_feeds_the_viewer() {
             let session = session_options(&lab, &opts, true);
             hiball::session::run_scored(&mut lab, &mut tracker, &session, sinks, &stop, &serde_json::Value::Null).unwrap()
         });
-        while let Some(f) = c.frame() {
-            if f.opcode != Opcode::Text {
-                break;
-            }
-            let m: serde_json::Value = serde_json::from_slice(&f.payload).unwrap();
+        while let Some(Message::Text(t)) = c.message() {
+            let m: serde_json::Value = serde_json::from_str(&t).unwrap();
             let end = m["type"] == "end";
             messages.push(m);
             if end {
@@ -389,22 +362,70 @@ fn a_client_connected_before_the_greeting_gets_it_first() {
 }
 
 #[test]
-fn slow_requests_time_out_and_connections_are_bounded() {
-    let (web, _) = server_with_log(WebConfig { max_connections: 2, request_timeout_s: 0.3, ..WebConfig::default() });
+fn slow_requests_time_out_and_requests_are_bounded() {
+    let (web, _) = server_with_log(WebConfig { max_connections: 1, request_timeout_s: 0.3, ..WebConfig::default() });
     let p = web.port();
-    // Half a request head, then nothing: 408 after the timeout.
+    // Half a request head, then nothing: closed after the timeout.
     let mut half = TcpStream::connect((Ipv4Addr::LOCALHOST, p)).unwrap();
-    half.write_all(b"GET / HTTP/1.1\r\nHost: x\r\n").unwrap();
-    // Two connections held open: a third is refused with 503 at once.
-    let _a = TcpStream::connect((Ipv4Addr::LOCALHOST, p)).unwrap();
-    std::thread::sleep(Duration::from_millis(100));
-    let third = get(p, "/");
-    assert!(third.starts_with("HTTP/1.1 503"), "{third}");
+    half.write_all(format!("GET / HTTP/1.1\r\nHost: localhost:{p}\r\n").as_bytes()).unwrap();
     half.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let t = Instant::now();
     let mut out = String::new();
-    half.read_to_string(&mut out).unwrap();
-    assert!(out.starts_with("HTTP/1.1 408"), "{out}");
-    // Once they are gone, pages are served again.
-    drop(_a);
+    let _ = half.read_to_string(&mut out);
+    assert!(t.elapsed() < Duration::from_secs(5) && !out.contains(" 200 "), "{out}");
+    // One WebSocket session held: a page request beyond max_connections gets 503.
+    let _c = Client::connect(p);
+    wait_for("the client", || web.stats().ws_clients == 1);
+    let busy = get(p, "/");
+    assert!(busy.starts_with("HTTP/1.1 503"), "{busy}");
+    drop(_c);
     wait_for("a free slot", || get(p, "/").starts_with("HTTP/1.1 200"));
+}
+
+/// Cross-site WebSocket hijacking and DNS rebinding: a page of another site must not read the
+/// feed. Same-origin pages and clients without an Origin (not browsers) are served.
+#[test]
+fn the_viewer_refuses_a_foreign_origin_or_host() {
+    let (web, log) = server_with_log(WebConfig { allowed_origins: vec!["http://dash.lab:3000".into()], ..WebConfig::default() });
+    let p = web.port();
+    let refused = |r: Result<Client, tungstenite::Error>| match r {
+        Err(tungstenite::Error::Http(resp)) => resp.status().as_u16() == 403,
+        _ => false,
+    };
+    assert!(refused(ws_connect(p, None, Some("http://evil.example"))), "foreign Origin");
+    assert!(refused(ws_connect(p, Some(&format!("evil.example:{p}")), Some(&format!("http://evil.example:{p}")))), "rebound Host");
+    assert!(refused(ws_connect(p, Some(&format!("evil.example:{p}")), None)), "rebound Host, no Origin");
+    assert!(ws_connect(p, None, None).is_ok(), "no Origin: not a browser");
+    assert!(ws_connect(p, None, Some(&format!("http://127.0.0.1:{p}"))).is_ok(), "same origin");
+    assert!(ws_connect(p, Some(&format!("localhost:{p}")), Some(&format!("http://localhost:{p}"))).is_ok(), "same origin by name");
+    assert!(ws_connect(p, None, Some("http://dash.lab:3000")).is_ok(), "an allowed origin");
+    let page = http(p, format!("GET / HTTP/1.1\r\nHost: evil.example:{p}\r\nConnection: close\r\n\r\n").as_bytes());
+    assert!(page.starts_with("HTTP/1.1 403"), "{page}");
+    assert!(web.stats().refused_origin >= 4);
+    let lines = log.lock().unwrap().clone();
+    assert!(lines.iter().any(|l| l.contains("403") && l.contains("evil.example")), "{lines:?}");
+    assert!(lines.len() <= 2, "coalesced: {lines:?}");
+}
+
+/// Connections that send one byte and stall must not fill the server and lock viewers out.
+#[test]
+fn one_byte_connections_cannot_lock_out_viewers() {
+    let (web, _) = server_with_log(WebConfig::default());
+    let p = web.port();
+    let mut stalled = Vec::new();
+    for _ in 0..200 {
+        let mut s = TcpStream::connect((Ipv4Addr::LOCALHOST, p)).unwrap();
+        s.write_all(b"G").unwrap();
+        stalled.push(s);
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    let t = Instant::now();
+    let page = get(p, "/");
+    assert!(page.starts_with("HTTP/1.1 200"), "{page}");
+    let mut c = Client::connect(p);
+    wait_for("the client", || web.stats().ws_clients == 1);
+    web.broadcast("served".into());
+    assert_eq!(c.text(), "served");
+    assert!(t.elapsed() < Duration::from_secs(2), "served in {:?}", t.elapsed());
+    assert!(web.stats().pending_closed >= 150, "{:?}", web.stats());
 }

@@ -5,10 +5,9 @@
 //!   request, ping/pong, `vrpn_Tracker` reports. Pure functions, no I/O.
 //! - [`vrpn`] — [`VrpnServer`]: TCP and UDP on one port, both connection modes, bounded
 //!   per-client queues, `publish` from the tracking loop.
-//! - [`ws`], [`http`] — WebSocket framing and handshake (RFC 6455, with its SHA-1 and base64)
-//!   and the little HTTP/1.1 the viewer needs. Pure functions, no I/O.
-//! - [`web`] — [`WebServer`]: HTTP and WebSocket on one port; the viewer's page compiled in
-//!   (`viewer/`), `broadcast` of text messages to bounded per-client queues.
+//! - [`web`] — [`WebServer`]: HTTP and WebSocket on one port, on tokio with hyper and axum;
+//!   the viewer's page compiled in (`viewer/`), `broadcast` of text messages to bounded
+//!   per-client queues, `Host`/`Origin` checks and bounded connections.
 //! - [`feed`] — [`ViewerFeed`]: the JSON messages the viewer reads (scene, poses at the
 //!   display rate, LED confidence, noise and error).
 //! - [`serve`](mod@serve) — the sinks ([`VrpnSink`], [`RecorderSink`]) that the product loop
@@ -21,13 +20,11 @@
 //! tracking and io crates as dependencies, so the build refuses a use of the simulator.
 
 pub mod feed;
-pub mod http;
 pub mod led_store;
 pub mod serve;
 pub mod vrpn;
 pub mod web;
 pub mod wire;
-pub mod ws;
 
 pub use feed::{FeedConfig, ViewerFeed};
 pub use led_store::{LedStoreReport, LedStoreSink, SiteCamerasSink};

@@ -4,11 +4,23 @@
 //! `Tracker0@tcp://host[:port]` (TCP only). Section numbers (§n) are those of `protocol.md`.
 //!
 //! Threads: one accepts TCP (`tcp://` clients), one receives UDP connection requests (§3.1)
-//! and starts a short-lived thread per call-back connect; each client has a reader (cookie,
-//! descriptions, pings) and a writer (cookie, descriptions, pongs, reports).
+//! and starts a short-lived thread per call-back connect (at most
+//! [`MAX_CALLBACKS_IN_FLIGHT`] at once); each client has a reader (cookie, descriptions, pings)
+//! and a writer (cookie, descriptions, pongs, reports).
 //! [`VrpnServer::publish`] only encodes one report and appends it to each client's bounded
 //! queue, so the tracking loop never waits for the network: when a client's queue is full its
 //! oldest report is dropped (a newer pose supersedes it) and counted.
+//!
+//! What a peer can make the server spend is bounded: at most [`VrpnConfig::max_clients`]
+//! connections (two threads and one report queue each); of those at most
+//! [`VrpnConfig::max_handshakes`] that have not sent their cookie yet — a new connection
+//! beyond that closes the oldest of them, so idle connections cannot lock real clients out;
+//! a peer gets our descriptions and reports only after its valid cookie. A UDP connection
+//! request is answered only by connecting to the datagram's own source address (a request
+//! naming another host is refused), at most [`VrpnConfig::callbacks_per_s`] per source
+//! address, and UDP reports go only to the TCP peer's own address. Repeated log lines (refused
+//! connections, junk datagrams, failed call-backs) are coalesced: at most one line per kind per
+//! [`LOG_INTERVAL`], with the count of those held back.
 
 use std::collections::{BTreeSet, VecDeque};
 use std::io::{ErrorKind, Read, Write};
@@ -38,6 +50,11 @@ const REPORT_LEN: usize = wire::POS_QUAT_MSG_LEN + wire::VELOCITY_MSG_LEN;
 const MAX_CONTROL_QUEUE: usize = 64;
 /// How often blocked threads look at the stop flag.
 const POLL: Duration = Duration::from_millis(50);
+/// Call-back connects running at once; UDP requests beyond that wait for the client's re-send.
+/// Chosen: 8, as a real client is called back within a millisecond on a LAN.
+pub const MAX_CALLBACKS_IN_FLIGHT: usize = 8;
+/// A repeated log line of one kind is written at most once per this interval. Chosen: 10 s.
+pub const LOG_INTERVAL: Duration = Duration::from_secs(10);
 
 /// A log sink: one line per call, no trailing newline.
 pub type LogFn = Arc<dyn Fn(&str) + Send + Sync>;
@@ -70,6 +87,18 @@ pub struct VrpnConfig {
     /// each client's socket (see [`VrpnServer::take_latency_samples_s`]). Default false; when
     /// on it costs one clock read per write batch.
     pub measure_latency: bool,
+    /// TCP connections served at once (call-backs and `tcp://` clients, handshaking or not);
+    /// more are closed at once and counted. Default 128: chosen, far more applications than a
+    /// lab runs, while the cost stays bounded (two threads and a 47 kB queue each).
+    pub max_clients: usize,
+    /// Of those, connections that have not sent their cookie yet; a new one beyond this closes
+    /// the oldest of them. Default 16: chosen, as a stock client sends its cookie at once, so
+    /// only idle or hostile connections wait here.
+    pub max_handshakes: usize,
+    /// UDP call-backs per second to one source address (burst: twice that). Default 20:
+    /// chosen, a stock client re-sends its request once a second until called back, and a lab
+    /// host may start a handful of clients at once.
+    pub callbacks_per_s: f64,
 }
 
 impl Default for VrpnConfig {
@@ -83,6 +112,9 @@ impl Default for VrpnConfig {
             use_udp: true,
             log: Arc::new(|line: &str| eprintln!("hiball vrpn: {line}")),
             measure_latency: false,
+            max_clients: 128,
+            max_handshakes: 16,
+            callbacks_per_s: 20.0,
         }
     }
 }
@@ -97,6 +129,9 @@ impl std::fmt::Debug for VrpnConfig {
             .field("velocity_quat_dt_s", &self.velocity_quat_dt_s)
             .field("use_udp", &self.use_udp)
             .field("measure_latency", &self.measure_latency)
+            .field("max_clients", &self.max_clients)
+            .field("max_handshakes", &self.max_handshakes)
+            .field("callbacks_per_s", &self.callbacks_per_s)
             .finish()
     }
 }
@@ -144,6 +179,13 @@ pub struct ServerStats {
     pub reports_dropped: u64,
     /// UDP datagrams that were not a valid connection request (ignored).
     pub bad_requests: u64,
+    /// TCP connections closed at once because [`VrpnConfig::max_clients`] were open, or
+    /// closed unhandshaken to make room ([`VrpnConfig::max_handshakes`]).
+    pub clients_refused: u64,
+    /// Valid UDP connection requests not called back: naming a host other than the
+    /// datagram's source, over [`VrpnConfig::callbacks_per_s`], or with
+    /// [`MAX_CALLBACKS_IN_FLIGHT`] connects running.
+    pub callbacks_refused: u64,
 }
 
 /// Counters of one connected client.
@@ -184,6 +226,8 @@ struct Client {
     queue: Mutex<Queue>,
     wake: Condvar,
     closed: AtomicBool,
+    /// The peer's valid cookie arrived: only then does it get descriptions and reports.
+    ready: AtomicBool,
     udp_target: Mutex<Option<SocketAddrV4>>,
     reports_sent: AtomicU64,
     reports_dropped: AtomicU64,
@@ -202,8 +246,44 @@ struct Shared {
     reports_published: AtomicU64,
     reports_dropped: AtomicU64,
     bad_requests: AtomicU64,
+    clients_refused: AtomicU64,
+    callbacks_refused: AtomicU64,
+    callbacks_in_flight: std::sync::atomic::AtomicUsize,
     /// Arrival-to-socket latencies, nanoseconds (when `config.measure_latency`).
     latency_ns: Mutex<Vec<u64>>,
+    /// Coalesced log lines by kind.
+    log_limit: RateLog,
+}
+
+/// Log lines of a kind at most once per [`LOG_INTERVAL`]; those held back are counted and the
+/// count is told with the next line of that kind.
+#[derive(Default)]
+pub(crate) struct RateLog {
+    kinds: Mutex<std::collections::HashMap<&'static str, (Instant, u64)>>,
+}
+
+impl RateLog {
+    /// The line to write now for `kind` (with the count held back since the last one), or
+    /// `None` if one of that kind was written within [`LOG_INTERVAL`].
+    pub(crate) fn admit(&self, kind: &'static str, line: &str) -> Option<String> {
+        let now = Instant::now();
+        let mut kinds = lock(&self.kinds);
+        match kinds.get_mut(kind) {
+            Some((last, held)) if now.duration_since(*last) < LOG_INTERVAL => {
+                *held += 1;
+                None
+            }
+            Some((last, held)) => {
+                let n = std::mem::take(held);
+                *last = now;
+                Some(if n > 0 { format!("{line} ({n} more like this in the last {} s, not logged)", LOG_INTERVAL.as_secs()) } else { line.to_string() })
+            }
+            None => {
+                kinds.insert(kind, (now, 0));
+                Some(line.to_string())
+            }
+        }
+    }
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -214,6 +294,12 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 impl Shared {
     fn log(&self, line: &str) {
         (self.config.log)(line);
+    }
+    /// Log `line`, coalesced with others of `kind` (see [`RateLog`]).
+    fn log_limited(&self, kind: &'static str, line: &str) {
+        if let Some(l) = self.log_limit.admit(kind, line) {
+            self.log(&l);
+        }
     }
     fn spawn(self: &Arc<Self>, name: &str, f: impl FnOnce() + Send + 'static) {
         let mut threads = lock(&self.threads);
@@ -273,6 +359,12 @@ impl VrpnServer {
         if config.queue_capacity == 0 {
             return Err(Error::invalid("queue_capacity", "must be at least 1"));
         }
+        if config.max_clients == 0 || config.max_handshakes == 0 {
+            return Err(Error::invalid("max_clients", "max_clients and max_handshakes must be at least 1"));
+        }
+        if !(config.callbacks_per_s > 0.0 && config.callbacks_per_s.is_finite()) {
+            return Err(Error::invalid("callbacks_per_s", format!("{} is not a positive rate", config.callbacks_per_s)));
+        }
         for (what, v) in [
             ("stall_timeout_s", config.stall_timeout_s),
             ("handshake_timeout_s", config.handshake_timeout_s),
@@ -314,7 +406,11 @@ impl VrpnServer {
             reports_published: AtomicU64::new(0),
             reports_dropped: AtomicU64::new(0),
             bad_requests: AtomicU64::new(0),
+            clients_refused: AtomicU64::new(0),
+            callbacks_refused: AtomicU64::new(0),
+            callbacks_in_flight: std::sync::atomic::AtomicUsize::new(0),
             latency_ns: Mutex::new(Vec::new()),
+            log_limit: RateLog::default(),
         });
         let s = shared.clone();
         shared.spawn("vrpn-accept", move || accept_loop(&s, listener));
@@ -367,6 +463,9 @@ impl VrpnServer {
         self.shared.reports_published.fetch_add(1, Ordering::Relaxed);
         let clients = lock(&self.shared.clients);
         for c in clients.iter() {
+            if !c.ready.load(Ordering::Acquire) {
+                continue; // no reports before the peer's cookie
+            }
             let mut q = lock(&c.queue);
             if q.reports.len() >= self.shared.config.queue_capacity {
                 q.reports.pop_front();
@@ -390,6 +489,8 @@ impl VrpnServer {
             reports_published: s.reports_published.load(Ordering::Relaxed),
             reports_dropped: s.reports_dropped.load(Ordering::Relaxed),
             bad_requests: s.bad_requests.load(Ordering::Relaxed),
+            clients_refused: s.clients_refused.load(Ordering::Relaxed),
+            callbacks_refused: s.callbacks_refused.load(Ordering::Relaxed),
         }
     }
 
@@ -496,7 +597,9 @@ fn accept_loop(shared: &Arc<Shared>, listener: TcpListener) {
 
 fn request_loop(shared: &Arc<Shared>, udp: UdpSocket) {
     let mut buf = [0u8; 1500];
-    let mut logged_bad = false;
+    // Call-back allowance per source address: (tokens, last refill).
+    let mut buckets: std::collections::HashMap<Ipv4Addr, (f64, Instant)> = std::collections::HashMap::new();
+    let rate = shared.config.callbacks_per_s;
     while !shared.stop.load(Ordering::SeqCst) {
         let (n, from) = match udp.recv_from(&mut buf) {
             Ok(x) => x,
@@ -511,11 +614,8 @@ fn request_loop(shared: &Arc<Shared>, udp: UdpSocket) {
             Ok(x) => x,
             Err(e) => {
                 shared.bad_requests.fetch_add(1, Ordering::Relaxed);
-                if !logged_bad {
-                    let text = String::from_utf8_lossy(&buf[..n.min(64)]);
-                    shared.log(&format!("ignoring UDP datagram {text:?} from {from} (logged once, counted after): {e}"));
-                    logged_bad = true;
-                }
+                let text = String::from_utf8_lossy(&buf[..n.min(64)]);
+                shared.log_limited("bad-datagram", &format!("ignoring UDP datagram {text:?} from {from}: {e}"));
                 continue;
             }
         };
@@ -523,23 +623,53 @@ fn request_loop(shared: &Arc<Shared>, udp: UdpSocket) {
             SocketAddr::V4(a) => *a.ip(),
             SocketAddr::V6(_) => continue,
         };
-        // The stock server connects to the host in the text (§3.1); we take a dotted quad or
-        // `localhost`, and fall back to the datagram's source address for anything else.
-        let ip = match host.parse::<Ipv4Addr>() {
-            Ok(ip) => ip,
-            Err(_) if host.eq_ignore_ascii_case("localhost") => Ipv4Addr::LOCALHOST,
-            Err(_) => from_ip,
+        // The stock server connects to the host in the text (§3.1). We connect only to the
+        // datagram's own source address, so that nobody can point us at a third host: a request
+        // naming another address (a dotted quad, or `localhost` from off this machine) is
+        // refused; a host name is not resolved, the source address stands for it.
+        let named = match host.parse::<Ipv4Addr>() {
+            Ok(ip) => Some(ip),
+            Err(_) if host.eq_ignore_ascii_case("localhost") => Some(Ipv4Addr::LOCALHOST),
+            Err(_) => None,
         };
-        let target = SocketAddrV4::new(ip, port);
-        if !lock(&shared.requests).insert(target) {
-            continue; // already connected or connecting: the client re-sends until called back
+        if let Some(ip) = named {
+            let same = ip == from_ip || (ip.is_loopback() && from_ip.is_loopback());
+            if !same {
+                shared.callbacks_refused.fetch_add(1, Ordering::Relaxed);
+                shared.log_limited("foreign-callback", &format!("refusing UDP connection request from {from} that names another host, {host}:{port} (call-backs go only to the requester)"));
+                continue;
+            }
         }
+        let target = SocketAddrV4::new(from_ip, port);
+        {
+            let requests = lock(&shared.requests);
+            if requests.contains(&target) {
+                continue; // already connected or connecting: the client re-sends until called back
+            }
+        }
+        // Rate: a token bucket per source address (burst of two seconds' worth).
+        let now = Instant::now();
+        if buckets.len() > 4096 {
+            buckets.retain(|_, (_, t)| now.duration_since(*t).as_secs_f64() * rate < 2.0 * rate);
+        }
+        let (tokens, last) = buckets.entry(from_ip).or_insert((2.0 * rate, now));
+        *tokens = (*tokens + now.duration_since(*last).as_secs_f64() * rate).min(2.0 * rate);
+        *last = now;
+        let in_flight = shared.callbacks_in_flight.load(Ordering::SeqCst);
+        if *tokens < 1.0 || in_flight >= MAX_CALLBACKS_IN_FLIGHT {
+            shared.callbacks_refused.fetch_add(1, Ordering::Relaxed);
+            shared.log_limited("callback-rate", &format!("not calling back {target} (UDP request from {from}): over {rate} call-backs a second from that address or {MAX_CALLBACKS_IN_FLIGHT} under way"));
+            continue;
+        }
+        *tokens -= 1.0;
+        if !lock(&shared.requests).insert(target) {
+            continue;
+        }
+        shared.callbacks_in_flight.fetch_add(1, Ordering::SeqCst);
         let s = shared.clone();
         shared.spawn("vrpn-callback", move || {
-            let mut result = TcpStream::connect_timeout(&target.into(), Duration::from_secs(1));
-            if result.is_err() && from_ip != ip {
-                result = TcpStream::connect_timeout(&SocketAddrV4::new(from_ip, port).into(), Duration::from_secs(1));
-            }
+            let result = TcpStream::connect_timeout(&target.into(), Duration::from_secs(1));
+            s.callbacks_in_flight.fetch_sub(1, Ordering::SeqCst);
             match result {
                 Ok(stream) if !s.stop.load(Ordering::SeqCst) => {
                     let peer = stream.peer_addr().unwrap_or(target.into());
@@ -550,7 +680,7 @@ fn request_loop(shared: &Arc<Shared>, udp: UdpSocket) {
                 }
                 Err(e) => {
                     lock(&s.requests).remove(&target);
-                    s.log(&format!("could not connect back to {target} (UDP request from {from}): {e}"));
+                    s.log_limited("callback-failed", &format!("could not connect back to {target} (UDP request from {from}): {e}"));
                 }
             }
         });
@@ -599,6 +729,7 @@ fn start_client(shared: &Arc<Shared>, stream: TcpStream, peer: SocketAddr, mode:
         }),
         wake: Condvar::new(),
         closed: AtomicBool::new(false),
+        ready: AtomicBool::new(false),
         udp_target: Mutex::new(None),
         reports_sent: AtomicU64::new(0),
         reports_dropped: AtomicU64::new(0),
@@ -607,6 +738,26 @@ fn start_client(shared: &Arc<Shared>, stream: TcpStream, peer: SocketAddr, mode:
         let mut clients = lock(&shared.clients);
         if shared.stop.load(Ordering::SeqCst) {
             return;
+        }
+        let refuse = |why: String| {
+            shared.clients_refused.fetch_add(1, Ordering::Relaxed);
+            shared.log_limited("refused", &why);
+        };
+        if clients.len() >= shared.config.max_clients {
+            drop(clients);
+            refuse(format!("refusing connection from {peer}: {} clients connected, the most allowed", shared.config.max_clients));
+            client.close();
+            if let Some(k) = request_key {
+                lock(&shared.requests).remove(&k);
+            }
+            return;
+        }
+        // Make room among the connections that have not sent their cookie: close the oldest.
+        let waiting: Vec<&Arc<Client>> = clients.iter().filter(|c| !c.ready.load(Ordering::Acquire) && !c.is_closed()).collect();
+        if waiting.len() >= shared.config.max_handshakes {
+            let oldest = waiting[0];
+            refuse(format!("closing {} (no VRPN cookie yet) to make room: {} connections waiting for their cookie, the most allowed", oldest.peer, shared.config.max_handshakes));
+            oldest.close();
         }
         clients.push(client.clone());
     }
@@ -683,6 +834,17 @@ fn write_loop(shared: &Shared, c: &Client, mut stream: TcpStream) -> std::result
     let bug = |e: Error| WriteEnd::Drop(e.to_string());
     let cookie = wire::cookie(0).map_err(bug)?;
     stream.write_all(&cookie).map_err(io)?;
+    // Nothing more until the peer's valid cookie (§8): a peer that never sends one costs us
+    // the 24 bytes of ours.
+    {
+        let mut q = lock(&c.queue);
+        while !c.ready.load(Ordering::Acquire) && !c.is_closed() {
+            q = c.wake.wait_timeout(q, POLL).map(|(g, _)| g).unwrap_or_else(|e| e.into_inner().0);
+        }
+        if c.is_closed() {
+            return Ok(());
+        }
+    }
     let mut tcp = descriptions(&shared.config.device).map_err(bug)?;
     let mut tcp_seq = 0u32;
     let mut udp_seq = 0u32;
@@ -799,6 +961,11 @@ fn read_loop(shared: &Shared, c: &Client, mut stream: TcpStream) -> std::result:
             }
             wire::parse_cookie(&buf[..wire::COOKIE_LEN]).map_err(|e| e.to_string())?;
             have_cookie = true;
+            {
+                let _q = lock(&c.queue);
+                c.ready.store(true, Ordering::Release);
+            }
+            c.wake.notify_all();
             at = wire::COOKIE_LEN;
         }
         while let Some((m, used)) = wire::next_message(&buf[at..]).map_err(|e| e.to_string())? {
@@ -826,8 +993,14 @@ fn handle_message(c: &Client, m: &wire::Message<'_>, ping_type: &mut Option<i32>
         wire::UDP_DESCRIPTION => {
             let target = wire::parse_udp_description(h, m.payload)?;
             // Only default-mode connections send one (§7.3); honour it only there.
+            // Reports go by UDP only to the connection's own peer address, whatever address
+            // the description names, so that no one can aim our reports at a third host.
             if c.mode == ClientMode::UdpRequest {
-                *lock(&c.udp_target) = Some(SocketAddrV4::new(target.0, target.1));
+                let ip = match c.peer {
+                    SocketAddr::V4(a) => *a.ip(),
+                    SocketAddr::V6(_) => return Ok(()),
+                };
+                *lock(&c.udp_target) = Some(SocketAddrV4::new(ip, target.1));
             }
         }
         t if Some(t) == *ping_type => {
