@@ -289,7 +289,7 @@ fn latency_is_stamped_per_report_and_client_only_when_asked() {
             readers.push(s);
         }
         let deadline = Instant::now() + Duration::from_secs(10);
-        while server.stats().clients < 2 {
+        while server.clients().iter().filter(|c| c.handshaken).count() < 2 {
             assert!(Instant::now() < deadline);
             std::thread::sleep(Duration::from_millis(5));
         }

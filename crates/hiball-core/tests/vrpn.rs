@@ -1070,3 +1070,81 @@ fn the_stock_client_dribbled_one_byte_at_a_time_is_served() {
     c.poll_until("a pong", |c| c.pongs >= 1);
     assert_eq!(server.stats().clients_dropped, 0, "{:?}", log.lock().unwrap());
 }
+
+/// Idle connections must cost nothing but our cookie: no descriptions and no reports go to a
+/// peer before its valid cookie (they used to stream reports to it until the handshake timeout).
+#[test]
+fn no_reports_to_a_peer_before_its_cookie() {
+    let (server, _log) = server_with_log(VrpnConfig::default());
+    let mut idle = TcpStream::connect(("127.0.0.1", server.port())).unwrap();
+    wait_for("the idle connection", || server.stats().clients == 1);
+    for k in 0..500 {
+        server.publish(&report(0, k)).unwrap();
+    }
+    idle.set_read_timeout(Some(Duration::from_millis(300))).unwrap();
+    let mut got = Vec::new();
+    let mut chunk = [0u8; 65536];
+    while let Ok(n) = idle.read(&mut chunk) {
+        if n == 0 {
+            break;
+        }
+        got.extend_from_slice(&chunk[..n]);
+    }
+    assert_eq!(got.len(), wire::COOKIE_LEN, "only our cookie before the peer's: got {} bytes", got.len());
+    // After its cookie it is served as any client.
+    let mut c = TestClient::tcp_mode(server.port());
+    publish_until_received(&server, &mut [&mut c], &report(0, 1000));
+}
+
+/// Many idle connections are bounded (connection and handshake caps) and cannot lock a real
+/// client out: the oldest handshaking ones are closed to make room.
+#[test]
+fn idle_connections_are_bounded_and_cannot_lock_out_clients() {
+    let (server, _log) = server_with_log(VrpnConfig::default());
+    let idle: Vec<TcpStream> = (0..300).map(|_| TcpStream::connect(("127.0.0.1", server.port())).unwrap()).collect();
+    std::thread::sleep(Duration::from_millis(300));
+    let d = VrpnConfig::default();
+    assert!(server.stats().clients <= d.max_handshakes, "{} connections held for 300 idle peers", server.stats().clients);
+    let mut c = TestClient::tcp_mode(server.port());
+    publish_until_received(&server, &mut [&mut c], &report(0, 7));
+    drop(idle);
+}
+
+/// The UDP call-back is no reflector: a datagram naming another host gets no connection there.
+#[test]
+fn udp_call_back_goes_only_to_the_requesting_address() {
+    let (server, log) = server_with_log(VrpnConfig::default());
+    // A listener on another loopback address stands for a third host.
+    let victim = TcpListener::bind("127.0.0.2:0").unwrap();
+    victim.set_nonblocking(true).unwrap();
+    let vport = victim.local_addr().unwrap().port();
+    let udp = UdpSocket::bind("127.0.0.1:0").unwrap();
+    for _ in 0..5 {
+        udp.send_to(&wire::encode_connection_request(Ipv4Addr::new(127, 0, 0, 2), vport), ("127.0.0.1", server.port())).unwrap();
+    }
+    let deadline = Instant::now() + Duration::from_millis(1500);
+    while Instant::now() < deadline {
+        assert!(victim.accept().is_err(), "the server connected to a host the datagram named");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let lines = log.lock().unwrap().clone();
+    assert!(lines.iter().any(|l| l.contains("another host")), "{lines:?}");
+    assert!(lines.len() <= 2, "coalesced: {lines:?}");
+}
+
+/// A flood of call-back requests aimed at closed ports: rate-limited, and a handful of log
+/// lines, not one per datagram.
+#[test]
+fn udp_requests_are_rate_limited_and_logged_coalesced() {
+    let (server, log) = server_with_log(VrpnConfig::default());
+    let udp = UdpSocket::bind("127.0.0.1:0").unwrap();
+    // Closed ports: bound and dropped listeners.
+    let ports: Vec<u16> = (0..500).map(|_| TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()).collect();
+    for p in &ports {
+        udp.send_to(&wire::encode_connection_request(Ipv4Addr::LOCALHOST, *p), ("127.0.0.1", server.port())).unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    let lines = log.lock().unwrap().clone();
+    assert!(lines.len() <= 4, "{} log lines for 500 datagrams: {:?}", lines.len(), &lines[..lines.len().min(5)]);
+    assert!(server.stats().clients == 0);
+}

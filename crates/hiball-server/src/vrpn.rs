@@ -16,8 +16,8 @@
 //! [`VrpnConfig::max_handshakes`] that have not sent their cookie yet — a new connection
 //! beyond that closes the oldest of them, so idle connections cannot lock real clients out;
 //! a peer gets our descriptions and reports only after its valid cookie. A UDP connection
-//! request is answered only by connecting to the datagram's own source address (a request
-//! naming another host is refused), at most [`VrpnConfig::callbacks_per_s`] per source
+//! request is answered only by connecting to the datagram's own source address (another
+//! address in its text is ignored), at most [`VrpnConfig::callbacks_per_s`] per source
 //! address, and UDP reports go only to the TCP peer's own address. Repeated log lines (refused
 //! connections, junk datagrams, failed call-backs) are coalesced: at most one line per kind per
 //! [`LOG_INTERVAL`], with the count of those held back.
@@ -182,8 +182,8 @@ pub struct ServerStats {
     /// TCP connections closed at once because [`VrpnConfig::max_clients`] were open, or
     /// closed unhandshaken to make room ([`VrpnConfig::max_handshakes`]).
     pub clients_refused: u64,
-    /// Valid UDP connection requests not called back: naming a host other than the
-    /// datagram's source, over [`VrpnConfig::callbacks_per_s`], or with
+    /// Valid UDP connection requests not called back: over [`VrpnConfig::callbacks_per_s`]
+    /// from their source address, or with
     /// [`MAX_CALLBACKS_IN_FLIGHT`] connects running.
     pub callbacks_refused: u64,
 }
@@ -203,6 +203,8 @@ pub struct ClientStats {
     pub reports_dropped: u64,
     /// Where its reports go by UDP, if it announced a port (§7.3).
     pub udp_target: Option<SocketAddrV4>,
+    /// Its valid cookie arrived: it is sent reports (none before).
+    pub handshaken: bool,
 }
 
 /// One encoded report and, when latency is measured, its measurement's arrival.
@@ -505,6 +507,7 @@ impl VrpnServer {
                 reports_sent: c.reports_sent.load(Ordering::Relaxed),
                 reports_dropped: c.reports_dropped.load(Ordering::Relaxed),
                 udp_target: *lock(&c.udp_target),
+                handshaken: c.ready.load(Ordering::Acquire),
             })
             .collect()
     }
@@ -624,21 +627,16 @@ fn request_loop(shared: &Arc<Shared>, udp: UdpSocket) {
             SocketAddr::V6(_) => continue,
         };
         // The stock server connects to the host in the text (§3.1). We connect only to the
-        // datagram's own source address, so that nobody can point us at a third host: a request
-        // naming another address (a dotted quad, or `localhost` from off this machine) is
-        // refused; a host name is not resolved, the source address stands for it.
+        // datagram's own source address, so that nobody can point us at a third host: an
+        // address in the text that differs is ignored (and logged); a stock client's listener
+        // takes any address, so it is reached at its source address all the same.
         let named = match host.parse::<Ipv4Addr>() {
             Ok(ip) => Some(ip),
             Err(_) if host.eq_ignore_ascii_case("localhost") => Some(Ipv4Addr::LOCALHOST),
             Err(_) => None,
         };
-        if let Some(ip) = named {
-            let same = ip == from_ip || (ip.is_loopback() && from_ip.is_loopback());
-            if !same {
-                shared.callbacks_refused.fetch_add(1, Ordering::Relaxed);
-                shared.log_limited("foreign-callback", &format!("refusing UDP connection request from {from} that names another host, {host}:{port} (call-backs go only to the requester)"));
-                continue;
-            }
+        if named.is_some_and(|ip| ip != from_ip) {
+            shared.log_limited("foreign-callback", &format!("UDP connection request from {from} names another host, {host}:{port}: calling back {from_ip}:{port}, the requester, instead"));
         }
         let target = SocketAddrV4::new(from_ip, port);
         {
