@@ -239,7 +239,7 @@ TYPES: dict[str, str] = {
     "VrpnServer.shutdown": "(self) -> None",
     "VrpnServer.stats": "(self) -> VrpnStats",
     # --- WebServer
-    "WebServer.__init__": "(self, host: str | None = ..., port: int | None = ...) -> None",
+    "WebServer.__init__": "(self, host: str | None = ..., port: int | None = ..., allow_origin: Sequence[str] | None = ...) -> None",
     "WebServer.port": "int",
     "WebServer.shutdown": "(self) -> None",
     "WebServer.stats": "(self) -> WebStats",

@@ -41,7 +41,8 @@ class WsClient:
         head, self.buf = self.buf.split(b"\r\n\r\n", 1)
         self.head = head.decode()
         expected = base64.b64encode(hashlib.sha1((key + GUID).encode()).digest()).decode()
-        if not self.head.startswith("HTTP/1.1 101") or f"Sec-WebSocket-Accept: {expected}" not in self.head:
+        # Header names are case-insensitive (RFC 9110 §5.1).
+        if not self.head.startswith("HTTP/1.1 101") or f"sec-websocket-accept: {expected.lower()}" not in self.head.lower():
             raise ConnectionError(f"bad handshake response: {self.head!r}")
 
     def _need(self, n: int) -> bytes:

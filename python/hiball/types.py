@@ -552,6 +552,8 @@ class VrpnStats(TypedDict):
     reports_published: int
     reports_dropped: int
     bad_requests: int
+    clients_refused: int
+    callbacks_refused: int
 
 
 class WebStats(TypedDict):
@@ -564,6 +566,8 @@ class WebStats(TypedDict):
     ws_clients_dropped: int
     messages_broadcast: int
     messages_sent: int
+    refused_origin: int
+    pending_closed: int
 
 
 class RecordSummary(TypedDict):

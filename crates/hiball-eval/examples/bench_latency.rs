@@ -1,6 +1,6 @@
 //! Latency of the real-time server: from a measurement's arrival at the host
 //! (the moment `Hardware::measure` returns) to its estimate's bytes being written to each VRPN
-//! client's socket, on loopback with 1, 4 and 16 real TCP clients reading in threads. The paper
+//! client's socket, on loopback with 1, 4, 16 and 100 real TCP clients reading in threads. The paper
 //! (§6.1) reports under 1 ms.
 //!
 //! The simulated lab computes a measurement instantly, so here it is paced like hardware: its
@@ -11,7 +11,7 @@
 //! (and of recording, with `--record FILE.mcap`, which records as `hiball serve --record` does).
 //!
 //! ```sh
-//! cargo run --release -p hiball-eval --example bench_latency -- [--clients 1,4,16] [--duration 3] [--record FILE.mcap] [--json]
+//! cargo run --release -p hiball-eval --example bench_latency -- [--clients 1,4,16,100] [--duration 3] [--record FILE.mcap] [--json]
 //! ```
 
 use std::io::{Read, Write};
@@ -107,7 +107,7 @@ fn run(n_clients: usize, duration_s: f64, record: Option<&str>) -> hiball::Resul
     let received = Arc::new(AtomicU64::new(0));
     let handles: Vec<_> = (0..n_clients).map(|_| client(server.port(), received.clone())).collect();
     let deadline = Instant::now() + Duration::from_secs(10);
-    while server.stats().clients < n_clients {
+    while server.clients().iter().filter(|c| c.handshaken).count() < n_clients {
         if Instant::now() > deadline {
             return Err(hiball::Error::invalid("clients", "did not all connect"));
         }
@@ -187,7 +187,7 @@ fn run(n_clients: usize, duration_s: f64, record: Option<&str>) -> hiball::Resul
 }
 
 fn main() {
-    let mut clients = vec![1usize, 4, 16];
+    let mut clients = vec![1usize, 4, 16, 100];
     let mut duration_s = 3.0;
     let mut json = false;
     let mut record: Option<String> = None;

@@ -17,7 +17,7 @@ use hiball::cib::{CibHost, HostConfig, TcpConnector};
 use hiball::device::Hardware;
 use hiball::record::{EstimateRecord, RecordSummary, Recorder, RecorderOptions, Recording, ReplayDevice};
 use hiball::sensor::SensorParams;
-use hiball::server::{EstimateSink, FeedConfig, RecorderSink, ViewerFeed, VrpnConfig, VrpnServer, VrpnSink, WebServer};
+use hiball::server::{EstimateSink, FeedConfig, RecorderSink, ViewerFeed, VrpnConfig, VrpnServer, VrpnSink, WebConfig, WebServer};
 use hiball::session::{self, SessionOptions, SessionSummary, Step};
 use hiball::sim;
 use hiball::sim::RunOptions;
@@ -70,6 +70,8 @@ impl PyVrpnServer {
         d.set_item("reports_published", s.reports_published)?;
         d.set_item("reports_dropped", s.reports_dropped)?;
         d.set_item("bad_requests", s.bad_requests)?;
+        d.set_item("clients_refused", s.clients_refused)?;
+        d.set_item("callbacks_refused", s.callbacks_refused)?;
         Ok(d)
     }
 
@@ -84,8 +86,10 @@ fn parse_host(host: &str, what: &str) -> PyResult<Ipv4Addr> {
 }
 
 /// The live viewer's server: HTTP (the page, compiled in) and its WebSocket feed at ``/ws`` on
-/// one port. ``WebServer(host=None, port=None)``, each left out taken from the server's defaults
-/// (127.0.0.1, 8080); port 0 picks a free one (read it back from ``port``). Pass it to ``serve_simulation(..., web=...)``.
+/// one port. ``WebServer(host=None, port=None, allow_origin=None)``, each left out taken from the
+/// server's defaults (127.0.0.1, 8080); port 0 picks a free one (read it back from ``port``).
+/// ``allow_origin``: origins (``http://host:port``) besides the viewer's own whose pages may read
+/// the feed; other browsers' origins get 403. Pass it to ``serve_simulation(..., web=...)``.
 #[pyclass(name = "WebServer", module = "hiball._hiball")]
 pub struct PyWebServer {
     inner: Option<WebServer>,
@@ -100,12 +104,13 @@ impl PyWebServer {
 #[pymethods]
 impl PyWebServer {
     #[new]
-    #[pyo3(signature = (host=None, port=None))]
-    fn new(host: Option<&str>, port: Option<u16>) -> PyResult<Self> {
+    #[pyo3(signature = (host=None, port=None, allow_origin=None))]
+    fn new(host: Option<&str>, port: Option<u16>, allow_origin: Option<Vec<String>>) -> PyResult<Self> {
         let d = ServerOptions::default();
         let addr = parse_host(host.unwrap_or(&d.host), "the viewer binds IPv4")?;
         let port = port.unwrap_or(d.http_port);
-        Ok(PyWebServer { inner: Some(py_result(WebServer::bind(addr, port))?) })
+        let config = WebConfig { allowed_origins: allow_origin.unwrap_or_default(), ..WebConfig::default() };
+        Ok(PyWebServer { inner: Some(py_result(WebServer::bind_with(addr, port, config))?) })
     }
 
     /// The port the server listens on.
@@ -133,6 +138,8 @@ impl PyWebServer {
         d.set_item("ws_clients_dropped", s.ws_clients_dropped)?;
         d.set_item("messages_broadcast", s.messages_broadcast)?;
         d.set_item("messages_sent", s.messages_sent)?;
+        d.set_item("refused_origin", s.refused_origin)?;
+        d.set_item("pending_closed", s.pending_closed)?;
         Ok(d)
     }
 

@@ -535,6 +535,9 @@ async fn serve_connection(shared: Arc<Shared>, app: Router, stream: tokio::net::
         .timer(hyper_util::rt::TokioTimer::new())
         .header_read_timeout(timeout)
         .max_buf_size(MAX_REQUEST_BUF)
+        // One request per connection (as browsers cope with): an answered connection cannot
+        // idle on, uncounted, in keep-alive.
+        .keep_alive(false)
         .serve_connection(hyper_util::rt::TokioIo::new(stream), service)
         .with_upgrades();
     tokio::pin!(http);

@@ -185,6 +185,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--vrpn-port", type=port_int, default=d["vrpn_port"], metavar="PORT", help=f"VRPN TCP and UDP port (default: {d['vrpn_port']}; 0 picks a free one, printed at start-up)")
     p.add_argument("--http-port", type=port_int, default=d["http_port"], metavar="PORT", help=f"the live viewer's HTTP/WebSocket port (default: {d['http_port']}; 0 picks a free one, printed at start-up)")
     p.add_argument("--no-viewer", dest="viewer", action="store_false", help="serve VRPN only, no HTTP port")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="ORIGIN", help="let pages from ORIGIN (http://host:port) read the viewer's feed, besides the viewer's own page (repeatable; other sites' pages are refused with 403)")
     p.add_argument("--display-rate", type=positive_float, default=d["display_rate_hz"], metavar="HZ", help=f"viewer pose messages per ball per second (default: {d['display_rate_hz']:g})")
     p.add_argument("--start-from-truth", action="store_true", help="with the simulated lab: start each tracker from the simulator's true pose (plus a small error) instead of acquiring it from nothing (§5.5), the privileged start for studies (a recording of it can be replayed with another tuning)")
     p.add_argument("--vrpn-device", default=d["vrpn_device"], metavar="NAME", help=f"VRPN device name (default: {d['vrpn_device']})")
@@ -298,7 +299,7 @@ def _run(args: argparse.Namespace) -> int:
     server = VrpnServer(args.host, args.vrpn_port, args.vrpn_device)
     web = None
     try:
-        web = WebServer(args.host, args.http_port) if args.viewer else None
+        web = WebServer(args.host, args.http_port, args.allow_origin) if args.viewer else None
         port = server.port
         if args.device != "sim":
             summary = _serve_device(args, server, web)
