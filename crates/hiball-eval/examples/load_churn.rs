@@ -4,7 +4,7 @@
 //! so that its threads and memory are not counted as the server's) makes 100 VRPN clients
 //! connect and leave at random, holds 100 idle TCP connections (re-opening those the server
 //! closes), and sends garbage on TCP and junk and call-back-flood datagrams on UDP. Every
-//! window it prints the estimate rate, the tracking loop's lag behind the wall clock (p99),
+//! wall-clock window it prints the estimate rate, the tracking loop's lag behind the wall clock (p99),
 //! the latency from a measurement's arrival to its bytes on the clients' sockets (p99), the
 //! server process's threads and resident memory. Loopback only; every loop ends by itself.
 //!
@@ -142,7 +142,8 @@ fn serve(duration_s: f64, window_s: f64, load: bool, label: &str) -> hiball::Res
         let e = tracker.step(&mut tap)?;
         let Some(&(_, arrived, _)) = tap.last() else { continue };
         let due = wall0 + Duration::from_secs_f64((lab.now_s() - t0_s).max(0.0));
-        w.lag_s.push(arrived.saturating_duration_since(due).as_secs_f64());
+        w.lag_s.push(Instant::now().saturating_duration_since(due).as_secs_f64());
+        let _ = arrived;
         if let (true, Some(f)) = (e.locked, tracker.filter(e.ball as usize)) {
             let q = e.world_from_ball.rotation;
             let wv = q * f.angular_velocity_rad_per_s();
@@ -161,7 +162,9 @@ fn serve(duration_s: f64, window_s: f64, load: bool, label: &str) -> hiball::Res
             )?;
             w.estimates += 1;
         }
-        let t = lab.now_s() - t0_s;
+        // Windows of wall-clock time: the rate is estimates per wall second (a loop that falls
+        // behind makes fewer), the lag how far the loop is behind the wall clock.
+        let t = wall0.elapsed().as_secs_f64();
         if t >= next_window {
             let mut lat = server.take_latency_samples_s();
             lat.sort_by(f64::total_cmp);
@@ -172,7 +175,7 @@ fn serve(duration_s: f64, window_s: f64, load: bool, label: &str) -> hiball::Res
             println!(
                 "{label}: {:>6.0} {:>10.0} {:>12.3} {:>14.3} {:>8} {:>9.1}",
                 t,
-                w.estimates as f64 / window_s,
+                w.estimates as f64 / (t - (next_window - window_s)),
                 1e3 * percentile(&w.lag_s, 99.0),
                 1e3 * percentile(&lat, 99.0),
                 threads,
