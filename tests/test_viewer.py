@@ -131,3 +131,20 @@ def test_viewer_draws_the_poses_the_server_sends(tmp_path):
     assert summary["stopped"] is True and summary["published"] > 1000
     assert summary["web"]["ws_clients_total"] >= 2 and summary["web"]["ws_clients_dropped"] == 0
     assert rec.counts.get("hello") == 1 and rec.counts.get("pose", 0) > 100
+
+
+def test_serve_refuses_foreign_origins_unless_allowed() -> None:
+    """A page of another site must not read the feed (cross-site WebSocket hijacking): refused
+    with 403 unless named with --allow-origin; the viewer's own origin and non-browser clients
+    (no Origin) are served."""
+    proc, _, http_port, _ = start_serve("--duration", "30", "--vrpn-port", "0", "--http-port", "0", "--allow-origin", "http://dash.lab:3000", "--json")
+    try:
+        with pytest.raises(ConnectionError, match="403"):
+            WsClient("127.0.0.1", http_port, origin="http://evil.example")
+        for origin in (None, f"http://127.0.0.1:{http_port}", "http://dash.lab:3000"):
+            c = WsClient("127.0.0.1", http_port, origin=origin)
+            assert c.message() is not None, origin
+            c.close()
+    finally:
+        summary = stop_serve(proc)
+    assert summary["web"]["refused_origin"] == 1

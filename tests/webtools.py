@@ -23,13 +23,15 @@ GUID = "258EAFA5-E914-47DA-95CA-C5AB0DC85B11"
 class WsClient:
     """Connects to ``ws://host:port/ws``, checks the handshake, reads text messages."""
 
-    def __init__(self, host: str, port: int, path: str = "/ws", timeout: float = 10.0) -> None:
+    def __init__(self, host: str, port: int, path: str = "/ws", timeout: float = 10.0, origin: str | None = None) -> None:
         self.sock = socket.create_connection((host, port), timeout=timeout)
         key = base64.b64encode(os.urandom(16)).decode()
         self.sock.sendall(
             (
                 f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-                f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
+                f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                + (f"Origin: {origin}\r\n" if origin is not None else "")
+                + "\r\n"
             ).encode()
         )
         self.buf = b""
