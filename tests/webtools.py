@@ -23,13 +23,15 @@ GUID = "258EAFA5-E914-47DA-95CA-C5AB0DC85B11"
 class WsClient:
     """Connects to ``ws://host:port/ws``, checks the handshake, reads text messages."""
 
-    def __init__(self, host: str, port: int, path: str = "/ws", timeout: float = 10.0) -> None:
+    def __init__(self, host: str, port: int, path: str = "/ws", timeout: float = 10.0, origin: str | None = None) -> None:
         self.sock = socket.create_connection((host, port), timeout=timeout)
         key = base64.b64encode(os.urandom(16)).decode()
         self.sock.sendall(
             (
                 f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-                f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
+                f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                + (f"Origin: {origin}\r\n" if origin is not None else "")
+                + "\r\n"
             ).encode()
         )
         self.buf = b""
@@ -41,7 +43,8 @@ class WsClient:
         head, self.buf = self.buf.split(b"\r\n\r\n", 1)
         self.head = head.decode()
         expected = base64.b64encode(hashlib.sha1((key + GUID).encode()).digest()).decode()
-        if not self.head.startswith("HTTP/1.1 101") or f"Sec-WebSocket-Accept: {expected}" not in self.head:
+        # Header names are case-insensitive (RFC 9110 §5.1).
+        if not self.head.startswith("HTTP/1.1 101") or f"sec-websocket-accept: {expected.lower()}" not in self.head.lower():
             raise ConnectionError(f"bad handshake response: {self.head!r}")
 
     def _need(self, n: int) -> bytes:
