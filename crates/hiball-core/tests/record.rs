@@ -125,7 +125,7 @@ fn corrupt_files_give_clear_errors() {
     let mid = full.len() / 2;
     flipped[mid] ^= 0x20;
     let e = Recording::from_bytes(flipped, "bad.mcap", false).unwrap_err().to_string();
-    assert!(e.contains("bad.mcap") && (e.contains("CRC mismatch") || e.contains("byte")), "{e}");
+    assert!(e.contains("bad.mcap") && e.contains("corrupt"), "{e}");
     let e = Recording::from_bytes(b"hello world, not an mcap".to_vec(), "bad.mcap", false).unwrap_err().to_string();
     assert!(e.contains("bad.mcap") && e.contains("not an MCAP file"), "{e}");
     let e = Recording::read("/nonexistent/x.mcap", false).unwrap_err().to_string();

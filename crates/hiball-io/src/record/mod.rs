@@ -1,25 +1,39 @@
-//! Recordings of tracking sessions and their replay, in MCAP
-//! (<https://mcap.dev>; [`mcap`] is our small writer and reader).
+//! Recordings of tracking sessions and their replay, in MCAP (<https://mcap.dev>), written and
+//! read with the [`mcap`] crate: chunked, each chunk compressed with zstd, with a summary
+//! section and indexes at the end.
 //!
-//! A recording holds four channels, each message one JSON object (message encoding `json`)
-//! described by a JSON Schema (schema encoding `jsonschema`, the texts in [`schemas`]):
+//! A recording holds our own channels, with everything replay needs, and the Foxglove channels a
+//! person looks at ([`scene`]):
 //!
-//! | topic | schema | what, when |
+//! | topic | encoding, schema | what, when |
 //! |---|---|---|
-//! | `/hiball/metadata` | `hiball.RunMetadata` | once, first: everything needed to rebuild the tracker as it started — tracker configuration and tuning, sensor parameters, the ceiling (name, source, LED count, a fingerprint of the design positions, and its layout when known), each ball's runtime camera model (3×4 + 25×25, §5.1) and initial pose and covariance, the start time, and what it belongs to (the layout digest, the simulated seed, the units, each ball's unit) |
-//! | `/hiball/measurement` | `hiball.Measurement` | every measurement as the hardware returned it (request, raw counts, centroid, variance, timing, [`hiball_models::device::Measurement`]) with the hardware time the request was made |
-//! | `/hiball/estimate` | `hiball.Estimate` | every estimate after its measurement: pose, velocities, what the step did, lock |
-//! | `/hiball/leds` | `hiball.LedDatabase` | the LED database (autocalibration, §5.4) at the start, every [`RecorderOptions::led_snapshot_every_s`] and at the end |
+//! | `/hiball/metadata` | `json`, JSON Schema `hiball.RunMetadata` | once, first: everything needed to rebuild the tracker as it started — tracker configuration and tuning, sensor parameters, the ceiling (name, source, LED count, a fingerprint of the design positions, and its layout when known), each ball's runtime camera model (3×4 + 25×25, §5.1) and initial pose and covariance, the start time, and what it belongs to (the layout digest, the simulated seed, the units, each ball's unit) |
+//! | `/hiball/measurement` | `protobuf`, `hiball.Measurement` | every measurement as the hardware returned it (request, raw counts, centroid, variance, timing, [`hiball_models::device::Measurement`]) with the hardware time the request was made |
+//! | `/hiball/estimate` | `protobuf`, `hiball.Estimate` | every estimate after its measurement: pose, velocities, what the step did, lock |
+//! | `/hiball/leds` | `json`, JSON Schema `hiball.LedDatabase` | the LED database (autocalibration, §5.4) at the start, every [`RecorderOptions::led_snapshot_every_s`] and at the end |
+//! | `/tf` | `protobuf`, `foxglove.FrameTransform` | each ball's pose, `world` → `ball<N>`, at most every [`RecorderOptions::foxglove_every_s`] |
+//! | `/hiball/ball<N>/pose` | `protobuf`, `foxglove.PoseInFrame` | the same pose in the `world` frame |
+//! | `/hiball/ball<N>/status` | `protobuf`, `hiball.BallStatus` | the ball's position and orientation σ, lock and step kind, to plot |
+//! | `/hiball/led_scene` | `protobuf`, `foxglove.SceneUpdate` | with each LED snapshot: a sphere per LED, green (pinned down by autocalibration) to red (the design's uncertainty) |
+//!
+//! The `hiball.*` protobuf schema is `crates/hiball-io/proto/hiball/recording.proto`; each
+//! protobuf channel's Schema record holds its FileDescriptorSet (Foxglove's for the
+//! `foxglove.*` ones), so any MCAP reader with protobuf support decodes every channel.
 //!
 //! Times: each message's MCAP log and publish time is its hardware time mapped to Unix
-//! nanoseconds (`unix_from_sim_offset_s` in the metadata); the JSON carries the hardware times
-//! in seconds exactly (`serde_json` writes the shortest text that reads back to the same `f64`).
+//! nanoseconds (`unix_from_sim_offset_s` in the metadata); the messages carry the hardware times
+//! in seconds exactly (protobuf doubles, and `serde_json`'s shortest text that reads back to the
+//! same `f64`).
 //!
-//! **Crash safety.** The file is written in place, record after record, and flushed every
-//! [`RecorderOptions::flush_every_messages`] messages; it gets its summary and footer only
-//! from [`Recorder::finish`]. A file whose writer was killed has no footer: reading it is an
-//! error that says so, unless truncated files are allowed, when every complete message before
-//! the cut is there and replay runs on them.
+//! **Older recordings.** Format version 1 (every channel JSON, unchunked) is still read: the
+//! reader decodes each channel by its message encoding.
+//!
+//! **Crash safety.** The file is written in place, chunk after chunk: a chunk is closed,
+//! compressed and flushed every [`RecorderOptions::flush_every_messages`] messages; the file
+//! gets its summary and footer only from [`Recorder::finish`]. A file whose writer was killed
+//! has no footer: reading it is an error that says so, unless truncated files are allowed, when
+//! every message of every complete chunk before the cut is there and replay runs on them.
+//! Every record's length is checked against [`MAX_RECORD_BYTES`] before it is read.
 //!
 //! **Replay** ([`replay`]) rebuilds the tracker from the metadata and feeds it the recorded
 //! measurements through [`Tracker::apply_measurement`] (the path [`Tracker::step`] takes
@@ -30,7 +44,8 @@
 //! makes of the same data, not which LEDs it would have chosen.
 
 pub mod device;
-pub mod mcap;
+pub mod proto;
+pub mod scene;
 pub mod schemas;
 
 pub use device::ReplayDevice;
@@ -39,7 +54,7 @@ pub use device::ReplayDevice;
 pub use hiball_tracking::session::Tap;
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Quaternion, SMatrix, Translation3, UnitQuaternion};
@@ -55,12 +70,23 @@ use hiball_models::sensor::SensorParams;
 use hiball_tracking::tracker::{Estimate, StepKind, Tracker, TrackerConfig};
 use hiball_models::{Error, Result};
 
-use mcap::McapWriter;
+use ::mcap::write::{NoSeek, WriteOptions};
+use prost::Message as _;
 
 /// `format` of the metadata message.
 pub const FORMAT: &str = "hiball-recording";
-/// `version` of the metadata message (and the schemas).
-pub const VERSION: u32 = 1;
+/// `version` of the metadata message (and the schemas): 2, protobuf measurements and
+/// estimates in zstd chunks; 1, every channel JSON (still read).
+pub const VERSION: u32 = 2;
+/// The oldest `version` still read.
+pub const OLDEST_VERSION: u32 = 1;
+/// The largest record (or chunk, compressed or not) a reader accepts, bytes: far above what the
+/// recorder writes (chunks of [`CHUNK_BYTES`], one LED snapshot of a few MB), far below memory.
+pub const MAX_RECORD_BYTES: usize = 256 << 20;
+/// Uncompressed bytes after which the recorder closes a chunk even before its flush count.
+pub const CHUNK_BYTES: u64 = 4 << 20;
+/// zstd level of the chunks: 3, zstd's default (see docs/decisions.md for sizes and speeds).
+pub const ZSTD_LEVEL: u32 = 3;
 /// Topic of the run metadata.
 pub const TOPIC_METADATA: &str = "/hiball/metadata";
 /// Topic of the measurements.
@@ -301,11 +327,32 @@ pub struct RecorderOptions {
     /// Messages between flushes to the file. Default 1,024: chosen, about 0.25 s of a 2 kHz
     /// run (a measurement and an estimate per cycle), so a killed writer loses at most that.
     pub flush_every_messages: u64,
+    /// Hardware seconds between one ball's messages on the Foxglove channels (`/tf`, its pose
+    /// and status). Default 0.01 s (100 Hz): chosen, a viewer shows no more and a plot of σ
+    /// needs no more, while the full-rate estimates (thousands a second) stay on
+    /// `/hiball/estimate`; at 4,000 estimates/s a pose per estimate would double the file.
+    /// `f64::INFINITY`: no Foxglove channels but the LED scene.
+    pub foxglove_every_s: f64,
+    /// How chunks are compressed. Default zstd (see [`ChunkCompression`]).
+    pub compression: ChunkCompression,
+}
+
+/// The compression of a recording's chunks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ChunkCompression {
+    /// zstd at [`ZSTD_LEVEL`]: chosen, the smallest files at a cost the recorder keeps up with
+    /// (docs/decisions.md has the figures).
+    #[default]
+    Zstd,
+    /// LZ4: faster, larger.
+    Lz4,
+    /// None.
+    None,
 }
 
 impl Default for RecorderOptions {
     fn default() -> Self {
-        RecorderOptions { led_snapshot_every_s: 5.0, flush_every_messages: 1024 }
+        RecorderOptions { led_snapshot_every_s: 5.0, flush_every_messages: 1024, foxglove_every_s: 0.01, compression: ChunkCompression::Zstd }
     }
 }
 
@@ -327,25 +374,69 @@ struct Channels {
     measurement: u16,
     estimate: u16,
     leds: u16,
+    tf: u16,
+    led_scene: u16,
+    /// Per ball: (pose, status), made at [`Recorder::begin_session`].
+    balls: Vec<(u16, u16)>,
+    /// Schema ids of `foxglove.PoseInFrame` and `hiball.BallStatus`.
+    pose_schema: u16,
+    status_schema: u16,
+}
+
+/// Counts the bytes written through it (the file's size so far), into a counter the recorder
+/// shares.
+struct Counting<W> {
+    inner: W,
+    bytes: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl<W: Write> Write for Counting<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.bytes.fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+type Mcap<W> = ::mcap::Writer<NoSeek<Counting<W>>>;
+
+fn mcap_err(source: &str, e: ::mcap::McapError) -> Error {
+    match e {
+        ::mcap::McapError::Io(io) => Error::io(source, io),
+        e => Error::invalid(source.to_string(), e.to_string()),
+    }
+}
+
+/// The Foxglove schema of message type `T`, for an MCAP Schema record.
+fn foxglove_schema<T: foxglove::Encode>() -> foxglove::Schema {
+    T::get_schema().expect("every Foxglove message type has a schema")
 }
 
 /// Writes a recording (see the module docs). Create it, [`Recorder::begin`] with the tracker
 /// before its first step, [`Recorder::record_step`] after every step, [`Recorder::finish`].
 pub struct Recorder<W: Write = BufWriter<File>> {
-    mcap: Option<McapWriter<W>>,
+    mcap: Option<Mcap<W>>,
     source: String,
     ch: Channels,
     opts: RecorderOptions,
     offset_s: f64,
     next_snapshot_s: f64,
     /// Periodic snapshots being serialised on a helper thread (the JSON of a 3,000-LED
-    /// database takes milliseconds, which the real-time loop must not wait for).
-    pending: Vec<std::thread::JoinHandle<(f64, String)>>,
+    /// database and its scene take milliseconds, which the real-time loop must not wait for).
+    pending: Vec<std::thread::JoinHandle<(f64, String, Vec<u8>)>>,
+    /// The design's LED σ (the scene's red), from the tracker's configuration.
+    design_sigma_m: f64,
+    decimator: scene::Decimator,
     last_t_s: f64,
     since_flush: u64,
     summary: RecordSummary,
     buf: Vec<u8>,
     finished: Option<W>,
+    /// Bytes written to the file so far.
+    bytes: std::sync::Arc<std::sync::atomic::AtomicU64>,
     /// The simulated lab's seed and the units tracked, for the metadata's identity.
     sim_seed: Option<u64>,
     units: Vec<Option<String>>,
@@ -376,32 +467,79 @@ fn unix_ns(t_s: f64, offset_s: f64) -> u64 {
 impl<W: Write> Recorder<W> {
     /// Start a recording on `out` (`source` names it in errors): header, schemas, channels.
     pub fn new(out: W, source: &str, opts: RecorderOptions) -> Result<Self> {
-        if opts.led_snapshot_every_s.is_nan() || opts.led_snapshot_every_s <= 0.0 || opts.flush_every_messages == 0 {
-            return Err(Error::invalid("recorder options", format!("{opts:?}: the snapshot period and the flush count must be positive")));
+        if opts.led_snapshot_every_s.is_nan() || opts.led_snapshot_every_s <= 0.0 || opts.flush_every_messages == 0 || opts.foxglove_every_s.is_nan() || opts.foxglove_every_s <= 0.0 {
+            return Err(Error::invalid("recorder options", format!("{opts:?}: the snapshot and Foxglove periods and the flush count must be positive")));
         }
-        let io = |e| Error::io(source, e);
-        let mut w = McapWriter::new(out, "", concat!("hiball ", env!("CARGO_PKG_VERSION"))).map_err(io)?;
-        let mut channel = |name: &str, text: &str, topic: &str| -> Result<u16> {
-            let s = w.add_schema(name, "jsonschema", text.as_bytes()).map_err(io)?;
-            w.add_channel(s, topic, "json", &[("hiball_format_version", "1")]).map_err(io)
+        let err = |e| mcap_err(source, e);
+        let options = WriteOptions::new()
+            .profile("")
+            .library(concat!("hiball ", env!("CARGO_PKG_VERSION")))
+            .compression(match opts.compression {
+                ChunkCompression::Zstd => Some(::mcap::Compression::Zstd),
+                ChunkCompression::Lz4 => Some(::mcap::Compression::Lz4),
+                ChunkCompression::None => None,
+            })
+            .compression_level(ZSTD_LEVEL)
+            .chunk_size(Some(CHUNK_BYTES))
+            .disable_seeking(true);
+        let bytes = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let mut w = options.create(NoSeek::new(Counting { inner: out, bytes: bytes.clone() })).map_err(err)?;
+        let version = VERSION.to_string();
+        let meta = std::collections::BTreeMap::from([("hiball_format_version".to_string(), version)]);
+        let json_channel = |w: &mut Mcap<W>, name: &str, text: &str, topic: &str| -> Result<u16> {
+            let s = w.add_schema(name, "jsonschema", text.as_bytes()).map_err(err)?;
+            w.add_channel(s, topic, "json", &meta).map_err(err)
         };
+        let metadata = json_channel(&mut w, "hiball.RunMetadata", schemas::RUN_METADATA, TOPIC_METADATA)?;
+        let leds = json_channel(&mut w, "hiball.LedDatabase", schemas::LED_DATABASE, TOPIC_LEDS)?;
+        let ours = |w: &mut Mcap<W>, name: &str| w.add_schema(name, "protobuf", proto::DESCRIPTOR_SET).map_err(err);
+        let theirs = |w: &mut Mcap<W>, s: foxglove::Schema| w.add_schema(&s.name, &s.encoding, &s.data).map_err(err);
+        let (s_meas, s_est, status_schema) = (ours(&mut w, "hiball.Measurement")?, ours(&mut w, "hiball.Estimate")?, ours(&mut w, "hiball.BallStatus")?);
+        let s_tf = theirs(&mut w, foxglove_schema::<foxglove::messages::FrameTransform>())?;
+        let pose_schema = theirs(&mut w, foxglove_schema::<foxglove::messages::PoseInFrame>())?;
+        let s_scene = theirs(&mut w, foxglove_schema::<foxglove::messages::SceneUpdate>())?;
+        let no_meta = std::collections::BTreeMap::new();
         let ch = Channels {
-            metadata: channel("hiball.RunMetadata", schemas::RUN_METADATA, TOPIC_METADATA)?,
-            measurement: channel("hiball.Measurement", schemas::MEASUREMENT, TOPIC_MEASUREMENT)?,
-            estimate: channel("hiball.Estimate", schemas::ESTIMATE, TOPIC_ESTIMATE)?,
-            leds: channel("hiball.LedDatabase", schemas::LED_DATABASE, TOPIC_LEDS)?,
+            metadata,
+            leds,
+            measurement: w.add_channel(s_meas, TOPIC_MEASUREMENT, "protobuf", &meta).map_err(err)?,
+            estimate: w.add_channel(s_est, TOPIC_ESTIMATE, "protobuf", &meta).map_err(err)?,
+            tf: w.add_channel(s_tf, scene::TOPIC_TF, "protobuf", &no_meta).map_err(err)?,
+            led_scene: w.add_channel(s_scene, scene::TOPIC_LED_SCENE, "protobuf", &no_meta).map_err(err)?,
+            balls: Vec::new(),
+            pose_schema,
+            status_schema,
         };
-        Ok(Recorder { mcap: Some(w), source: source.into(), ch, opts, offset_s: 0.0, next_snapshot_s: f64::INFINITY, pending: Vec::new(), last_t_s: 0.0, since_flush: 0, summary: RecordSummary::default(), buf: Vec::with_capacity(1024), finished: None, sim_seed: None, units: Vec::new() })
+        Ok(Recorder {
+            mcap: Some(w),
+            source: source.into(),
+            ch,
+            decimator: scene::Decimator::new(opts.foxglove_every_s),
+            opts,
+            offset_s: 0.0,
+            next_snapshot_s: f64::INFINITY,
+            pending: Vec::new(),
+            design_sigma_m: f64::NAN,
+            last_t_s: 0.0,
+            since_flush: 0,
+            summary: RecordSummary::default(),
+            buf: Vec::with_capacity(1024),
+            finished: None,
+            bytes,
+            sim_seed: None,
+            units: Vec::new(),
+        })
     }
 
-    fn write(&mut self, channel: u16, t_s: f64, json: &[u8]) -> Result<()> {
+    fn write(&mut self, channel: u16, t_s: f64, data: &[u8]) -> Result<()> {
         let t = unix_ns(t_s, self.offset_s);
         let w = self.mcap.as_mut().ok_or_else(|| Error::invalid("recorder", format!("{} is already finished", self.source)))?;
-        w.write_message(channel, t, t, json).map_err(|e| Error::io(&self.source, e))?;
+        let header = ::mcap::records::MessageHeader { channel_id: channel, sequence: 0, log_time: t, publish_time: t };
+        w.write_to_known_channel(&header, data).map_err(|e| mcap_err(&self.source, e))?;
         self.since_flush += 1;
         if self.since_flush >= self.opts.flush_every_messages {
             self.since_flush = 0;
-            w.flush().map_err(|e| Error::io(&self.source, e))?;
+            w.flush().map_err(|e| mcap_err(&self.source, e))?;
         }
         Ok(())
     }
@@ -411,6 +549,15 @@ impl<W: Write> Recorder<W> {
         buf.clear();
         let r = serde_json::to_writer(&mut buf, value).map_err(|e| Error::invalid("recording", e.to_string()));
         let r = r.and_then(|_| self.write(channel, t_s, &buf));
+        self.buf = buf;
+        r
+    }
+
+    fn write_proto<M: prost::Message>(&mut self, channel: u16, t_s: f64, value: &M) -> Result<()> {
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        value.encode(&mut buf).expect("a Vec grows to fit");
+        let r = self.write(channel, t_s, &buf);
         self.buf = buf;
         r
     }
@@ -444,6 +591,15 @@ impl<W: Write> Recorder<W> {
             }
         }
         self.offset_s = unix_from_sim_offset_s;
+        self.design_sigma_m = tracker.config().led_sigma_m;
+        if let Some(w) = self.mcap.as_mut() {
+            let no_meta = std::collections::BTreeMap::new();
+            for b in self.ch.balls.len()..tracker.num_balls() {
+                let pose = w.add_channel(self.ch.pose_schema, &scene::topic_pose(b), "protobuf", &no_meta).map_err(|e| mcap_err(&self.source, e))?;
+                let status = w.add_channel(self.ch.status_schema, &scene::topic_status(b), "protobuf", &no_meta).map_err(|e| mcap_err(&self.source, e))?;
+                self.ch.balls.push((pose, status));
+            }
+        }
         self.write_json(self.ch.metadata, meta.t0_s, &meta)?;
         self.snapshot(meta.t0_s, tracker.led_database())?;
         self.next_snapshot_s = meta.t0_s + self.opts.led_snapshot_every_s;
@@ -454,19 +610,20 @@ impl<W: Write> Recorder<W> {
     /// Record one measurement that acquisition made (`t_request_s`: the hardware time of its
     /// request); no estimate follows it.
     pub fn record_acquisition(&mut self, t_request_s: f64, m: &Measurement) -> Result<()> {
-        self.write_json(self.ch.measurement, m.t_s, &MeasurementRecord { t_request_s, measurement: *m, acquisition: true })?;
+        self.write_proto(self.ch.measurement, m.t_s, &proto::Measurement::from(&MeasurementRecord { t_request_s, measurement: *m, acquisition: true }))?;
         self.summary.measurements += 1;
         Ok(())
     }
 
     /// Write an LED database snapshot at hardware time `t_s`.
     pub fn snapshot(&mut self, t_s: f64, leds: &LedDatabase) -> Result<()> {
-        let text = snapshot_text(t_s, leds);
-        self.write_snapshot(t_s, &text)
+        let (text, scene) = snapshot_messages(t_s, leds, self.design_sigma_m, unix_ns(t_s, self.offset_s));
+        self.write_snapshot(t_s, &text, &scene)
     }
 
-    fn write_snapshot(&mut self, t_s: f64, text: &str) -> Result<()> {
+    fn write_snapshot(&mut self, t_s: f64, text: &str, scene: &[u8]) -> Result<()> {
         self.write(self.ch.leds, t_s, text.as_bytes())?;
+        self.write(self.ch.led_scene, t_s, scene)?;
         self.summary.led_snapshots += 1;
         Ok(())
     }
@@ -475,12 +632,15 @@ impl<W: Write> Recorder<W> {
     /// step once ready (so snapshots may follow a few steps after their time in the file).
     fn snapshot_in_background(&mut self, t_s: f64, leds: &LedDatabase) {
         let copy = leds.clone();
-        match std::thread::Builder::new().name("hiball-record-snapshot".into()).spawn(move || (t_s, snapshot_text(t_s, &copy))) {
+        let (sigma, ns) = (self.design_sigma_m, unix_ns(t_s, self.offset_s));
+        match std::thread::Builder::new().name("hiball-record-snapshot".into()).spawn(move || {
+            let (text, scene) = snapshot_messages(t_s, &copy, sigma, ns);
+            (t_s, text, scene)
+        }) {
             Ok(h) => self.pending.push(h),
             Err(_) => {
                 // No thread to be had: serialise here rather than lose the snapshot.
-                let text = snapshot_text(t_s, leds);
-                let _ = self.write_snapshot(t_s, &text);
+                let _ = self.snapshot(t_s, leds);
             }
         }
     }
@@ -492,8 +652,8 @@ impl<W: Write> Recorder<W> {
                 break;
             }
             let h = self.pending.remove(0);
-            let (t_s, text) = h.join().map_err(|_| Error::invalid("recorder", "the LED snapshot thread panicked"))?;
-            self.write_snapshot(t_s, &text)?;
+            let (t_s, text, scene) = h.join().map_err(|_| Error::invalid("recorder", "the LED snapshot thread panicked"))?;
+            self.write_snapshot(t_s, &text, &scene)?;
         }
         Ok(())
     }
@@ -508,11 +668,20 @@ impl<W: Write> Recorder<W> {
     /// a cycle without a candidate; the estimate `e` after it; a snapshot when one is due.
     pub fn record(&mut self, measured: Option<(f64, &Measurement)>, e: &Estimate, tracker: &Tracker) -> Result<()> {
         if let Some((t_request_s, m)) = measured {
-            self.write_json(self.ch.measurement, m.t_s, &MeasurementRecord { t_request_s, measurement: *m, acquisition: false })?;
+            self.write_proto(self.ch.measurement, m.t_s, &proto::Measurement::from(&MeasurementRecord { t_request_s, measurement: *m, acquisition: false }))?;
             self.summary.measurements += 1;
         }
-        self.write_json(self.ch.estimate, e.t_s, &EstimateRecord::of(e, tracker))?;
+        self.write_proto(self.ch.estimate, e.t_s, &proto::Estimate::from(&EstimateRecord::of(e, tracker)))?;
         self.summary.estimates += 1;
+        let b = e.ball as usize;
+        if let Some(&(pose, status)) = self.ch.balls.get(b) {
+            if self.decimator.due(b, e.t_s) {
+                let ns = unix_ns(e.t_s, self.offset_s);
+                self.write_proto(self.ch.tf, e.t_s, &scene::frame_transform(e, ns))?;
+                self.write_proto(pose, e.t_s, &scene::pose_in_frame(e, ns))?;
+                self.write_proto(status, e.t_s, &scene::ball_status(e, tracker))?;
+            }
+        }
         self.last_t_s = e.t_s;
         if !self.pending.is_empty() {
             self.write_ready_snapshots(false)?;
@@ -534,7 +703,8 @@ impl<W: Write> Recorder<W> {
 
     /// What has been recorded so far.
     pub fn summary(&self) -> RecordSummary {
-        RecordSummary { bytes: self.mcap.as_ref().map(|w| w.bytes_written()).unwrap_or(self.summary.bytes), ..self.summary }
+        // While recording: the bytes of closed chunks (the open one is still in memory).
+        RecordSummary { bytes: self.bytes.load(std::sync::atomic::Ordering::Relaxed), ..self.summary }
     }
 
     /// Write the final LED snapshot (if `tracker` is given), the summary section and the
@@ -544,10 +714,11 @@ impl<W: Write> Recorder<W> {
         if let Some(t) = tracker {
             self.snapshot_now(t)?;
         }
-        let w = self.mcap.take().ok_or_else(|| Error::invalid("recorder", format!("{} is already finished", self.source)))?;
-        let (mut out, bytes, _) = w.finish().map_err(|e| Error::io(&self.source, e))?;
+        let mut w = self.mcap.take().ok_or_else(|| Error::invalid("recorder", format!("{} is already finished", self.source)))?;
+        w.finish().map_err(|e| mcap_err(&self.source, e))?;
+        let Counting { inner: mut out, bytes } = w.into_inner().into_inner();
         out.flush().map_err(|e| Error::io(&self.source, e))?;
-        self.summary.bytes = bytes;
+        self.summary.bytes = bytes.load(std::sync::atomic::Ordering::Relaxed);
         self.finished = Some(out);
         Ok(self.summary)
     }
@@ -557,16 +728,19 @@ impl<W: Write> Recorder<W> {
     pub fn into_inner(self) -> W {
         match (self.finished, self.mcap) {
             (Some(w), _) => w,
-            (None, Some(m)) => m.into_inner(),
+            // Without `finish`, the open chunk is dropped as a killed writer would lose it.
+            (None, Some(m)) => m.into_inner().into_inner().inner,
             (None, None) => unreachable!("a recorder holds its writer until finished"),
         }
     }
 }
 
-/// The `/hiball/leds` message: `{"t_s": ..., "database": <the LED database file format>}`.
-fn snapshot_text(t_s: f64, leds: &LedDatabase) -> String {
+/// The `/hiball/leds` message, `{"t_s": ..., "database": <the LED database file format>}`,
+/// and the `/hiball/led_scene` one (protobuf bytes).
+fn snapshot_messages(t_s: f64, leds: &LedDatabase, design_sigma_m: f64, unix_ns: u64) -> (String, Vec<u8>) {
     let t_json = serde_json::to_string(&t_s).unwrap_or_else(|_| "null".into());
-    format!("{{\"t_s\":{t_json},\"database\":{}}}", leds.to_json())
+    let text = format!("{{\"t_s\":{t_json},\"database\":{}}}", leds.to_json());
+    (text, scene::led_scene(leds, design_sigma_m, unix_ns).encode_to_vec())
 }
 
 /// One LED database snapshot of a recording.
@@ -611,55 +785,96 @@ struct SnapshotRepr {
 
 impl Recording {
     /// Read a recording file; `allow_truncated` accepts a file without a footer (see the
-    /// module docs) and keeps what it holds.
+    /// module docs) and keeps what it holds. The file is read as a stream (memory grows with
+    /// what it holds, not with its records' claimed sizes).
     pub fn read(path: impl AsRef<Path>, allow_truncated: bool) -> Result<Recording> {
         let path: PathBuf = path.as_ref().into();
-        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
-        Recording::from_bytes(bytes, &path.display().to_string(), allow_truncated)
+        let file = File::open(&path).map_err(|e| Error::io(&path, e))?;
+        Recording::from_reader(BufReader::with_capacity(1 << 16, file), &path.display().to_string(), allow_truncated)
     }
 
     /// Read a recording from its bytes; `source` names it in errors.
     pub fn from_bytes(bytes: Vec<u8>, source: &str, allow_truncated: bool) -> Result<Recording> {
-        let file = mcap::read_mcap(bytes, source, allow_truncated)?;
-        let id = |topic: &str| {
-            file.channel_id(topic).ok_or_else(|| match &file.truncated {
-                Some(why) => Error::parse(source, 0, format!("no run metadata ({topic} channel missing): {why}")),
-                None => Error::parse(source, 0, format!("not a hiball recording: no {topic} channel")),
-            })
-        };
-        let (c_meta, c_meas, c_est, c_leds) = (id(TOPIC_METADATA)?, id(TOPIC_MEASUREMENT)?, id(TOPIC_ESTIMATE)?, id(TOPIC_LEDS)?);
-        let bad = |k: usize, topic: &str, e: serde_json::Error| Error::parse(source, 0, format!("message {k} on {topic}: {e}"));
+        Recording::from_reader(bytes.as_slice(), source, allow_truncated)
+    }
+
+    /// Read a recording from `r`; `source` names it in errors.
+    pub fn from_reader<R: Read>(r: R, source: &str, allow_truncated: bool) -> Result<Recording> {
+        // Every chunk's CRC is checked before any of its messages is taken, the data section's
+        // at its end; no record longer than MAX_RECORD_BYTES is buffered.
+        let options = ::mcap::sans_io::LinearReaderOptions::default()
+            .with_record_length_limit(MAX_RECORD_BYTES)
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true);
+        let reader = ::mcap::io::MessageReader::new_with_options(r, options);
+        let bad = |k: usize, topic: &str, e: String| Error::parse(source, 0, format!("message {k} on {topic}: {e}"));
         let mut metadata: Option<RunMetadata> = None;
         let mut events = Vec::new();
         let mut led_snapshots = Vec::new();
-        for (k, m) in file.messages.iter().enumerate() {
-            let data = file.data(m);
-            if m.channel == c_meta {
+        let mut truncated = None;
+        for (k, item) in reader.enumerate() {
+            let m = match item {
+                Ok(m) => m,
+                Err(e) if is_cut_short(&e) => {
+                    let why = format!("truncated: the file ends before its footer after {k} complete messages (its writer was not closed: killed, or still recording); the messages of an unfinished last chunk are lost");
+                    if !allow_truncated {
+                        return Err(Error::parse(source, 0, format!("{why}; replay accepts such a file")));
+                    }
+                    truncated = Some(why);
+                    break;
+                }
+                Err(::mcap::McapError::BadMagic) => return Err(Error::parse(source, 0, "not an MCAP file (no MCAP magic at its start)")),
+                Err(e) => return Err(Error::parse(source, 0, format!("not a readable MCAP file (corrupt) after {k} messages: {e}"))),
+            };
+            let (topic, encoding, data) = (m.channel.topic.as_str(), m.channel.message_encoding.as_str(), &m.data[..]);
+            if topic == TOPIC_METADATA {
                 if metadata.is_some() {
                     return Err(Error::parse(source, 0, format!("message {k}: a second run metadata message")));
                 }
-                let meta: RunMetadata = serde_json::from_slice(data).map_err(|e| bad(k, TOPIC_METADATA, e))?;
-                if meta.format != FORMAT || meta.version != VERSION {
-                    return Err(Error::parse(source, 0, format!("recording format {:?} version {} is not {FORMAT:?} version {VERSION}", meta.format, meta.version)));
+                let meta: RunMetadata = serde_json::from_slice(data).map_err(|e| bad(k, topic, e.to_string()))?;
+                if meta.format != FORMAT || !(OLDEST_VERSION..=VERSION).contains(&meta.version) {
+                    return Err(Error::parse(
+                        source,
+                        0,
+                        format!("recording format {:?} version {} is not {FORMAT:?} version {OLDEST_VERSION} to {VERSION}, which this hiball reads (a newer hiball wrote it?)", meta.format, meta.version),
+                    ));
                 }
                 metadata = Some(meta);
-            } else if metadata.is_none() {
+                continue;
+            }
+            let ours = [TOPIC_MEASUREMENT, TOPIC_ESTIMATE, TOPIC_LEDS].contains(&topic);
+            if !ours {
+                continue; // the Foxglove channels: for a person, not for replay
+            }
+            if metadata.is_none() {
                 return Err(Error::parse(source, 0, format!("message {k} comes before the run metadata")));
-            } else if m.channel == c_meas {
-                events.push(Event::Measurement(serde_json::from_slice(data).map_err(|e| bad(k, TOPIC_MEASUREMENT, e))?));
-            } else if m.channel == c_est {
-                events.push(Event::Estimate(serde_json::from_slice(data).map_err(|e| bad(k, TOPIC_ESTIMATE, e))?));
-            } else if m.channel == c_leds {
-                let s: SnapshotRepr = serde_json::from_slice(data).map_err(|e| bad(k, TOPIC_LEDS, e))?;
-                let database = LedDatabase::from_json(&s.database.to_string(), &format!("{source} message {k} ({TOPIC_LEDS})"), None)?;
-                led_snapshots.push(LedSnapshot { t_s: s.t_s, database });
+            }
+            match (topic, encoding) {
+                (TOPIC_MEASUREMENT, "protobuf") => {
+                    let p = proto::Measurement::decode(data).map_err(|e| bad(k, topic, e.to_string()))?;
+                    events.push(Event::Measurement(MeasurementRecord::try_from(&p).map_err(|e| bad(k, topic, e))?));
+                }
+                (TOPIC_ESTIMATE, "protobuf") => {
+                    let p = proto::Estimate::decode(data).map_err(|e| bad(k, topic, e.to_string()))?;
+                    events.push(Event::Estimate(EstimateRecord::try_from(&p).map_err(|e| bad(k, topic, e))?));
+                }
+                // Version 1 wrote measurements and estimates as JSON.
+                (TOPIC_MEASUREMENT, "json") => events.push(Event::Measurement(serde_json::from_slice(data).map_err(|e| bad(k, topic, e.to_string()))?)),
+                (TOPIC_ESTIMATE, "json") => events.push(Event::Estimate(serde_json::from_slice(data).map_err(|e| bad(k, topic, e.to_string()))?)),
+                (TOPIC_LEDS, "json") => {
+                    let s: SnapshotRepr = serde_json::from_slice(data).map_err(|e| bad(k, topic, e.to_string()))?;
+                    let database = LedDatabase::from_json(&s.database.to_string(), &format!("{source} message {k} ({TOPIC_LEDS})"), None)?;
+                    led_snapshots.push(LedSnapshot { t_s: s.t_s, database });
+                }
+                (topic, encoding) => return Err(bad(k, topic, format!("message encoding {encoding:?} is not the one this channel is written in"))),
             }
         }
-        let metadata = metadata.ok_or_else(|| match &file.truncated {
+        let metadata = metadata.ok_or_else(|| match &truncated {
             Some(why) => Error::parse(source, 0, format!("no run metadata: {why}")),
             None => Error::parse(source, 0, "not a hiball recording: no run metadata message"),
         })?;
-        Ok(Recording { source: source.into(), metadata, events, led_snapshots, truncated: file.truncated })
+        Ok(Recording { source: source.into(), metadata, events, led_snapshots, truncated })
     }
 
     /// The recorded estimates, in order.
@@ -751,6 +966,16 @@ pub struct ReplayReport {
     pub config_changed: bool,
     /// The recording's truncation, if it was cut short.
     pub truncated: Option<String>,
+}
+
+/// Whether a read error means the file ends early (a writer killed mid-file), not that it is
+/// corrupt.
+fn is_cut_short(e: &::mcap::McapError) -> bool {
+    match e {
+        ::mcap::McapError::UnexpectedEof | ::mcap::McapError::UnexpectedEoc => true,
+        ::mcap::McapError::Io(io) => io.kind() == std::io::ErrorKind::UnexpectedEof,
+        _ => false,
+    }
 }
 
 /// The angle of the rotation between two unit quaternions `[x, y, z, w]`, radians:
