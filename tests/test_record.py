@@ -2,6 +2,8 @@
 our MCAP files independently."""
 
 import json
+import re
+from pathlib import Path
 
 import pytest
 
@@ -10,7 +12,9 @@ from hiball._hiball import ParseError
 
 mcap_reader = pytest.importorskip("mcap.reader")
 
-TOPICS = {"/hiball/metadata", "/hiball/measurement", "/hiball/estimate", "/hiball/leds"}
+OURS = {"/hiball/metadata", "/hiball/measurement", "/hiball/estimate", "/hiball/leds"}
+FOXGLOVE = {"/tf": "foxglove.FrameTransform", "/hiball/ball0/pose": "foxglove.PoseInFrame", "/hiball/led_scene": "foxglove.SceneUpdate", "/hiball/ball0/status": "hiball.BallStatus"}
+PROTO = Path(__file__).resolve().parent.parent / "crates" / "hiball-io" / "proto" / "hiball" / "recording.proto"
 
 
 @pytest.fixture(scope="module")
@@ -22,36 +26,86 @@ def recording(tmp_path_factory):
     return path
 
 
-def test_the_pypi_mcap_reader_reads_our_file(recording, capsys):
+def proto_fields(message: str) -> list[str]:
+    """The field names of ``message`` in our published .proto file, in order."""
+    body = re.search(r"message " + message + r" \{(.*?)\n\}", PROTO.read_text(), re.S)
+    assert body is not None, message
+    return re.findall(r"^  (?:optional |repeated )?\w+ (\w+) = \d+;", body.group(1), re.M)
+
+
+def test_the_pypi_mcap_reader_and_protobuf_decode_every_channel(recording):
+    """An independent reader (PyPI ``mcap``) reads the file; every protobuf channel decodes, ours
+    with the schema the file carries (checked against recording.proto) and Foxglove's with
+    Foxglove's published classes (``foxglove-schemas-protobuf``)."""
+    decoder_factory = pytest.importorskip("mcap_protobuf.decoder").DecoderFactory()
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    foxglove_classes = {"foxglove.FrameTransform": FrameTransform, "foxglove.PoseInFrame": PoseInFrame, "foxglove.SceneUpdate": SceneUpdate}
     with open(recording, "rb") as f:
         reader = mcap_reader.make_reader(f)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
+        assert summary.chunk_indexes and {c.compression for c in summary.chunk_indexes} == {"zstd"}
         topics = {c.topic: c for c in summary.channels.values()}
-        assert set(topics) == TOPICS
-        for c in topics.values():
-            assert c.message_encoding == "json"
-            schema = summary.schemas[c.schema_id]
-            assert schema.encoding == "jsonschema" and schema.name.startswith("hiball.")
-            json.loads(schema.data)
+        assert set(topics) == OURS | set(FOXGLOVE)
+        for t in ["/hiball/metadata", "/hiball/leds"]:
+            assert topics[t].message_encoding == "json" and summary.schemas[topics[t].schema_id].encoding == "jsonschema"
+        for t in ["/hiball/measurement", "/hiball/estimate", *FOXGLOVE]:
+            assert topics[t].message_encoding == "protobuf" and summary.schemas[topics[t].schema_id].encoding == "protobuf"
+        for t, name in FOXGLOVE.items():
+            assert summary.schemas[topics[t].schema_id].name == name
         counts: dict[str, int] = {}
-        estimates = []
+        decoded: dict[str, list] = {}
+        decoders = {}
         for schema, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            doc = json.loads(message.data)
             assert message.log_time == message.publish_time
-            if channel.topic == "/hiball/estimate":
-                estimates.append(doc)
+            if channel.message_encoding == "json":
+                json.loads(message.data)
+                continue
+            if schema.name in foxglove_classes:
+                decoded.setdefault(channel.topic, []).append(foxglove_classes[schema.name].FromString(message.data))
+            else:
+                if schema.id not in decoders:
+                    decoders[schema.id] = decoder_factory.decoder_for("protobuf", schema)
+                decoded.setdefault(channel.topic, []).append(decoders[schema.id](message.data))
     stats = summary.statistics
     assert stats.message_count == sum(counts.values())
     assert {summary.channels[k].topic: v for k, v in stats.channel_message_counts.items()} == counts
     assert counts["/hiball/metadata"] == 1
     ours = record.read(recording)
+    estimates = decoded["/hiball/estimate"]
+    assert [f.name for f in estimates[0].DESCRIPTOR.fields] == proto_fields("Estimate")
+    assert [f.name for f in decoded["/hiball/measurement"][0].DESCRIPTOR.fields] == proto_fields("Measurement")
+    assert [f.name for f in decoded["/hiball/ball0/status"][0].DESCRIPTOR.fields] == proto_fields("BallStatus")
     assert len(ours["t_s"]) == len(estimates) == counts["/hiball/estimate"]
     assert ours["measurements"] == counts["/hiball/measurement"]
-    assert [e["t_s"] for e in estimates] == list(ours["t_s"])
+    # every double exactly as our reader gives it
+    assert [e.t_s for e in estimates] == list(ours["t_s"])
+    assert [list(e.position_m) for e in estimates] == ours["position_m"].tolist()
+    assert [list(e.quat_xyzw) for e in estimates] == ours["quat_xyzw"].tolist()
     assert ours["metadata"]["ceiling"]["leds"] == 3008
     assert len(ours["metadata"]["balls"]) == 1
+    # what a person looks at: the poses are recorded estimates', fewer of them
+    poses = {tuple(p) for p in ours["position_m"].tolist()}
+    tfs = decoded["/tf"]
+    assert 10 <= len(tfs) < len(estimates) / 5
+    for tf in tfs:
+        assert (tf.parent_frame_id, tf.child_frame_id) == ("world", "ball0")
+        assert (tf.translation.x, tf.translation.y, tf.translation.z) in poses
+    assert len(decoded["/hiball/ball0/pose"]) == len(tfs)
+    for p in decoded["/hiball/ball0/pose"]:
+        assert p.frame_id == "world" and (p.pose.position.x, p.pose.position.y, p.pose.position.z) in poses
+    stds = set(ours_std for ours_std in [e.position_std_m for e in estimates])
+    assert all(s.position_std_m in stds for s in decoded["/hiball/ball0/status"])
+    scenes = decoded["/hiball/led_scene"]
+    assert len(scenes) == counts["/hiball/leds"] == ours["led_snapshots"]
+    for sc in scenes:
+        (entity,) = sc.entities
+        assert entity.id == "leds" and entity.frame_id == "world" and len(entity.spheres) == 3008
+        assert all(0.0 <= s.color.r <= 1.0 and 0.0 <= s.color.g <= 1.0 and s.color.a == 1.0 for s in entity.spheres)
     assert stats.message_start_time <= stats.message_end_time
 
 
@@ -120,7 +174,7 @@ def test_truncated_and_corrupt_files(recording, tmp_path, capsys):
     bad.write_bytes(bytes(flipped))
     assert cli.main(["replay", str(bad)]) == 2
     err = capsys.readouterr().err
-    assert "bad.mcap" in err and ("CRC mismatch" in err or "byte" in err), err
+    assert "bad.mcap" in err and "corrupt" in err, err
     assert cli.main(["replay", str(tmp_path / "missing.mcap")]) == 2
     assert "missing.mcap" in capsys.readouterr().err
 
@@ -137,11 +191,12 @@ def test_a_killed_server_leaves_a_recording_that_replays(tmp_path):
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 60
-        # wait until well past the metadata, the first LED snapshot (~0.7 MB) and acquisition's
-        # measurements (the run starts from nothing)
-        while time.time() < deadline and (not path.exists() or path.stat().st_size < 3_000_000):
+        # wait until well past the metadata, the first LED snapshot (~0.1 MB compressed) and
+        # acquisition's measurements (the run starts from nothing): chunks are written as they
+        # close, so the file grows in steps
+        while time.time() < deadline and (not path.exists() or path.stat().st_size < 600_000):
             time.sleep(0.05)
-        assert path.exists() and path.stat().st_size >= 3_000_000, "the recording did not grow"
+        assert path.exists() and path.stat().st_size >= 600_000, "the recording did not grow"
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)

@@ -1,4 +1,5 @@
-//! Python binding of `hiball::record`: reading recordings (MCAP) and replaying them through the
+//! Python binding of `hiball::record`: reading recordings (MCAP, any format version the crate
+//! reads) and replaying them through the
 //! filter (`hiball replay`). Recording itself happens inside `serve_simulation(record=...)`.
 
 use numpy::ndarray::{Array1, Array2};

@@ -142,8 +142,56 @@ impl PyWebServer {
     }
 }
 
+/// The live Foxglove output: the Foxglove SDK's WebSocket server (protocol
+/// ``foxglove.websocket.v1``). ``FoxgloveServer(host=None, port=None)``: host as the other
+/// servers (127.0.0.1 by default), port 0 picks a free one (read it back from ``port``); the
+/// port has no default (the output is off unless asked for). Pass it to
+/// ``serve_simulation(..., foxglove=...)`` or ``run_device(..., foxglove=...)``.
+#[pyclass(name = "FoxgloveServer", module = "hiball._hiball")]
+pub struct PyFoxgloveServer {
+    inner: Option<hiball::server::FoxgloveServer>,
+}
+
+impl PyFoxgloveServer {
+    fn server(&self) -> PyResult<&hiball::server::FoxgloveServer> {
+        self.inner.as_ref().ok_or_else(|| to_py(hiball::Error::invalid("Foxglove server", "already shut down")))
+    }
+}
+
+#[pymethods]
+impl PyFoxgloveServer {
+    #[new]
+    #[pyo3(signature = (host=None, port=0))]
+    fn new(py: Python<'_>, host: Option<&str>, port: u16) -> PyResult<Self> {
+        let d = ServerOptions::default();
+        let host = parse_host(host.unwrap_or(&d.host), "the Foxglove server binds IPv4")?.to_string();
+        let server = py.detach(|| hiball::server::FoxgloveServer::start(&host, port));
+        Ok(PyFoxgloveServer { inner: Some(py_result(server)?) })
+    }
+
+    /// The port the server listens on.
+    #[getter]
+    fn port(&self) -> PyResult<u16> {
+        Ok(self.server()?.port())
+    }
+
+    /// Clients connected now.
+    #[getter]
+    fn clients(&self) -> PyResult<usize> {
+        Ok(self.server()?.client_count())
+    }
+
+    /// Stop the server and close its connections.
+    fn shutdown(&mut self, py: Python<'_>) {
+        if let Some(s) = self.inner.take() {
+            py.detach(move || drop(s));
+        }
+    }
+}
+
 /// Everything the loop publishes to, built from the Python arguments.
 struct Outputs<'a> {
+    foxglove: Option<&'a hiball::server::FoxgloveServer>,
     vrpn: Option<&'a VrpnServer>,
     web: Option<&'a WebServer>,
     names: Vec<String>,
@@ -199,15 +247,20 @@ fn drive<'py>(
     let stop = AtomicBool::new(false);
     let keep = out.keep_estimates;
     let vrpn = out.vrpn;
+    let foxglove = out.foxglove;
     let result = std::thread::scope(|scope| {
         let handle = scope.spawn(|| {
             let mut vrpn_sink = vrpn.map(VrpnSink::new);
+            let mut foxglove_sink = foxglove.map(hiball::server::FoxgloveSink::new);
             let mut kept = KeepSink::default();
             let mut sinks: Vec<&mut dyn EstimateSink> = Vec::new();
             if let Some(v) = vrpn_sink.as_mut() {
                 sinks.push(v);
             }
             if let Some(f) = feed.as_mut() {
+                sinks.push(f);
+            }
+            if let Some(f) = foxglove_sink.as_mut() {
                 sinks.push(f);
             }
             let mut record_sink = recorder.as_mut().map(|r| RecorderSink::new(r, "serve"));
@@ -304,7 +357,7 @@ pub(crate) fn estimate_arrays<'py>(py: Python<'py>, kept: &[EstimateRecord]) -> 
 /// `sim_duration_s`, `max_lag_s`, `stopped`, `first_locked_s`, ... (and `record`: counts and
 /// bytes, when recording).
 #[pyfunction]
-#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=None, record=None, site=None))]
+#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=None, record=None, site=None, foxglove=None))]
 #[allow(clippy::too_many_arguments)]
 fn serve_simulation<'py>(
     py: Python<'py>,
@@ -317,6 +370,7 @@ fn serve_simulation<'py>(
     display_rate_hz: Option<f64>,
     record: Option<&str>,
     site: Option<std::path::PathBuf>,
+    foxglove: Option<&PyFoxgloveServer>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
@@ -335,7 +389,7 @@ fn serve_simulation<'py>(
         }
         None => None,
     };
-    let out = Outputs { vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates: false, identity: lab_identity(&lab.inner) };
+    let out = Outputs { foxglove: foxglove.map(|f| f.server()).transpose()?, vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates: false, identity: lab_identity(&lab.inner) };
     let lab = &mut lab.inner;
     let mut tracker = py_result(sim::start_for_run(lab, config, &opts, None))?;
     let session = sim::session_options(lab, &opts, true);
@@ -473,7 +527,7 @@ fn parse_device(spec: &str) -> hiball::Result<(&'static str, &str)> {
 /// estimate's arrays under `estimates`. The summary also holds `balls`, `device`, and `link`
 /// (TCP counters) or `replay` (measurements served, requests that differed).
 #[pyfunction]
-#[pyo3(signature = (device, tracker_config_json=None, run_options_json=None, server=None, web=None, ball_names=None, display_rate_hz=None, record=None, camera_file=None, real_time=true, keep_estimates=false, connect_timeout_s=None, site=None))]
+#[pyo3(signature = (device, tracker_config_json=None, run_options_json=None, server=None, web=None, ball_names=None, display_rate_hz=None, record=None, camera_file=None, real_time=true, keep_estimates=false, connect_timeout_s=None, site=None, foxglove=None))]
 #[allow(clippy::too_many_arguments)]
 fn run_device<'py>(
     py: Python<'py>,
@@ -490,6 +544,7 @@ fn run_device<'py>(
     keep_estimates: bool,
     connect_timeout_s: Option<f64>,
     site: Option<std::path::PathBuf>,
+    foxglove: Option<&PyFoxgloveServer>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
     if opts.duration_s.is_nan() || opts.duration_s <= 0.0 {
@@ -504,7 +559,7 @@ fn run_device<'py>(
         Some(s) => Some((hiball::server::LedStoreSink::new(py_result(s.led_store())?), hiball::server::SiteCamerasSink::new(s.balls.iter().map(|b| b.camera_model.clone()).collect()))),
         None => None,
     };
-    let out = Outputs { vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates, identity };
+    let out = Outputs { foxglove: foxglove.map(|f| f.server()).transpose()?, vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates, identity };
     let notes = serde_json::json!({ "device": device, "run_options": opts });
     let ceiling = tracker.ceiling().clone();
     let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);
@@ -544,6 +599,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(server_options_default_json, m)?)?;
     m.add_class::<PyVrpnServer>()?;
     m.add_class::<PyWebServer>()?;
+    m.add_class::<PyFoxgloveServer>()?;
     m.add_function(wrap_pyfunction!(serve_simulation, m)?)?;
     m.add_function(wrap_pyfunction!(run_device, m)?)?;
     Ok(())

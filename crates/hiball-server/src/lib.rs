@@ -15,12 +15,17 @@
 //!   ([`hiball_tracking::session`]) hands every estimate, and [`serve()`], the loop in real time over any
 //!   [`hiball_models::device::Hardware`] with VRPN and an optional recording.
 //!
+//! - [`foxglove`](mod@foxglove) — [`FoxgloveServer`] and [`FoxgloveSink`]: the live Foxglove
+//!   output (the Foxglove SDK's WebSocket server), publishing the Foxglove channels a recording
+//!   holds.
+//!
 //! The server sits at the end of the pipeline: it may use tracker, device and recording types,
 //! never the simulator; nothing depends on it.
 //! This crate (`hiball_server`, `hiball::server` through the facade) names only the models,
 //! tracking and io crates as dependencies, so the build refuses a use of the simulator.
 
 pub mod feed;
+pub mod foxglove;
 pub mod http;
 pub mod led_store;
 pub mod serve;
@@ -30,6 +35,7 @@ pub mod wire;
 pub mod ws;
 
 pub use feed::{FeedConfig, ViewerFeed};
+pub use foxglove::{FoxgloveServer, FoxgloveSink};
 pub use led_store::{LedStoreReport, LedStoreSink, SiteCamerasSink};
 pub use serve::{serve, serve_recorded, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};

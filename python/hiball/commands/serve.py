@@ -37,7 +37,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from .. import lab as lab_mod
-from .._hiball import VrpnServer, WebServer, run_device, serve_simulation, server_options_default_json
+from .._hiball import FoxgloveServer, VrpnServer, WebServer, run_device, serve_simulation, server_options_default_json
 from ._checks import input_file, load_layout, new_output_file, number, output_file, refuse_with_site
 from .simulate import positive_float, seed_int
 
@@ -185,11 +185,12 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--vrpn-port", type=port_int, default=d["vrpn_port"], metavar="PORT", help=f"VRPN TCP and UDP port (default: {d['vrpn_port']}; 0 picks a free one, printed at start-up)")
     p.add_argument("--http-port", type=port_int, default=d["http_port"], metavar="PORT", help=f"the live viewer's HTTP/WebSocket port (default: {d['http_port']}; 0 picks a free one, printed at start-up)")
     p.add_argument("--no-viewer", dest="viewer", action="store_false", help="serve VRPN only, no HTTP port")
+    p.add_argument("--foxglove-port", type=port_int, default=None, metavar="PORT", help="also publish live to the Foxglove app (Foxglove WebSocket protocol) on this port: each ball's pose (/tf, /hiball/ballN/pose), its σ and lock (/hiball/ballN/status), the LEDs coloured by confidence (/hiball/led_scene); off unless given; 0 picks a free one, printed at start-up")
     p.add_argument("--display-rate", type=positive_float, default=d["display_rate_hz"], metavar="HZ", help=f"viewer pose messages per ball per second (default: {d['display_rate_hz']:g})")
     p.add_argument("--start-from-truth", action="store_true", help="with the simulated lab: start each tracker from the simulator's true pose (plus a small error) instead of acquiring it from nothing (§5.5), the privileged start for studies (a recording of it can be replayed with another tuning)")
     p.add_argument("--vrpn-device", default=d["vrpn_device"], metavar="NAME", help=f"VRPN device name (default: {d['vrpn_device']})")
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
-    p.add_argument("--record", type=new_output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata (MCAP) into a new file (never over an existing one); hiball replay FILE re-runs the filter on it")
+    p.add_argument("--record", type=new_output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata, with Foxglove channels for viewing (MCAP, zstd) into a new file (never over an existing one); hiball replay FILE re-runs the filter on it")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--site", default=None, metavar="DIR", help="serve the site in DIR (hiball site init): its ceiling, balls and their names and paths, seed, tracker options, host, ports and device name; its LED database is loaded at start and saved while serving (at the site's interval, and at exit) from balls in lock; --path, --balls and --layout are refused with it")
     p.set_defaults(func=run)
@@ -267,6 +268,7 @@ def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer |
         camera_file=args.camera_file,
         real_time=True,
         **({"site": args.site_info["dir"]} if args.site_info is not None else {}),
+        **({"foxglove": args.foxglove_server} if args.foxglove_server is not None else {}),
     ))
     site_balls = args.site_info["balls"] if args.site_info is not None else None
     summary["balls"] = [
@@ -297,8 +299,12 @@ def _run(args: argparse.Namespace) -> int:
             return 2
     server = VrpnServer(args.host, args.vrpn_port, args.vrpn_device)
     web = None
+    args.foxglove_server = None
     try:
         web = WebServer(args.host, args.http_port) if args.viewer else None
+        if args.foxglove_port is not None:
+            args.foxglove_server = FoxgloveServer(args.host, args.foxglove_port)
+            print(f"hiball serve: Foxglove WebSocket ws://{args.host}:{args.foxglove_server.port} (in the Foxglove app: open connection, Foxglove WebSocket)", file=sys.stderr, flush=True)
         port = server.port
         if args.device != "sim":
             summary = _serve_device(args, server, web)
@@ -308,10 +314,14 @@ def _run(args: argparse.Namespace) -> int:
         if web is not None:
             summary["web"] = web.stats()
             summary["http_port"] = web.port
+        if args.foxglove_server is not None:
+            summary["foxglove_port"] = args.foxglove_server.port
     finally:
         server.shutdown()
         if web is not None:
             web.shutdown()
+        if args.foxglove_server is not None:
+            args.foxglove_server.shutdown()
     if isinstance(summary.get("leds"), str):
         summary["leds"] = json.loads(summary["leds"])
     summary["vrpn_port"] = port
@@ -385,6 +395,7 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
         ball_names=names,
         display_rate_hz=float(args.display_rate),
         **({"site": site["dir"]} if site is not None else {}),
+        **({"foxglove": args.foxglove_server} if args.foxglove_server is not None else {}),
     ))
     summary["balls"] = [{"sensor": i, "name": n, "path": p} for i, (n, p) in enumerate(balls)]
     return summary
