@@ -1,5 +1,5 @@
 """``hiball serve --foxglove-port``: a client speaking the Foxglove WebSocket protocol
-(``foxglove.websocket.v1``, with the PyPI ``websockets`` client) connects, subscribes to a ball's
+(``foxglove.sdk.v1``, with the PyPI ``websockets`` client) connects, subscribes to a ball's
 pose and decodes it with Foxglove's published schema (``foxglove-schemas-protobuf``)."""
 
 from __future__ import annotations
@@ -17,7 +17,9 @@ import pytest
 ws_client = pytest.importorskip("websockets.sync.client")
 PoseInFrame = pytest.importorskip("foxglove_schemas_protobuf.PoseInFrame_pb2").PoseInFrame
 
-SUBPROTOCOL = "foxglove.websocket.v1"
+# The Foxglove SDK (0.30) speaks the Foxglove WebSocket protocol as `foxglove.sdk.v1` (the
+# successor of `foxglove.websocket.v1`, the same messages); the Foxglove app negotiates it.
+SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01  # server -> client binary opcode
 
 
@@ -55,6 +57,11 @@ def test_a_foxglove_client_subscribes_and_decodes_a_pose():
                         info = doc
                     elif doc["op"] == "advertise":
                         channels.update({c["topic"]: c for c in doc["channels"]})
+                    elif doc["op"] == "status" and "Unknown channel" in doc["message"] and subscribed:
+                        # A subscription that raced the channel's registration: ask again.
+                        time.sleep(0.2)
+                        sub_id += 1
+                        subscribed = False
                     if not subscribed and "/hiball/ball0/pose" in channels:
                         ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sub_id, "channelId": channels["/hiball/ball0/pose"]["id"]}]}))
                         subscribed = True

@@ -143,7 +143,7 @@ impl PyWebServer {
 }
 
 /// The live Foxglove output: the Foxglove SDK's WebSocket server (protocol
-/// ``foxglove.websocket.v1``). ``FoxgloveServer(host=None, port=None)``: host as the other
+/// ``foxglove.sdk.v1``). ``FoxgloveServer(host=None, port=None)``: host as the other
 /// servers (127.0.0.1 by default), port 0 picks a free one (read it back from ``port``); the
 /// port has no default (the output is off unless asked for). Pass it to
 /// ``serve_simulation(..., foxglove=...)`` or ``run_device(..., foxglove=...)``.

@@ -1,5 +1,5 @@
 //! A live Foxglove output (`hiball serve --foxglove-port N`): the Foxglove SDK's WebSocket
-//! server (protocol `foxglove.websocket.v1`, which the Foxglove app opens as "Foxglove
+//! server (the Foxglove WebSocket protocol, subprotocol `foxglove.sdk.v1`, which the Foxglove app opens as "Foxglove
 //! WebSocket"), publishing the channels a recording holds for a person
 //! ([`hiball_io::record::scene`]): `/tf` (`foxglove.FrameTransform`, `world` → `ball<N>`),
 //! `/hiball/ball<N>/pose` (`foxglove.PoseInFrame`), `/hiball/ball<N>/status`
@@ -143,5 +143,28 @@ impl EstimateSink for FoxgloveSink<'_> {
             self.publish_scene(step.tracker, e.t_s, ns);
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn starts_on_a_free_port_and_stops_when_dropped() {
+        let server = FoxgloveServer::start("127.0.0.1", 0).unwrap();
+        let port = server.port();
+        assert!(port > 0);
+        assert!(std::net::TcpStream::connect(("127.0.0.1", port)).is_ok());
+        drop(server);
+        // The port is free again: a second server can take it.
+        let again = FoxgloveServer::start("127.0.0.1", port).unwrap();
+        assert_eq!(again.port(), port);
+    }
+
+    #[test]
+    fn a_bad_host_is_an_error_naming_the_option() {
+        let e = FoxgloveServer::start("256.1.1.1", 0).unwrap_err().to_string();
+        assert!(e.contains("--foxglove-port") && e.contains("256.1.1.1"), "{e}");
     }
 }
