@@ -194,3 +194,48 @@ fn a_recording_is_never_written_over_another() {
     assert_eq!(std::fs::read(&path).unwrap(), b"an earlier recording", "left as it was");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A version-1 recording (every channel JSON, no chunks, as the earlier writer made them) is
+/// still read, and replays bit for bit: the run's messages written again in that form.
+#[test]
+fn a_version_1_json_recording_still_reads_and_replays() {
+    let (bytes, _) = record_run(0.3, RecorderOptions::default(), true);
+    let rec = Recording::from_bytes(bytes.clone(), "memory.mcap", false).unwrap();
+    let mut out = std::io::Cursor::new(Vec::new());
+    {
+        let mut w = mcap::WriteOptions::new().use_chunks(false).create(&mut out).unwrap();
+        let meta = std::collections::BTreeMap::from([("hiball_format_version".to_string(), "1".to_string())]);
+        let mut ids = std::collections::HashMap::new();
+        for topic in ["/hiball/metadata", "/hiball/measurement", "/hiball/estimate", "/hiball/leds"] {
+            let s = w.add_schema(topic, "jsonschema", b"{}").unwrap();
+            ids.insert(topic, w.add_channel(s, topic, "json", &meta).unwrap());
+        }
+        let mut put = |topic: &str, data: Vec<u8>| {
+            let h = mcap::records::MessageHeader { channel_id: ids[topic], sequence: 0, log_time: 1, publish_time: 1 };
+            w.write_to_known_channel(&h, &data).unwrap();
+        };
+        let mut meta = rec.metadata.clone();
+        meta.version = 1;
+        put("/hiball/metadata", serde_json::to_vec(&meta).unwrap());
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            if m.channel.topic == "/hiball/leds" {
+                put("/hiball/leds", m.data.to_vec());
+            }
+        }
+        for ev in &rec.events {
+            match ev {
+                Event::Measurement(m) => put("/hiball/measurement", serde_json::to_vec(m).unwrap()),
+                Event::Estimate(e) => put("/hiball/estimate", serde_json::to_vec(e).unwrap()),
+            }
+        }
+        w.finish().unwrap();
+    }
+    let old = Recording::from_bytes(out.into_inner(), "old.mcap", false).unwrap();
+    assert_eq!(old.metadata.version, 1);
+    assert_eq!(old.events, rec.events);
+    assert_eq!(old.led_snapshots.len(), rec.led_snapshots.len());
+    let (report, _) = replay(&old, None, None).unwrap();
+    assert!(report.estimates > 100);
+    assert_eq!(report.identical, report.estimates, "{report:?}");
+}

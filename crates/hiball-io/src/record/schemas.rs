@@ -1,17 +1,19 @@
-//! The JSON Schemas (draft 2020-12) of a recording's channels, stored in the MCAP file's Schema
-//! records so that any MCAP tool can decode the messages. Units are in the names, as in the
+//! The JSON Schemas (draft 2020-12) of a recording's JSON channels (the run metadata and the LED
+//! snapshots), stored in the MCAP file's Schema records so that any MCAP tool can decode the
+//! messages. [`MEASUREMENT`] and [`ESTIMATE`] describe those channels of version-1 files, which
+//! were JSON too; version 2 writes them as protobuf (`proto/hiball/recording.proto`). Units are in the names, as in the
 //! crate (`_m`, `_s`, `_a`); quaternions are `[x, y, z, w]`.
 
 /// `hiball.RunMetadata` on `/hiball/metadata`.
 pub const RUN_METADATA: &str = r##"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "hiball.RunMetadata",
-  "description": "Everything needed to rebuild the tracker as the recording started (hiball-recording version 1).",
+  "description": "Everything needed to rebuild the tracker as the recording started (hiball-recording versions 1 and 2).",
   "type": "object",
   "required": ["format", "version", "hiball_version", "ceiling", "sensor", "tracker", "t0_s", "unix_from_sim_offset_s", "leds_from_design", "balls", "notes"],
   "properties": {
     "format": {"const": "hiball-recording"},
-    "version": {"const": 1},
+    "version": {"enum": [1, 2]},
     "hiball_version": {"type": "string"},
     "ceiling": {
       "type": "object",
