@@ -14,12 +14,17 @@
 //!   ([`hiball_tracking::session`]) hands every estimate, and [`serve()`], the loop in real time over any
 //!   [`hiball_models::device::Hardware`] with VRPN and an optional recording.
 //!
+//! - [`foxglove`](mod@foxglove) — [`FoxgloveServer`] and [`FoxgloveSink`]: the live Foxglove
+//!   output (the Foxglove SDK's WebSocket server), publishing the Foxglove channels a recording
+//!   holds.
+//!
 //! The server sits at the end of the pipeline: it may use tracker, device and recording types,
 //! never the simulator; nothing depends on it.
 //! This crate (`hiball_server`, `hiball::server` through the facade) names only the models,
 //! tracking and io crates as dependencies, so the build refuses a use of the simulator.
 
 pub mod feed;
+pub mod foxglove;
 pub mod led_store;
 pub mod serve;
 pub mod vrpn;
@@ -27,6 +32,7 @@ pub mod web;
 pub mod wire;
 
 pub use feed::{FeedConfig, ViewerFeed};
+pub use foxglove::{FoxgloveServer, FoxgloveSink};
 pub use led_store::{LedStoreReport, LedStoreSink, SiteCamerasSink};
 pub use serve::{serve, serve_recorded, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};
