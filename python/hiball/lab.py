@@ -24,6 +24,7 @@ from typing import Any, cast
 import numpy as np
 
 from . import motion
+from .fileio import read_text
 from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, StreamedRun, TrackerStats, U32Array
 from ._hiball import (
     CameraModel,
@@ -335,8 +336,7 @@ def simulate(
     opts = _only_overrides(run_options_default_json(), options, "run options")
     db_json = None
     if led_database is not None:
-        with open(led_database, encoding="utf-8") as f:
-            db_json = f.read()
+        db_json = read_text(led_database, "LED database")
     source = os.fspath(led_database) if led_database is not None else None
     out: dict[str, Any] = dict(_simulate(the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source))
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
@@ -378,8 +378,7 @@ def simulate_streamed(
     opts = _only_overrides(run_options_default_json(), options, "run options")
     db_json = None
     if led_database is not None:
-        with open(led_database, encoding="utf-8") as f:
-            db_json = f.read()
+        db_json = read_text(led_database, "LED database")
     source = os.fspath(led_database) if led_database is not None else None
     out: dict[str, Any] = dict(
         _simulate_streamed(
@@ -454,8 +453,7 @@ def acquire(
     opts = _only_overrides(run_options_default_json(), options, "run options")
     db_json = None
     if led_database is not None:
-        with open(led_database, encoding="utf-8") as f:
-            db_json = f.read()
+        db_json = read_text(led_database, "LED database")
     return _acquire(the_lab, json.dumps(cfg), json.dumps(opts), db_json, int(ball))
 
 

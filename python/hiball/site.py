@@ -27,7 +27,7 @@ import tempfile
 from typing import Any, Callable, Iterable
 
 from . import _hiball
-from .fileio import write_text_atomic
+from .fileio import read_text, write_text_atomic
 
 __all__ = ["SITE_FILE", "load", "init", "identity_warnings", "stamp_identity"]
 
@@ -54,8 +54,7 @@ def identity_warnings(path: str | os.PathLike[str], expected_json: str, what: st
     ``ValueError`` when it is for another ceiling; returns the warnings (another unit or seed, or
     no identity at all)."""
     name = os.fspath(path)
-    with open(name, encoding="utf-8") as f:
-        text = f.read()
+    text = read_text(name, what)
     found = _hiball.identity_read(text, name)
     return list(_hiball.identity_check(found, expected_json, name, what))
 
@@ -118,8 +117,7 @@ def init(
     layout_text = None
     if layout is not None:
         ceiling = _hiball.Ceiling.from_file(os.fspath(layout))  # errors name the file and line
-        with open(os.fspath(layout), encoding="utf-8") as f:
-            layout_text = f.read()
+        layout_text = read_text(layout, "layout")
     cfg = bench if bench is not None else cal.BenchConfig()
 
     work = tempfile.mkdtemp(prefix=f".{os.path.basename(target)}.init-", dir=parent)

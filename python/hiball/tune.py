@@ -66,6 +66,7 @@ import numpy as np
 
 from . import lab as lab_mod
 from . import _hiball, metrics
+from .fileio import read_text
 from .types import TuneEvaluation, TuneResult, TuneRun
 from ._hiball import TuneRuns, run_options_default_json, tracker_config_default_json, tune_default_workers
 from ._hiball import shipped_tuning_json as _shipped_tuning_json
@@ -396,8 +397,7 @@ def tune(
     ceiling = lab_mod.Ceiling.unc_default()
     if layout is not None:
         ceiling = lab_mod.Ceiling.from_file(os.fspath(layout))  # errors name the file and line
-        with open(os.fspath(layout), encoding="utf-8") as f:
-            layout_toml = f.read()
+        layout_toml = read_text(layout, "layout")
     n_workers = int(workers) if workers is not None else tune_default_workers()
     history: list[TuneEvaluation] = []
     best = [math.inf]
@@ -526,7 +526,8 @@ def write_tuning(path: str | os.PathLike[str], result: TuneResult | dict[str, An
     from .commands.simulate import jsonable
     from .fileio import write_text_atomic
 
-    write_text_atomic(os.fspath(path), json.dumps(jsonable(result), indent=1, allow_nan=False) + "\n")
+    name = os.fspath(path)
+    write_text_atomic(name, _hiball.json_seal(json.dumps(jsonable(result), allow_nan=False), name))
 
 
 def load_tuning(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -534,9 +535,7 @@ def load_tuning(path: str | os.PathLike[str]) -> dict[str, Any]:
     :func:`hiball.lab.tracker_config` (unknown keys refused). Errors name the file and, for
     malformed JSON, the line."""
     name = os.fspath(path)
-    with open(name, encoding="utf-8") as f:
-        text = f.read()
-    return parse_tuning(text, name)
+    return parse_tuning(read_text(name, "tuning file"), name)
 
 
 def parse_tuning(text: str, name: str = "tuning") -> dict[str, Any]:
@@ -556,4 +555,7 @@ def parse_tuning(text: str, name: str = "tuning") -> dict[str, Any]:
         lab_mod.tracker_config(**frag)
     except ValueError as e:
         raise ValueError(f"{name}: {e}") from None
+    # last, so a malformed file gets the specific message above; a file without a checksum
+    # (written by hand) is accepted as it is
+    _hiball.json_check(text, name, "tuning file")
     return frag

@@ -29,7 +29,7 @@
 //! refuses an upward dependency:
 //!
 //! - `hiball_models` — [`ball`], [`ceiling`], [`sensor`], [`motion`], [`measurement`],
-//!   [`device`], [`identity`], [`error`]: the hardware as models, depending on no other crate.
+//!   [`device`], [`identity`], [`error`], [`files`]: the hardware as models, depending on no other crate.
 //! - `hiball_tracking` — [`select`], [`filter`], [`acquire`], [`tracker`], [`session`]: tracking
 //!   with what real hardware gives, above the models only.
 //! - `hiball_sim` — [`sim`]: the hardware stand-in (lab, bench, faults, coverage, closed-loop runs,
@@ -42,7 +42,7 @@
 //!
 //! The module list, by the paper's parts, is in each crate's own documentation.
 
-pub use hiball_models::{ball, ceiling, device, error, identity, measurement, motion, sensor};
+pub use hiball_models::{ball, ceiling, device, error, files, identity, measurement, motion, sensor};
 pub use hiball_tracking::{acquire, filter, select, session, tracker};
 pub use hiball_io::{cib, record, site};
 pub use hiball_server as server;

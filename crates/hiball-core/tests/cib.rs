@@ -547,3 +547,83 @@ fn a_wait_that_is_not_a_number_negative_or_endless_is_refused_not_acked() {
     drop(raw);
     handle.join().unwrap();
 }
+
+/// A raw peer over TCP that opens a session and then only keeps it alive (PING every 0.2 s), or
+/// also measures time (WAIT every 0.1 s), until `stop`; returns how many answers it got.
+fn holding_peer(addr: &str, wait_too: bool, stop: Arc<AtomicBool>) -> JoinHandle<u32> {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    std::thread::spawn(move || {
+        let mut wire = [0u8; MAX_WIRE];
+        let n = Packet { seq: 1, msg: Message::Hello(Hello { min_version: 1, max_version: 1, window: 4, first_seq: 0 }) }.encode(&mut wire);
+        s.write_all(&wire[..n]).unwrap();
+        let (mut dec, mut answers, mut seq, mut buf) = (FrameDecoder::new(), 0u32, 0u32, [0u8; 512]);
+        while !stop.load(Ordering::Relaxed) {
+            let msg = if wait_too { Message::Wait { dt_s: 1e-3 } } else { Message::Ping };
+            let n = Packet { seq, msg }.encode(&mut wire);
+            if wait_too {
+                seq += 1;
+            }
+            if s.write_all(&wire[..n]).is_err() {
+                break;
+            }
+            let until = std::time::Instant::now() + Duration::from_millis(if wait_too { 100 } else { 200 });
+            while std::time::Instant::now() < until {
+                match s.read(&mut buf) {
+                    Ok(0) => return answers,
+                    Ok(k) => answers += buf[..k].iter().filter(|&&b| matches!(dec.push(b), hiball::cib::frame::Feed::Frame(_))).count() as u32,
+                    Err(_) => {}
+                }
+            }
+        }
+        answers
+    })
+}
+
+#[test]
+fn a_peer_that_only_pings_cannot_hold_the_device_from_a_new_host() {
+    // Defect: any peer that PINGed once a second kept the CIB device, and a new host gave up
+    // after 0.3 s whatever its connect timeout. Now a host with no MEASURE/WAIT for
+    // takeover_idle_s is displaced by a new one sending a valid HELLO, and the new host resends
+    // its HELLO for its whole connect timeout.
+    let config = DeviceConfig { log: quiet(), takeover_idle_s: 1.0, ..DeviceConfig::default() };
+    let (addr, stop, handle) = tcp_device(21, 1.0, config);
+    let peer_stop = Arc::new(AtomicBool::new(false));
+    let peer = holding_peer(&addr, false, peer_stop.clone());
+    std::thread::sleep(Duration::from_millis(300));
+    let t0 = std::time::Instant::now();
+    let mut host = CibHost::connect(TcpConnector::new(&addr, 10.0).unwrap(), &Ceiling::unc_default(), LabConfig::default().sensor, host_config(quiet()))
+        .expect("the new host takes over from the idle one");
+    let waited = t0.elapsed().as_secs_f64();
+    assert!((0.4..5.0).contains(&waited), "took over after {waited} s");
+    let req = MeasureRequest { ball: 0, view: ViewId(0), led: LedId(100), drive: LedDrive { current_a: 1.0, integrations: 2 } };
+    assert!(host.measure(&req).is_ok());
+    assert!(host.is_connected());
+    drop(host);
+    peer_stop.store(true, Ordering::Relaxed);
+    peer.join().unwrap();
+    stop.store(true, Ordering::Relaxed);
+    let device = handle.join().unwrap();
+    assert_eq!(device.stats().takeovers, 1);
+}
+
+#[test]
+fn a_measuring_host_is_not_displaced_and_the_newcomer_fails_after_its_connect_timeout() {
+    let config = DeviceConfig { log: quiet(), takeover_idle_s: 1.0, ..DeviceConfig::default() };
+    let (addr, stop, handle) = tcp_device(22, 1000.0, config);
+    let peer_stop = Arc::new(AtomicBool::new(false));
+    let peer = holding_peer(&addr, true, peer_stop.clone());
+    std::thread::sleep(Duration::from_millis(300));
+    let t0 = std::time::Instant::now();
+    let err = CibHost::connect(TcpConnector::new(&addr, 2.0).unwrap(), &Ceiling::unc_default(), LabConfig::default().sensor, host_config(quiet()))
+        .err()
+        .expect("a busy device is not taken over");
+    let waited = t0.elapsed().as_secs_f64();
+    assert!((1.9..4.0).contains(&waited), "gave up after {waited} s, not its 2 s connect timeout");
+    assert!(err.to_string().contains("another host"), "{err}");
+    peer_stop.store(true, Ordering::Relaxed);
+    let answers = peer.join().unwrap();
+    assert!(answers >= 15, "the measuring host kept being served: {answers} answers");
+    stop.store(true, Ordering::Relaxed);
+    assert_eq!(handle.join().unwrap().stats().takeovers, 0);
+}

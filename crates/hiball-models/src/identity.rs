@@ -164,12 +164,14 @@ pub fn from_json_document(text: &str, file: &str) -> Result<Option<FileIdentity>
     }
 }
 
-/// `text` (a JSON object) with its `identity` set to `id`, pretty-printed.
+/// `text` (a JSON object) with its `identity` set to `id`, pretty-printed, with its `checksum`
+/// (`crate::files::seal_json`).
 pub fn stamp_json_document(text: &str, id: &FileIdentity, file: &str) -> Result<String> {
     let mut doc: serde_json::Value = serde_json::from_str(text).map_err(|e| Error::parse(file, e.line(), format!("not valid JSON: {e}")))?;
     let obj = doc.as_object_mut().ok_or_else(|| Error::parse(file, 1, "not a JSON object"))?;
     obj.insert("identity".into(), serde_json::to_value(id).expect("identity serialises"));
-    Ok(serde_json::to_string_pretty(&doc).expect("JSON serialises"))
+    // sealed again: a checksum covers the identity too
+    crate::files::seal_json(&serde_json::to_string(&doc).expect("JSON serialises"), file)
 }
 
 #[cfg(test)]

@@ -27,6 +27,7 @@ pub mod ball;
 pub mod ceiling;
 pub mod device;
 pub mod error;
+pub mod files;
 pub mod identity;
 pub mod measurement;
 pub mod motion;

@@ -57,6 +57,35 @@ fn identity_stamp(text: &str, identity_json: &str, file: &str) -> PyResult<Strin
     py_result(identity::stamp_json_document(text, &id, file))
 }
 
+/// The text of the file `path` (a `what`, e.g. "LED database"), at most `max_bytes` long
+/// (default: `hiball::files::MAX_CONFIG_BYTES`), as UTF-8; errors name the file (and, for a
+/// byte that is not UTF-8, its line and offset).
+#[pyfunction]
+#[pyo3(signature = (path, what, max_bytes=None))]
+fn read_text_file(py: Python<'_>, path: std::path::PathBuf, what: &str, max_bytes: Option<u64>) -> PyResult<String> {
+    py_result(py.detach(|| hiball::files::read_text(&path, what, max_bytes.unwrap_or(hiball::files::MAX_CONFIG_BYTES))))
+}
+
+/// `text` followed by its checksum line (`hiball::files::seal_text`), for a text file in a
+/// format with `#` comments (TUM, TOML).
+#[pyfunction]
+fn seal_text(text: &str) -> String {
+    hiball::files::seal_text(text)
+}
+
+/// `text` (a JSON object) with its `checksum` key set (`hiball::files::seal_json`).
+#[pyfunction]
+fn json_seal(text: &str, file: &str) -> PyResult<String> {
+    py_result(hiball::files::seal_json(text, file))
+}
+
+/// Check the `checksum` key of the JSON document `text` (from `file`, a `what`) if it has one;
+/// returns whether it had one, raises `ParseError` naming the file when it does not match.
+#[pyfunction]
+fn json_check(text: &str, file: &str, what: &str) -> PyResult<bool> {
+    py_result(hiball::files::check_json(text, file, what))
+}
+
 /// The `identity` (JSON) of a JSON document, or `None`.
 #[pyfunction]
 fn identity_read(text: &str, file: &str) -> PyResult<Option<String>> {
@@ -126,6 +155,10 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(identity_stamp, m)?)?;
     m.add_function(wrap_pyfunction!(identity_read, m)?)?;
     m.add_function(wrap_pyfunction!(identity_check, m)?)?;
+    m.add_function(wrap_pyfunction!(read_text_file, m)?)?;
+    m.add_function(wrap_pyfunction!(json_seal, m)?)?;
+    m.add_function(wrap_pyfunction!(seal_text, m)?)?;
+    m.add_function(wrap_pyfunction!(json_check, m)?)?;
     m.add_class::<PyLedStore>()?;
     Ok(())
 }

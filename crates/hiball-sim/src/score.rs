@@ -981,6 +981,9 @@ struct TumFile {
     target: PathBuf,
     out: Option<std::io::BufWriter<std::fs::File>>,
     prev_q: Option<[f64; 4]>,
+    /// CRC-32C of everything written, for the checksum line `commit` ends the file with.
+    crc: Option<hiball_models::files::Crc32c>,
+    line: String,
 }
 
 impl TumFile {
@@ -1000,12 +1003,24 @@ impl TumFile {
                 Err(e) => return Err(Error::io(&target, e)),
             }
         };
-        let mut file = TumFile { tmp, target, out: Some(std::io::BufWriter::with_capacity(1 << 16, f)), prev_q: None };
+        let mut file = TumFile {
+            tmp,
+            target,
+            out: Some(std::io::BufWriter::with_capacity(1 << 16, f)),
+            prev_q: None,
+            crc: Some(hiball_models::files::Crc32c::default()),
+            line: String::with_capacity(256),
+        };
         // the format's own header line, as `format_tum` writes it
         let own = format_tum(&Trajectory { t_s: Vec::new(), poses: Vec::new() });
-        let w = file.out.as_mut().expect("open");
-        w.write_all(header.as_bytes()).and_then(|_| w.write_all(own.as_bytes())).map_err(|e| Error::io(&file.target, e))?;
+        file.write(header.as_bytes())?;
+        file.write(own.as_bytes())?;
         Ok(file)
+    }
+
+    fn write(&mut self, bytes: &[u8]) -> Result<()> {
+        self.crc.as_mut().expect("open").update(bytes);
+        self.out.as_mut().expect("open").write_all(bytes).map_err(|e| Error::io(&self.target, e))
     }
 
     fn row(&mut self, t: f64, pose: &Isometry3<f64>) -> Result<()> {
@@ -1019,11 +1034,21 @@ impl TumFile {
             }
         }
         self.prev_q = Some(q);
-        let w = self.out.as_mut().expect("open");
-        writeln!(w, "{} {} {} {} {} {} {} {}", t, p[0], p[1], p[2], q[0], q[1], q[2], q[3]).map_err(|e| Error::io(&self.target, e))
+        let mut line = std::mem::take(&mut self.line);
+        line.clear();
+        {
+            use std::fmt::Write as _;
+            let _ = writeln!(line, "{} {} {} {} {} {} {} {}", t, p[0], p[1], p[2], q[0], q[1], q[2], q[3]);
+        }
+        let r = self.write(line.as_bytes());
+        self.line = line;
+        r
     }
 
     fn commit(&mut self) -> Result<()> {
+        // the checksum line (`hiball_models::files`) that `read_tum` checks
+        let sum = self.crc.take().expect("open").line();
+        self.out.as_mut().expect("open").write_all(sum.as_bytes()).map_err(|e| Error::io(&self.target, e))?;
         let w = self.out.take().expect("open");
         let f = w.into_inner().map_err(|e| Error::io(&self.target, e.into_error()))?;
         f.sync_all().map_err(|e| Error::io(&self.target, e))?;

@@ -15,6 +15,7 @@ import sys
 from typing import Any
 
 from .. import analysis, metrics, motion
+from ..fileio import check_output_set
 from ._checks import input_file, output_file
 from .simulate import _fmt, jsonable, positive_float
 
@@ -54,6 +55,10 @@ def _identity_of(path: str) -> dict[str, Any] | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # files of an --out folder must come from one finished run (its manifest.json)
+    for f in (args.estimate, args.truth):
+        if f:
+            check_output_set(f)
     est = motion.read_tum(args.estimate)
     truth = motion.read_tum(args.truth) if args.truth else None
     try:

@@ -40,7 +40,7 @@ import numpy as np
 
 from .. import lab as lab_mod
 from .. import metrics, motion
-from ..fileio import write_text_atomic
+from ..fileio import MANIFEST, begin_output_set, check_output_set, finish_output_set, write_text_atomic
 from .._hiball import Lab, layout_digest
 from ..types import SimulationRun, StreamedRun
 from ._checks import input_file, interruptible, load_layout, number, output_folder, refuse_with_site
@@ -741,7 +741,7 @@ def run_on_device(args: argparse.Namespace) -> int:
         "replay": s.get("replay"),
     }
     if est is not None and args.out:
-        os.makedirs(args.out, exist_ok=True)
+        run_id = begin_output_set(args.out, ["estimate.tum"])
         path = os.path.join(args.out, "estimate.tum")
         rows = [f"{t:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}" for t, p, q in zip(est["t_s"], est["position_m"], est["quat_xyzw"])]
         # What the trajectory belongs to: a recording's own identity, or the board's (the
@@ -755,8 +755,9 @@ def run_on_device(args: argparse.Namespace) -> int:
         header = "# hiball trajectory: world_from_ball, t tx ty tz qx qy qz qw (s, m, Hamilton quaternion w last)\n"
         if ident is not None:
             header += f"# identity: {json.dumps(ident, sort_keys=True)}\n"
-        write_text_atomic(path, header + "\n".join(rows) + "\n")
-        summary["files"] = {"estimate": path}
+        write_text_atomic(path, _hiball.seal_text(header + "\n".join(rows) + "\n"))
+        finish_output_set(args.out, run_id, ["estimate.tum"])
+        summary["files"] = {"estimate": path, "manifest": os.path.join(args.out, MANIFEST)}
     if args.json:
         print(json.dumps(jsonable(summary), allow_nan=False))
     else:
@@ -796,6 +797,12 @@ def run(args: argparse.Namespace) -> int:
     ceiling = apply_site(args) if getattr(args, "site", None) is not None else load_layout(args.layout)
     if args.path is None:
         args.path = "stationary"
+    # --out DIR is written as one set (fileio.begin_output_set): until the manifest says it is
+    # complete, readers refuse its files, so a kill never pairs a new estimate with old files.
+    if args.leds:
+        check_output_set(args.leds)  # a leds.json of an --out folder: from one finished run
+    out_names = ["estimate.tum", "truth.tum", "leds.json"]
+    run_id = begin_output_set(args.out, out_names) if args.out else None
     # On a helper thread, so that Ctrl-C stops the run at once (see _checks.interruptible).
     summary, result, _ = interruptible(
         run_path_streamed,
@@ -808,6 +815,9 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         est, truth = result["tum_files"]
         summary["files"] = {"estimate": est, "truth": truth, "leds": write_leds(args.out, result)}
+        assert run_id is not None
+        finish_output_set(args.out, run_id, out_names)
+        summary["files"]["manifest"] = os.path.join(args.out, MANIFEST)
     if args.json:
         print(json.dumps(jsonable(summary), allow_nan=False))
     else:

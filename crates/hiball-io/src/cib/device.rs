@@ -52,6 +52,12 @@ pub struct DeviceConfig {
     pub faults: FaultRates,
     /// Seed of the fault injection (each connection adds its number).
     pub fault_seed: u64,
+    /// A connected host that has sent no `MEASURE` or `WAIT` for this long may be displaced by
+    /// a new connection that sends a valid `HELLO` (`docs/cib-protocol.md` §7), seconds; a host
+    /// that only PINGs holds the device no longer than this. Default 5 s: chosen, five
+    /// keep-alive intervals, while a tracking host sends thousands of requests a second.
+    /// Infinity: never displaced.
+    pub takeover_idle_s: f64,
     /// Where log lines go. Default: standard error, prefixed `hiball cib: `.
     pub log: LogFn,
 }
@@ -66,6 +72,7 @@ impl Default for DeviceConfig {
             until_s: f64::INFINITY,
             faults: FaultRates::default(),
             fault_seed: 1,
+            takeover_idle_s: 5.0,
             log: default_log(),
         }
     }
@@ -81,6 +88,7 @@ impl std::fmt::Debug for DeviceConfig {
             .field("until_s", &self.until_s)
             .field("faults", &self.faults)
             .field("fault_seed", &self.fault_seed)
+            .field("takeover_idle_s", &self.takeover_idle_s)
             .finish()
     }
 }
@@ -92,6 +100,8 @@ pub struct DeviceStats {
     pub connections: u64,
     /// Sessions opened by HELLO.
     pub sessions: u64,
+    /// Idle hosts displaced by a new one (`DeviceConfig::takeover_idle_s`).
+    pub takeovers: u64,
     /// Receive counters (also sent to the host in PONG).
     pub rx: DeviceCounters,
     /// Frames sent.
@@ -126,6 +136,9 @@ pub enum SessionEnd {
     Idle,
     /// The stream failed.
     Failed(io::Error),
+    /// A new host sent a valid HELLO while this one had sent no MEASURE or WAIT for
+    /// [`DeviceConfig::takeover_idle_s`]: the device serves the new host.
+    Displaced(std::net::SocketAddr),
 }
 
 impl std::fmt::Display for SessionEnd {
@@ -135,6 +148,7 @@ impl std::fmt::Display for SessionEnd {
             SessionEnd::Stopped => f.write_str("stopped"),
             SessionEnd::Idle => f.write_str("idle too long (no keep-alive)"),
             SessionEnd::Failed(e) => write!(f, "link failed: {e}"),
+            SessionEnd::Displaced(peer) => write!(f, "displaced by host {peer} (no measurement for the takeover time)"),
         }
     }
 }
@@ -164,7 +178,21 @@ pub struct CibDevice<H: Hardware> {
     decoder: FrameDecoder,
     out: Vec<u8>,
     logged: u32,
+    last_request: Instant,
 }
+
+/// A connection waiting for the device while another host holds it.
+struct Newcomer {
+    stream: std::net::TcpStream,
+    peer: std::net::SocketAddr,
+    decoder: FrameDecoder,
+    /// When it last sent a valid HELLO (or connected); dropped after [`NEWCOMER_WAIT_S`] without.
+    last_hello: Instant,
+}
+
+/// A waiting connection that sends no valid HELLO for this long is closed, seconds (chosen: a
+/// host resends its HELLO every 50 ms).
+const NEWCOMER_WAIT_S: f64 = 2.0;
 
 impl<H: Hardware> CibDevice<H> {
     /// A device driving `hw`, whose LEDs are addressed through `ceiling` (the daisy-chain rule,
@@ -179,6 +207,9 @@ impl<H: Hardware> CibDevice<H> {
         }
         if !(config.poll_s.is_finite() && config.poll_s > 0.0 && config.idle_timeout_s.is_finite() && config.idle_timeout_s > 0.0) {
             return Err(Error::invalid("device config", "poll_s and idle_timeout_s must be finite and > 0"));
+        }
+        if config.takeover_idle_s.is_nan() || config.takeover_idle_s <= 0.0 {
+            return Err(Error::invalid("takeover_idle_s", format!("must be > 0 (infinity: never), got {}", config.takeover_idle_s)));
         }
         if config.until_s.is_nan() {
             return Err(Error::invalid("until_s", "must be a number (infinity: never stop)"));
@@ -197,6 +228,7 @@ impl<H: Hardware> CibDevice<H> {
             decoder: FrameDecoder::new(),
             out: Vec::with_capacity(64 * 1024),
             logged: 0,
+            last_request: Instant::now(),
         })
     }
 
@@ -312,7 +344,10 @@ impl<H: Hardware> CibDevice<H> {
                 let counters = self.stats.rx;
                 self.send(&Packet { seq: p.seq, msg: Message::Pong { now_s, counters } });
             }
-            Message::Measure(_) | Message::Wait { .. } => self.sequenced(p),
+            Message::Measure(_) | Message::Wait { .. } => {
+                self.last_request = Instant::now();
+                self.sequenced(p)
+            }
             _ => {
                 // A device → host message sent to the device: not valid here.
                 self.stats.rx.rx_malformed = self.stats.rx.rx_malformed.wrapping_add(1);
@@ -449,32 +484,112 @@ impl<H: Hardware> CibDevice<H> {
     /// A stream with a read timeout (a TCP socket) lets `stop` and the idle timeout be checked
     /// between frames; a stream without one is only checked when bytes arrive.
     pub fn serve_stream<S: Read + Write>(&mut self, stream: &mut S, stop: &mut dyn FnMut() -> bool) -> SessionEnd {
+        self.serve_session(stream, stop, None, &[]).0
+    }
+
+    /// [`CibDevice::serve_stream`] after feeding `first` (frames already read from the host);
+    /// with a `listener`, a new connection sending a valid HELLO displaces a host idle for
+    /// [`DeviceConfig::takeover_idle_s`] and is handed back with its HELLO's bytes.
+    fn serve_session<S: Read + Write>(
+        &mut self,
+        stream: &mut S,
+        stop: &mut dyn FnMut() -> bool,
+        listener: Option<&TcpListener>,
+        first: &[u8],
+    ) -> (SessionEnd, Option<(std::net::TcpStream, Vec<u8>)>) {
         self.decoder.reset();
         self.session = None;
+        self.last_request = Instant::now();
         let idle = Duration::from_secs_f64(self.config.idle_timeout_s);
         let mut last_rx = Instant::now();
         let mut buf = [0u8; 8192];
-        loop {
+        let mut newcomer: Option<Newcomer> = None;
+        if !first.is_empty() {
+            if let Err(e) = self.receive(first, stream) {
+                return (SessionEnd::Failed(e), None);
+            }
+        }
+        let end = loop {
+            if let Some(l) = listener {
+                if let Some((s, peer, hello)) = self.poll_newcomer(l, &mut newcomer) {
+                    self.stats.takeovers += 1;
+                    return (SessionEnd::Displaced(peer), Some((s, hello)));
+                }
+            }
             if stop() || self.done() {
-                return SessionEnd::Stopped;
+                break SessionEnd::Stopped;
             }
             match stream.read(&mut buf) {
-                Ok(0) => return SessionEnd::Closed,
+                Ok(0) => break SessionEnd::Closed,
                 Ok(n) => {
                     let frames = self.stats.rx.rx_frames;
                     if let Err(e) = self.receive(&buf[..n], stream) {
-                        return SessionEnd::Failed(e);
+                        break SessionEnd::Failed(e);
                     }
                     if self.stats.rx.rx_frames != frames {
                         last_rx = Instant::now();
                     }
                 }
                 Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::Interrupted) => {}
-                Err(e) => return SessionEnd::Failed(e),
+                Err(e) => break SessionEnd::Failed(e),
             }
             if last_rx.elapsed() > idle {
-                return SessionEnd::Idle;
+                break SessionEnd::Idle;
             }
+        };
+        // A host that was waiting with a valid HELLO is served next, without a new connection.
+        let next = newcomer.filter(|n| n.last_hello.elapsed().as_secs_f64() < NEWCOMER_WAIT_S).map(|n| (n.stream, Vec::new()));
+        (end, next)
+    }
+
+    /// Accept at most one waiting connection and read what it sent. Returns it (with its HELLO
+    /// re-encoded) when it sent a valid HELLO and the current host has been idle for the
+    /// takeover time; drops it when it sends something else, closes, or sends no HELLO for
+    /// [`NEWCOMER_WAIT_S`].
+    fn poll_newcomer(&mut self, listener: &TcpListener, slot: &mut Option<Newcomer>) -> Option<(std::net::TcpStream, std::net::SocketAddr, Vec<u8>)> {
+        if slot.is_none() {
+            if let Ok((stream, peer)) = listener.accept() {
+                if stream.set_nonblocking(true).is_ok() {
+                    *slot = Some(Newcomer { stream, peer, decoder: FrameDecoder::new(), last_hello: Instant::now() });
+                }
+            }
+        }
+        let n = slot.as_mut()?;
+        let mut buf = [0u8; 1024];
+        let mut hello: Option<Vec<u8>> = None;
+        let mut drop_it = n.last_hello.elapsed().as_secs_f64() >= NEWCOMER_WAIT_S;
+        match n.stream.read(&mut buf) {
+            Ok(0) => drop_it = true,
+            Ok(k) => {
+                for &b in &buf[..k] {
+                    if let Feed::Frame(f) = n.decoder.push(b) {
+                        match Packet::parse(f) {
+                            Ok(p @ Packet { msg: Message::Hello(h), .. }) if h.min_version <= VERSION && VERSION <= h.max_version => {
+                                n.last_hello = Instant::now();
+                                let mut wire = [0u8; MAX_WIRE];
+                                let len = p.encode(&mut wire);
+                                hello = Some(wire[..len].to_vec());
+                            }
+                            _ => drop_it = true,
+                        }
+                    }
+                }
+            }
+            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted) => {}
+            Err(_) => drop_it = true,
+        }
+        if drop_it {
+            let n = slot.take()?;
+            (self.config.log)(&format!("host {} waited without a valid HELLO while another host holds the device; closed", n.peer));
+            return None;
+        }
+        let stale = self.last_request.elapsed().as_secs_f64() >= self.config.takeover_idle_s;
+        match hello {
+            Some(h) if stale => {
+                let n = slot.take()?;
+                Some((n.stream, n.peer, h))
+            }
+            _ => None,
         }
     }
 
@@ -504,22 +619,32 @@ impl<H: Hardware> CibDevice<H> {
         let poll = Duration::from_secs_f64(self.config.poll_s);
         while !stop() && !self.done() && started.elapsed().as_secs_f64() < idle_wall_s {
             match listener.accept() {
-                Ok((mut s, peer)) => {
-                    let setup = s.set_nonblocking(false).and_then(|_| s.set_nodelay(true)).and_then(|_| s.set_read_timeout(Some(poll)));
-                    if let Err(e) = setup {
-                        (self.config.log)(&format!("host {peer}: socket setup failed: {e}"));
-                        continue;
+                Ok((s, _)) => {
+                    // One host after another; a waiting host that displaced an idle one, or
+                    // was waiting when the session ended, is served next.
+                    let mut next = Some((s, Vec::new()));
+                    while let Some((mut s, first)) = next.take() {
+                        let peer = s.peer_addr().map(|a| a.to_string()).unwrap_or_else(|_| "?".into());
+                        let setup = s.set_nonblocking(false).and_then(|_| s.set_nodelay(true)).and_then(|_| s.set_read_timeout(Some(poll)));
+                        if let Err(e) = setup {
+                            (self.config.log)(&format!("host {peer}: socket setup failed: {e}"));
+                            break;
+                        }
+                        self.stats.connections += 1;
+                        (self.config.log)(&format!("host {peer} connected"));
+                        let faults = self.config.faults;
+                        let (end, after) = if faults == FaultRates::default() {
+                            self.serve_session(&mut s, stop, Some(listener), &first)
+                        } else {
+                            let seed = self.config.fault_seed.wrapping_add(self.stats.connections);
+                            self.serve_session(&mut FaultyStream::new(s, faults, faults, seed), stop, Some(listener), &first)
+                        };
+                        (self.config.log)(&format!("host {peer}: session ended ({end})"));
+                        if matches!(end, SessionEnd::Stopped) {
+                            break;
+                        }
+                        next = after;
                     }
-                    self.stats.connections += 1;
-                    (self.config.log)(&format!("host {peer} connected"));
-                    let faults = self.config.faults;
-                    let end = if faults == FaultRates::default() {
-                        self.serve_stream(&mut s, stop)
-                    } else {
-                        let seed = self.config.fault_seed.wrapping_add(self.stats.connections);
-                        self.serve_stream(&mut FaultyStream::new(s, faults, faults, seed), stop)
-                    };
-                    (self.config.log)(&format!("host {peer}: session ended ({end})"));
                 }
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::Interrupted => std::thread::sleep(poll.min(Duration::from_millis(5))),
                 Err(e) => {

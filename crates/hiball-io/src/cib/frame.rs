@@ -1,6 +1,6 @@
-//! The link layer of the CIB protocol (`docs/cib-protocol.md` §2): CRC-32C, COBS byte stuffing
-//! and the `0x00` frame delimiter. Pure functions and a fixed-size decoder; no I/O, no
-//! allocation.
+//! The link layer of the CIB protocol (`docs/cib-protocol.md` §2): CRC-32C (the `crc` crate),
+//! COBS byte stuffing (the `cobs` crate) and the `0x00` frame delimiter. Pure functions and a
+//! fixed-size decoder; no I/O, no allocation.
 //!
 //! A frame on the wire is `COBS(payload ‖ CRC-32C(payload) as u32 LE) ‖ 0x00`. COBS (Cheshire &
 //! Baker, "Consistent Overhead Byte Stuffing", IEEE/ACM Trans. Networking 7(2), 1999) removes
@@ -17,68 +17,34 @@ pub const MAX_ENCODED: usize = MAX_FRAME + 1;
 /// Largest frame on the wire, delimiter included, bytes.
 pub const MAX_WIRE: usize = MAX_ENCODED + 1;
 
-/// CRC-32C (Castagnoli) lookup table, reflected polynomial `0x82F63B78`, built at compile time.
-const CRC32C_TABLE: [u32; 256] = {
-    let mut table = [0u32; 256];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u32;
-        let mut k = 0;
-        while k < 8 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0x82F6_3B78 } else { c >> 1 };
-            k += 1;
-        }
-        table[i] = c;
-        i += 1;
-    }
-    table
-};
+/// The CRC-32C algorithm of the `crc` crate's catalogue (`CRC_32_ISCSI`).
+const CASTAGNOLI: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
 
 /// CRC-32C (Castagnoli; iSCSI, RFC 3720 §B.4; the "CRC-32/ISCSI" of the CRC catalogue): width
 /// 32, polynomial `0x1EDC6F41` (reflected `0x82F63B78`), init and final XOR `0xFFFFFFFF`,
-/// reflected in and out. Check value: `crc32c(b"123456789") == 0xE3069283`.
+/// reflected in and out. Check value: `crc32c(b"123456789") == 0xE3069283`. Computed by the
+/// `crc` crate.
 ///
 /// Why CRC-32C: its Hamming distance is 6 for frames up to 5,243 bits (Koopman 2002), far above
 /// our 2,000-bit frames, so every error of up to 5 bits in a frame is detected, as is every
 /// burst of up to 32 bits; random corruption passes with probability 2⁻³².
 pub fn crc32c(data: &[u8]) -> u32 {
-    let mut c = 0xFFFF_FFFFu32;
-    for &b in data {
-        c = CRC32C_TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
-    }
-    c ^ 0xFFFF_FFFF
+    CASTAGNOLI.checksum(data)
 }
 
-/// COBS-encode `input` into `out` (no delimiter). Returns the encoded length, or `None` if `out`
-/// is too small (it needs `input.len() + input.len() / 254 + 1` bytes).
+/// COBS-encode `input` into `out` (no delimiter), with the `cobs` crate. Returns the encoded
+/// length, or `None` if `out` is too small (it needs `input.len() + input.len() / 254 + 1`
+/// bytes).
 pub fn cobs_encode(input: &[u8], out: &mut [u8]) -> Option<usize> {
     if out.len() < input.len() + input.len() / 254 + 1 {
         return None;
     }
-    let mut code_at = 0; // where the current block's code byte goes
-    let mut o = 1;
-    let mut code: u8 = 1;
-    for (i, &b) in input.iter().enumerate() {
-        if b == 0 {
-            out[code_at] = code;
-            code_at = o;
-            o += 1;
-            code = 1;
-        } else {
-            out[o] = b;
-            o += 1;
-            code += 1;
-            // A full block (254 data bytes) ends; start a new one only if input remains.
-            if code == 0xFF && i + 1 < input.len() {
-                out[code_at] = code;
-                code_at = o;
-                o += 1;
-                code = 1;
-            }
-        }
+    if input.is_empty() {
+        // COBS of nothing is one code byte (the crate writes nothing for an empty input).
+        out[0] = 1;
+        return Some(1);
     }
-    out[code_at] = code;
-    Some(o)
+    cobs::try_encode(input, out).ok()
 }
 
 /// Why an encoded frame was refused.
@@ -105,32 +71,20 @@ impl std::fmt::Display for FrameError {
     }
 }
 
-/// COBS-decode `input` (one encoded frame, no delimiter) into `out`. Returns the decoded length.
+/// COBS-decode `input` (one encoded frame, no delimiter) into `out`, with the `cobs` crate.
+/// Returns the decoded length. A zero byte inside `input` (the crate would take it for the
+/// delimiter and ignore what follows) is refused.
 pub fn cobs_decode(input: &[u8], out: &mut [u8]) -> Result<usize, FrameError> {
-    let mut i = 0;
-    let mut o = 0;
-    while i < input.len() {
-        let code = input[i] as usize;
-        if code == 0 || i + code > input.len() {
-            return Err(FrameError::Cobs);
-        }
-        i += 1;
-        for _ in 1..code {
-            let b = input[i];
-            if b == 0 {
-                return Err(FrameError::Cobs);
-            }
-            *out.get_mut(o).ok_or(FrameError::TooLong)? = b;
-            o += 1;
-            i += 1;
-        }
-        // A block shorter than 254 data bytes ends in a zero, except at the very end.
-        if code < 0xFF && i < input.len() {
-            *out.get_mut(o).ok_or(FrameError::TooLong)? = 0;
-            o += 1;
-        }
+    if input.is_empty() {
+        return Ok(0);
     }
-    Ok(o)
+    if input.contains(&0) {
+        return Err(FrameError::Cobs);
+    }
+    cobs::decode(input, out).map_err(|e| match e {
+        cobs::DecodeError::TargetBufTooSmall => FrameError::TooLong,
+        _ => FrameError::Cobs,
+    })
 }
 
 /// Seal `payload` into a frame on the wire: append its CRC-32C (u32 LE), COBS-encode, append the

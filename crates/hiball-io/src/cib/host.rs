@@ -53,6 +53,12 @@ pub trait Connector {
     fn connect(&mut self) -> io::Result<Self::Stream>;
     /// A name for log lines and errors, e.g. `tcp://127.0.0.1:4000`.
     fn describe(&self) -> String;
+    /// How long the first connection may take, handshake included, seconds: the host resends
+    /// its HELLO until then (a device busy with another host may take it over, §7). `None`:
+    /// only the usual `max_retransmits` tries.
+    fn connect_timeout_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// TCP to `HOST:PORT`, with Nagle's algorithm off (every frame is sent at once).
@@ -93,6 +99,9 @@ impl Connector for TcpConnector {
     }
     fn describe(&self) -> String {
         format!("tcp://{}", self.address)
+    }
+    fn connect_timeout_s(&self) -> Option<f64> {
+        Some(self.timeout.as_secs_f64())
     }
 }
 
@@ -321,6 +330,8 @@ impl<C: Connector> CibHost<C> {
         let design = HiBall::design();
         let lepd_of_view = std::array::from_fn(|v| design.view(hiball_models::ball::ViewId(v as u8)).lepd as u8);
         let name = connector.describe();
+        let started = Instant::now();
+        let patience = connector.connect_timeout_s().map(Duration::from_secs_f64);
         let stream = connector.connect().map_err(|e| Error::io(&name, e))?;
         let poll = Duration::from_secs_f64((config.response_timeout_s / 4.0).max(1e-4));
         let mut host = CibHost {
@@ -350,7 +361,7 @@ impl<C: Connector> CibHost<C> {
             poll,
         };
         let name = host.name.clone();
-        host.open(stream).map_err(|e| Error::io(name, e))?;
+        host.open(stream, patience.map(|p| started + p)).map_err(|e| Error::io(name, e))?;
         if host.caps.num_leds as usize != host.addresses.len() {
             return Err(Error::invalid("CIB device", format!("drives {} LEDs but the host's ceiling has {}", host.caps.num_leds, host.addresses.len())));
         }
@@ -399,13 +410,13 @@ impl<C: Connector> CibHost<C> {
     }
 
     /// Open a session on a fresh stream: flush byte, HELLO, wait for CAPS.
-    fn open(&mut self, mut stream: C::Stream) -> io::Result<()> {
+    fn open(&mut self, mut stream: C::Stream, deadline: Option<Instant>) -> io::Result<()> {
         stream.set_read_timeout(Some(self.poll))?;
         stream.write_all(&[0])?;
         self.decoder.reset();
         self.link = Some(stream);
         let hello = Message::Hello(Hello { min_version: VERSION, max_version: VERSION, window: self.config.window, first_seq: self.next_seq });
-        match self.control_round_trip(hello) {
+        match self.control_round_trip(hello, deadline) {
             Ok(Message::Caps(c)) => {
                 if c.version != VERSION {
                     self.link = None;
@@ -426,15 +437,18 @@ impl<C: Connector> CibHost<C> {
         }
     }
 
-    /// Send a control message (HELLO, PING) and wait for its answer, resending on timeout.
-    fn control_round_trip(&mut self, msg: Message<'static>) -> io::Result<Message<'static>> {
+    /// Send a control message (HELLO, PING) and wait for its answer, resending on timeout
+    /// `max_retransmits` times, and on until `deadline` if one is given.
+    fn control_round_trip(&mut self, msg: Message<'static>, deadline: Option<Instant>) -> io::Result<Message<'static>> {
         self.token = self.token.wrapping_add(1);
         let token = self.token;
         let mut wire = [0u8; MAX_WIRE];
         let n = Packet { seq: token, msg }.encode(&mut wire);
         self.control = None;
         let timeout = Duration::from_secs_f64(self.config.response_timeout_s);
-        for _ in 0..self.config.max_retransmits {
+        let mut tries = 0;
+        while tries < self.config.max_retransmits || deadline.is_some_and(|d| Instant::now() < d) {
+            tries += 1;
             self.write_raw(&wire[..n])?;
             let sent = Instant::now();
             while sent.elapsed() < timeout {
@@ -447,7 +461,8 @@ impl<C: Connector> CibHost<C> {
             }
             self.stats.timeouts += 1;
         }
-        Err(io::Error::new(io::ErrorKind::TimedOut, format!("no answer after {} tries", self.config.max_retransmits)))
+        let busy = if deadline.is_some() { " (the device may be serving another host)" } else { "" };
+        Err(io::Error::new(io::ErrorKind::TimedOut, format!("no answer after {tries} tries{busy}")))
     }
 
     fn write_raw(&mut self, bytes: &[u8]) -> io::Result<()> {
@@ -753,7 +768,7 @@ impl<C: Connector> CibHost<C> {
             return;
         }
         o.attempts += 1;
-        let result = self.connector.connect().and_then(|s| self.open(s));
+        let result = self.connector.connect().and_then(|s| self.open(s, None));
         let result = result.and_then(|_| self.sync_clock());
         let Some(o) = &mut self.outage else { return };
         match result {
@@ -866,7 +881,7 @@ impl<C: Connector> CibHost<C> {
             return Err(Error::io(&self.name, io::Error::new(io::ErrorKind::NotConnected, "link down, reconnecting")));
         }
         let t0 = Instant::now();
-        match self.control_round_trip(Message::Ping) {
+        match self.control_round_trip(Message::Ping, None) {
             Ok(_) => Ok(t0.elapsed().as_secs_f64()),
             Err(e) => {
                 let msg = e.to_string();

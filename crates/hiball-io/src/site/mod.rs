@@ -242,12 +242,9 @@ fn site_relative(ctx: &Ctx<'_>, dir: &Path, key: &str, v: &Spanned<String>) -> R
     Ok(dir.join(rel))
 }
 
+/// The file's text, bounded in size, UTF-8 (`hiball_models::files::read_text`).
 fn read_bounded(path: &Path, max_bytes: u64, what: &str) -> Result<String> {
-    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
-    if meta.len() > max_bytes {
-        return Err(Error::invalid(path.display().to_string(), format!("{what} is {} bytes, more than the {max_bytes} accepted", meta.len())));
-    }
-    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    hiball_models::files::read_text(path, what, max_bytes)
 }
 
 impl Site {
@@ -339,7 +336,7 @@ impl Site {
             if !camera.is_file() {
                 return Err(ctx.err(b.camera.span(), format!("[[ball]] {n:?}: `camera`: the calibration file {} does not exist (hiball calibrate --out FILE makes one)", camera.display())));
             }
-            let text = read_bounded(&camera, 64 << 20, "a camera model")?;
+            let text = read_bounded(&camera, hiball_models::files::MAX_CONFIG_BYTES, "camera file")?;
             let camera_name = camera.display().to_string();
             let model = CameraModel::from_json(&text, &camera_name)?;
             let found = identity::from_json_document(&text, &camera_name)?;
@@ -359,7 +356,7 @@ impl Site {
         for b in &raw.ball {
             let b = b.get_ref();
             let camera = dir.join(b.camera.get_ref());
-            if let Ok(text) = std::fs::read_to_string(&camera) {
+            if let Ok(text) = read_bounded(&camera, hiball_models::files::MAX_CONFIG_BYTES, "camera file") {
                 if matches!(identity::from_json_document(&text, ""), Ok(None)) {
                     warnings.push(format!("{}: this camera model records no identity (written by an older version); loaded without checking which unit it belongs to", camera.display()));
                 }
@@ -375,8 +372,9 @@ impl Site {
                 if !path.is_file() {
                     return Err(ctx.err(t.span(), format!("`tuning`: {} does not exist", path.display())));
                 }
-                let text = read_bounded(&path, 16 << 20, "a tuning file")?;
+                let text = read_bounded(&path, hiball_models::files::MAX_CONFIG_BYTES, "tuning file")?;
                 let pname = path.display().to_string();
+                hiball_models::files::check_json(&text, &pname, "tuning file")?;
                 let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::parse(&pname, e.line(), format!("not valid JSON: {e}")))?;
                 if doc.get("format").and_then(|f| f.as_str()) != Some("hiball-tuning") {
                     return Err(Error::parse(&pname, 1, "not a tuning file (format must be \"hiball-tuning\")"));
@@ -443,7 +441,7 @@ impl Site {
             return Ok(None);
         }
         let name = path.display().to_string();
-        let text = read_bounded(&path, store::MAX_LED_DATABASE_BYTES, "the LED database")?;
+        let text = read_bounded(&path, store::MAX_LED_DATABASE_BYTES, "LED database")?;
         let (db, warnings) = LedDatabase::from_json_for(&text, &name, &self.identity, Some(self.ceiling.len()))?;
         // Inside a site the map must be this installation's: a seed warning is an error here.
         if let Some(w) = warnings.iter().find(|w| w.contains("seed") && !w.contains("no identity")) {

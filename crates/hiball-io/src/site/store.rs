@@ -208,11 +208,7 @@ impl LedStore {
         if !self.path.exists() {
             return Ok(None);
         }
-        let meta = std::fs::metadata(&self.path).map_err(|e| Error::io(&self.path, e))?;
-        if meta.len() > MAX_LED_DATABASE_BYTES {
-            return Err(Error::invalid(self.path.display().to_string(), format!("the LED database is {} bytes, more than the {MAX_LED_DATABASE_BYTES} accepted", meta.len())));
-        }
-        let text = std::fs::read_to_string(&self.path).map_err(|e| Error::io(&self.path, e))?;
+        let text = hiball_models::files::read_text(&self.path, "LED database", MAX_LED_DATABASE_BYTES)?;
         let (db, _) = LedDatabase::from_json_for(&text, &self.path.display().to_string(), &self.identity, Some(self.n_leds))?;
         Ok(Some(db))
     }

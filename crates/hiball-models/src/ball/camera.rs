@@ -316,7 +316,8 @@ impl CameraModel {
         [[-h, -h], [h, -h], [h, h], [-h, h]]
     }
 
-    /// Serialise to pretty JSON (format `hiball-camera-model`, version 1; view matrices as rows).
+    /// Serialise to pretty JSON (format `hiball-camera-model`, version 1; view matrices as rows),
+    /// with its `checksum` (`crate::files::seal_json`), which [`CameraModel::from_json`] checks.
     pub fn to_json(&self) -> String {
         let file = CameraModelFile {
             format: FORMAT.into(),
@@ -333,7 +334,11 @@ impl CameraModel {
                 })
                 .collect(),
             identity: None,
+            checksum: None,
         };
+        let mut file = file;
+        let sum = crate::files::json_checksum(&serde_json::to_value(&file).expect("camera model serialises"));
+        file.checksum = Some(serde_json::Value::String(sum));
         serde_json::to_string_pretty(&file).expect("camera model serialises")
     }
 
@@ -361,6 +366,8 @@ impl CameraModel {
                 .map_err(|msg| Error::parse(source, line_of_view(i), format!("view {i}: {msg}")))?;
             views.push(cam);
         }
+        // Checked last, so a malformed file gets the parser's message (line and key).
+        crate::files::check_json(text, source, "camera file")?;
         Ok(CameraModel { views })
     }
 
@@ -372,7 +379,7 @@ impl CameraModel {
     /// Read a model from a JSON file.
     pub fn read_json(path: impl AsRef<std::path::Path>) -> Result<CameraModel> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::files::read_text(path, "camera file", crate::files::MAX_CONFIG_BYTES)?;
         CameraModel::from_json(&text, &path.display().to_string())
     }
 
@@ -412,6 +419,11 @@ struct CameraModelFile {
     /// and checked by `crate::identity`, kept here only so that a file carrying one parses.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     identity: Option<serde_json::Value>,
+    /// The document's checksum (`crate::files::json_checksum` of the rest), checked after
+    /// parsing and validation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[allow(dead_code)] // written by `to_json`, checked on the text by `files::check_json`
+    checksum: Option<serde_json::Value>,
 }
 
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -975,6 +987,22 @@ mod tests {
         assert!(matches!(e, Error::Parse { .. }));
         let e = CameraModel::read_json("/nonexistent/cam.json").unwrap_err().to_string();
         assert!(e.contains("/nonexistent/cam.json"), "{e}");
+    }
+
+    #[test]
+    fn a_one_digit_change_in_a_camera_file_is_refused() {
+        // Defect: a changed digit in a camera file was accepted silently. The file now carries
+        // a checksum; one without (written by hand) still loads.
+        let good = CameraModel::pinhole(&ball()).to_json();
+        assert!(good.contains("\"checksum\": \"crc32c:"), "{good}");
+        let mut v: serde_json::Value = serde_json::from_str(&good).unwrap();
+        let side = v["views"][3]["active_side_m"].as_f64().unwrap();
+        v["views"][3]["active_side_m"] = serde_json::json!(side * 1.001);
+        let damaged = serde_json::to_string_pretty(&v).unwrap();
+        let e = CameraModel::from_json(&damaged, "cam.json").unwrap_err().to_string();
+        assert!(e.starts_with("cam.json:") && e.contains("checksum does not match"), "{e}");
+        v.as_object_mut().unwrap().remove("checksum");
+        assert!(CameraModel::from_json(&serde_json::to_string(&v).unwrap(), "hand.json").is_ok());
     }
 
     fn zero_matrix_of_view(text: &str, view: usize) -> String {

@@ -210,7 +210,7 @@ impl Ceiling {
     /// Read and parse a layout file (format: [`layout`]).
     pub fn from_file(path: impl AsRef<std::path::Path>) -> Result<Ceiling> {
         let path = path.as_ref();
-        let src = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let src = crate::files::read_checked_text(path, "layout", crate::files::MAX_CONFIG_BYTES)?;
         Self::from_toml_str(&src, &path.display().to_string())
     }
 

@@ -17,6 +17,10 @@
 //! dot product with the previous one is negative; `q` and `-q` are the same rotation), so the
 //! components can be filtered and interpolated directly.
 //!
+//! A file [`write_tum`] (or `hiball simulate --out`) writes ends with a checksum comment line
+//! (`# hiball-checksum: crc32c:…`, [`crate::files`]); [`read_tum`] refuses a file whose checksum
+//! does not match and reads one without the line (hand-made, or from another program) as it is.
+//!
 //! Writing uses Rust's shortest round-trip formatting of `f64` for every field, so
 //! [`write_tum`] followed by [`read_tum`] gives back bit-identical values.
 
@@ -40,11 +44,14 @@ pub struct TumReadReport {
     pub renormalised: usize,
 }
 
-/// Read a TUM trajectory file. Errors name the file, the line and what is wrong.
+/// Read a TUM trajectory file (at most [`crate::files::MAX_TRAJECTORY_BYTES`], UTF-8, its
+/// checksum line checked if it has one). Errors name the file, the line and what is wrong.
 pub fn read_tum(path: impl AsRef<Path>) -> Result<Trajectory> {
     let path = path.as_ref();
-    let src = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    parse_tum(&src, &path.display().to_string())
+    let src = crate::files::read_text(path, "trajectory", crate::files::MAX_TRAJECTORY_BYTES)?;
+    let name = path.display().to_string();
+    let (body, _) = crate::files::check_text(&src, &name, "trajectory")?;
+    parse_tum(body, &name)
 }
 
 /// Parse TUM text; `source_name` is used in error messages (a file name, `"<string>"`, ...).
@@ -152,7 +159,7 @@ pub fn format_tum(traj: &Trajectory) -> String {
 /// Write a trajectory as a TUM file, atomically (a reader never sees a half-written file).
 pub fn write_tum(path: impl AsRef<Path>, traj: &Trajectory) -> Result<()> {
     traj.validate("trajectory")?;
-    write_atomic(path, format_tum(traj).as_bytes())
+    write_atomic(path, crate::files::seal_text(&format_tum(traj)).as_bytes())
 }
 
 #[cfg(test)]

@@ -394,7 +394,7 @@ impl SensorParams {
     /// Read and parse a TOML file (see [`from_toml_str`](Self::from_toml_str)).
     pub fn from_toml_file(path: impl AsRef<std::path::Path>) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::files::read_checked_text(path, "sensor parameter file", crate::files::MAX_CONFIG_BYTES)?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 

@@ -215,7 +215,7 @@ impl LedDatabase {
     /// Read a database from `path` (see [`LedDatabase::from_json`]).
     pub fn load(path: impl AsRef<std::path::Path>, expected_leds: Option<usize>) -> Result<Self> {
         let path = path.as_ref();
-        let src = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let src = hiball_models::files::read_text(path, "LED database", hiball_models::files::MAX_CONFIG_BYTES)?;
         Self::from_json(&src, &path.display().to_string(), expected_leds)
     }
 }
