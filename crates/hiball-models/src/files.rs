@@ -45,6 +45,12 @@ pub fn crc32c(bytes: &[u8]) -> u32 {
 /// A running CRC-32C, for a file written as it goes ([`checksum_line_of`] ends it).
 pub struct Crc32c(crc::Digest<'static, u32>);
 
+impl std::fmt::Debug for Crc32c {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Crc32c")
+    }
+}
+
 impl Default for Crc32c {
     fn default() -> Self {
         Crc32c(CASTAGNOLI.digest())
