@@ -84,7 +84,9 @@ fn write_seed_corpus() {
     let db = hiball_tracking::filter::LedDatabase::from_design(&pts, 0.005).unwrap();
     put("led_database", "leds.json", db.to_json().as_bytes());
     let cam = hiball_models::ball::CameraModel::pinhole(&hiball_models::ball::HiBall::design());
-    put("camera_file", "pinhole.json", cam.to_json().as_bytes());
+    // compact (the checksum covers the values, not the layout): 170 kB instead of 950 kB
+    let compact = serde_json::to_string(&serde_json::from_str::<serde_json::Value>(&cam.to_json()).unwrap()).unwrap();
+    put("camera_file", "pinhole.json", compact.as_bytes());
     let layout = std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../crates/hiball-models/data/example_layout.toml")).unwrap();
     put("layout", "example_layout.toml", hiball_models::files::seal_text(&layout).as_bytes());
     let room = hiball_models::motion::Room { centre_xy_m: [2.79, 1.88], floor_min_xy_m: [0.34, 0.38], floor_max_xy_m: [5.24, 3.38], ceiling_height_m: ceiling.height_m() };
