@@ -76,7 +76,8 @@ def test_simulate_out_writes_readable_files(capsys, tmp_path):
     assert np.sqrt(np.mean(err_mm[est.t > est.t[0] + s["settle_s"]] ** 2)) == pytest.approx(s["position_rmse_mm"], rel=1e-6)
     db = json.loads((out / "leds.json").read_text())
     assert db["format"] == "hiball-led-database"
-    assert not list(out.glob(".tmp-*"))  # no temporary files left behind
+    assert not list(out.glob(".*.tmp-*"))  # no temporary files left behind
+    assert json.loads((out / "manifest.json").read_text())["complete"] is True
 
 
 def test_no_autocal_leaves_the_leds_alone(capsys):

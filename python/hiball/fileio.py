@@ -163,7 +163,7 @@ def finish_output_set(folder: str | os.PathLike[str], run_id: str, names: list[s
     """Record the files ``names`` (now written) in ``folder``'s manifest with their SHA-256 and
     size, and mark the set complete."""
     d = os.fspath(folder)
-    files = {}
+    files: dict[str, dict[str, Any]] = {}
     for n in names:
         p = os.path.join(d, n)
         files[n] = {"sha256": _sha256(p), "bytes": os.path.getsize(p)}

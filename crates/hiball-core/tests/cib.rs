@@ -627,3 +627,32 @@ fn a_measuring_host_is_not_displaced_and_the_newcomer_fails_after_its_connect_ti
     stop.store(true, Ordering::Relaxed);
     assert_eq!(handle.join().unwrap().stats().takeovers, 0);
 }
+
+#[test]
+fn a_device_reporting_a_clock_that_is_not_finite_is_refused_by_the_host() {
+    // The host bounds what the device sends as the device bounds what the host sends: a CAPS
+    // with a clock of NaN (or 1e300) would become the tracker's time.
+    for bad in [f64::NAN, 1e300, -1.0] {
+        let (host_end, mut dev) = UnixStream::pair().unwrap();
+        let fake = std::thread::spawn(move || {
+            let mut dec = FrameDecoder::new();
+            let mut b = [0u8; 1];
+            loop {
+                if dev.read_exact(&mut b).is_err() {
+                    return;
+                }
+                if let hiball::cib::frame::Feed::Frame(f) = dec.push(b[0]) {
+                    let p = Packet::parse(f).unwrap();
+                    let caps = hiball::cib::Caps { version: 1, ports: 4, tethers: 2, units_per_tether: 2, balls: 1, window: 16, max_integrations: 64, num_leds: 3008, now_s: bad };
+                    let mut wire = [0u8; MAX_WIRE];
+                    let n = Packet { seq: p.seq, msg: Message::Caps(caps) }.encode(&mut wire);
+                    let _ = dev.write_all(&wire[..n]);
+                    return;
+                }
+            }
+        });
+        let err = CibHost::connect(OnceConnector::new(host_end, "fake"), &Ceiling::unc_default(), LabConfig::default().sensor, host_config(quiet())).err().expect("refused");
+        assert!(err.to_string().contains("clock"), "{err}");
+        fake.join().unwrap();
+    }
+}

@@ -274,6 +274,34 @@ mod tests {
         assert!(!check_json(r#"{"a": 1}"#, "x.json", "camera file").unwrap());
     }
 
+    /// The text with its first non-zero digit after an `=` changed by one.
+    fn bump_first_digit(text: &str) -> Vec<u8> {
+        let eq = text.find("= ").unwrap();
+        let k = eq + text[eq..].find(|c: char| c.is_ascii_digit() && c != '0').unwrap();
+        let mut b = text.as_bytes().to_vec();
+        b[k] = if b[k] == b'9' { b'8' } else { b[k] + 1 };
+        b
+    }
+
+    #[test]
+    fn a_sealed_layout_or_sensor_file_with_a_changed_digit_is_refused_by_its_reader() {
+        // Defect: a one-digit change in a layout was accepted silently. A layout the product
+        // sealed is checked; the same text without the line still loads.
+        let example = include_str!("../data/example_layout.toml");
+        let sealed = seal_text(example);
+        let p = scratch("layout.toml", sealed.as_bytes());
+        assert!(crate::ceiling::Ceiling::from_file(&p).is_ok());
+        std::fs::write(&p, bump_first_digit(&sealed)).unwrap();
+        let err = crate::ceiling::Ceiling::from_file(&p).unwrap_err().to_string();
+        assert!(err.contains("layout.toml:") && err.contains("checksum does not match"), "{err}");
+        std::fs::write(&p, example).unwrap();
+        assert!(crate::ceiling::Ceiling::from_file(&p).is_ok());
+        let params = crate::sensor::SensorParams::default().to_toml_string().unwrap();
+        let q = scratch("sensor.toml", &bump_first_digit(&seal_text(&params)));
+        let err = crate::sensor::SensorParams::from_toml_file(&q).unwrap_err().to_string();
+        assert!(err.contains("sensor.toml:") && err.contains("checksum does not match"), "{err}");
+    }
+
     #[test]
     fn crc32c_check_value() {
         assert_eq!(crc32c(b"123456789"), 0xE306_9283);

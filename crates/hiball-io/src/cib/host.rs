@@ -25,6 +25,14 @@ use hiball_models::device::{Hardware, MeasureRequest, Measurement, Outcome};
 use hiball_models::sensor::{self, RawSample, SensorParams};
 use hiball_models::{Error, Result};
 
+/// Largest device clock value the host accepts, seconds: a year (chosen; a session's clock starts
+/// near 0). A device clock that is not finite or outside `[0, MAX_CLOCK_S]` is refused.
+pub const MAX_CLOCK_S: f64 = 365.25 * 86_400.0;
+
+fn clock_ok(t: f64) -> bool {
+    t.is_finite() && (0.0..=MAX_CLOCK_S).contains(&t)
+}
+
 /// A byte stream the host can talk over: it must support a read timeout, so that lost frames
 /// are noticed.
 pub trait CibStream: Read + Write {
@@ -365,6 +373,9 @@ impl<C: Connector> CibHost<C> {
         if host.caps.num_leds as usize != host.addresses.len() {
             return Err(Error::invalid("CIB device", format!("drives {} LEDs but the host's ceiling has {}", host.caps.num_leds, host.addresses.len())));
         }
+        if !clock_ok(host.caps.now_s) {
+            return Err(Error::invalid("CIB device", format!("reports its clock at {} s (must be finite and in [0, {MAX_CLOCK_S}])", host.caps.now_s)));
+        }
         host.clock_s = host.caps.now_s;
         Ok(host)
     }
@@ -421,6 +432,10 @@ impl<C: Connector> CibHost<C> {
                 if c.version != VERSION {
                     self.link = None;
                     return Err(io::Error::new(io::ErrorKind::InvalidData, format!("device chose protocol version {}", c.version)));
+                }
+                if !clock_ok(c.now_s) {
+                    self.link = None;
+                    return Err(io::Error::new(io::ErrorKind::InvalidData, format!("device reports its clock at {} s (must be finite and in [0, {MAX_CLOCK_S}])", c.now_s)));
                 }
                 self.caps = c;
                 self.window = (self.config.window as usize).min(c.window.max(1) as usize).min(MAX_WINDOW);
@@ -614,6 +629,14 @@ impl<C: Connector> CibHost<C> {
         let done = match (request, sample, ack_now_s, refused) {
             (Request::Measure(req, cmd), Some(s), _, _) => {
                 let echo_ok = s.tether == cmd.tether && s.unit == cmd.unit && s.lepd == cmd.lepd && s.address == cmd.address && s.integrations == cmd.integrations;
+                // The device's clock values must be usable: finite, a cycle of non-negative
+                // length, and the clock after it no earlier than its flash.
+                let timing_ok = clock_ok(s.t_s) && clock_ok(s.now_s) && s.duration_s.is_finite() && (0.0..=MAX_CLOCK_S).contains(&s.duration_s) && s.now_s >= s.t_s;
+                if !timing_ok {
+                    self.stats.mismatched += 1;
+                    self.log_once(once::MISMATCH, &format!("answered request {seq} with timing that is not finite or out of order (t_s {}, duration_s {}, now_s {}; ignored, resent)", s.t_s, s.duration_s, s.now_s));
+                    return;
+                }
                 if !echo_ok {
                     self.stats.mismatched += 1;
                     self.log_once(once::MISMATCH, &format!("answered request {seq} with fields that do not match it (ignored, resent)"));
@@ -626,7 +649,7 @@ impl<C: Connector> CibHost<C> {
                 self.stats.measurements += 1;
                 Done::Measured(Measurement { t_s: s.t_s, duration_s: s.duration_s, request: req, raw, strength, outcome })
             }
-            (Request::Wait(_) | Request::Sync(_), None, Some(t), _) => {
+            (Request::Wait(_) | Request::Sync(_), None, Some(t), _) if clock_ok(t) => {
                 now_s = Some(t);
                 Done::Waited
             }

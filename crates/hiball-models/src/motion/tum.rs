@@ -210,6 +210,23 @@ mod tests {
     }
 
     #[test]
+    fn a_written_file_ends_with_its_checksum_and_a_changed_digit_is_refused() {
+        // Defect: a one-digit change in a TUM file was accepted silently.
+        let traj = parse_tum("0 1 2 3 0 0 0 1\n0.5 1 2 3.25 0 0 0 1\n", "mem").unwrap();
+        let dir = std::env::temp_dir().join(format!("hiball-tum-{}-{:x}", std::process::id(), rand::random::<u32>()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.tum");
+        write_tum(&p, &traj).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert!(text.lines().last().unwrap().starts_with(crate::files::CHECKSUM_PREFIX), "{text}");
+        assert_eq!(read_tum(&p).unwrap().t_s, traj.t_s);
+        std::fs::write(&p, text.replacen("3.25", "3.35", 1)).unwrap();
+        let m = read_tum(&p).unwrap_err().to_string();
+        assert!(m.contains("a.tum:") && m.contains("checksum does not match"), "{m}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn read_missing_file_is_io_error() {
         let e = read_tum("/nonexistent/dir/x.tum").unwrap_err();
         assert!(matches!(e, Error::Io { .. }));
