@@ -1069,8 +1069,9 @@ impl Drop for TumFile {
 
 /// Writes one ball's estimates and the truth beside them as TUM files (`estimate.tum`,
 /// `truth.tum`: `t tx ty tz qx qy qz qw`, `world_from_ball`, quaternion signs continuous) as the
-/// run goes. Each is written to an exclusive, unpredictably named temporary file in the folder
-/// and renamed to its name by [`TumSink::commit`]; dropped uncommitted (an error), the
+/// run goes. Each is written to an exclusive, unpredictably named temporary file in the folder,
+/// ends with the checksum line of `hiball_models::files` (CRC-32C of every byte before it,
+/// checked by `read_tum`), and is renamed to its name by [`TumSink::commit`]; dropped uncommitted (an error), the
 /// temporary files are removed and nothing exists under the final names.
 #[derive(Debug)]
 pub struct TumSink {
