@@ -17,6 +17,10 @@
 //! dot product with the previous one is negative; `q` and `-q` are the same rotation), so the
 //! components can be filtered and interpolated directly.
 //!
+//! A file [`write_tum`] (or `hiball simulate --out`) writes ends with a checksum comment line
+//! (`# hiball-checksum: crc32c:…`, [`crate::files`]); [`read_tum`] refuses a file whose checksum
+//! does not match and reads one without the line (hand-made, or from another program) as it is.
+//!
 //! Writing uses Rust's shortest round-trip formatting of `f64` for every field, so
 //! [`write_tum`] followed by [`read_tum`] gives back bit-identical values.
 
@@ -40,11 +44,14 @@ pub struct TumReadReport {
     pub renormalised: usize,
 }
 
-/// Read a TUM trajectory file. Errors name the file, the line and what is wrong.
+/// Read a TUM trajectory file (at most [`crate::files::MAX_TRAJECTORY_BYTES`], UTF-8, its
+/// checksum line checked if it has one). Errors name the file, the line and what is wrong.
 pub fn read_tum(path: impl AsRef<Path>) -> Result<Trajectory> {
     let path = path.as_ref();
-    let src = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    parse_tum(&src, &path.display().to_string())
+    let src = crate::files::read_text(path, "trajectory", crate::files::MAX_TRAJECTORY_BYTES)?;
+    let name = path.display().to_string();
+    let (body, _) = crate::files::check_text(&src, &name, "trajectory")?;
+    parse_tum(body, &name)
 }
 
 /// Parse TUM text; `source_name` is used in error messages (a file name, `"<string>"`, ...).
@@ -152,7 +159,7 @@ pub fn format_tum(traj: &Trajectory) -> String {
 /// Write a trajectory as a TUM file, atomically (a reader never sees a half-written file).
 pub fn write_tum(path: impl AsRef<Path>, traj: &Trajectory) -> Result<()> {
     traj.validate("trajectory")?;
-    write_atomic(path, format_tum(traj).as_bytes())
+    write_atomic(path, crate::files::seal_text(&format_tum(traj)).as_bytes())
 }
 
 #[cfg(test)]
@@ -200,6 +207,23 @@ mod tests {
         let src = "0 0 0 0 0 0 0 1\n# stall\n1 0 0 0 0 0 0 1\n1 9 9 9 0 0 0 1\n2 0 0 0 0 0 0 1\n";
         let m = msg(parse_tum(src, "g.tum"));
         assert!(m.starts_with("g.tum:4:") && m.contains("repeats the timestamp of line 3"), "{m}");
+    }
+
+    #[test]
+    fn a_written_file_ends_with_its_checksum_and_a_changed_digit_is_refused() {
+        // Defect: a one-digit change in a TUM file was accepted silently.
+        let traj = parse_tum("0 1 2 3 0 0 0 1\n0.5 1 2 3.25 0 0 0 1\n", "mem").unwrap();
+        let dir = std::env::temp_dir().join(format!("hiball-tum-{}-{:x}", std::process::id(), rand::random::<u32>()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.tum");
+        write_tum(&p, &traj).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert!(text.lines().last().unwrap().starts_with(crate::files::CHECKSUM_PREFIX), "{text}");
+        assert_eq!(read_tum(&p).unwrap().t_s, traj.t_s);
+        std::fs::write(&p, text.replacen("3.25", "3.35", 1)).unwrap();
+        let m = read_tum(&p).unwrap_err().to_string();
+        assert!(m.contains("a.tum:") && m.contains("checksum does not match"), "{m}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
