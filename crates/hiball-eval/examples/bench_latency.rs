@@ -21,47 +21,15 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use hiball::ceiling::Ceiling;
-use hiball::device::{Hardware, MeasureRequest, Measurement};
+use hiball::device::Hardware;
 use hiball::motion::{generated_path, Room};
 use hiball::record::{Recorder, RecorderOptions, Tap};
 use hiball::server::{wire, TrackerReport, VrpnConfig, VrpnServer};
+use hiball_eval::realtime::{percentile, Paced};
 use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
 
 /// The lab, paced to the wall clock: a call returns when its cycle would have ended.
-struct Paced<'a> {
-    lab: &'a mut Lab,
-    wall0: Instant,
-    t0_s: f64,
-}
-
-impl Paced<'_> {
-    fn wait_for_clock(&self) {
-        let due = self.wall0 + Duration::from_secs_f64((self.lab.now_s() - self.t0_s).max(0.0));
-        // Sleep, never spin, so the pacing leaves the CPU to the server's threads; a late wake-up
-        // only delays the arrival stamp, which is taken after it.
-        let now = Instant::now();
-        if due > now {
-            std::thread::sleep(due - now);
-        }
-    }
-}
-
-impl Hardware for Paced<'_> {
-    fn measure(&mut self, request: &MeasureRequest) -> hiball::Result<Measurement> {
-        let m = self.lab.measure(request)?;
-        self.wait_for_clock();
-        Ok(m)
-    }
-    fn now_s(&self) -> f64 {
-        self.lab.now_s()
-    }
-    fn wait(&mut self, dt_s: f64) {
-        self.lab.wait(dt_s);
-        self.wait_for_clock();
-    }
-}
-
 /// A `tcp://` VRPN client that exchanges cookies and then reads everything until the end.
 fn client(port: u16, received: Arc<AtomicU64>) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
@@ -91,14 +59,6 @@ struct Row {
     bytes_per_client: f64,
     host_p50_ms: f64,
     host_p99_ms: f64,
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((p / 100.0) * (sorted.len() - 1) as f64).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
 }
 
 fn run(n_clients: usize, duration_s: f64, record: Option<&str>) -> hiball::Result<Row> {

@@ -19,54 +19,14 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use hiball::ceiling::Ceiling;
-use hiball::device::{Hardware, MeasureRequest, Measurement};
+use hiball::device::Hardware;
 use hiball::motion::{generated_path, Room};
 use hiball::record::Tap;
 use hiball::server::{wire, TrackerReport, VrpnConfig, VrpnServer};
+use hiball_eval::realtime::{percentile, Paced};
 use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
 use rand::{Rng, SeedableRng};
-
-struct Paced<'a> {
-    lab: &'a mut Lab,
-    wall0: Instant,
-    t0_s: f64,
-}
-
-impl Paced<'_> {
-    fn due(&self) -> Instant {
-        self.wall0 + Duration::from_secs_f64((self.lab.now_s() - self.t0_s).max(0.0))
-    }
-    fn wait_for_clock(&self) {
-        let due = self.due();
-        let now = Instant::now();
-        if due > now {
-            std::thread::sleep(due - now);
-        }
-    }
-}
-
-impl Hardware for Paced<'_> {
-    fn measure(&mut self, request: &MeasureRequest) -> hiball::Result<Measurement> {
-        let m = self.lab.measure(request)?;
-        self.wait_for_clock();
-        Ok(m)
-    }
-    fn now_s(&self) -> f64 {
-        self.lab.now_s()
-    }
-    fn wait(&mut self, dt_s: f64) {
-        self.lab.wait(dt_s);
-        self.wait_for_clock();
-    }
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((p / 100.0) * (sorted.len() - 1) as f64).round() as usize]
-}
 
 /// Threads and resident memory (MiB) of this process.
 fn proc_status() -> (u64, f64) {

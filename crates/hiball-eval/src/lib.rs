@@ -5,6 +5,8 @@
 //! printers, `cargo run --release -p hiball-eval --example NAME`), `benches/` (criterion,
 //! `cargo bench -p hiball-eval --bench NAME`) and the ignored figure tests in `tests/`
 //! (`cargo test --release -p hiball-eval --test NAME -- --ignored --nocapture`). The library
-//! itself holds only the set-ups the benchmarks share ([`setups`]).
+//! itself holds only the set-ups the benchmarks share ([`setups`]) and what the real-time probes
+//! share ([`realtime`]).
 
+pub mod realtime;
 pub mod setups;
