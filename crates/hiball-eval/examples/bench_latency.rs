@@ -24,7 +24,7 @@ use hiball::ceiling::Ceiling;
 use hiball::device::Hardware;
 use hiball::motion::{generated_path, Room};
 use hiball::record::{Recorder, RecorderOptions, Tap};
-use hiball::server::{wire, TrackerReport, VrpnConfig, VrpnServer};
+use hiball::server::{tracker_report, wire, VrpnConfig, VrpnServer};
 use hiball_eval::realtime::{percentile, Paced};
 use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
@@ -97,22 +97,8 @@ fn run(n_clients: usize, duration_s: f64, record: Option<&str>) -> hiball::Resul
         let mut tap = Tap::new(&mut paced);
         let e = tracker.step(&mut tap)?;
         let Some(&(_, arrived, _)) = tap.last() else { continue };
-        if let (true, Some(f)) = (e.locked, tracker.filter(e.ball as usize)) {
-            let q = e.world_from_ball.rotation;
-            let w = q * f.angular_velocity_rad_per_s();
-            let v = f.velocity_m_per_s();
-            let p = e.world_from_ball.translation.vector;
-            server.publish_stamped(
-                &TrackerReport {
-                    sensor: e.ball as u16,
-                    t_unix_s: 1.8e9 + e.t_s,
-                    position_m: [p.x, p.y, p.z],
-                    quat_xyzw: [q.i, q.j, q.k, q.w],
-                    velocity_m_per_s: [v.x, v.y, v.z],
-                    angular_velocity_rad_per_s: [w.x, w.y, w.z],
-                },
-                arrived,
-            )?;
+        if let (true, Some(report)) = (e.locked, tracker_report(&e, &tracker, 1.8e9 + e.t_s)) {
+            server.publish_stamped(&report, arrived)?;
             published += 1;
         }
         if let Some(r) = recorder.as_mut() {

@@ -22,7 +22,7 @@ use hiball::ceiling::Ceiling;
 use hiball::device::Hardware;
 use hiball::motion::{generated_path, Room};
 use hiball::record::Tap;
-use hiball::server::{wire, TrackerReport, VrpnConfig, VrpnServer};
+use hiball::server::{tracker_report, wire, VrpnConfig, VrpnServer};
 use hiball_eval::realtime::{percentile, Paced};
 use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
@@ -104,22 +104,8 @@ fn serve(duration_s: f64, window_s: f64, load: bool, label: &str) -> hiball::Res
         let due = wall0 + Duration::from_secs_f64((lab.now_s() - t0_s).max(0.0));
         w.lag_s.push(Instant::now().saturating_duration_since(due).as_secs_f64());
         let _ = arrived;
-        if let (true, Some(f)) = (e.locked, tracker.filter(e.ball as usize)) {
-            let q = e.world_from_ball.rotation;
-            let wv = q * f.angular_velocity_rad_per_s();
-            let v = f.velocity_m_per_s();
-            let p = e.world_from_ball.translation.vector;
-            server.publish_stamped(
-                &TrackerReport {
-                    sensor: e.ball as u16,
-                    t_unix_s: 1.8e9 + e.t_s,
-                    position_m: [p.x, p.y, p.z],
-                    quat_xyzw: [q.i, q.j, q.k, q.w],
-                    velocity_m_per_s: [v.x, v.y, v.z],
-                    angular_velocity_rad_per_s: [wv.x, wv.y, wv.z],
-                },
-                arrived,
-            )?;
+        if let (true, Some(report)) = (e.locked, tracker_report(&e, &tracker, 1.8e9 + e.t_s)) {
+            server.publish_stamped(&report, arrived)?;
             w.estimates += 1;
         }
         // Windows of wall-clock time: the rate is estimates per wall second (a loop that falls

@@ -34,6 +34,6 @@ pub mod wire;
 pub use feed::{FeedConfig, ViewerFeed};
 pub use foxglove::{FoxgloveServer, FoxgloveSink};
 pub use led_store::{LedStoreReport, LedStoreSink, SiteCamerasSink};
-pub use serve::{serve, serve_recorded, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
+pub use serve::{serve, serve_recorded, tracker_report, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};
 pub use web::{WebConfig, WebServer, WebStats, DEFAULT_HTTP_PORT, WS_PATH};

@@ -15,7 +15,7 @@ use hiball_models::device::Hardware;
 use hiball_io::record::Recorder;
 pub use hiball_tracking::session::{EstimateSink, SessionOptions, Step};
 use hiball_tracking::session::{self, SessionSummary};
-use hiball_tracking::tracker::Tracker;
+use hiball_tracking::tracker::{Estimate, Tracker};
 use hiball_models::Result;
 
 /// What a real-time run did (the session's summary).
@@ -42,19 +42,7 @@ impl EstimateSink for VrpnSink<'_> {
         if !e.locked {
             return Ok(());
         }
-        let Some(filter) = step.tracker.filter(e.ball as usize) else { return Ok(()) };
-        let q = e.world_from_ball.rotation;
-        let w_world = q * filter.angular_velocity_rad_per_s();
-        let v = filter.velocity_m_per_s();
-        let p = e.world_from_ball.translation.vector;
-        let report = TrackerReport {
-            sensor: e.ball as u16,
-            t_unix_s: step.t_unix_s,
-            position_m: [p.x, p.y, p.z],
-            quat_xyzw: [q.i, q.j, q.k, q.w],
-            velocity_m_per_s: [v.x, v.y, v.z],
-            angular_velocity_rad_per_s: [w_world.x, w_world.y, w_world.z],
-        };
+        let Some(report) = tracker_report(e, step.tracker, step.t_unix_s) else { return Ok(()) };
         // Stamped with the measurement's arrival, so that the server can measure latency when
         // asked to (`VrpnConfig::measure_latency`; free otherwise).
         match step.measurement {
@@ -62,6 +50,25 @@ impl EstimateSink for VrpnSink<'_> {
             None => self.server.publish(&report),
         }
     }
+}
+
+/// The VRPN report of estimate `e` made by `tracker`, stamped `t_unix_s`: sensor = ball index,
+/// velocity and angular velocity from the ball's filter (angular velocity turned from the ball
+/// frame into the world frame); `None` when the ball has no filter.
+pub fn tracker_report(e: &Estimate, tracker: &Tracker, t_unix_s: f64) -> Option<TrackerReport> {
+    let filter = tracker.filter(e.ball as usize)?;
+    let q = e.world_from_ball.rotation;
+    let w_world = q * filter.angular_velocity_rad_per_s();
+    let v = filter.velocity_m_per_s();
+    let p = e.world_from_ball.translation.vector;
+    Some(TrackerReport {
+        sensor: e.ball as u16,
+        t_unix_s,
+        position_m: [p.x, p.y, p.z],
+        quat_xyzw: [q.i, q.j, q.k, q.w],
+        velocity_m_per_s: [v.x, v.y, v.z],
+        angular_velocity_rad_per_s: [w_world.x, w_world.y, w_world.z],
+    })
 }
 
 /// Records every step's measurement and estimate, and LED database snapshots, on a
