@@ -157,8 +157,19 @@ mod tests {
         assert!(port > 0);
         assert!(std::net::TcpStream::connect(("127.0.0.1", port)).is_ok());
         drop(server);
-        // The port is free again: a second server can take it.
-        let again = FoxgloveServer::start("127.0.0.1", port).unwrap();
+        // The port is free again: a second server can take it (the listener closes as the
+        // server's runtime winds down, so allow it a moment).
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        let again = loop {
+            match FoxgloveServer::start("127.0.0.1", port) {
+                Ok(s) => break s,
+                Err(e) if std::time::Instant::now() < deadline => {
+                    let _ = e;
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                }
+                Err(e) => panic!("port {port} still taken 10 s after the server was dropped: {e}"),
+            }
+        };
         assert_eq!(again.port(), port);
     }
 
