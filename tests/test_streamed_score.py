@@ -122,7 +122,7 @@ def test_cli_out_streams_the_same_trajectories_as_the_log(capsys: pytest.Capture
     assert cli.main(["simulate", "--path", "walk", "--duration", "2", "--out", str(out), "--json", "--bins", "2"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert len(s["error_by_bin"]) == 2
-    assert sorted(p.name for p in out.iterdir()) == ["estimate.tum", "leds.json", "truth.tum"]  # no temporary left
+    assert sorted(p.name for p in out.iterdir()) == ["estimate.tum", "leds.json", "manifest.json", "truth.tum"]  # no temporary left
     # the log's arrays, written the array way, for the same run
     _, run, _ = sim_cmd.run_path("walk", 2.0, 1)
     ref = tmp_path / "ref"

@@ -41,7 +41,7 @@ import numpy as np
 from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import MANIFEST, begin_output_set, check_output_set, finish_output_set, write_text_atomic
-from .._hiball import Lab, layout_digest
+from .._hiball import Lab, layout_digest, seal_text
 from ..types import SimulationRun, StreamedRun
 from ._checks import input_file, interruptible, load_layout, number, output_folder, refuse_with_site
 
@@ -542,7 +542,8 @@ def write_outputs(out_dir: str, run: Mapping[str, Any], ball: int = 0) -> dict[s
         header += f"# identity: {json.dumps(ident, sort_keys=True)}\n"
     for key, pos, quat in (("estimate", "position_m", "quat_xyzw"), ("truth", "true_position_m", "true_quat_xyzw")):
         traj = motion.Trajectory(t, np.asarray(run[pos])[sel], np.asarray(run[quat])[sel])
-        write_text_atomic(files[key], header + motion.format_tum(traj))
+        # sealed with the checksum line, as the streamed writer seals them
+        write_text_atomic(files[key], seal_text(header + motion.format_tum(traj)))
     write_text_atomic(files["leds"], run["led_database_json"])
     return files
 
