@@ -50,7 +50,7 @@ def write_atomic(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None
     file is removed and the error (an :class:`OSError` naming the path, for I/O) propagates."""
     target = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(target))
-    # ``.NAME.tmp-XXXXXXXX``, as the core names its temporaries (found and removed by
+    # ``.NAME.tmp-`` and a random suffix, as the core names its temporaries (found and removed by
     # :func:`begin_output_set` after a kill)
     fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(target)}.tmp-", suffix=suffix, dir=folder)
     try:
