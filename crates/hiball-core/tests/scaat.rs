@@ -397,7 +397,7 @@ fn nees_runs(runs: usize, steps: usize, floor_m2: f64) -> NeesStats {
             let e = tracker.step(&mut lab).unwrap();
             let truth = lab.truth().world_from_ball(0, e.t_s);
             let err = pose_error(&e.world_from_ball, &truth);
-            let pc = pose_block(tracker.filter(0).unwrap().covariance());
+            let pc = pose_block(&tracker.filter(0).unwrap().covariance());
             *nees_k += err.dot(&pc.cholesky().expect("SPD covariance").solve(&err));
             let pp = pc.fixed_view::<3, 3>(0, 0).into_owned();
             let ep = err.fixed_rows::<3>(0).into_owned();
@@ -616,7 +616,7 @@ fn the_opt_outs_are_the_paper_filter_bit_for_bit() {
         let (w, wi) = (plain.world_from_ball(), imm.world_from_ball());
         assert_eq!(w.translation.vector, wi.translation.vector);
         assert_eq!(w.rotation.coords, wi.rotation.coords);
-        assert_eq!(plain.covariance(), imm.covariance());
+        assert_eq!(*plain.covariance(), imm.covariance());
     }
 }
 

@@ -877,8 +877,8 @@ fn acquire<'py>(
         let (tp, tq) = (truth.translation.vector, truth.rotation);
         d.set_item("position_m", vec![p.x, p.y, p.z])?;
         d.set_item("quat_xyzw", vec![q.i, q.j, q.k, q.w])?;
-        let c = f.covariance();
-        d.set_item("position_std_m", (0..3).map(|i| c[(i, i)]).fold(0.0f64, f64::max).sqrt())?;
+        let v = f.variances();
+        d.set_item("position_std_m", (0..3).map(|i| v[i]).fold(0.0f64, f64::max).sqrt())?;
         d.set_item("true_position_m", vec![tp.x, tp.y, tp.z])?;
         d.set_item("true_quat_xyzw", vec![tq.i, tq.j, tq.k, tq.w])?;
         d.set_item("position_error_m", (p - tp).norm())?;

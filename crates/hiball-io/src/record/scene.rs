@@ -63,8 +63,8 @@ pub fn ball_status(e: &Estimate, tracker: &Tracker) -> BallStatus {
     let orientation_std_rad = tracker
         .filter(e.ball as usize)
         .map(|f| {
-            let c = f.covariance();
-            (6..9).map(|i| c[(i, i)].max(0.0).sqrt()).fold(0.0, f64::max)
+            let v = f.variances();
+            (6..9).map(|i| v[i].max(0.0).sqrt()).fold(0.0, f64::max)
         })
         .unwrap_or(f64::NAN);
     BallStatus { t_s: e.t_s, position_std_m: e.position_std_m, orientation_std_rad, locked: e.locked, kind: e.kind.code() as u32 }

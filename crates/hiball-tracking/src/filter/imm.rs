@@ -111,12 +111,26 @@ pub struct MultipleModelFilter {
     probabilities: Vec<f64>,
     params: MultipleModelParams,
     stats: UpdateStats,
-    /// The combined estimate: reference quaternion, state (with the increment), covariance.
-    combined: (UnitQuaternion<f64>, State, Cov),
+    /// The combined estimate (moment-matched over the models).
+    combined: Combined,
     last_mahalanobis2: Option<f64>,
     /// The model that refines the LED and whose outcome is reported: the one with the largest
     /// process noise (see the module docs).
     primary: usize,
+}
+
+/// The combined estimate: reference quaternion, state (with the increment) and variances, formed
+/// after every step; the whole covariance only when asked for ([`MultipleModelFilter::covariance`]),
+/// from the same models and probabilities, so it is what forming it after the step would give.
+#[derive(Debug, Clone)]
+struct Combined {
+    q: UnitQuaternion<f64>,
+    x: State,
+    variances: State,
+    /// The model whose quaternion `q` is (the most probable).
+    base: usize,
+    /// The covariance when it is a model's own (one model, or every model as it started).
+    cov: Option<Cov>,
 }
 
 /// Model `i`'s estimate expressed from reference quaternion `q_ref`: the state with its
@@ -131,64 +145,61 @@ fn relative_state(model: &ScaatFilter, q_ref: &UnitQuaternion<f64>) -> State {
 }
 
 /// The models' estimates from one reference quaternion, ready to be mixed with any weights:
-/// each state `rᵢ`, its difference `dᵢ = rᵢ − r_b` from a base model's, and the spread `dᵢ·dᵢᵀ`
-/// (upper triangle). Fixed size: no allocation.
-struct Moments {
-    n: usize,
+/// each state `rᵢ` and its difference `dᵢ = rᵢ − r_b` from a base model's. Fixed size: no
+/// allocation.
+struct Moments<'a> {
+    models: &'a [ScaatFilter],
     base: State,
     d: [State; MAX_MODELS],
-    /// `dᵢ·dᵢᵀ + Pᵢ`, upper triangle in row order.
-    second: [[f64; TRIANGLE]; MAX_MODELS],
 }
 
-/// Elements of a 12×12 upper triangle.
-const TRIANGLE: usize = STATE_DIM * (STATE_DIM + 1) / 2;
-
-impl Moments {
-    fn of(models: &[ScaatFilter], q_ref: &UnitQuaternion<f64>, base: usize) -> Moments {
+impl<'a> Moments<'a> {
+    fn of(models: &'a [ScaatFilter], q_ref: &UnitQuaternion<f64>, base: usize) -> Moments<'a> {
         let n = models.len();
         let base_x = relative_state(&models[base], q_ref);
-        // (Slots beyond the n models are never read: left as they come, not zeroed.)
-        let d: [State; MAX_MODELS] = std::array::from_fn(|i| if i < n { relative_state(&models[i], q_ref) - base_x } else { State::zeros() });
-        let second: [[f64; TRIANGLE]; MAX_MODELS] = std::array::from_fn(|i| {
-            let mut out = [0.0; TRIANGLE];
-            if i < n {
-                let (p, di) = (models[i].covariance(), &d[i]);
-                let mut t = 0;
-                for a in 0..STATE_DIM {
-                    for b in a..STATE_DIM {
-                        out[t] = p[(a, b)] + di[a] * di[b];
-                        t += 1;
-                    }
-                }
-            }
-            out
-        });
-        Moments { n, base: base_x, d, second }
+        // (Slots beyond the n models are never read.)
+        let d: [State; MAX_MODELS] = std::array::from_fn(|i| if i < n && i != base { relative_state(&models[i], q_ref) - base_x } else { State::zeros() });
+        Moments { models, base: base_x, d }
     }
 
-    /// The mixture with weights `w` (summing to one): mean `r_b + e`, `e = Σ wᵢ dᵢ`, and
-    /// covariance `Σ wᵢ (Pᵢ + dᵢdᵢᵀ) − e·eᵀ` (the models' covariances plus their spread about the
-    /// mean), exactly symmetric.
-    fn mix(&self, w: &[f64]) -> (State, Cov) {
+    /// The mixture's mean `r_b + e`, `e = Σ wᵢ dᵢ`, for weights `w` (summing to one).
+    fn mean(&self, w: &[f64]) -> (State, State) {
         let mut e = State::zeros();
-        for i in 0..self.n {
-            e += self.d[i] * w[i];
+        for (i, wi) in w.iter().enumerate().take(self.models.len()) {
+            e += self.d[i] * *wi;
         }
+        (self.base + e, e)
+    }
+
+    /// The mixture's variances (the covariance's diagonal), as [`Moments::mix`] computes them.
+    fn variances(&self, w: &[f64], e: &State) -> State {
+        State::from_fn(|a, _| {
+            let mut v = -e[a] * e[a];
+            for (i, m) in self.models.iter().enumerate() {
+                v += w[i] * (m.covariance()[(a, a)] + self.d[i][a] * self.d[i][a]);
+            }
+            v
+        })
+    }
+
+    /// The mixture with weights `w` (summing to one): mean `r_b + e` and covariance
+    /// `Σ wᵢ (Pᵢ + dᵢdᵢᵀ) − e·eᵀ` (the models' covariances plus their spread about the mean),
+    /// formed on the upper triangle and mirrored, so exactly symmetric.
+    fn mix(&self, w: &[f64]) -> (State, Cov) {
+        let (x, e) = self.mean(w);
         let mut cov = Cov::zeros();
-        let mut t = 0;
-        for a in 0..STATE_DIM {
-            for b in a..STATE_DIM {
+        for b in 0..STATE_DIM {
+            for a in 0..=b {
                 let mut v = -e[a] * e[b];
-                for i in 0..self.n {
-                    v += w[i] * self.second[i][t];
+                for (i, m) in self.models.iter().enumerate() {
+                    let di = &self.d[i];
+                    v += w[i] * (m.covariance()[(a, b)] + di[a] * di[b]);
                 }
                 cov[(a, b)] = v;
                 cov[(b, a)] = v;
-                t += 1;
             }
         }
-        (self.base + e, cov)
+        (x, cov)
     }
 }
 
@@ -199,7 +210,8 @@ impl MultipleModelFilter {
         params.validate()?;
         let models: Vec<ScaatFilter> = params.noise_scales.iter().map(|&s| if s == 1.0 { filter.clone() } else { filter.with_noise_scale(s) }).collect();
         let n = models.len();
-        let combined = (*filter.external_quaternion(), *filter.state(), *filter.covariance());
+        let p = *filter.covariance();
+        let combined = Combined { q: *filter.external_quaternion(), x: *filter.state(), variances: p.diagonal(), base: 0, cov: Some(p) };
         // Every model starts as `filter`: the combined estimate is its, exactly (a recording's
         // initial pose and covariance rebuild the same tracker bit for bit).
         let primary = (0..n).max_by(|&a, &b| params.noise_scales[a].total_cmp(&params.noise_scales[b])).unwrap_or(0);
@@ -236,21 +248,30 @@ impl MultipleModelFilter {
     }
     /// The combined estimate of `world_from_ball`.
     pub fn world_from_ball(&self) -> Isometry3<f64> {
-        let (q, x, _) = &self.combined;
+        let Combined { q, x, .. } = &self.combined;
         let phi: Vector3<f64> = x.fixed_rows::<3>(6).into();
         Isometry3::from_parts(Translation3::from(Vector3::new(x[0], x[1], x[2])), q * UnitQuaternion::from_scaled_axis(phi))
     }
     /// Combined velocity, world frame, m/s.
     pub fn velocity_m_per_s(&self) -> Vector3<f64> {
-        self.combined.1.fixed_rows::<3>(3).into()
+        self.combined.x.fixed_rows::<3>(3).into()
     }
     /// Combined angular velocity, ball frame, rad/s.
     pub fn angular_velocity_rad_per_s(&self) -> Vector3<f64> {
-        self.combined.1.fixed_rows::<3>(9).into()
+        self.combined.x.fixed_rows::<3>(9).into()
     }
-    /// The combined 12×12 covariance (the models' covariances plus their spread).
-    pub fn covariance(&self) -> &SMatrix<f64, STATE_DIM, STATE_DIM> {
-        &self.combined.2
+    /// The combined 12×12 covariance (the models' covariances plus their spread), formed on
+    /// request (see [`MultipleModelFilter::variances`] for its diagonal alone).
+    pub fn covariance(&self) -> SMatrix<f64, STATE_DIM, STATE_DIM> {
+        match &self.combined.cov {
+            Some(p) => *p,
+            None => Moments::of(&self.models, &self.combined.q, self.combined.base).mix(&self.probabilities).1,
+        }
+    }
+    /// The combined covariance's diagonal: the variances of position (0–2, m²), velocity (3–5),
+    /// orientation increment (6–8, rad²) and angular velocity (9–11).
+    pub fn variances(&self) -> &SVector<f64, STATE_DIM> {
+        &self.combined.variances
     }
     /// The squared Mahalanobis distance of the last reading under the primary model (`None`
     /// when it was not updated).
@@ -267,11 +288,14 @@ impl MultipleModelFilter {
         let k = self.most_probable();
         let q = *self.models[k].external_quaternion();
         if self.models.len() == 1 {
-            self.combined = (q, *self.models[0].state(), *self.models[0].covariance());
+            let p = *self.models[0].covariance();
+            self.combined = Combined { q, x: *self.models[0].state(), variances: p.diagonal(), base: 0, cov: Some(p) };
             return;
         }
-        let (x, p) = Moments::of(&self.models, &q, k).mix(&self.probabilities);
-        self.combined = (q, x, p);
+        let moments = Moments::of(&self.models, &q, k);
+        let (x, e) = moments.mean(&self.probabilities);
+        let variances = moments.variances(&self.probabilities, &e);
+        self.combined = Combined { q, x, variances, base: k, cov: None };
     }
 
     /// Time update of every model to `t_s`.
@@ -334,7 +358,10 @@ impl MultipleModelFilter {
             // refines are refined from its own estimate. (Mixed, an unlikely primary is mostly
             // re-initialised from the stiffer models — IMM's normal behaviour — and the stiff
             // state it inherits soaks into the LEDs it refines.)
-            for j in (0..n).filter(|&j| j != self.primary) {
+            // Every mixed model is mixed from the models' estimates before any of them is
+            // replaced (IMM's mixing step), then they are all set.
+            let mut mixed: [Option<(UnitQuaternion<f64>, State, Cov)>; MAX_MODELS] = [None; MAX_MODELS];
+            for (j, slot) in mixed.iter_mut().enumerate().take(n).filter(|&(j, _)| j != self.primary) {
                 let mut w = [0.0; MAX_MODELS];
                 for (i, wi) in w.iter_mut().enumerate().take(n) {
                     *wi = pi(i, j) * self.probabilities[i] / c[j];
@@ -346,7 +373,12 @@ impl MultipleModelFilter {
                 // in tests/scaat.rs went from 5.5x to 10.8x).
                 let q = *self.models[j].external_quaternion();
                 let (x, p) = Moments::of(&self.models, &q, j).mix(&w[..n]);
-                self.models[j].set_moments(q, &x, &p);
+                *slot = Some((q, x, p));
+            }
+            for (m, slot) in self.models.iter_mut().zip(mixed) {
+                if let Some((q, x, p)) = slot {
+                    m.set_moments(q, &x, &p);
+                }
             }
         }
         // 2. Each model's SCAAT cycle; the primary — the most dynamic model — refines the LED.

@@ -445,12 +445,14 @@ impl ScaatFilter {
         self.last_innovation
     }
     /// Replace the moments: external quaternion, state and covariance (the multiple-model
-    /// filter's mixing step). `p_cov` is symmetrised; it must be finite.
+    /// filter's mixing step, whose covariance is exactly symmetric by construction). Left as
+    /// they are unless every element is finite.
     pub(crate) fn set_moments(&mut self, q_ext: UnitQuaternion<f64>, x: &SVector<f64, STATE_DIM>, p_cov: &SMatrix<f64, STATE_DIM, STATE_DIM>) {
+        debug_assert!(!all_finite(p_cov.as_slice()) || p_cov == &p_cov.transpose(), "the mixed covariance is symmetric by construction");
         if all_finite(x.as_slice()) && all_finite(p_cov.as_slice()) {
             self.q_ext = q_ext;
             self.x = *x;
-            self.p_cov = 0.5 * (p_cov + p_cov.transpose());
+            self.p_cov = *p_cov;
         }
     }
     /// A copy of this filter whose process noise (position and orientation spectral densities)

@@ -43,11 +43,19 @@ struct Pair {
 #[derive(Debug, Clone)]
 pub struct GeometryWindow {
     pairs: Vec<Pair>,
+    /// The sum of the held pairs' information, kept as pairs come and go, and formed again from
+    /// the pairs after every [`RESUM_EVERY`] changes (so that round-off from the subtractions
+    /// cannot build up).
+    sum: Info,
+    changes: u32,
 }
+
+/// Changes to the window after which [`GeometryWindow`]'s running sum is formed again from scratch.
+const RESUM_EVERY: u32 = 32;
 
 impl Default for GeometryWindow {
     fn default() -> Self {
-        GeometryWindow { pairs: Vec::with_capacity(GEOMETRY_PAIRS) }
+        GeometryWindow { pairs: Vec::with_capacity(GEOMETRY_PAIRS), sum: Info::zeros(), changes: 0 }
     }
 }
 
@@ -55,6 +63,39 @@ impl GeometryWindow {
     /// Forget every reading (a fresh filter).
     pub fn clear(&mut self) {
         self.pairs.clear();
+        self.sum = Info::zeros();
+        self.changes = 0;
+    }
+
+    /// Count `n` changes to the pairs; after [`RESUM_EVERY`], form the sum again from the pairs.
+    fn changed(&mut self, n: u32) {
+        self.changes += n;
+        if self.changes >= RESUM_EVERY {
+            self.sum = self.pairs.iter().fold(Info::zeros(), |s, p| s + p.info);
+            self.changes = 0;
+        }
+    }
+
+    /// Drop the pairs `drop` says, taking their information out of the sum.
+    fn drop_where(&mut self, drop: impl Fn(&Pair) -> bool) {
+        let before = self.pairs.len();
+        let mut sum = self.sum;
+        self.pairs.retain(|p| {
+            let gone = drop(p);
+            if gone {
+                sum -= p.info;
+            }
+            !gone
+        });
+        self.sum = sum;
+        let removed = (before - self.pairs.len()) as u32;
+        if removed > 0 {
+            if self.pairs.is_empty() {
+                self.clear();
+            } else {
+                self.changed(removed);
+            }
+        }
     }
 
     /// Number of pairs held.
@@ -101,20 +142,25 @@ impl GeometryWindow {
             (self.pairs.len() >= GEOMETRY_PAIRS).then(|| (0..self.pairs.len()).min_by(|&a, &b| self.pairs[a].t_s.total_cmp(&self.pairs[b].t_s)).unwrap_or(0))
         });
         match slot {
-            Some(k) => self.pairs[k] = entry,
+            Some(k) => {
+                self.sum -= self.pairs[k].info;
+                self.pairs[k] = entry;
+            }
             None => self.pairs.push(entry),
         }
+        self.sum += info;
+        self.changed(1);
     }
 
     /// Drop the pairs read through `view` (it has just failed to see an LED: a hand over its
     /// lens, §6.1.1's occlusions; what it read before no longer describes the geometry in use).
     pub fn forget_view(&mut self, view: u8) {
-        self.pairs.retain(|p| p.view != view);
+        self.drop_where(|p| p.view == view);
     }
 
     /// Drop the pairs read before `t_s`.
     pub fn expire_before(&mut self, t_s: f64) {
-        self.pairs.retain(|p| p.t_s >= t_s);
+        self.drop_where(|p| !(p.t_s >= t_s));
     }
 
     /// The largest per-axis standard deviation, metres, of the position the held pairs alone
@@ -124,7 +170,7 @@ impl GeometryWindow {
         if self.pairs.len() < 3 {
             return f64::INFINITY;
         }
-        let sum = self.pairs.iter().fold(Info::zeros(), |s, p| s + p.info);
+        let sum = self.sum;
         // Scale to unit diagonal so that the position (per m) and rotation (per rad) blocks
         // condition alike.
         let d: SMatrix<f64, 6, 1> = SMatrix::from_fn(|i, _| sum[(i, i)]);
@@ -211,5 +257,46 @@ mod tests {
         // Expiry drops old pairs.
         w.expire_before(1e9);
         assert!(w.is_empty() && w.position_std_m().is_infinite());
+    }
+
+    /// The running sum of information is the sum over the held pairs, whatever sequence of
+    /// readings, replacements, expiries and lost views made the window.
+    #[test]
+    fn the_running_sum_is_the_sum_of_the_held_pairs() {
+        use rand::{Rng, SeedableRng};
+        let ceiling = Ceiling::unc_default();
+        let camera = CameraModel::pinhole(&HiBall::design());
+        let (lo, hi) = ceiling.bounds_xy();
+        let pose = Isometry3::translation(0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), ceiling.height_m() - 1.5);
+        let r = Matrix2::identity() * 3.3e-10;
+        let mut readings = Vec::new();
+        for view in ViewId::all() {
+            for led in ceiling.leds() {
+                let p = pose.inverse_transform_point(&Point3::from(led.position_m.coords));
+                if camera.project(view, &p).is_some() {
+                    readings.push((view, led));
+                }
+            }
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut w = GeometryWindow::default();
+        let mut worst = 0.0f64;
+        for k in 0..5000 {
+            let t = k as f64 * 2.5e-4;
+            let (view, led) = readings[rng.gen_range(0..readings.len().min(200))];
+            // LED covariances spanning six orders of magnitude, so that large terms come and go.
+            let led_cov = Matrix3::identity() * 10f64.powf(rng.gen_range(-14.0..-8.0));
+            w.record(t, view.0, led.id.0, &camera.view_matrix(view), &pose.rotation, &pose.translation.vector, &led.position_m.coords, &led_cov, &r);
+            if rng.gen_bool(0.02) {
+                w.forget_view(view.0);
+            }
+            w.expire_before(t - 0.02);
+            let exact = w.pairs.iter().fold(Info::zeros(), |s, p| s + p.info);
+            let scale = exact.amax().max(1e-300);
+            worst = worst.max((w.sum - exact).amax() / scale);
+        }
+        assert!(worst < 1e-12, "running sum off by {worst:e} of its largest element");
+        w.expire_before(1e9);
+        assert_eq!(w.sum, Info::zeros());
     }
 }

@@ -718,8 +718,8 @@ impl Tracker {
     }
 
     fn position_std(filter: &MultipleModelFilter) -> f64 {
-        let p = filter.covariance();
-        (0..3).map(|i| p[(i, i)]).fold(0.0f64, f64::max).sqrt()
+        let v = filter.variances();
+        (0..3).map(|i| v[i]).fold(0.0f64, f64::max).sqrt()
     }
 
     /// The position σ the coasting criterion watches: the largest over the multiple-model
