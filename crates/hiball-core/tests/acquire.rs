@@ -113,16 +113,17 @@ fn bad_lock_params_are_refused() {
     assert!(err.to_string().contains("max_coast_std_m"), "{err}");
 }
 
-/// The cold-start acceptance (calibrated LED map): of 200 random poses, every eligible
-/// one but at most 1 % locks, the mean time to lock is under 1 s of simulated time, and no
-/// estimate marked locked is more than 5 mm off. Prints the figure.
+/// The cold-start acceptance (calibrated LED map): of 100 random poses, every eligible one
+/// locks, the mean time to lock is under 1 s of simulated time, and no estimate marked locked is
+/// more than 5 mm off. Prints the figure. (The 200-pose figure, of which these are the first
+/// 100: `cargo test --release -p hiball-eval --test acquire_figures cold_start_figure -- --ignored --nocapture`.)
 #[test]
-fn cold_start_from_200_random_poses() {
-    let results = cold_start_experiment(200, 0.2, LedMap::Calibrated);
+fn cold_start_from_100_random_poses() {
+    let results = cold_start_experiment(100, 0.2, LedMap::Calibrated);
     print_figure(&results);
     let el: Vec<_> = results.iter().filter(|(_, r)| eligible(r)).collect();
     let locked: Vec<_> = el.iter().filter(|(_, r)| r.locked()).collect();
-    assert!(el.len() >= 180, "only {} of 200 poses eligible", el.len());
+    assert!(el.len() >= 90, "only {} of 100 poses eligible", el.len());
     assert_eq!(locked.len(), el.len(), "{} of {} eligible poses locked", locked.len(), el.len());
     let mean = locked.iter().map(|(_, r)| r.time_to_lock()).sum::<f64>() / locked.len() as f64;
     assert!(mean < 1.0, "mean time to lock {mean:.3} s");

@@ -162,16 +162,30 @@ pub fn cold_start(pose: Isometry3<f64>, seed: u64, track_s: f64, map: LedMap) ->
     ColdStart { summary, time_to_lock_s, error_at_lock_m, max_locked_error_m, views, central_views, central_leds }
 }
 
-/// The cold-start experiment : 200 random poses, standing and crouching,
-/// random yaw, tilt up to 30°, over the default lab's floor. Returns one result per pose.
+/// The cold-start experiment: `n` random poses (the first `n` of one fixed sequence), standing
+/// and crouching, random yaw, tilt up to 30°, over the default lab's floor. Returns one result
+/// per pose, in order; the poses run on every available core (each has its own seed, so the
+/// results do not depend on how many).
 pub fn cold_start_experiment(n: usize, track_s: f64, map: LedMap) -> Vec<(Isometry3<f64>, ColdStart)> {
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
-    (0..n)
-        .map(|i| {
-            let pose = random_pose(&mut rng);
-            (pose, cold_start(pose, 100 + i as u64, track_s, map))
-        })
-        .collect()
+    let poses: Vec<Isometry3<f64>> = (0..n).map(|_| random_pose(&mut rng)).collect();
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).clamp(1, n.max(1));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut results: Vec<Option<ColdStart>> = (0..n).map(|_| None).collect();
+    let done = std::sync::Mutex::new(&mut results);
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if i >= n {
+                    break;
+                }
+                let r = cold_start(poses[i], 100 + i as u64, track_s, map);
+                done.lock().unwrap()[i] = Some(r);
+            });
+        }
+    });
+    poses.into_iter().zip(results).map(|(p, r)| (p, r.expect("every pose ran"))).collect()
 }
 
 /// Views (of 26) that must see LEDs for a pose to count in the cold-start criterion...
