@@ -9,7 +9,7 @@
 //! server process's threads and resident memory. Loopback only; every loop ends by itself.
 //!
 //! ```sh
-//! cargo run --release -p hiball-eval --example load_churn -- [--duration 600] [--window 10]
+//! cargo run --release -p hiball-eval --example load_churn -- [--duration 600] [--window 10] [--workers N]
 //! ```
 
 use std::io::{Read, Write};
@@ -61,8 +61,9 @@ struct Window {
 }
 
 /// Serve for `duration_s`, printing a line per window; returns the whole run's figures.
-fn serve(duration_s: f64, window_s: f64, load: bool, label: &str) -> hiball::Result<(f64, f64, f64, u64, f64, f64)> {
-    let config = VrpnConfig { measure_latency: true, log: Arc::new(|_| {}), ..VrpnConfig::default() };
+fn serve(duration_s: f64, window_s: f64, workers: Option<usize>, load: bool, label: &str) -> hiball::Result<(f64, f64, f64, u64, f64, f64)> {
+    let d = VrpnConfig::default();
+    let config = VrpnConfig { measure_latency: true, log: Arc::new(|_| {}), worker_threads: workers.unwrap_or(d.worker_threads), ..d };
     let server = VrpnServer::bind_with(Ipv4Addr::LOCALHOST, 0, config)?;
     let stop = Arc::new(AtomicBool::new(false));
     let end = Instant::now() + Duration::from_secs_f64(duration_s + 30.0);
@@ -224,6 +225,7 @@ fn main() {
     let mut duration_s = 600.0;
     let mut window_s = 10.0;
     let mut load_port: Option<u16> = None;
+    let mut workers: Option<usize> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = || args.next().and_then(|v| v.parse::<f64>().ok()).filter(|v| *v > 0.0);
@@ -231,8 +233,10 @@ fn main() {
             "--duration" => duration_s = value().unwrap_or(duration_s),
             "--window" => window_s = value().unwrap_or(window_s),
             "--load" => load_port = value().map(|p| p as u16),
+            // The VRPN server's runtime threads (default: the server's own default).
+            "--workers" => workers = value().map(|n| n as usize),
             other => {
-                eprintln!("load_churn: unknown argument {other:?} (use --duration SECONDS --window SECONDS)");
+                eprintln!("load_churn: unknown argument {other:?} (use --duration SECONDS --window SECONDS --workers N)");
                 std::process::exit(2);
             }
         }
@@ -243,7 +247,7 @@ fn main() {
     }
     let mut rows = Vec::new();
     for (load, label) in [(false, "unloaded"), (true, "loaded")] {
-        match serve(duration_s, window_s, load, label) {
+        match serve(duration_s, window_s, workers, load, label) {
             Ok(r) => rows.push((label, r)),
             Err(e) => {
                 eprintln!("load_churn: {e}");

@@ -3,16 +3,20 @@
 //! connection request, the server connects back, reports by UDP) or
 //! `Tracker0@tcp://host[:port]` (TCP only). Section numbers (§n) are those of `protocol.md`.
 //!
-//! Threads: one accepts TCP (`tcp://` clients), one receives UDP connection requests (§3.1)
-//! and starts a short-lived thread per call-back connect (at most
-//! [`MAX_CALLBACKS_IN_FLIGHT`] at once); each client has a reader (cookie, descriptions, pings)
-//! and a writer (cookie, descriptions, pongs, reports).
-//! [`VrpnServer::publish`] only encodes one report and appends it to each client's bounded
-//! queue, so the tracking loop never waits for the network: when a client's queue is full its
-//! oldest report is dropped (a newer pose supersedes it) and counted.
+//! Threads: the server owns a tokio runtime of [`VrpnConfig::worker_threads`] threads (default
+//! 1), whatever the number of clients. On it run, as tasks, the TCP accept loop (`tcp://`
+//! clients), the UDP connection-request loop (§3.1), one task per call-back connect (at most
+//! [`MAX_CALLBACKS_IN_FLIGHT`] at once) and one task per client, whose reader (cookie,
+//! descriptions, pings) and writer (cookie, descriptions, pongs, reports) are two futures of
+//! that task. [`VrpnServer::publish`] (called from the tracking thread) only encodes one report
+//! and appends it to each client's bounded queue, waking its task, so the tracking loop never
+//! waits for the network: when a client's queue is full its oldest report is dropped (a newer
+//! pose supersedes it) and counted, and a client whose socket takes nothing for
+//! [`VrpnConfig::stall_timeout_s`] is dropped. At each wake-up a client's task writes
+//! everything queued since the last one in one write (or UDP datagrams of eight reports).
 //!
 //! What a peer can make the server spend is bounded: at most [`VrpnConfig::max_clients`]
-//! connections (two threads and one report queue each); of those at most
+//! connections (one task and one report queue each); of those at most
 //! [`VrpnConfig::max_handshakes`] that have not sent their cookie yet — a new connection
 //! beyond that closes the oldest of them, so idle connections cannot lock real clients out;
 //! a peer gets our descriptions and reports only after its valid cookie. A UDP connection
@@ -23,12 +27,14 @@
 //! [`LOG_INTERVAL`], with the count of those held back.
 
 use std::collections::{BTreeSet, VecDeque};
-use std::io::{ErrorKind, Read, Write};
-use std::net::{Ipv4Addr, Shutdown, SocketAddr, SocketAddrV4, TcpListener, TcpStream, UdpSocket};
+use std::io::ErrorKind;
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, TcpListener, UdpSocket};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
-use std::thread::JoinHandle;
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
+
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::sync::Notify;
 
 use super::wire::{self, Timestamp};
 use hiball_models::{Error, Result};
@@ -48,8 +54,10 @@ const REPORT_LEN: usize = wire::POS_QUAT_MSG_LEN + wire::VELOCITY_MSG_LEN;
 /// Pending control messages (pongs) per client beyond which further pongs are dropped: a stock
 /// client has one ping outstanding per remote object (5 for `vrpn_print_devices`, §8).
 const MAX_CONTROL_QUEUE: usize = 64;
-/// How often blocked threads look at the stop flag.
+/// Pause after a failed accept or UDP receive (out of descriptors and the like).
 const POLL: Duration = Duration::from_millis(50);
+/// A call-back connect not answered within this fails.
+const CALLBACK_TIMEOUT: Duration = Duration::from_secs(1);
 /// Call-back connects running at once; UDP requests beyond that wait for the client's re-send.
 /// Chosen: 8, as a real client is called back within a millisecond on a LAN.
 pub const MAX_CALLBACKS_IN_FLIGHT: usize = 8;
@@ -89,7 +97,7 @@ pub struct VrpnConfig {
     pub measure_latency: bool,
     /// TCP connections served at once (call-backs and `tcp://` clients, handshaking or not);
     /// more are closed at once and counted. Default 128: chosen, far more applications than a
-    /// lab runs, while the cost stays bounded (two threads and a 47 kB queue each).
+    /// lab runs, while the cost stays bounded (one task and a 47 kB queue each).
     pub max_clients: usize,
     /// Of those, connections that have not sent their cookie yet; a new one beyond this closes
     /// the oldest of them. Default 16: chosen, as a stock client sends its cookie at once, so
@@ -99,6 +107,9 @@ pub struct VrpnConfig {
     /// chosen, a stock client re-sends its request once a second until called back, and a lab
     /// host may start a handful of clients at once.
     pub callbacks_per_s: f64,
+    /// Threads of the server's runtime, serving every connection. Default 1: chosen by
+    /// measurement (`scripts/eval/load_churn.sh`), see docs/decisions.md.
+    pub worker_threads: usize,
 }
 
 impl Default for VrpnConfig {
@@ -115,6 +126,7 @@ impl Default for VrpnConfig {
             max_clients: 128,
             max_handshakes: 16,
             callbacks_per_s: 20.0,
+            worker_threads: 1,
         }
     }
 }
@@ -132,6 +144,7 @@ impl std::fmt::Debug for VrpnConfig {
             .field("max_clients", &self.max_clients)
             .field("max_handshakes", &self.max_handshakes)
             .field("callbacks_per_s", &self.callbacks_per_s)
+            .field("worker_threads", &self.worker_threads)
             .finish()
     }
 }
@@ -224,9 +237,12 @@ struct Client {
     mode: ClientMode,
     /// The call-back target (UDP-request mode), removed from the in-progress set at the end.
     request_key: Option<SocketAddrV4>,
-    stream: TcpStream,
     queue: Mutex<Queue>,
-    wake: Condvar,
+    /// Work for the writer: a report or a pong queued, or the peer's cookie arrived.
+    wake: Notify,
+    /// End the client's task ([`Client::close`]).
+    cancel: Notify,
+    /// Closed, or closing: no more reports are queued and no more log lines written for it.
     closed: AtomicBool,
     /// The peer's valid cookie arrived: only then does it get descriptions and reports.
     ready: AtomicBool,
@@ -242,7 +258,6 @@ struct Shared {
     clients: Mutex<Vec<Arc<Client>>>,
     /// Call-back targets connected or being connected to (§3.1: ignore duplicate requests).
     requests: Mutex<BTreeSet<SocketAddrV4>>,
-    threads: Mutex<Vec<JoinHandle<()>>>,
     clients_total: AtomicU64,
     clients_dropped: AtomicU64,
     reports_published: AtomicU64,
@@ -303,22 +318,6 @@ impl Shared {
             self.log(&l);
         }
     }
-    fn spawn(self: &Arc<Self>, name: &str, f: impl FnOnce() + Send + 'static) {
-        let mut threads = lock(&self.threads);
-        // Reap finished threads so the list stays bounded under connection churn.
-        let mut i = 0;
-        while i < threads.len() {
-            if threads[i].is_finished() {
-                let _ = threads.swap_remove(i).join();
-            } else {
-                i += 1;
-            }
-        }
-        match std::thread::Builder::new().name(name.into()).spawn(f) {
-            Ok(h) => threads.push(h),
-            Err(e) => self.log(&format!("could not start thread {name}: {e}")),
-        }
-    }
 }
 
 /// A running VRPN tracker server (TCP and UDP on one port, §2). Dropping it shuts it down.
@@ -346,6 +345,7 @@ pub struct VrpnServer {
     shared: Arc<Shared>,
     local: SocketAddrV4,
     velocity_dt_s: f64,
+    runtime: Option<tokio::runtime::Runtime>,
 }
 
 impl VrpnServer {
@@ -363,6 +363,9 @@ impl VrpnServer {
         }
         if config.max_clients == 0 || config.max_handshakes == 0 {
             return Err(Error::invalid("max_clients", "max_clients and max_handshakes must be at least 1"));
+        }
+        if !(1..=64).contains(&config.worker_threads) {
+            return Err(Error::invalid("worker_threads", format!("{} is not between 1 and 64", config.worker_threads)));
         }
         if !(config.callbacks_per_s > 0.0 && config.callbacks_per_s.is_finite()) {
             return Err(Error::invalid("callbacks_per_s", format!("{} is not a positive rate", config.callbacks_per_s)));
@@ -394,7 +397,17 @@ impl VrpnServer {
             SocketAddr::V6(_) => return Err(Error::invalid("VRPN address", "IPv4 only (§0)")),
         };
         listener.set_nonblocking(true).map_err(io)?;
-        udp.set_read_timeout(Some(POLL)).map_err(io)?;
+        udp.set_nonblocking(true).map_err(io)?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(config.worker_threads)
+            .thread_name("vrpn")
+            .enable_all()
+            .build()
+            .map_err(io)?;
+        let (listener, udp) = {
+            let _in_runtime = runtime.enter();
+            (tokio::net::TcpListener::from_std(listener).map_err(io)?, tokio::net::UdpSocket::from_std(udp).map_err(io)?)
+        };
         let velocity_dt_s = config.velocity_quat_dt_s;
         let shared = Arc::new(Shared {
             config,
@@ -402,7 +415,6 @@ impl VrpnServer {
             stop: AtomicBool::new(false),
             clients: Mutex::new(Vec::new()),
             requests: Mutex::new(BTreeSet::new()),
-            threads: Mutex::new(Vec::new()),
             clients_total: AtomicU64::new(0),
             clients_dropped: AtomicU64::new(0),
             reports_published: AtomicU64::new(0),
@@ -414,11 +426,9 @@ impl VrpnServer {
             latency_ns: Mutex::new(Vec::new()),
             log_limit: RateLog::default(),
         });
-        let s = shared.clone();
-        shared.spawn("vrpn-accept", move || accept_loop(&s, listener));
-        let s = shared.clone();
-        shared.spawn("vrpn-udp", move || request_loop(&s, udp));
-        Ok(VrpnServer { shared, local, velocity_dt_s })
+        runtime.spawn(accept_loop(shared.clone(), listener));
+        runtime.spawn(request_loop(shared.clone(), udp));
+        Ok(VrpnServer { shared, local, velocity_dt_s, runtime: Some(runtime) })
     }
 
     /// The port both sockets are bound to.
@@ -432,7 +442,8 @@ impl VrpnServer {
     }
 
     /// Queue one sensor's report for every connected client: a `Pos_Quat` and a `Velocity`
-    /// message with the report's time stamp (§10). Never waits on the network; allocation-free.
+    /// message with the report's time stamp (§10). Never waits on the network (a short lock of
+    /// each client's queue, and a wake-up of its task); allocation-free.
     /// Errors only on a non-finite value.
     pub fn publish(&self, r: &TrackerReport) -> Result<()> {
         self.publish_at(r, None)
@@ -465,8 +476,8 @@ impl VrpnServer {
         self.shared.reports_published.fetch_add(1, Ordering::Relaxed);
         let clients = lock(&self.shared.clients);
         for c in clients.iter() {
-            if !c.ready.load(Ordering::Acquire) {
-                continue; // no reports before the peer's cookie
+            if !c.ready.load(Ordering::Acquire) || c.is_closed() {
+                continue; // no reports before the peer's cookie, nor to a client closing
             }
             let mut q = lock(&c.queue);
             if q.reports.len() >= self.shared.config.queue_capacity {
@@ -512,26 +523,24 @@ impl VrpnServer {
             .collect()
     }
 
-    /// Stop: close every client connection and both sockets, and join all threads.
+    /// Stop: close every client connection and both sockets, and stop the runtime's threads.
     pub fn shutdown(self) {
         // Drop does the work.
     }
 
-    fn stop(&self) {
+    fn stop(&mut self) {
         let s = &self.shared;
         s.stop.store(true, Ordering::SeqCst);
         for c in lock(&s.clients).iter() {
             c.close();
         }
-        loop {
-            let threads: Vec<_> = std::mem::take(&mut *lock(&s.threads));
-            if threads.is_empty() {
-                break;
-            }
-            for t in threads {
-                let _ = t.join();
-            }
+        // Dropping the tasks drops their sockets: every connection, the listener and the UDP
+        // socket are closed when this returns (no task blocks, so none is waited for long).
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_timeout(Duration::from_secs(1));
         }
+        lock(&s.clients).clear();
+        lock(&s.requests).clear();
     }
 }
 
@@ -583,33 +592,32 @@ fn encode_report(r: &TrackerReport, dt_s: f64) -> Result<[u8; REPORT_LEN]> {
     Ok(out)
 }
 
-fn accept_loop(shared: &Arc<Shared>, listener: TcpListener) {
-    while !shared.stop.load(Ordering::SeqCst) {
-        match listener.accept() {
-            Ok((stream, peer)) => start_client(shared, stream, peer, ClientMode::TcpOnly, None),
-            Err(e) if e.kind() == ErrorKind::WouldBlock || e.kind() == ErrorKind::Interrupted => {
-                std::thread::sleep(Duration::from_millis(5));
-            }
+async fn accept_loop(shared: Arc<Shared>, listener: tokio::net::TcpListener) {
+    loop {
+        match listener.accept().await {
+            Ok((stream, peer)) => start_client(&shared, stream, peer, ClientMode::TcpOnly, None),
             Err(e) => {
-                shared.log(&format!("TCP accept failed: {e}"));
-                std::thread::sleep(POLL);
+                // Out of descriptors and the like: wait a little rather than spin.
+                shared.log_limited("accept", &format!("TCP accept failed: {e}"));
+                tokio::time::sleep(POLL).await;
             }
         }
     }
 }
 
-fn request_loop(shared: &Arc<Shared>, udp: UdpSocket) {
+async fn request_loop(shared: Arc<Shared>, udp: tokio::net::UdpSocket) {
     let mut buf = [0u8; 1500];
     // Call-back allowance per source address: (tokens, last refill).
     let mut buckets: std::collections::HashMap<Ipv4Addr, (f64, Instant)> = std::collections::HashMap::new();
     let rate = shared.config.callbacks_per_s;
-    while !shared.stop.load(Ordering::SeqCst) {
-        let (n, from) = match udp.recv_from(&mut buf) {
+    loop {
+        let (n, from) = match udp.recv_from(&mut buf).await {
             Ok(x) => x,
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => continue,
+            // ICMP port-unreachable from an earlier send and the like: not ours to act on.
+            Err(e) if matches!(e.kind(), ErrorKind::ConnectionReset | ErrorKind::ConnectionRefused | ErrorKind::Interrupted) => continue,
             Err(e) => {
-                shared.log(&format!("UDP receive failed: {e}"));
-                std::thread::sleep(POLL);
+                shared.log_limited("udp-receive", &format!("UDP receive failed: {e}"));
+                tokio::time::sleep(POLL).await;
                 continue;
             }
         };
@@ -639,11 +647,8 @@ fn request_loop(shared: &Arc<Shared>, udp: UdpSocket) {
             shared.log_limited("foreign-callback", &format!("UDP connection request from {from} names another host, {host}:{port}: calling back {from_ip}:{port}, the requester, instead"));
         }
         let target = SocketAddrV4::new(from_ip, port);
-        {
-            let requests = lock(&shared.requests);
-            if requests.contains(&target) {
-                continue; // already connected or connecting: the client re-sends until called back
-            }
+        if lock(&shared.requests).contains(&target) {
+            continue; // already connected or connecting: the client re-sends until called back
         }
         // Rate: a token bucket per source address (burst of two seconds' worth).
         let now = Instant::now();
@@ -665,16 +670,16 @@ fn request_loop(shared: &Arc<Shared>, udp: UdpSocket) {
         }
         shared.callbacks_in_flight.fetch_add(1, Ordering::SeqCst);
         let s = shared.clone();
-        shared.spawn("vrpn-callback", move || {
-            let result = TcpStream::connect_timeout(&target.into(), Duration::from_secs(1));
+        tokio::spawn(async move {
+            let result = match tokio::time::timeout(CALLBACK_TIMEOUT, tokio::net::TcpStream::connect(target)).await {
+                Ok(r) => r,
+                Err(_) => Err(std::io::Error::new(ErrorKind::TimedOut, format!("no answer within {} s", CALLBACK_TIMEOUT.as_secs_f64()))),
+            };
             s.callbacks_in_flight.fetch_sub(1, Ordering::SeqCst);
             match result {
-                Ok(stream) if !s.stop.load(Ordering::SeqCst) => {
+                Ok(stream) => {
                     let peer = stream.peer_addr().unwrap_or(target.into());
                     start_client(&s, stream, peer, ClientMode::UdpRequest, Some(target));
-                }
-                Ok(_) => {
-                    lock(&s.requests).remove(&target);
                 }
                 Err(e) => {
                     lock(&s.requests).remove(&target);
@@ -686,46 +691,39 @@ fn request_loop(shared: &Arc<Shared>, udp: UdpSocket) {
 }
 
 impl Client {
+    /// End the client's task (it closes the socket); idempotent.
     fn close(&self) {
         self.closed.store(true, Ordering::SeqCst);
-        let _ = self.stream.shutdown(Shutdown::Both);
-        self.wake.notify_all();
+        self.cancel.notify_one();
     }
     fn is_closed(&self) -> bool {
         self.closed.load(Ordering::SeqCst)
     }
 }
 
-fn start_client(shared: &Arc<Shared>, stream: TcpStream, peer: SocketAddr, mode: ClientMode, request_key: Option<SocketAddrV4>) {
-    let setup = (|| {
-        stream.set_nonblocking(false)?;
-        stream.set_nodelay(true)?;
-        stream.set_read_timeout(Some(POLL))?;
-        stream.set_write_timeout(Some(Duration::from_secs_f64(shared.config.stall_timeout_s.min(1e6))))?;
-        let reader = stream.try_clone()?;
-        let writer = stream.try_clone()?;
-        Ok::<_, std::io::Error>((reader, writer))
-    })();
-    let (reader, writer) = match setup {
-        Ok(x) => x,
-        Err(e) => {
-            shared.log(&format!("client {peer}: socket setup failed: {e}"));
-            if let Some(k) = request_key {
-                lock(&shared.requests).remove(&k);
-            }
-            return;
+/// Admit a connection (within [`VrpnConfig::max_clients`] and [`VrpnConfig::max_handshakes`])
+/// and start its task. Runs on the runtime.
+fn start_client(shared: &Arc<Shared>, stream: tokio::net::TcpStream, peer: SocketAddr, mode: ClientMode, request_key: Option<SocketAddrV4>) {
+    let forget_request = || {
+        if let Some(k) = request_key {
+            lock(&shared.requests).remove(&k);
         }
     };
+    if let Err(e) = stream.set_nodelay(true) {
+        shared.log_limited("socket-setup", &format!("client {peer}: socket setup failed: {e}"));
+        forget_request();
+        return;
+    }
     let client = Arc::new(Client {
         peer,
         mode,
         request_key,
-        stream,
         queue: Mutex::new(Queue {
             reports: VecDeque::with_capacity(shared.config.queue_capacity),
             control: VecDeque::new(),
         }),
-        wake: Condvar::new(),
+        wake: Notify::new(),
+        cancel: Notify::new(),
         closed: AtomicBool::new(false),
         ready: AtomicBool::new(false),
         udp_target: Mutex::new(None),
@@ -735,6 +733,8 @@ fn start_client(shared: &Arc<Shared>, stream: TcpStream, peer: SocketAddr, mode:
     {
         let mut clients = lock(&shared.clients);
         if shared.stop.load(Ordering::SeqCst) {
+            drop(clients);
+            forget_request();
             return;
         }
         let refuse = |why: String| {
@@ -744,11 +744,8 @@ fn start_client(shared: &Arc<Shared>, stream: TcpStream, peer: SocketAddr, mode:
         if clients.len() >= shared.config.max_clients {
             drop(clients);
             refuse(format!("refusing connection from {peer}: {} clients connected, the most allowed", shared.config.max_clients));
-            client.close();
-            if let Some(k) = request_key {
-                lock(&shared.requests).remove(&k);
-            }
-            return;
+            forget_request();
+            return; // dropping the stream closes it
         }
         // Make room among the connections that have not sent their cookie: close the oldest.
         let waiting: Vec<&Arc<Client>> = clients.iter().filter(|c| !c.ready.load(Ordering::Acquire) && !c.is_closed()).collect();
@@ -760,35 +757,39 @@ fn start_client(shared: &Arc<Shared>, stream: TcpStream, peer: SocketAddr, mode:
         clients.push(client.clone());
     }
     shared.clients_total.fetch_add(1, Ordering::Relaxed);
-    let (s, c) = (shared.clone(), client.clone());
-    shared.spawn("vrpn-write", move || {
-        match write_loop(&s, &c, writer) {
-            Err(WriteEnd::Drop(why)) => drop_client(&s, &c, &why),
-            // The reader sees the end of the stream too and logs the disconnect.
-            Err(WriteEnd::Gone) => return,
-            Ok(()) => {}
-        }
-        c.close();
-    });
-    let (s, c) = (shared.clone(), client);
-    shared.spawn("vrpn-read", move || {
-        let result = read_loop(&s, &c, reader);
-        match result {
-            Err(why) => drop_client(&s, &c, &why),
-            Ok(()) if !c.is_closed() && !s.stop.load(Ordering::SeqCst) => {
-                s.log(&format!("client {} disconnected", c.peer));
+    tokio::spawn(serve_client(shared.clone(), client, stream));
+}
+
+/// One client's task: its reader and writer run as two futures of this one task; whichever
+/// ends first (end of stream, bad bytes, a stalled write, [`Client::close`]) ends the other.
+async fn serve_client(shared: Arc<Shared>, c: Arc<Client>, stream: tokio::net::TcpStream) {
+    let (reader, writer) = stream.into_split();
+    let outcome = tokio::select! {
+        biased;
+        _ = c.cancel.notified() => None,
+        r = read_loop(&shared, &c, reader) => Some(r.map_err(WriteEnd::Drop)),
+        w = write_loop(&shared, &c, writer) => Some(w),
+    };
+    // The socket halves are dropped here: the connection closes.
+    match outcome {
+        // Closed by us (making room, shutting down): told where it was decided.
+        None => {}
+        Some(Err(WriteEnd::Drop(why))) => drop_client(&shared, &c, &why),
+        // The peer closed its end (end of stream, reset, broken pipe): a normal disconnect (§13).
+        Some(Ok(())) | Some(Err(WriteEnd::Gone)) => {
+            if !c.closed.swap(true, Ordering::SeqCst) && !shared.stop.load(Ordering::SeqCst) {
+                shared.log(&format!("client {} disconnected", c.peer));
             }
-            Ok(()) => {}
         }
-        c.close();
-        forget_client(&s, &c);
-    });
+    }
+    c.closed.store(true, Ordering::SeqCst);
+    forget_client(&shared, &c);
 }
 
 /// Drop a client for a reason (bad bytes, stalled socket): one log line, counted.
 fn drop_client(shared: &Shared, c: &Client, why: &str) {
     if c.closed.swap(true, Ordering::SeqCst) || shared.stop.load(Ordering::SeqCst) {
-        return; // already closed: the other thread logged it, or we are shutting down
+        return; // already closed (by us, to make room or shutting down)
     }
     shared.clients_dropped.fetch_add(1, Ordering::Relaxed);
     shared.log(&format!("client {} dropped: {why}", c.peer));
@@ -814,34 +815,36 @@ fn descriptions(device: &str) -> Result<Vec<u8>> {
 
 /// Why a writer stopped early.
 enum WriteEnd {
-    /// The peer went away (reset, broken pipe): logged by the reader as a disconnect.
+    /// The peer went away (reset, broken pipe): a disconnect.
     Gone,
     /// The client is dropped for this reason.
     Drop(String),
 }
 
-fn write_loop(shared: &Shared, c: &Client, mut stream: TcpStream) -> std::result::Result<(), WriteEnd> {
-    let io = |e: std::io::Error| match e.kind() {
-        ErrorKind::WouldBlock | ErrorKind::TimedOut => {
-            WriteEnd::Drop(format!("TCP write stalled for {} s (client not reading)", shared.config.stall_timeout_s))
-        }
+/// Write all of `bytes`, or tell why not: a write that does not finish within the stall
+/// timeout drops the client (it stopped reading).
+async fn write_tcp(shared: &Shared, stream: &mut tokio::net::tcp::OwnedWriteHalf, bytes: &[u8]) -> std::result::Result<(), WriteEnd> {
+    let stall = Duration::from_secs_f64(shared.config.stall_timeout_s.min(1e6));
+    match tokio::time::timeout(stall, stream.write_all(bytes)).await {
+        Ok(Ok(())) => Ok(()),
+        Err(_) => Err(WriteEnd::Drop(format!("TCP write stalled for {} s (client not reading)", shared.config.stall_timeout_s))),
         // The client closed its end: a normal disconnect, not a fault (§13).
-        ErrorKind::BrokenPipe | ErrorKind::ConnectionReset | ErrorKind::ConnectionAborted => WriteEnd::Gone,
-        _ => WriteEnd::Drop(format!("TCP write failed: {e}")),
-    };
+        Ok(Err(e)) if matches!(e.kind(), ErrorKind::BrokenPipe | ErrorKind::ConnectionReset | ErrorKind::ConnectionAborted) => Err(WriteEnd::Gone),
+        Ok(Err(e)) => Err(WriteEnd::Drop(format!("TCP write failed: {e}"))),
+    }
+}
+
+/// Our cookie; after the peer's, our descriptions; then, at every wake-up, everything queued
+/// since the last one in one write (pongs and reports by TCP, or reports by UDP in datagrams of
+/// eight). Returns `Ok` only when the peer closed its end first.
+async fn write_loop(shared: &Shared, c: &Client, mut stream: tokio::net::tcp::OwnedWriteHalf) -> std::result::Result<(), WriteEnd> {
     let bug = |e: Error| WriteEnd::Drop(e.to_string());
     let cookie = wire::cookie(0).map_err(bug)?;
-    stream.write_all(&cookie).map_err(io)?;
+    write_tcp(shared, &mut stream, &cookie).await?;
     // Nothing more until the peer's valid cookie (§8): a peer that never sends one costs us
     // the 24 bytes of ours.
-    {
-        let mut q = lock(&c.queue);
-        while !c.ready.load(Ordering::Acquire) && !c.is_closed() {
-            q = c.wake.wait_timeout(q, POLL).map(|(g, _)| g).unwrap_or_else(|e| e.into_inner().0);
-        }
-        if c.is_closed() {
-            return Ok(());
-        }
+    while !c.ready.load(Ordering::Acquire) {
+        c.wake.notified().await;
     }
     let mut tcp = descriptions(&shared.config.device).map_err(bug)?;
     let mut tcp_seq = 0u32;
@@ -863,64 +866,63 @@ fn write_loop(shared: &Shared, c: &Client, mut stream: TcpStream) -> std::result
         }
     };
     loop {
+        let target = if shared.config.use_udp && !reports.is_empty() { *lock(&c.udp_target) } else { None };
+        if target.is_none() {
+            // By TCP: pongs and reports in one write.
+            for (r, _) in &reports {
+                tcp.extend_from_slice(r);
+            }
+        }
         if !tcp.is_empty() {
             wire::stamp_sequence(&mut tcp, &mut tcp_seq).map_err(bug)?;
-            stream.write_all(&tcp).map_err(io)?;
+            write_tcp(shared, &mut stream, &tcp).await?;
             tcp.clear();
+            if target.is_none() && !reports.is_empty() {
+                c.reports_sent.fetch_add(reports.len() as u64, Ordering::Relaxed);
+                note_latency(&reports);
+            }
         }
-        if !reports.is_empty() {
-            let target = if shared.config.use_udp { *lock(&c.udp_target) } else { None };
-            match target {
-                Some(t) => {
-                    if udp.as_ref().map(|(_, a)| *a) != Some(t) {
-                        udp = open_udp(shared.local_ip, t).map_err(|e| WriteEnd::Drop(format!("UDP socket to {t}: {e}"))).map(Some)?;
+        if let Some(t) = target {
+            if udp.as_ref().map(|(_, a)| *a) != Some(t) {
+                udp = open_udp(shared.local_ip, t).map_err(|e| WriteEnd::Drop(format!("UDP socket to {t}: {e}"))).map(Some)?;
+            }
+            if let Some((sock, _)) = &udp {
+                // 8 reports of 184 bytes fill one 1472-byte datagram exactly (§5).
+                for chunk in reports.chunks(wire::MAX_DATAGRAM_LEN / REPORT_LEN) {
+                    udp_batch.clear();
+                    for (r, _) in chunk {
+                        udp_batch.extend_from_slice(r);
                     }
-                    if let Some((sock, _)) = &udp {
-                        // 8 reports of 184 bytes fill one 1472-byte datagram exactly (§5).
-                        for chunk in reports.chunks(wire::MAX_DATAGRAM_LEN / REPORT_LEN) {
-                            udp_batch.clear();
-                            for (r, _) in chunk {
-                                udp_batch.extend_from_slice(r);
-                            }
-                            wire::stamp_sequence(&mut udp_batch, &mut udp_seq).map_err(bug)?;
-                            // A lost datagram is a lost report, as in VRPN; not an error.
-                            if sock.send(&udp_batch).is_ok() {
-                                c.reports_sent.fetch_add(chunk.len() as u64, Ordering::Relaxed);
-                                note_latency(chunk);
-                            }
-                        }
+                    wire::stamp_sequence(&mut udp_batch, &mut udp_seq).map_err(bug)?;
+                    // A lost datagram (or a full send buffer) is a lost report, as in VRPN.
+                    if sock.send(&udp_batch).is_ok() {
+                        c.reports_sent.fetch_add(chunk.len() as u64, Ordering::Relaxed);
+                        note_latency(chunk);
                     }
-                }
-                None => {
-                    for (r, _) in &reports {
-                        tcp.extend_from_slice(r);
-                    }
-                    wire::stamp_sequence(&mut tcp, &mut tcp_seq).map_err(bug)?;
-                    stream.write_all(&tcp).map_err(io)?;
-                    tcp.clear();
-                    c.reports_sent.fetch_add(reports.len() as u64, Ordering::Relaxed);
-                    note_latency(&reports);
                 }
             }
-            reports.clear();
         }
-        // Wait for work.
-        let mut q = lock(&c.queue);
-        while q.reports.is_empty() && q.control.is_empty() && !c.is_closed() {
-            q = c.wake.wait_timeout(q, POLL).map(|(g, _)| g).unwrap_or_else(|e| e.into_inner().0);
+        reports.clear();
+        // Wait for work: everything queued by then goes in the next round.
+        loop {
+            {
+                let mut q = lock(&c.queue);
+                if !q.reports.is_empty() || !q.control.is_empty() {
+                    while let Some(m) = q.control.pop_front() {
+                        tcp.extend_from_slice(&m);
+                    }
+                    reports.extend(q.reports.drain(..));
+                    break;
+                }
+            }
+            c.wake.notified().await;
         }
-        if c.is_closed() {
-            return Ok(());
-        }
-        while let Some(m) = q.control.pop_front() {
-            tcp.extend_from_slice(&m);
-        }
-        reports.extend(q.reports.drain(..));
     }
 }
 
 fn open_udp(local_ip: Ipv4Addr, target: SocketAddrV4) -> std::io::Result<(UdpSocket, SocketAddrV4)> {
     // From the server's own address (any, if it listens on all), an ephemeral port (§7.3).
+    // Non-blocking: a send never waits (a full buffer loses the datagram, as UDP may).
     let sock = UdpSocket::bind(SocketAddrV4::new(local_ip, 0))?;
     sock.connect(target)?;
     sock.set_nonblocking(true)?;
@@ -928,26 +930,28 @@ fn open_udp(local_ip: Ipv4Addr, target: SocketAddrV4) -> std::io::Result<(UdpSoc
 }
 
 /// Read the peer's cookie, then its messages: descriptions (kept), its UDP description (our
-/// report target), pings (answered), everything else ignored (§8 step 6).
-fn read_loop(shared: &Shared, c: &Client, mut stream: TcpStream) -> std::result::Result<(), String> {
+/// report target), pings (answered), everything else ignored (§8 step 6). Returns `Ok` at the
+/// end of the stream.
+async fn read_loop(shared: &Shared, c: &Client, mut stream: tokio::net::tcp::OwnedReadHalf) -> std::result::Result<(), String> {
     let mut buf: Vec<u8> = Vec::with_capacity(4096);
     let mut chunk = [0u8; 4096];
-    let started = Instant::now();
+    let handshake_deadline = tokio::time::Instant::now() + Duration::from_secs_f64(shared.config.handshake_timeout_s.min(1e6));
     let mut have_cookie = false;
     // The peer's type names by ID; only the ping type matters to us (§9).
     let mut ping_type: Option<i32> = None;
     loop {
-        if c.is_closed() || shared.stop.load(Ordering::SeqCst) {
-            return Ok(());
-        }
-        if !have_cookie && started.elapsed().as_secs_f64() > shared.config.handshake_timeout_s {
-            return Err(format!("no VRPN cookie within {} s", shared.config.handshake_timeout_s));
-        }
-        let n = match stream.read(&mut chunk) {
+        let read = if have_cookie {
+            stream.read(&mut chunk).await
+        } else {
+            match tokio::time::timeout_at(handshake_deadline, stream.read(&mut chunk)).await {
+                Ok(r) => r,
+                Err(_) => return Err(format!("no VRPN cookie within {} s", shared.config.handshake_timeout_s)),
+            }
+        };
+        let n = match read {
             Ok(0) => return Ok(()),
             Ok(n) => n,
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => continue,
-            Err(_) if c.is_closed() => return Ok(()),
+            Err(e) if e.kind() == ErrorKind::Interrupted => continue,
             Err(e) if matches!(e.kind(), ErrorKind::ConnectionReset | ErrorKind::ConnectionAborted) => return Ok(()),
             Err(e) => return Err(format!("TCP read failed: {e}")),
         };
@@ -959,11 +963,8 @@ fn read_loop(shared: &Shared, c: &Client, mut stream: TcpStream) -> std::result:
             }
             wire::parse_cookie(&buf[..wire::COOKIE_LEN]).map_err(|e| e.to_string())?;
             have_cookie = true;
-            {
-                let _q = lock(&c.queue);
-                c.ready.store(true, Ordering::Release);
-            }
-            c.wake.notify_all();
+            c.ready.store(true, Ordering::Release);
+            c.wake.notify_one();
             at = wire::COOKIE_LEN;
         }
         while let Some((m, used)) = wire::next_message(&buf[at..]).map_err(|e| e.to_string())? {
