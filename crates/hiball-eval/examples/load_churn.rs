@@ -54,6 +54,48 @@ fn reader(port: u16, stop: Arc<AtomicBool>, until: Instant) {
     }
 }
 
+/// Percentiles of a whole run's samples in fixed memory (so that the run's resident memory is
+/// the server's, not this program's samples): log-spaced bins 1 % wide from 1 µs to 1000 s; a
+/// percentile is its bin's upper edge, so within 1 % above the exact one.
+struct Hist {
+    bins: Vec<u64>,
+    n: u64,
+}
+
+impl Hist {
+    const LO_S: f64 = 1e-6;
+    const RATIO: f64 = 1.01;
+    fn new() -> Self {
+        let n_bins = ((1e3 / Self::LO_S).ln() / Self::RATIO.ln()).ceil() as usize + 2;
+        Hist { bins: vec![0; n_bins], n: 0 }
+    }
+    fn add(&mut self, x_s: f64) {
+        let i = if x_s <= Self::LO_S { 0 } else { ((x_s / Self::LO_S).ln() / Self::RATIO.ln()).floor() as usize + 1 };
+        let last = self.bins.len() - 1;
+        self.bins[i.min(last)] += 1;
+        self.n += 1;
+    }
+    fn extend(&mut self, xs: &[f64]) {
+        for &x in xs {
+            self.add(x);
+        }
+    }
+    fn percentile(&self, p: f64) -> f64 {
+        if self.n == 0 {
+            return f64::NAN;
+        }
+        let rank = ((p / 100.0) * self.n as f64).ceil().max(1.0) as u64;
+        let mut seen = 0;
+        for (i, &b) in self.bins.iter().enumerate() {
+            seen += b;
+            if seen >= rank {
+                return Self::LO_S * Self::RATIO.powi(i as i32);
+            }
+        }
+        f64::INFINITY
+    }
+}
+
 #[derive(Default)]
 struct Window {
     estimates: u64,
@@ -91,8 +133,8 @@ fn serve(duration_s: f64, window_s: f64, workers: Option<usize>, load: bool, lab
     let t0_s = lab.now_s();
     let wall0 = Instant::now();
     let mut w = Window::default();
-    let mut all_lag = Vec::new();
-    let mut all_latency = Vec::new();
+    let mut all_lag = Hist::new();
+    let mut all_latency = Hist::new();
     let mut total = 0u64;
     let mut next_window = window_s;
     let (mut max_threads, mut rss) = (0u64, Vec::new());
@@ -129,14 +171,14 @@ fn serve(duration_s: f64, window_s: f64, workers: Option<usize>, load: bool, lab
                 mem
             );
             total += w.estimates;
-            all_lag.extend(std::mem::take(&mut w.lag_s));
-            all_latency.extend(lat);
+            all_lag.extend(&w.lag_s);
+            all_latency.extend(&lat);
             w = Window::default();
             next_window += window_s;
         }
     }
     total += w.estimates;
-    all_lag.extend(w.lag_s);
+    all_lag.extend(&w.lag_s);
     let wall_s = wall0.elapsed().as_secs_f64();
     stop.store(true, Ordering::Relaxed);
     if let Some(c) = child.as_mut() {
@@ -145,12 +187,10 @@ fn serve(duration_s: f64, window_s: f64, workers: Option<usize>, load: bool, lab
     let stats = server.stats();
     server.shutdown();
     let _ = steady.join();
-    all_lag.sort_by(f64::total_cmp);
-    all_latency.sort_by(f64::total_cmp);
     eprintln!("{label}: server counters {stats:?}");
     let rss_first = rss.first().copied().unwrap_or(f64::NAN);
     let rss_last = rss.last().copied().unwrap_or(f64::NAN);
-    Ok((total as f64 / wall_s, 1e3 * percentile(&all_lag, 99.0), 1e3 * percentile(&all_latency, 99.0), max_threads, rss_first, rss_last))
+    Ok((total as f64 / wall_s, 1e3 * all_lag.percentile(99.0), 1e3 * all_latency.percentile(99.0), max_threads, rss_first, rss_last))
 }
 
 /// The load process: churning clients, idle connections, garbage; stops after `duration_s`.
