@@ -1110,6 +1110,45 @@ fn idle_connections_are_bounded_and_cannot_lock_out_clients() {
     drop(idle);
 }
 
+/// A burst of real clients (connecting at once, each answering our cookie with its own) is
+/// served: the accept loop lets each new connection send our cookie before accepting the next,
+/// so the handshake cap closes connections that had time to answer, not the burst. (Clients
+/// that answer only after [`VrpnConfig::max_handshakes`] later connections arrived can still be
+/// closed: a synchronised burst of 100 loses 0-3 of them, on threads as on tokio; accepting all
+/// of a burst at once lost 75.)
+#[test]
+fn a_burst_of_clients_connecting_at_once_is_served() {
+    let (server, _log) = server_with_log(VrpnConfig::default());
+    let n = 100;
+    let go = std::sync::Arc::new(std::sync::Barrier::new(n));
+    let port = server.port();
+    let clients: Vec<_> = (0..n)
+        .map(|_| {
+            let go = go.clone();
+            std::thread::spawn(move || {
+                go.wait();
+                let Ok(mut s) = TcpStream::connect(("127.0.0.1", port)) else { return };
+                let mut cookie = [0u8; wire::COOKIE_LEN];
+                if s.read_exact(&mut cookie).is_err() || s.write_all(&cookie).is_err() {
+                    return;
+                }
+                let mut buf = [0u8; 4096];
+                while matches!(s.read(&mut buf), Ok(k) if k > 0) {}
+            })
+        })
+        .collect();
+    let served = |s: &VrpnServer| s.clients().iter().filter(|c| c.handshaken).count();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while served(&server) < 3 * n / 4 {
+        assert!(Instant::now() < deadline, "{} of {n} clients of a burst served: {:?}", served(&server), server.stats());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    server.shutdown();
+    for c in clients {
+        c.join().unwrap();
+    }
+}
+
 /// The UDP call-back is no reflector: a datagram naming another host gets no connection there.
 #[test]
 fn udp_call_back_goes_only_to_the_requesting_address() {

@@ -595,7 +595,13 @@ fn encode_report(r: &TrackerReport, dt_s: f64) -> Result<[u8; REPORT_LEN]> {
 async fn accept_loop(shared: Arc<Shared>, listener: tokio::net::TcpListener) {
     loop {
         match listener.accept().await {
-            Ok((stream, peer)) => start_client(&shared, stream, peer, ClientMode::TcpOnly, None),
+            Ok((stream, peer)) => {
+                start_client(&shared, stream, peer, ClientMode::TcpOnly, None);
+                // Let the new client's task send our cookie before the next accept: a burst of
+                // connections would otherwise all be accepted before any could answer, and the
+                // handshake cap would close real clients among them.
+                tokio::task::yield_now().await;
+            }
             Err(e) => {
                 // Out of descriptors and the like: wait a little rather than spin.
                 shared.log_limited("accept", &format!("TCP accept failed: {e}"));
