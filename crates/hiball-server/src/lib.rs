@@ -3,8 +3,9 @@
 //!
 //! - [`wire`] — the VRPN 07.xx message layer: cookie, framing, descriptions, the UDP connection
 //!   request, ping/pong, `vrpn_Tracker` reports. Pure functions, no I/O.
-//! - [`vrpn`] — [`VrpnServer`]: TCP and UDP on one port, both connection modes, bounded
-//!   per-client queues, `publish` from the tracking loop.
+//! - [`vrpn`] — [`VrpnServer`]: TCP and UDP on one port, both connection modes, on its own
+//!   tokio runtime (one thread, a task per client), bounded per-client queues, `publish` from
+//!   the tracking loop.
 //! - [`web`] — [`WebServer`]: HTTP and WebSocket on one port, on tokio with hyper and axum;
 //!   the viewer's page compiled in (`viewer/`), `broadcast` of text messages to bounded
 //!   per-client queues, `Host`/`Origin` checks and bounded connections.
