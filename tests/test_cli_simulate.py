@@ -173,6 +173,20 @@ def test_demo_writes_its_plots(capsys, tmp_path):
     report = json.loads((out / "demo.json").read_text())
     assert {r["quantity"] for r in report["comparison"]} >= {"estimate rate", "latency", "noise, still", "noise, moving", "LED calibration", "lost lock"}
     assert (out / "summary.md").read_text().startswith("# hiball demo")
+    # One set: the manifest lists every file written, with its hash, and the run finished.
+    import hashlib
+
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] is True
+    written = sorted(p.name for p in out.iterdir() if p.name != "manifest.json")
+    assert sorted(manifest["files"]) == written
+    for name, f in manifest["files"].items():
+        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == f["sha256"], name
+    # The demo's learned LED map, changed afterwards, is refused as --leds.
+    leds = out / "walk-leds.json"
+    leds.write_text(leds.read_text().replace("1", "2", 1))
+    assert cli.main(["simulate", "--duration", "0.5", "--leds", str(leds)]) == 2
+    assert "walk-leds.json" in capsys.readouterr().err
 
 
 def test_demo_json_and_bad_path(capsys, tmp_path):

@@ -113,6 +113,13 @@ def test_report_cli_json(tmp_path, capsys):
     assert "coupon" not in out["figures"] and "innovations" in out["figures"]
     assert (tmp_path / "r" / "report.html").is_file()
     assert not [p for p in (tmp_path / "r").iterdir() if p.name.startswith(".tmp-")]  # written atomically
+    # The two files are one set: the manifest holds both hashes, and the run finished.
+    import hashlib
+
+    manifest = json.loads((tmp_path / "r" / "manifest.json").read_text())
+    assert manifest["complete"] is True and sorted(manifest["files"]) == ["report.html", "report.json"]
+    for name, f in manifest["files"].items():
+        assert hashlib.sha256((tmp_path / "r" / name).read_bytes()).hexdigest() == f["sha256"], name
 
 
 def test_run_log_carries_the_innovations_of_updates_only():

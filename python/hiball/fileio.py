@@ -123,7 +123,7 @@ MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "hiball-run-files"
 #: The files a run writes into an ``--out`` folder: one found beside a manifest that does not
 #: list it is from another run, and is refused by :func:`check_output_set`.
-SET_FILES = ("estimate.tum", "truth.tum", "leds.json")
+SET_FILES = ("estimate.tum", "truth.tum", "leds.json", "walk-leds.json")
 
 
 def _sha256(path: str) -> str:

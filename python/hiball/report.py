@@ -361,10 +361,18 @@ def build_report(
     }
     data["wall_seconds"] = time.perf_counter() - started
     page = render_html(data, figures)
-    os.makedirs(out_dir, exist_ok=True)  # only now: an interrupted report leaves no empty folder
+    # Only now is the folder made (an interrupted report leaves no empty folder), and the two
+    # files are written as one set (fileio.begin_output_set): its manifest.json says they come
+    # from one finished run.
+    from .fileio import MANIFEST, begin_output_set, finish_output_set
+
+    names = ["report.html", "report.json"]
+    run_id = begin_output_set(out_dir, names)
     files = {"html": os.path.join(os.fspath(out_dir), "report.html"), "json": os.path.join(os.fspath(out_dir), "report.json")}
     write_text_atomic(files["html"], page)
     write_text_atomic(files["json"], json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")
+    finish_output_set(out_dir, run_id, names)
+    files["manifest"] = os.path.join(os.fspath(out_dir), MANIFEST)
     data.update(figures=figures, html=page, files=files)
     return data
 

@@ -73,6 +73,10 @@ def table(r: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     ceiling = load_layout(args.layout)  # a bad layout file fails here, before any run
+    if args.leds:
+        from ..fileio import check_output_set
+
+        check_output_set(args.leds)  # a leds.json of an --out folder: from one finished run
     opts: dict[str, Any] = dict(led_error_mm=args.led_error_mm, led_database=args.leds, hold_s=args.hold_s, table_height_m=args.table_height_m)
     if ceiling is not None:
         opts["ceiling"] = ceiling

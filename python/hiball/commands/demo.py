@@ -25,7 +25,7 @@ from typing import Any
 from .. import metrics, motion
 from ._checks import input_file, interruptible, load_layout, output_folder, progress_bar
 from .._hiball import Ceiling, identity_for_ceiling
-from ..fileio import stamped, write_text_atomic
+from ..fileio import begin_output_set, finish_output_set, stamped, write_text_atomic
 from .simulate import jsonable, positive_float, run_path, seed_int
 
 #: Widest line of the printed tables, characters: longer notes go under a table as footnotes.
@@ -166,13 +166,18 @@ def run(args: argparse.Namespace) -> int:
     results: dict[str, dict[str, Any]] = {}
     plots: dict[str, list[str]] = {}
     learned: str | None = None
+    # The folder's files are written as one set (fileio.begin_output_set): until its manifest.json
+    # says the demo finished, readers refuse them (walk-leds.json as --leds, for one).
+    fixed = ["walk-leds.json", "demo.json", "summary.md"]
+    run_id: str | None = None
     for name in progress_bar(iterable=names, desc="hiball demo", unit="path"):
         seed_db = learned if name == "stationary" else None
         # On a helper thread, so Ctrl-C stops the demo at once, not when this path's run ends.
         summary, run_log, the_lab = interruptible(run_path, name, args.duration, args.seed, led_database=seed_db, layout=args.layout, ceiling=ceiling)
         # The folder is made only once there is something to put in it: an interrupted demo
         # leaves no empty folder behind.
-        os.makedirs(args.out, exist_ok=True)
+        if run_id is None:
+            run_id = begin_output_set(args.out, fixed)
         if name == "walk":
             learned = os.path.join(args.out, "walk-leds.json")
             write_text_atomic(learned, run_log["led_database_json"])
@@ -191,6 +196,10 @@ def run(args: argparse.Namespace) -> int:
         f"## Per path\n\n{render(table, True)}\n"
     )
     write_text_atomic(os.path.join(args.out, "summary.md"), md)
+    written = (["walk-leds.json"] if learned else []) + [os.path.basename(f) for fs in plots.values() for f in fs] + ["demo.json", "summary.md"]
+    if run_id is None:  # (no path ran: refused above, but the set is still closed)
+        run_id = begin_output_set(args.out, fixed)
+    finish_output_set(args.out, run_id, written)
     if args.json:
         print(json.dumps(jsonable(report), allow_nan=False))
         return 0
