@@ -196,14 +196,20 @@ mod tests {
     use hiball_models::ceiling::Ceiling;
     use nalgebra::{Isometry3, Point3};
 
-    /// Readings of many LEDs through several views pin the pose to sub-millimetre; two LEDs never
-    /// do; the same LEDs read again add nothing (their map error does not average away).
-    #[test]
-    fn distinct_leds_pin_the_pose_repeated_readings_do_not() {
+    /// The default ceiling, the design camera and a ball 1.5 m below the ceiling's centre.
+    fn lab_centre() -> (Ceiling, CameraModel, Isometry3<f64>) {
         let ceiling = Ceiling::unc_default();
         let camera = CameraModel::pinhole(&HiBall::design());
         let (lo, hi) = ceiling.bounds_xy();
         let pose = Isometry3::translation(0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), ceiling.height_m() - 1.5);
+        (ceiling, camera, pose)
+    }
+
+    /// Readings of many LEDs through several views pin the pose to sub-millimetre; two LEDs never
+    /// do; the same LEDs read again add nothing (their map error does not average away).
+    #[test]
+    fn distinct_leds_pin_the_pose_repeated_readings_do_not() {
+        let (ceiling, camera, pose) = lab_centre();
         let led_cov = Matrix3::identity() * (0.5e-3f64).powi(2);
         let r = Matrix2::identity() * 3.3e-10;
         let mut readings = Vec::new();
@@ -264,10 +270,7 @@ mod tests {
     #[test]
     fn the_running_sum_is_the_sum_of_the_held_pairs() {
         use rand::{Rng, SeedableRng};
-        let ceiling = Ceiling::unc_default();
-        let camera = CameraModel::pinhole(&HiBall::design());
-        let (lo, hi) = ceiling.bounds_xy();
-        let pose = Isometry3::translation(0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), ceiling.height_m() - 1.5);
+        let (ceiling, camera, pose) = lab_centre();
         let r = Matrix2::identity() * 3.3e-10;
         let mut readings = Vec::new();
         for view in ViewId::all() {
