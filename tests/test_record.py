@@ -5,6 +5,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hiball import cli, record
@@ -12,7 +13,7 @@ from hiball._hiball import ParseError
 
 mcap_reader = pytest.importorskip("mcap.reader")
 
-OURS = {"/hiball/metadata", "/hiball/measurement", "/hiball/estimate", "/hiball/leds"}
+OURS = {"/hiball/metadata", "/hiball/steps", "/hiball/leds"}
 FOXGLOVE = {"/tf": "foxglove.FrameTransform", "/hiball/ball0/pose": "foxglove.PoseInFrame", "/hiball/led_scene": "foxglove.SceneUpdate", "/hiball/ball0/status": "hiball.BallStatus"}
 PROTO = Path(__file__).resolve().parent.parent / "crates" / "hiball-io" / "proto" / "hiball" / "recording.proto"
 
@@ -24,6 +25,33 @@ def recording(tmp_path_factory):
     argv = ["serve", "--path", "walk", "--duration", "1.5", "--vrpn-port", "0", "--record", str(path), "--json"]
     assert cli.main(argv) == 0
     return path
+
+
+def unsplit(blob: bytes, dtype: str) -> np.ndarray:
+    """A BYTE_STREAM_SPLIT column (``Steps`` in recording.proto): byte 0 of every value, then
+    byte 1, ...; back to the values."""
+    k = np.dtype(dtype).itemsize
+    raw = np.frombuffer(blob, np.uint8)
+    return raw.reshape(k, -1).T.copy().view(dtype).ravel()
+
+
+def xor_base(steps) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Per estimate of one ``Steps`` message: the bits of the last measurement's t_s before it
+    (0 when none), which ``e_t_s`` is XORed with."""
+    m_t = unsplit(steps.m_t_s, "<u8")
+    base, last, i = [], 0, 0
+    for kind in steps.order:
+        if kind == 0:
+            last = int(m_t[i])
+            i += 1
+        else:
+            base.append(last)
+    return np.array(base, dtype=np.uint64)
+
+
+def single(*values: float) -> tuple[float, ...]:
+    """``values`` rounded to single precision, as the recording keeps an estimate's."""
+    return tuple(float(np.float32(v)) for v in values)
 
 
 def proto_fields(message: str) -> list[str]:
@@ -52,7 +80,7 @@ def test_the_pypi_mcap_reader_and_protobuf_decode_every_channel(recording):
         assert set(topics) == OURS | set(FOXGLOVE)
         for t in ["/hiball/metadata", "/hiball/leds"]:
             assert topics[t].message_encoding == "json" and summary.schemas[topics[t].schema_id].encoding == "jsonschema"
-        for t in ["/hiball/measurement", "/hiball/estimate", *FOXGLOVE]:
+        for t in ["/hiball/steps", *FOXGLOVE]:
             assert topics[t].message_encoding == "protobuf" and summary.schemas[topics[t].schema_id].encoding == "protobuf"
         for t, name in FOXGLOVE.items():
             assert summary.schemas[topics[t].schema_id].name == name
@@ -76,16 +104,25 @@ def test_the_pypi_mcap_reader_and_protobuf_decode_every_channel(recording):
     assert {summary.channels[k].topic: v for k, v in stats.channel_message_counts.items()} == counts
     assert counts["/hiball/metadata"] == 1
     ours = record.read(recording)
-    estimates = decoded["/hiball/estimate"]
-    assert [f.name for f in estimates[0].DESCRIPTOR.fields] == proto_fields("Estimate")
-    assert [f.name for f in decoded["/hiball/measurement"][0].DESCRIPTOR.fields] == proto_fields("Measurement")
+    steps = decoded["/hiball/steps"]
+    assert [f.name for f in steps[0].DESCRIPTOR.fields] == proto_fields("Steps")
     assert [f.name for f in decoded["/hiball/ball0/status"][0].DESCRIPTOR.fields] == proto_fields("BallStatus")
-    assert len(ours["t_s"]) == len(estimates) == counts["/hiball/estimate"]
-    assert ours["measurements"] == counts["/hiball/measurement"]
-    # every double exactly as our reader gives it
-    assert [e.t_s for e in estimates] == list(ours["t_s"])
-    assert [list(e.position_m) for e in estimates] == ours["position_m"].tolist()
-    assert [list(e.quat_xyzw) for e in estimates] == ours["quat_xyzw"].tolist()
+    # The columns, decoded here from their documented layout (Parquet's BYTE_STREAM_SPLIT).
+    order = np.concatenate([np.frombuffer(s.order, np.uint8) for s in steps])
+    est = {
+        "t_s": np.concatenate([unsplit(s.e_t_s, "<u8") ^ xor_base(s) for s in steps]).view("<f8"),
+        "position_m": np.concatenate([unsplit(s.e_position_m, "<f4") for s in steps]).reshape(-1, 3),
+        "quat_xyzw": np.concatenate([unsplit(s.e_quat_xyzw, "<f4") for s in steps]).reshape(-1, 4),
+        "position_std_m": np.concatenate([unsplit(s.e_position_std_m, "<f4") for s in steps]),
+    }
+    n_est = int((order == 1).sum())
+    assert len(ours["t_s"]) == n_est == len(est["t_s"])
+    assert ours["measurements"] == int((order == 0).sum())
+    # every value exactly as our reader gives it (the estimates' in single precision)
+    assert est["t_s"].tolist() == list(ours["t_s"])
+    assert est["position_m"].astype(float).tolist() == ours["position_m"].tolist()
+    assert est["quat_xyzw"].astype(float).tolist() == ours["quat_xyzw"].tolist()
+    estimates = [dict(position_std_m=float(v)) for v in est["position_std_m"]]
     assert ours["metadata"]["ceiling"]["leds"] == 3008
     assert len(ours["metadata"]["balls"]) == 1
     # what a person looks at: the poses are recorded estimates', fewer of them
@@ -94,12 +131,13 @@ def test_the_pypi_mcap_reader_and_protobuf_decode_every_channel(recording):
     assert 10 <= len(tfs) < len(estimates) / 5
     for tf in tfs:
         assert (tf.parent_frame_id, tf.child_frame_id) == ("world", "ball0")
-        assert (tf.translation.x, tf.translation.y, tf.translation.z) in poses
+        assert single(tf.translation.x, tf.translation.y, tf.translation.z) in poses
     assert len(decoded["/hiball/ball0/pose"]) == len(tfs)
     for p in decoded["/hiball/ball0/pose"]:
-        assert p.frame_id == "world" and (p.pose.position.x, p.pose.position.y, p.pose.position.z) in poses
-    stds = set(ours_std for ours_std in [e.position_std_m for e in estimates])
-    assert all(s.position_std_m in stds for s in decoded["/hiball/ball0/status"])
+        assert p.frame_id == "world" and single(p.pose.position.x, p.pose.position.y, p.pose.position.z) in poses
+    # the status channel's σ is the full-precision σ of recorded estimates
+    stds = {float(np.float32(v)) for v in [e["position_std_m"] for e in estimates]}
+    assert all(float(np.float32(s.position_std_m)) in stds for s in decoded["/hiball/ball0/status"])
     scenes = decoded["/hiball/led_scene"]
     assert len(scenes) == counts["/hiball/leds"] == ours["led_snapshots"]
     for sc in scenes:

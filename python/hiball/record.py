@@ -3,12 +3,15 @@
 ``hiball serve --record FILE.mcap`` writes every measurement the hardware returned (request,
 raw counts, centroid and variance), every estimate, periodic LED-database snapshots and the run
 metadata (tracker configuration and tuning, sensor parameters, the ceiling, each ball's camera
-model and start), in zstd-compressed chunks: measurements and estimates as protobuf
-(``crates/hiball-io/proto/hiball/recording.proto``, the file carries its descriptor), metadata
+model and start), in zstd-compressed chunks: measurements and estimates as protobuf columns
+(``hiball.Steps`` on ``/hiball/steps``; ``crates/hiball-io/proto/hiball/recording.proto``, the
+file carries its descriptor; every measurement bit for bit, the estimates in single precision
+beside a digest of their full-precision values, which replay checks), metadata
 and LED snapshots as JSON with JSON Schemas, and Foxglove's well-known schemas for each ball's
 pose (``/tf``, ``/hiball/ballN/pose``), its σ and lock (``/hiball/ballN/status``) and the LEDs by
 autocalibration confidence (``/hiball/led_scene``), so any MCAP tool and the Foxglove app read
-it. Older all-JSON recordings (format version 1) are still read. :func:`replay` re-runs the filter on the recorded measurements: with the recorded tuning
+it. Older recordings (format version 2, a protobuf message per measurement and estimate, and
+version 1, all JSON) are still read. :func:`replay` re-runs the filter on the recorded measurements: with the recorded tuning
 the estimates come out bit for bit the same; with another (``tuning=``, a tuning-file fragment
 as :func:`hiball.tune.load_tuning` returns, applied over the recorded configuration) the report
 gives the position and orientation RMS against the recording.

@@ -195,27 +195,34 @@ fn a_recording_is_never_written_over_another() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// A version-1 recording (every channel JSON, no chunks, as the earlier writer made them) is
-/// still read, and replays bit for bit: the run's messages written again in that form.
-#[test]
-fn a_version_1_json_recording_still_reads_and_replays() {
+/// A recording's messages written again in the form of format version 1 (every channel JSON,
+/// no chunks) or 2 (a protobuf message per measurement and per estimate), as the earlier writers
+/// made them, with the estimates in full precision (a replay's, which are the tracker's own).
+fn older_recording(version: u32) -> (Recording, Vec<u8>) {
     let (bytes, _) = record_run(0.3, RecorderOptions::default(), true);
     let rec = Recording::from_bytes(bytes.clone(), "memory.mcap", false).unwrap();
+    let (_, full) = replay(&rec, None, None).unwrap();
+    let mut full = full.into_iter();
+    let events: Vec<Event> = rec.events.iter().map(|ev| match ev {
+        Event::Measurement(m) => Event::Measurement(*m),
+        Event::Estimate(_) => Event::Estimate(full.next().unwrap()),
+    }).collect();
     let mut out = std::io::Cursor::new(Vec::new());
     {
-        let mut w = mcap::WriteOptions::new().use_chunks(false).create(&mut out).unwrap();
-        let meta = std::collections::BTreeMap::from([("hiball_format_version".to_string(), "1".to_string())]);
+        let mut w = mcap::WriteOptions::new().use_chunks(version >= 2).create(&mut out).unwrap();
+        let meta = std::collections::BTreeMap::from([("hiball_format_version".to_string(), version.to_string())]);
         let mut ids = std::collections::HashMap::new();
         for topic in ["/hiball/metadata", "/hiball/measurement", "/hiball/estimate", "/hiball/leds"] {
-            let s = w.add_schema(topic, "jsonschema", b"{}").unwrap();
-            ids.insert(topic, w.add_channel(s, topic, "json", &meta).unwrap());
+            let binary = version >= 2 && topic != "/hiball/metadata" && topic != "/hiball/leds";
+            let s = if binary { w.add_schema(topic, "protobuf", hiball::record::proto::DESCRIPTOR_SET).unwrap() } else { w.add_schema(topic, "jsonschema", b"{}").unwrap() };
+            ids.insert(topic, w.add_channel(s, topic, if binary { "protobuf" } else { "json" }, &meta).unwrap());
         }
         let mut put = |topic: &str, data: Vec<u8>| {
             let h = mcap::records::MessageHeader { channel_id: ids[topic], sequence: 0, log_time: 1, publish_time: 1 };
             w.write_to_known_channel(&h, &data).unwrap();
         };
         let mut meta = rec.metadata.clone();
-        meta.version = 1;
+        meta.version = version;
         put("/hiball/metadata", serde_json::to_vec(&meta).unwrap());
         for m in mcap::MessageStream::new(&bytes).unwrap() {
             let m = m.unwrap();
@@ -223,19 +230,59 @@ fn a_version_1_json_recording_still_reads_and_replays() {
                 put("/hiball/leds", m.data.to_vec());
             }
         }
-        for ev in &rec.events {
-            match ev {
-                Event::Measurement(m) => put("/hiball/measurement", serde_json::to_vec(m).unwrap()),
-                Event::Estimate(e) => put("/hiball/estimate", serde_json::to_vec(e).unwrap()),
+        for ev in &events {
+            use prost::Message as _;
+            match (ev, version) {
+                (Event::Measurement(m), 1) => put("/hiball/measurement", serde_json::to_vec(m).unwrap()),
+                (Event::Estimate(e), 1) => put("/hiball/estimate", serde_json::to_vec(e).unwrap()),
+                (Event::Measurement(m), _) => put("/hiball/measurement", hiball::record::proto::Measurement::from(m).encode_to_vec()),
+                (Event::Estimate(e), _) => put("/hiball/estimate", hiball::record::proto::Estimate::from(e).encode_to_vec()),
             }
         }
         w.finish().unwrap();
     }
     let old = Recording::from_bytes(out.into_inner(), "old.mcap", false).unwrap();
-    assert_eq!(old.metadata.version, 1);
-    assert_eq!(old.events, rec.events);
+    assert_eq!(old.metadata.version, version);
+    assert_eq!(old.events, events, "version {version}: the events in full precision");
     assert_eq!(old.led_snapshots.len(), rec.led_snapshots.len());
-    let (report, _) = replay(&old, None, None).unwrap();
-    assert!(report.estimates > 100);
-    assert_eq!(report.identical, report.estimates, "{report:?}");
+    // The version-3 file holds the same events, its estimates in single precision with digests.
+    assert_eq!(rec.events.len(), events.len());
+    for (new, old) in rec.events.iter().zip(&events) {
+        match (new, old) {
+            (Event::Measurement(a), Event::Measurement(b)) => assert_eq!(a, b),
+            (Event::Estimate(a), Event::Estimate(b)) => {
+                assert!(a.digest.is_some() && b.digest.is_none());
+                assert!(a.bits_eq(b) && b.bits_eq(a), "{a:?} {b:?}");
+                assert_eq!(a.position_m[0], b.position_m[0] as f32 as f64);
+            }
+            _ => panic!("the events are in another order"),
+        }
+    }
+    (old, bytes)
+}
+
+/// Version-1 and version-2 recordings are still read, and replay bit for bit.
+#[test]
+fn older_recordings_still_read_and_replay() {
+    for version in [1, 2] {
+        let (old, _) = older_recording(version);
+        let (report, _) = replay(&old, None, None).unwrap();
+        assert!(report.estimates > 100);
+        assert_eq!(report.identical, report.estimates, "version {version}: {report:?}");
+    }
+}
+
+/// A replay that differs in one bit of one estimate says so, against a single-precision
+/// (version 3) recording too: the digest holds what single precision drops.
+#[test]
+fn a_one_bit_difference_is_seen_through_the_digest() {
+    let (bytes, _) = record_run(0.2, RecorderOptions::default(), true);
+    let rec = Recording::from_bytes(bytes, "memory.mcap", false).unwrap();
+    let (_, full) = replay(&rec, None, None).unwrap();
+    let recorded: Vec<_> = rec.estimates().cloned().collect();
+    let mut e = full[10].clone();
+    assert!(e.bits_eq(&recorded[10]));
+    e.velocity_m_per_s[1] = f64::from_bits(e.velocity_m_per_s[1].to_bits() ^ 1);
+    assert_eq!(e.velocity_m_per_s[1] as f32, full[10].velocity_m_per_s[1] as f32, "the flip is below single precision");
+    assert!(!e.bits_eq(&recorded[10]) && !recorded[10].bits_eq(&e));
 }

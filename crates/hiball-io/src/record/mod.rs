@@ -8,8 +8,7 @@
 //! | topic | encoding, schema | what, when |
 //! |---|---|---|
 //! | `/hiball/metadata` | `json`, JSON Schema `hiball.RunMetadata` | once, first: everything needed to rebuild the tracker as it started — tracker configuration and tuning, sensor parameters, the ceiling (name, source, LED count, a fingerprint of the design positions, and its layout when known), each ball's runtime camera model (3×4 + 25×25, §5.1) and initial pose and covariance, the start time, and what it belongs to (the layout digest, the simulated seed, the units, each ball's unit) |
-//! | `/hiball/measurement` | `protobuf`, `hiball.Measurement` | every measurement as the hardware returned it (request, raw counts, centroid, variance, timing, [`hiball_models::device::Measurement`]) with the hardware time the request was made |
-//! | `/hiball/estimate` | `protobuf`, `hiball.Estimate` | every estimate after its measurement: pose, velocities, what the step did, lock |
+//! | `/hiball/steps` | `protobuf`, `hiball.Steps` | every measurement as the hardware returned it (request, raw counts, centroid, variance, timing, [`hiball_models::device::Measurement`]) with the hardware time the request was made, and every estimate after its measurement (pose, velocities, what the step did, lock), in order, as columns: up to [`RecorderOptions::flush_every_messages`] of them a message ([`proto::StepColumns`]) |
 //! | `/hiball/leds` | `json`, JSON Schema `hiball.LedDatabase` | the LED database (autocalibration, §5.4) at the start, every [`RecorderOptions::led_snapshot_every_s`] and at the end |
 //! | `/tf` | `protobuf`, `foxglove.FrameTransform` | each ball's pose, `world` → `ball<N>`, at most every [`RecorderOptions::foxglove_every_s`] |
 //! | `/hiball/ball<N>/pose` | `protobuf`, `foxglove.PoseInFrame` | the same pose in the `world` frame |
@@ -21,15 +20,25 @@
 //! `foxglove.*` ones), so any MCAP reader with protobuf support decodes every channel.
 //!
 //! Times: each message's MCAP log and publish time is its hardware time mapped to Unix
-//! nanoseconds (`unix_from_sim_offset_s` in the metadata); the messages carry the hardware times
-//! in seconds exactly (protobuf doubles, and `serde_json`'s shortest text that reads back to the
-//! same `f64`).
+//! nanoseconds (`unix_from_sim_offset_s` in the metadata; a `Steps` message's is its first
+//! event's); the messages carry the hardware times in seconds exactly (doubles, and
+//! `serde_json`'s shortest text that reads back to the same `f64`).
 //!
-//! **Older recordings.** Format version 1 (every channel JSON, unchunked) is still read: the
-//! reader decodes each channel by its message encoding.
+//! **Fidelity.** Every measurement keeps every bit the hardware returned. The estimates, which a
+//! replay recomputes from the measurements, keep their doubles in single precision (0.24 µm at
+//! 3 m, 10⁻⁷ rad) beside a 32-bit digest of the full-precision values
+//! ([`proto::estimate_digest`]), which is what a replay compares bit for bit
+//! ([`EstimateRecord::bits_eq`]): columns, single precision and the digest take a recording
+//! from about 1.2 to under 0.5 MB/s per ball at 4,000 estimates/s (docs/decisions.md).
+//!
+//! **Older recordings.** Format versions 2 (a `hiball.Measurement` or `hiball.Estimate` message
+//! per event on `/hiball/measurement` and `/hiball/estimate`, every double in full) and 1 (every
+//! channel JSON, unchunked) are still read: the reader decodes each channel by its topic and
+//! message encoding.
 //!
 //! **Crash safety.** The file is written in place, chunk after chunk: a chunk is closed,
-//! compressed and flushed every [`RecorderOptions::flush_every_messages`] messages; the file
+//! compressed and flushed with every `Steps` message, and after
+//! [`RecorderOptions::flush_every_messages`] other messages; the file
 //! gets its summary and footer only from [`Recorder::finish`]. A file whose writer was killed
 //! has no footer: reading it is an error that says so, unless truncated files are allowed, when
 //! every message of every complete chunk before the cut is there and replay runs on them.
@@ -75,9 +84,10 @@ use prost::Message as _;
 
 /// `format` of the metadata message.
 pub const FORMAT: &str = "hiball-recording";
-/// `version` of the metadata message (and the schemas): 2, protobuf measurements and
-/// estimates in zstd chunks; 1, every channel JSON (still read).
-pub const VERSION: u32 = 2;
+/// `version` of the metadata message (and the schemas): 3, measurements and estimates as
+/// protobuf columns (`hiball.Steps`) in zstd chunks; 2, a protobuf message per measurement and
+/// per estimate; 1, every channel JSON (both still read).
+pub const VERSION: u32 = 3;
 /// The oldest `version` still read.
 pub const OLDEST_VERSION: u32 = 1;
 /// The largest record (or chunk, compressed or not) a reader accepts, bytes: far above what the
@@ -89,9 +99,11 @@ pub const CHUNK_BYTES: u64 = 4 << 20;
 pub const ZSTD_LEVEL: u32 = 3;
 /// Topic of the run metadata.
 pub const TOPIC_METADATA: &str = "/hiball/metadata";
-/// Topic of the measurements.
+/// Topic of the measurements and estimates (format version 3).
+pub const TOPIC_STEPS: &str = "/hiball/steps";
+/// Topic of the measurements of format versions 1 and 2 (read only).
 pub const TOPIC_MEASUREMENT: &str = "/hiball/measurement";
-/// Topic of the estimates.
+/// Topic of the estimates of format versions 1 and 2 (read only).
 pub const TOPIC_ESTIMATE: &str = "/hiball/estimate";
 /// Topic of the LED database snapshots.
 pub const TOPIC_LEDS: &str = "/hiball/leds";
@@ -276,6 +288,11 @@ pub struct EstimateRecord {
     pub locked: bool,
     /// Largest per-axis position standard deviation, metres.
     pub position_std_m: f64,
+    /// `Some` when the doubles above were read back in single precision (format version 3):
+    /// the [`proto::estimate_digest`] of the full-precision values, which [`EstimateRecord::bits_eq`]
+    /// compares. `None` for full precision.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub digest: Option<u32>,
 }
 
 impl EstimateRecord {
@@ -300,20 +317,43 @@ impl EstimateRecord {
             led: e.choice.map(|c| c.led.0),
             locked: e.locked,
             position_std_m: e.position_std_m,
+            digest: None,
         }
     }
 
-    /// Bit-for-bit equality (`-0.0 ≠ 0.0`, NaN equal to the same NaN).
+    /// The doubles that single precision keeps (`t_s` is kept in full).
+    fn rounded(&self) -> [f64; 14] {
+        let r = |x: f64| x as f32 as f64;
+        let mut out = [0.0; 14];
+        for (o, &x) in out.iter_mut().zip(self.position_m.iter().chain(&self.quat_xyzw).chain(&self.velocity_m_per_s).chain(&self.angular_velocity_rad_per_s).chain(std::iter::once(&self.position_std_m))) {
+            *o = r(x);
+        }
+        out
+    }
+
+    fn doubles(&self) -> [f64; 14] {
+        let mut out = [0.0; 14];
+        for (o, &x) in out.iter_mut().zip(self.position_m.iter().chain(&self.quat_xyzw).chain(&self.velocity_m_per_s).chain(&self.angular_velocity_rad_per_s).chain(std::iter::once(&self.position_std_m))) {
+            *o = x;
+        }
+        out
+    }
+
+    /// Bit-for-bit equality (`-0.0 ≠ 0.0`, NaN equal to the same NaN). A record read back in
+    /// single precision (with a [`EstimateRecord::digest`]) equals a full-precision one whose
+    /// digest is its digest and whose values round to its values.
     pub fn bits_eq(&self, other: &Self) -> bool {
         fn same(a: &[f64], b: &[f64]) -> bool {
             a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
         }
-        same(&[self.t_s, self.position_std_m], &[other.t_s, other.position_std_m])
-            && same(&self.position_m, &other.position_m)
-            && same(&self.quat_xyzw, &other.quat_xyzw)
-            && same(&self.velocity_m_per_s, &other.velocity_m_per_s)
-            && same(&self.angular_velocity_rad_per_s, &other.angular_velocity_rad_per_s)
-            && (self.ball, self.kind, &self.rejection, self.view, self.led, self.locked) == (other.ball, other.kind, &other.rejection, other.view, other.led, other.locked)
+        let discrete = (self.ball, self.kind, &self.rejection, self.view, self.led, self.locked) == (other.ball, other.kind, &other.rejection, other.view, other.led, other.locked);
+        let floats = match (self.digest, other.digest) {
+            (None, None) => same(&self.doubles(), &other.doubles()),
+            (Some(a), Some(b)) => a == b && same(&self.doubles(), &other.doubles()),
+            (None, Some(d)) => proto::estimate_digest(self) == d && same(&self.rounded(), &other.doubles()),
+            (Some(d), None) => proto::estimate_digest(other) == d && same(&self.doubles(), &other.rounded()),
+        };
+        discrete && floats && self.t_s.to_bits() == other.t_s.to_bits()
     }
 }
 
@@ -324,8 +364,11 @@ pub struct RecorderOptions {
     /// snapshot of the UNC ceiling (3,008 LEDs) is ~0.6 MB of JSON and autocalibration moves
     /// LEDs over tens of seconds (§5.4), so 5 s costs ~0.1 MB/s and misses little.
     pub led_snapshot_every_s: f64,
-    /// Messages between flushes to the file. Default 1,024: chosen, about 0.25 s of a 2 kHz
-    /// run (a measurement and an estimate per cycle), so a killed writer loses at most that.
+    /// Measurements and estimates per `Steps` message, each written and flushed to the file
+    /// (its chunk closed) when full; also the other messages between flushes. Default 1,024:
+    /// chosen, about 0.25 s of a 2 kHz run (a measurement and an estimate per cycle), so a
+    /// killed writer loses at most that; larger batches compress only a little better (two
+    /// batches a chunk: 3 % smaller).
     pub flush_every_messages: u64,
     /// Hardware seconds between one ball's messages on the Foxglove channels (`/tf`, its pose
     /// and status). Default 0.01 s (100 Hz): chosen, a viewer shows no more and a plot of σ
@@ -371,8 +414,7 @@ pub struct RecordSummary {
 
 struct Channels {
     metadata: u16,
-    measurement: u16,
-    estimate: u16,
+    steps: u16,
     leds: u16,
     tf: u16,
     led_scene: u16,
@@ -432,6 +474,10 @@ pub struct Recorder<W: Write = BufWriter<File>> {
     decimator: scene::Decimator,
     last_t_s: f64,
     since_flush: u64,
+    /// The measurements and estimates of the `Steps` message being gathered, and its first
+    /// event's time.
+    columns: proto::StepColumns,
+    columns_t_s: f64,
     summary: RecordSummary,
     buf: Vec<u8>,
     finished: Option<W>,
@@ -494,7 +540,7 @@ impl<W: Write> Recorder<W> {
         let leds = json_channel(&mut w, "hiball.LedDatabase", schemas::LED_DATABASE, TOPIC_LEDS)?;
         let ours = |w: &mut Mcap<W>, name: &str| w.add_schema(name, "protobuf", proto::DESCRIPTOR_SET).map_err(err);
         let theirs = |w: &mut Mcap<W>, s: foxglove::Schema| w.add_schema(&s.name, &s.encoding, &s.data).map_err(err);
-        let (s_meas, s_est, status_schema) = (ours(&mut w, "hiball.Measurement")?, ours(&mut w, "hiball.Estimate")?, ours(&mut w, "hiball.BallStatus")?);
+        let (s_steps, status_schema) = (ours(&mut w, "hiball.Steps")?, ours(&mut w, "hiball.BallStatus")?);
         let s_tf = theirs(&mut w, foxglove_schema::<foxglove::messages::FrameTransform>())?;
         let pose_schema = theirs(&mut w, foxglove_schema::<foxglove::messages::PoseInFrame>())?;
         let s_scene = theirs(&mut w, foxglove_schema::<foxglove::messages::SceneUpdate>())?;
@@ -502,8 +548,7 @@ impl<W: Write> Recorder<W> {
         let ch = Channels {
             metadata,
             leds,
-            measurement: w.add_channel(s_meas, TOPIC_MEASUREMENT, "protobuf", &meta).map_err(err)?,
-            estimate: w.add_channel(s_est, TOPIC_ESTIMATE, "protobuf", &meta).map_err(err)?,
+            steps: w.add_channel(s_steps, TOPIC_STEPS, "protobuf", &meta).map_err(err)?,
             tf: w.add_channel(s_tf, scene::TOPIC_TF, "protobuf", &no_meta).map_err(err)?,
             led_scene: w.add_channel(s_scene, scene::TOPIC_LED_SCENE, "protobuf", &no_meta).map_err(err)?,
             balls: Vec::new(),
@@ -522,6 +567,8 @@ impl<W: Write> Recorder<W> {
             design_sigma_m: f64::NAN,
             last_t_s: 0.0,
             since_flush: 0,
+            columns: proto::StepColumns::default(),
+            columns_t_s: 0.0,
             summary: RecordSummary::default(),
             buf: Vec::with_capacity(1024),
             finished: None,
@@ -560,6 +607,29 @@ impl<W: Write> Recorder<W> {
         let r = self.write(channel, t_s, &buf);
         self.buf = buf;
         r
+    }
+
+    /// Write the `Steps` message gathered so far (none when empty) and close its chunk.
+    fn write_steps(&mut self) -> Result<()> {
+        if self.columns.is_empty() {
+            return Ok(());
+        }
+        let msg = self.columns.take();
+        self.write_proto(self.ch.steps, self.columns_t_s, &msg)?;
+        self.since_flush = 0;
+        let w = self.mcap.as_mut().ok_or_else(|| Error::invalid("recorder", format!("{} is already finished", self.source)))?;
+        w.flush().map_err(|e| mcap_err(&self.source, e))
+    }
+
+    /// Gather an event at hardware time `t_s`; a full `Steps` message is written.
+    fn gathered(&mut self, t_s: f64) -> Result<()> {
+        if self.columns.len() == 1 {
+            self.columns_t_s = t_s;
+        }
+        if self.columns.len() as u64 >= self.opts.flush_every_messages {
+            self.write_steps()?;
+        }
+        Ok(())
     }
 
     /// Write the metadata of `tracker` (before its first step) and the first LED snapshot.
@@ -610,8 +680,16 @@ impl<W: Write> Recorder<W> {
     /// Record one measurement that acquisition made (`t_request_s`: the hardware time of its
     /// request); no estimate follows it.
     pub fn record_acquisition(&mut self, t_request_s: f64, m: &Measurement) -> Result<()> {
-        self.write_proto(self.ch.measurement, m.t_s, &proto::Measurement::from(&MeasurementRecord { t_request_s, measurement: *m, acquisition: true }))?;
+        self.ensure_open()?;
+        self.columns.push_measurement(&MeasurementRecord { t_request_s, measurement: *m, acquisition: true });
         self.summary.measurements += 1;
+        self.gathered(m.t_s)
+    }
+
+    fn ensure_open(&self) -> Result<()> {
+        if self.mcap.is_none() {
+            return Err(Error::invalid("recorder", format!("{} is already finished", self.source)));
+        }
         Ok(())
     }
 
@@ -667,12 +745,15 @@ impl<W: Write> Recorder<W> {
     /// Record one step: `measured` = (hardware time of the request, the measurement), none for
     /// a cycle without a candidate; the estimate `e` after it; a snapshot when one is due.
     pub fn record(&mut self, measured: Option<(f64, &Measurement)>, e: &Estimate, tracker: &Tracker) -> Result<()> {
+        self.ensure_open()?;
         if let Some((t_request_s, m)) = measured {
-            self.write_proto(self.ch.measurement, m.t_s, &proto::Measurement::from(&MeasurementRecord { t_request_s, measurement: *m, acquisition: false }))?;
+            self.columns.push_measurement(&MeasurementRecord { t_request_s, measurement: *m, acquisition: false });
             self.summary.measurements += 1;
+            self.gathered(m.t_s)?;
         }
-        self.write_proto(self.ch.estimate, e.t_s, &proto::Estimate::from(&EstimateRecord::of(e, tracker)))?;
+        self.columns.push_estimate(&EstimateRecord::of(e, tracker));
         self.summary.estimates += 1;
+        self.gathered(e.t_s)?;
         let b = e.ball as usize;
         if let Some(&(pose, status)) = self.ch.balls.get(b) {
             if self.decimator.due(b, e.t_s) {
@@ -710,6 +791,7 @@ impl<W: Write> Recorder<W> {
     /// Write the final LED snapshot (if `tracker` is given), the summary section and the
     /// footer, and flush. Further writes are errors.
     pub fn finish(&mut self, tracker: Option<&Tracker>) -> Result<RecordSummary> {
+        self.write_steps()?;
         self.write_ready_snapshots(true)?;
         if let Some(t) = tracker {
             self.snapshot_now(t)?;
@@ -728,7 +810,8 @@ impl<W: Write> Recorder<W> {
     pub fn into_inner(self) -> W {
         match (self.finished, self.mcap) {
             (Some(w), _) => w,
-            // Without `finish`, the open chunk is dropped as a killed writer would lose it.
+            // Without `finish`, the open chunk (and the `Steps` being gathered) is dropped as a
+            // killed writer would lose it.
             (None, Some(m)) => m.into_inner().into_inner().inner,
             (None, None) => unreachable!("a recorder holds its writer until finished"),
         }
@@ -843,7 +926,7 @@ impl Recording {
                 metadata = Some(meta);
                 continue;
             }
-            let ours = [TOPIC_MEASUREMENT, TOPIC_ESTIMATE, TOPIC_LEDS].contains(&topic);
+            let ours = [TOPIC_STEPS, TOPIC_MEASUREMENT, TOPIC_ESTIMATE, TOPIC_LEDS].contains(&topic);
             if !ours {
                 continue; // the Foxglove channels: for a person, not for replay
             }
@@ -851,6 +934,10 @@ impl Recording {
                 return Err(Error::parse(source, 0, format!("message {k} comes before the run metadata")));
             }
             match (topic, encoding) {
+                (TOPIC_STEPS, "protobuf") => {
+                    let p = proto::Steps::decode(data).map_err(|e| bad(k, topic, e.to_string()))?;
+                    events.extend(proto::decode_steps(&p).map_err(|e| bad(k, topic, e))?);
+                }
                 (TOPIC_MEASUREMENT, "protobuf") => {
                     let p = proto::Measurement::decode(data).map_err(|e| bad(k, topic, e.to_string()))?;
                     events.push(Event::Measurement(MeasurementRecord::try_from(&p).map_err(|e| bad(k, topic, e))?));
@@ -1088,13 +1175,18 @@ fn compare<'a>(report: &mut ReplayReport, pairs: impl Iterator<Item = (&'a Estim
     let (mut sum_p2, mut sum_a2) = (0.0, 0.0);
     for (want, got) in pairs {
         report.estimates += 1;
-        if got.bits_eq(want) {
+        let identical = got.bits_eq(want);
+        if identical {
             report.identical += 1;
         } else if report.first_difference_t_s.is_none() {
             report.first_difference_t_s = Some(want.t_s);
         }
-        let dp = (0..3).map(|i| (got.position_m[i] - want.position_m[i]).powi(2)).sum::<f64>().sqrt();
-        let da = rotation_between_rad(&got.quat_xyzw, &want.quat_xyzw);
+        // Identical estimates are 0 apart, also when the recorded ones are single precision.
+        let (dp, da) = if identical {
+            (0.0, 0.0)
+        } else {
+            ((0..3).map(|i| (got.position_m[i] - want.position_m[i]).powi(2)).sum::<f64>().sqrt(), rotation_between_rad(&got.quat_xyzw, &want.quat_xyzw))
+        };
         sum_p2 += dp * dp;
         sum_a2 += da * da;
         report.position_max_m = report.position_max_m.max(dp);
