@@ -30,6 +30,8 @@ pub const TARGETS: &[(&str, fn(&[u8]))] = &[
     ("camera_file", camera_file),
     ("layout", layout),
     ("tum", tum),
+    ("recording_steps", recording_steps),
+    ("recording", recording),
 ];
 
 /// A parsed CIB payload must encode back to exactly the same bytes (the layouts are fixed).
@@ -189,5 +191,52 @@ pub fn tum(data: &[u8]) {
         assert!(sealed);
         let back = parse_tum(b2, "again").expect("a written trajectory parses");
         assert_eq!(back.t_s, traj.t_s);
+    }
+}
+
+/// A recording's `hiball.Steps` message (`hiball_io::record::proto`): protobuf, then the
+/// columns into events. Events that decode must encode back to events that decode the same
+/// (measurements bit for bit, estimates to the same single-precision values).
+pub fn recording_steps(data: &[u8]) {
+    use hiball_io::record::proto::{decode_steps, StepColumns, Steps};
+    use hiball_io::record::Event;
+    use prost::Message as _;
+    let Ok(msg) = Steps::decode(data) else { return };
+    let Ok(events) = decode_steps(&msg) else { return };
+    let mut cols = StepColumns::default();
+    for ev in &events {
+        match ev {
+            Event::Measurement(m) => cols.push_measurement(m),
+            Event::Estimate(e) => cols.push_estimate(e),
+        }
+    }
+    let back = decode_steps(&cols.take()).expect("steps encoded from decoded events decode");
+    assert_eq!(back.len(), events.len());
+    for (a, b) in events.iter().zip(&back) {
+        match (a, b) {
+            (Event::Measurement(a), Event::Measurement(b)) => {
+                let bits = |m: &hiball_io::record::MeasurementRecord| hiball_io::record::proto::Measurement::from(m).encode_to_vec();
+                assert_eq!(bits(a), bits(b), "a measurement changed through the columns");
+            }
+            (Event::Estimate(a), Event::Estimate(b)) => {
+                let (mut a, mut b) = (a.clone(), b.clone());
+                (a.digest, b.digest) = (None, None);
+                assert!(a.bits_eq(&b), "an estimate changed through the columns: {a:?} {b:?}");
+            }
+            _ => panic!("the order of the events changed"),
+        }
+    }
+}
+
+/// The recording reader (`hiball_io::record::Recording`, MCAP with the `mcap` crate: chunk
+/// CRCs, zstd, record sizes, our channels), truncated files allowed as replay allows them. At
+/// most 4 MiB.
+pub fn recording(data: &[u8]) {
+    if data.len() > 4 * MAX_FILE_INPUT {
+        return;
+    }
+    if let Ok(rec) = hiball_io::record::Recording::from_bytes(data.to_vec(), "fuzz.mcap", true) {
+        let _ = rec.estimates().count();
+        let _ = rec.ceiling(None);
     }
 }

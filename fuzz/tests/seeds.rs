@@ -94,4 +94,36 @@ fn write_seed_corpus() {
     let traj = walk.slice(0..walk.len().min(6));
     put("tum", "walk.tum", hiball_models::files::seal_text(&hiball_models::motion::format_tum(&traj)).as_bytes());
     put("tum", "hand.tum", b"# hand-written\n0.0 1 2 3 0 0 0 1\n0.5 1 2 3.1 0 0 0.0998 0.995\n");
+
+    // a recording: 0.05 s of the simulated lab served and recorded (MCAP, zstd chunks), and
+    // one of its Steps messages alone
+    {
+        use hiball_io::record::{Recorder, RecorderOptions, Tap};
+        use hiball_models::motion::{generated_path, Room};
+        let ceiling = Ceiling::unc_default();
+        let room = Room { centre_xy_m: [2.79, 1.88], floor_min_xy_m: [0.34, 0.38], floor_max_xy_m: [5.24, 3.38], ceiling_height_m: ceiling.height_m() };
+        let paths = vec![generated_path("walk", 1.0, 1, &room).unwrap()];
+        let mut lab = hiball_sim::Lab::new(ceiling, paths, hiball_sim::LabConfig::default()).unwrap();
+        let opts = hiball_sim::RunOptions { duration_s: 0.05, ..hiball_sim::RunOptions::default() };
+        let mut tracker = hiball_sim::start_tracker(&lab, hiball_tracking::tracker::TrackerConfig::default(), &opts).unwrap();
+        let mut rec = Recorder::new(Vec::new(), "seed.mcap", RecorderOptions { flush_every_messages: 64, ..RecorderOptions::default() }).unwrap();
+        rec.begin(&tracker, 1.8e9, None, serde_json::Value::Null).unwrap();
+        let end = hiball_models::device::Hardware::now_s(&lab) + 0.05;
+        let mut steps = hiball_io::record::proto::StepColumns::default();
+        while hiball_models::device::Hardware::now_s(&lab) < end {
+            let mut tap = Tap::new(&mut lab);
+            let e = tracker.step(&mut tap).unwrap();
+            if steps.len() < 24 {
+                if let Some((t_request_s, _, m)) = tap.last() {
+                    steps.push_measurement(&hiball_io::record::MeasurementRecord { t_request_s: *t_request_s, measurement: *m, acquisition: false });
+                }
+                steps.push_estimate(&hiball_io::record::EstimateRecord::of(&e, &tracker));
+            }
+            rec.record_step(&tap, &e, &tracker).unwrap();
+        }
+        rec.finish(Some(&tracker)).unwrap();
+        put("recording", "walk-50ms.mcap", &rec.into_inner());
+        use prost::Message as _;
+        put("recording_steps", "steps.bin", &steps.take().encode_to_vec());
+    }
 }
