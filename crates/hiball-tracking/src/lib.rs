@@ -12,6 +12,10 @@
 //! - [`filter`] — the SCAAT extended Kalman filter, one measurement at a time, with online LED
 //!   autocalibration and the LED database (§5.3, §5.4), and the multiple-model filter over it
 //!   (§7's future work).
+//! - [`collinearity`] — the earlier UNC system's multiple-constraint method (§2): a batch of
+//!   readings solved as one simultaneous 6-DoF pose, the method SCAAT is measured against.
+//! - [`bound`] — the information (Cramér–Rao) bound of a still pose from the views' geometry and
+//!   the readings' noise (§5.2, §5.3).
 //! - [`acquire`] — initial acquisition and reacquisition after loss of lock: scan, patch, view
 //!   disambiguation, pose fit, verification by selective measurement (§5.5).
 //! - [`lock`] — the lock state a ball is in (fresh, locked, degraded, lost, not tracked) and
@@ -25,6 +29,8 @@
 //!   to a list of sinks, scored only where a truth exists.
 
 pub mod acquire;
+pub mod bound;
+pub mod collinearity;
 pub mod filter;
 pub mod lock;
 pub mod select;
