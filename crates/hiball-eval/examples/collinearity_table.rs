@@ -11,14 +11,19 @@
 //! every estimate; the batch solution at the time of its group's last reading (when it could be
 //! reported) and at its group's middle (the instant it fits best).
 //!
+//! With `MAP=learned` (the default) each run starts from the LED map the tracker learned over a
+//! 60 s walk in the same lab (other path and tracker seeds), so the map's error does not hide the
+//! motion's; `MAP=design` starts from the design positions.
+//!
 //! `cargo run --release -p hiball-eval --example collinearity_table [DURATION_S] [SEEDS]`
 //! (defaults 20 s, seeds 1-3).
 use hiball::ceiling::Ceiling;
 use hiball::collinearity::{solve_windows, CollinearityParams, Fix, Reading, DEFAULT_WINDOW_READINGS};
-use hiball::device::{Outcome};
+use hiball::device::Outcome;
 use hiball::motion::{generated_path, Room, GENERATED_PATH_NAMES};
 use hiball::session::{self, EstimateSink, Step};
-use hiball::sim::{session_options, start_for_run, Lab, LabConfig, RunOptions};
+use hiball::filter::LedDatabase;
+use hiball::sim::{run_closed_loop, session_options, start_for_run, Lab, LabConfig, RunOptions};
 use hiball::tracker::{Tracker, TrackerConfig};
 use hiball::Result;
 use nalgebra::{Isometry3, Matrix3, Vector3};
@@ -26,6 +31,8 @@ use std::sync::atomic::AtomicBool;
 
 const WINDOWS: [usize; 8] = [6, 8, 12, 16, 24, 32, 48, 64];
 const SETTLE_S: f64 = 1.0;
+/// Length of the walk that learns the LED map the runs start from (`MAP=learned`), seconds.
+const LEARN_S: f64 = 60.0;
 
 /// Every reading of ball 0 the loop fused or rejected, as the batch solver takes it, and SCAAT's
 /// estimate after each step.
@@ -123,7 +130,20 @@ struct PathResult {
     readings_per_s: f64,
 }
 
-fn run(name: &str, seed: u64, duration_s: f64) -> Result<PathResult> {
+/// The LED map a tracker learned over a `LEARN_S` walk in the lab of `seed` (the same true LEDs;
+/// another path and tracker seed).
+fn learned_map(seed: u64) -> Result<LedDatabase> {
+    let ceiling = Ceiling::unc_default();
+    let room = Room::centred([2.79, 1.88], [4.9, 3.0], ceiling.height_m());
+    let path = generated_path("walk", LEARN_S + 0.5, seed + 1000, &room)?;
+    let mut lab = Lab::new(ceiling, vec![path], LabConfig { seed, ..LabConfig::default() })?;
+    let config = TrackerConfig { seed: seed + 1000, ..TrackerConfig::default() };
+    let (tracker, _) = run_closed_loop(&mut lab, config, &RunOptions { duration_s: LEARN_S, seed: seed + 1000, ..RunOptions::default() })?;
+    Ok(tracker.led_database().clone())
+}
+
+fn run(name: &str, seed: u64, duration_s: f64, learned: bool) -> Result<PathResult> {
+    let map = if learned { Some(learned_map(seed)?) } else { None };
     let ceiling = Ceiling::unc_default();
     let room = Room::centred([2.79, 1.88], [4.9, 3.0], ceiling.height_m());
     let path = generated_path(name, duration_s + 0.5, seed, &room)?;
@@ -132,6 +152,9 @@ fn run(name: &str, seed: u64, duration_s: f64) -> Result<PathResult> {
     let opts = RunOptions { duration_s, seed, ..RunOptions::default() };
     let session = session_options(&lab, &opts, false);
     let mut tracker = start_for_run(&lab, config, &opts, None)?;
+    if let Some(db) = map {
+        tracker.set_led_database(db)?;
+    }
     let mut sink = Collect::default();
     {
         let mut sinks: Vec<&mut dyn EstimateSink> = vec![&mut sink];
@@ -177,8 +200,14 @@ fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let duration_s: f64 = args.get(1).map(|s| s.parse().expect("DURATION_S")).unwrap_or(20.0);
     let seeds: u64 = args.get(2).map(|s| s.parse().expect("SEEDS")).unwrap_or(3);
+    let learned = match std::env::var("MAP").as_deref() {
+        Ok("design") => false,
+        Ok("learned") | Err(_) => true,
+        Ok(other) => panic!("MAP={other}: design or learned"),
+    };
     let k_def = WINDOWS.iter().position(|&n| n == DEFAULT_WINDOW_READINGS).expect("default among the windows");
     println!("SCAAT against the collinearity method on the same readings: {duration_s} s per run, seeds 1-{seeds}, errors after {SETTLE_S} s");
+    println!("LED map at the start: {}", if learned { format!("learned over a {LEARN_S} s walk in the same lab (MAP=learned)") } else { "the design positions (MAP=design)".to_string() });
     println!("collinearity N = {DEFAULT_WINDOW_READINGS} readings per solution; 'end' = against the truth at the group's last reading, 'mid' = at its middle\n");
     println!(
         "{:10} {:>7} {:>8} {:>8} | {:>13} {:>13} | {:>13} {:>13} | {:>13} {:>13} | {:>9} {:>9}",
@@ -196,7 +225,7 @@ fn main() -> Result<()> {
         let mut coll = vec![(Errors::default(), Errors::default()); WINDOWS.len()];
         let mut rate = 0.0;
         for seed in 1..=seeds {
-            let r = run(name, seed, duration_s)?;
+            let r = run(name, seed, duration_s, learned)?;
             speed.extend(r.speed);
             ang.extend(r.ang_speed);
             scaat.extend(&r.scaat);

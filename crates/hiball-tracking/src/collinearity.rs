@@ -26,10 +26,12 @@ use hiball_models::error::{Error, Result};
 use crate::filter::measurement_jacobian;
 
 /// Readings per batch solution by default. Chosen by measurement (docs/decisions.md, "SCAAT
-/// against the collinearity method"): over the built-in walk, the position error of the batch
-/// solution is least at 16 readings (≈ 8 ms of readings); fewer leave the pose barely
-/// over-determined and noisy, more average over more motion.
-pub const DEFAULT_WINDOW_READINGS: usize = 16;
+/// against the collinearity method"): over the built-in walk (20 s, seeds 1-3, from a learned
+/// LED map), the position error of the batch solution at its last reading is least at 8
+/// readings (1.45 mm RMS; 1.91 mm at 6, 1.68 at 12, 2.01 at 16), ≈ 2 ms of readings at the
+/// lab's ≈ 3,900 readings/s: fewer leave the pose barely over-determined and noisy, more
+/// average over more motion.
+pub const DEFAULT_WINDOW_READINGS: usize = 8;
 
 /// Fewest readings a solution is attempted from: three LED sightings are six constraints for
 /// six unknowns (§2's "complete set"); one more makes it over-determined.
