@@ -37,6 +37,7 @@ __all__ = [
     "GapInfo",
     "GapReport",
     "I8Array",
+    "InformationBoundMap",
     "I64Array",
     "JsonObject",
     "MeanMax",
@@ -140,6 +141,19 @@ class NoiseBudget(TypedDict):
     v: VarianceParts
     strength: float
     snr: list[float]
+
+
+class InformationBoundMap(TypedDict):
+    """The Cramér–Rao bound of a still pose over a grid (``information_bound_map``): arrays of
+    shape (ny, nx), ``information`` (ny, nx, 6, 6) (position m, then world-frame rotation rad)."""
+
+    sigma_position_mm: F64Array
+    sigma_orientation_deg: F64Array
+    readings_per_s: F64Array
+    views: F64Array
+    pairs: F64Array
+    information: F64Array
+    duration_s: float
 
 
 # --- measurements ---------------------------------------------------------------------------------

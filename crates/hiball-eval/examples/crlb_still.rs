@@ -79,7 +79,27 @@ fn main() -> Result<()> {
         Ok("design") => false,
         Ok(other) => panic!("MAP={other}: exact or design"),
     };
-    let lab_config = if exact { LabConfig { seed, led_error_sigma_m: 0.0, ..LabConfig::default() } } else { LabConfig { seed, ..LabConfig::default() } };
+    let mut lab_config = if exact { LabConfig { seed, led_error_sigma_m: 0.0, ..LabConfig::default() } } else { LabConfig { seed, ..LabConfig::default() } };
+    // Studies of where the excess over the bound comes from: OPTICS=ideal (no manufacturing error,
+    // so the bench calibration is of ideal optics), FLOOR=m² (the filter's measurement-variance
+    // floor), SINGLE=1 (the paper's one filter instead of the multiple-model filter).
+    let ideal_optics = std::env::var("OPTICS").as_deref() == Ok("ideal");
+    if ideal_optics {
+        lab_config.use_unit_optics = false;
+    }
+    let mut tracker_config = TrackerConfig { seed, ..TrackerConfig::default() };
+    if let Ok(v) = std::env::var("FLOOR") {
+        tracker_config.filter.measurement_variance_floor_m2 = v.parse().expect("FLOOR in m²");
+    }
+    if std::env::var("SINGLE").is_ok() {
+        tracker_config.multiple_model = hiball::filter::MultipleModelParams::single();
+    }
+    println!(
+        "optics: {}; measurement-variance floor {:.3e} m²; {}",
+        if ideal_optics { "ideal (OPTICS=ideal)" } else { "the unit's, manufacturing error in" },
+        tracker_config.filter.measurement_variance_floor_m2,
+        if tracker_config.multiple_model.noise_scales.len() == 1 { "one filter (SINGLE)" } else { "the multiple-model filter" }
+    );
     let ball = HiBall::design();
     let optics = TrueOptics::ideal(&ball);
     println!("the filter's still noise against the Cramér–Rao bound: {duration_s} s per point, seed {seed}, noise after {SETTLE_S} s; ball upright, yaw 0");
@@ -98,7 +118,7 @@ fn main() -> Result<()> {
             let pose = Isometry3::from_parts(Translation3::new(xy[0], xy[1], z), UnitQuaternion::identity());
             let path = Trajectory::new(vec![0.0, duration_s + 1.0], vec![pose, pose])?;
             let mut lab = Lab::new(Ceiling::unc_default(), vec![path], lab_config.clone())?;
-            let (tracker, log) = run_closed_loop(&mut lab, TrackerConfig { seed, ..TrackerConfig::default() }, &RunOptions { duration_s, seed, ..RunOptions::default() })?;
+            let (tracker, log) = run_closed_loop(&mut lab, tracker_config.clone(), &RunOptions { duration_s, seed, ..RunOptions::default() })?;
             let camera = tracker.camera(0).expect("ball 0").clone();
             let b = information_bound(
                 tracker.ceiling(),
