@@ -29,6 +29,8 @@ from hiball.fileio import save_figure
 HEIGHTS_M = (1.7, 1.0)
 # The lab's background light on each LEPD, A (the simulated lab's default, `LabConfig`).
 LAB_BACKGROUND_A = 20e-9
+# A grid point is under the ceiling when an LED lies within this distance across, m.
+REACH_M = 0.35
 
 
 def main() -> int:
@@ -47,32 +49,38 @@ def main() -> int:
     (x0, y0), (x1, y1) = ceiling.bounds_xy()
     xs = np.arange(x0 + a.inset, x1 - a.inset + 1e-9, a.step)
     ys = np.arange(y0 + a.inset, y1 - a.inset + 1e-9, a.step)
+    # Points not under the ceiling (no LED within REACH_M across) are left out of the maps.
+    under = np.array([[len(ceiling.leds_in_box((x - REACH_M, y - REACH_M), (x + REACH_M, y + REACH_M))) > 0 for x in xs] for y in ys])
     maps = {}
     for h in HEIGHTS_M:
         maps[h] = _hiball.information_bound_map(
             xs, ys, h, math.radians(a.yaw_deg), duration_s=a.duration, background_a=LAB_BACKGROUND_A, every_pair=a.every_pair
         )
+        for key in ("sigma_position_mm", "sigma_orientation_deg", "readings_per_s", "views"):
+            maps[h][key][~under] = np.nan
     plan = "every visible view-LED pair in turn" if a.every_pair else "the tracker's selection"
     print(f"Cramér–Rao bound of a still pose, {a.duration:g} s of readings ({plan}), ball upright, yaw {a.yaw_deg:g} deg")
     for h, m in maps.items():
         for key, unit in (("sigma_position_mm", "position sigma, mm"), ("sigma_orientation_deg", "orientation sigma, deg")):
             v = m[key]
             fin = v[np.isfinite(v)]
-            print(f"\nheight {h} m, {unit}: median {np.median(fin):.4g}, min {fin.min():.4g}, max {fin.max():.4g}, undetermined {int((~np.isfinite(v)).sum())} of {v.size}")
+            undetermined = int((np.isinf(v) & under).sum())
+            print(f"\nheight {h} m, {unit}: median {np.median(fin):.4g}, p90 {np.percentile(fin, 90):.4g}, min {fin.min():.4g}, max {fin.max():.4g} over {int(under.sum())} points under the ceiling ({undetermined} undetermined)")
             print("  y\\x  " + " ".join(f"{x:6.2f}" for x in xs))
             for j, y in enumerate(ys):
-                print(f"{y:6.2f} " + " ".join(f"{v[j, i]:6.3f}" if key == "sigma_position_mm" else f"{v[j, i] * 1e3:6.2f}" for i in range(len(xs))))
+                cells = ("    --" if not under[j, i] else f"{v[j, i]:6.3f}" if key == "sigma_position_mm" else f"{v[j, i] * 1e3:6.2f}" for i in range(len(xs)))
+                print(f"{y:6.2f} " + " ".join(cells))
             if key == "sigma_orientation_deg":
                 print("  (orientation in millidegrees)")
-        r = m["readings_per_s"]
-        print(f"height {h} m: readings/s median {np.median(r):.0f} (min {r.min():.0f}, max {r.max():.0f}); views with a candidate median {np.median(m['views']):.0f}")
+        r = m["readings_per_s"][under]
+        print(f"height {h} m: readings/s median {np.median(r):.0f} (min {r.min():.0f}, max {r.max():.0f}); views with a candidate median {np.median(m['views'][under]):.0f}")
     if a.png:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, axes = plt.subplots(2, 2, figsize=(11, 7), constrained_layout=True)
+        fig, axes = plt.subplots(2, 2, figsize=(9, 11), constrained_layout=True)
         extent = (xs[0] - a.step / 2, xs[-1] + a.step / 2, ys[0] - a.step / 2, ys[-1] + a.step / 2)
         for row, h in enumerate(HEIGHTS_M):
             for col, (key, label) in enumerate((("sigma_position_mm", "σ position, mm"), ("sigma_orientation_deg", "σ orientation, deg"))):
