@@ -82,7 +82,7 @@ fn main() -> Result<()> {
     let mut lab_config = if exact { LabConfig { seed, led_error_sigma_m: 0.0, ..LabConfig::default() } } else { LabConfig { seed, ..LabConfig::default() } };
     // Studies of where the excess over the bound comes from: OPTICS=ideal (no manufacturing error,
     // so the bench calibration is of ideal optics), FLOOR=m² (the filter's measurement-variance
-    // floor), SINGLE=1 (the paper's one filter instead of the multiple-model filter).
+    // floor), LED_SIGMA=m (the σ the tracker gives its starting map), SINGLE=1 (the paper's one filter instead of the multiple-model filter).
     let ideal_optics = std::env::var("OPTICS").as_deref() == Ok("ideal");
     if ideal_optics {
         lab_config.use_unit_optics = false;
@@ -91,13 +91,17 @@ fn main() -> Result<()> {
     if let Ok(v) = std::env::var("FLOOR") {
         tracker_config.filter.measurement_variance_floor_m2 = v.parse().expect("FLOOR in m²");
     }
+    if let Ok(v) = std::env::var("LED_SIGMA") {
+        tracker_config.led_sigma_m = v.parse().expect("LED_SIGMA in m");
+    }
     if std::env::var("SINGLE").is_ok() {
         tracker_config.multiple_model = hiball::filter::MultipleModelParams::single();
     }
     println!(
-        "optics: {}; measurement-variance floor {:.3e} m²; {}",
+        "optics: {}; measurement-variance floor {:.3e} m²; the map's prior σ {:.3e} m (LED_SIGMA); {}",
         if ideal_optics { "ideal (OPTICS=ideal)" } else { "the unit's, manufacturing error in" },
         tracker_config.filter.measurement_variance_floor_m2,
+        tracker_config.led_sigma_m,
         if tracker_config.multiple_model.noise_scales.len() == 1 { "one filter (SINGLE)" } else { "the multiple-model filter" }
     );
     let ball = HiBall::design();
