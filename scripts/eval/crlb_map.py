@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -51,11 +52,11 @@ def main() -> int:
     ys = np.arange(y0 + a.inset, y1 - a.inset + 1e-9, a.step)
     # Points not under the ceiling (no LED within REACH_M across) are left out of the maps.
     under = np.array([[len(ceiling.leds_in_box((x - REACH_M, y - REACH_M), (x + REACH_M, y + REACH_M))) > 0 for x in xs] for y in ys])
-    maps = {}
+    maps: dict[float, dict[str, Any]] = {}
     for h in HEIGHTS_M:
-        maps[h] = _hiball.information_bound_map(
+        maps[h] = dict(_hiball.information_bound_map(
             xs, ys, h, math.radians(a.yaw_deg), duration_s=a.duration, background_a=LAB_BACKGROUND_A, every_pair=a.every_pair
-        )
+        ))
         for key in ("sigma_position_mm", "sigma_orientation_deg", "readings_per_s", "views"):
             maps[h][key][~under] = np.nan
     plan = "every visible view-LED pair in turn" if a.every_pair else "the tracker's selection"
