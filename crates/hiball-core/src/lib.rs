@@ -30,7 +30,8 @@
 //!
 //! - `hiball_models` — [`ball`], [`ceiling`], [`sensor`], [`motion`], [`measurement`],
 //!   [`device`], [`identity`], [`error`], [`files`]: the hardware as models, depending on no other crate.
-//! - `hiball_tracking` — [`select`], [`filter`], [`acquire`], [`tracker`], [`session`]: tracking
+//! - `hiball_tracking` — [`select`], [`filter`], [`acquire`], [`tracker`], [`session`],
+//!   [`collinearity`] (the batch reference), [`bound`] (the information bound): tracking
 //!   with what real hardware gives, above the models only.
 //! - `hiball_sim` — [`sim`]: the hardware stand-in (lab, bench, faults, coverage, closed-loop runs,
 //!   scenarios), beside tracking: it runs the product loop and provides its truth, and nothing
