@@ -37,6 +37,10 @@ pub const DEFAULT_WINDOW_READINGS: usize = 8;
 /// six unknowns (§2's "complete set"); one more makes it over-determined.
 pub const MIN_READINGS: usize = 4;
 
+/// Fewest readings in front of their views that still determine the pose at a solution (six
+/// constraints for six unknowns): below it the iteration stops and the solution is refused.
+const MIN_DETERMINING: usize = 3;
+
 /// One LED sighting as the batch solver consumes it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reading {
@@ -151,7 +155,7 @@ pub fn solve(readings: &[Reading], camera: &CameraModel, initial: &Isometry3<f64
     let mut iterations = 0;
     while iterations < params.max_iterations {
         iterations += 1;
-        if used < MIN_READINGS - 1 {
+        if used < MIN_DETERMINING {
             break;
         }
         let mut damped = a;
@@ -183,7 +187,7 @@ pub fn solve(readings: &[Reading], camera: &CameraModel, initial: &Isometry3<f64
             }
         }
     }
-    if used < MIN_READINGS - 1 {
+    if used < MIN_DETERMINING {
         return Err(Error::invalid("readings", format!("only {used} readings lie in front of their views at the solution")));
     }
     // Covariance in (position, world-frame rotation): θ = R·φ.
