@@ -30,7 +30,8 @@
 //!
 //! - `hiball_models` — [`ball`], [`ceiling`], [`sensor`], [`motion`], [`measurement`],
 //!   [`device`], [`identity`], [`error`], [`files`]: the hardware as models, depending on no other crate.
-//! - `hiball_tracking` — [`select`], [`filter`], [`acquire`], [`tracker`], [`session`]: tracking
+//! - `hiball_tracking` — [`select`], [`filter`], [`acquire`], [`tracker`], [`session`],
+//!   [`collinearity`] (the batch reference), [`bound`] (the information bound): tracking
 //!   with what real hardware gives, above the models only.
 //! - `hiball_sim` — [`sim`]: the hardware stand-in (lab, bench, faults, coverage, closed-loop runs,
 //!   scenarios), beside tracking: it runs the product loop and provides its truth, and nothing
@@ -43,7 +44,7 @@
 //! The module list, by the paper's parts, is in each crate's own documentation.
 
 pub use hiball_models::{ball, ceiling, device, error, files, identity, measurement, motion, sensor};
-pub use hiball_tracking::{acquire, filter, select, session, tracker};
+pub use hiball_tracking::{acquire, bound, collinearity, filter, select, session, tracker};
 pub use hiball_io::{cib, record, site};
 pub use hiball_server as server;
 pub use hiball_sim as sim;
