@@ -104,6 +104,22 @@ impl MultipleModelParams {
     }
 }
 
+/// The combined estimate at a time ([`MultipleModelFilter::predicted`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PredictedState {
+    /// The time it is for, seconds.
+    pub t_s: f64,
+    /// The pose.
+    pub world_from_ball: Isometry3<f64>,
+    /// Velocity, world frame, m/s.
+    pub velocity_m_per_s: Vector3<f64>,
+    /// Angular velocity, ball frame, rad/s.
+    pub angular_velocity_rad_per_s: Vector3<f64>,
+    /// The 12×12 covariance in the state's order: position (m), velocity, orientation (a
+    /// ball-frame rotation vector about the pose's orientation, rad), angular velocity.
+    pub covariance: SMatrix<f64, STATE_DIM, STATE_DIM>,
+}
+
 /// The interacting-multiple-model SCAAT filter (see the module docs).
 #[derive(Debug, Clone)]
 pub struct MultipleModelFilter {
@@ -136,9 +152,14 @@ struct Combined {
 /// Model `i`'s estimate expressed from reference quaternion `q_ref`: the state with its
 /// increment replaced by `log(q_ref⁻¹ · qᵢ · exp(φᵢ))`.
 fn relative_state(model: &ScaatFilter, q_ref: &UnitQuaternion<f64>) -> State {
-    let mut x = *model.state();
+    relative_parts(model.external_quaternion(), model.state(), q_ref)
+}
+
+/// [`relative_state`] of the moments `(q, x)` (a model's, or a model's prediction).
+fn relative_parts(q: &UnitQuaternion<f64>, x: &State, q_ref: &UnitQuaternion<f64>) -> State {
+    let mut x = *x;
     let phi: Vector3<f64> = x.fixed_rows::<3>(6).into();
-    let r = model.external_quaternion() * UnitQuaternion::from_scaled_axis(phi);
+    let r = q * UnitQuaternion::from_scaled_axis(phi);
     let delta = (q_ref.inverse() * r).scaled_axis();
     x.fixed_rows_mut::<3>(6).copy_from(&delta);
     x
@@ -148,7 +169,9 @@ fn relative_state(model: &ScaatFilter, q_ref: &UnitQuaternion<f64>) -> State {
 /// each state `rᵢ` and its difference `dᵢ = rᵢ − r_b` from a base model's. Fixed size: no
 /// allocation.
 struct Moments<'a> {
-    models: &'a [ScaatFilter],
+    n: usize,
+    /// Each model's covariance (slots beyond the n models repeat the last and are never read).
+    covs: [&'a Cov; MAX_MODELS],
     base: State,
     d: [State; MAX_MODELS],
 }
@@ -159,13 +182,23 @@ impl<'a> Moments<'a> {
         let base_x = relative_state(&models[base], q_ref);
         // (Slots beyond the n models are never read.)
         let d: [State; MAX_MODELS] = std::array::from_fn(|i| if i < n && i != base { relative_state(&models[i], q_ref) - base_x } else { State::zeros() });
-        Moments { models, base: base_x, d }
+        let covs: [&Cov; MAX_MODELS] = std::array::from_fn(|i| models[i.min(n - 1)].covariance());
+        Moments { n, covs, base: base_x, d }
+    }
+
+    /// The same from moments `(q, x, P)` given for each model (its prediction).
+    fn of_parts(parts: &'a [(UnitQuaternion<f64>, State, Cov)], q_ref: &UnitQuaternion<f64>, base: usize) -> Moments<'a> {
+        let n = parts.len();
+        let base_x = relative_parts(&parts[base].0, &parts[base].1, q_ref);
+        let d: [State; MAX_MODELS] = std::array::from_fn(|i| if i < n && i != base { relative_parts(&parts[i].0, &parts[i].1, q_ref) - base_x } else { State::zeros() });
+        let covs: [&Cov; MAX_MODELS] = std::array::from_fn(|i| &parts[i.min(n - 1)].2);
+        Moments { n, covs, base: base_x, d }
     }
 
     /// The mixture's mean `r_b + e`, `e = Σ wᵢ dᵢ`, for weights `w` (summing to one).
     fn mean(&self, w: &[f64]) -> (State, State) {
         let mut e = State::zeros();
-        for (i, wi) in w.iter().enumerate().take(self.models.len()) {
+        for (i, wi) in w.iter().enumerate().take(self.n) {
             e += self.d[i] * *wi;
         }
         (self.base + e, e)
@@ -175,8 +208,8 @@ impl<'a> Moments<'a> {
     fn variances(&self, w: &[f64], e: &State) -> State {
         State::from_fn(|a, _| {
             let mut v = -e[a] * e[a];
-            for (i, m) in self.models.iter().enumerate() {
-                v += w[i] * (m.covariance()[(a, a)] + self.d[i][a] * self.d[i][a]);
+            for (i, c) in self.covs.iter().enumerate().take(self.n) {
+                v += w[i] * (c[(a, a)] + self.d[i][a] * self.d[i][a]);
             }
             v
         })
@@ -191,9 +224,9 @@ impl<'a> Moments<'a> {
         for b in 0..STATE_DIM {
             for a in 0..=b {
                 let mut v = -e[a] * e[b];
-                for (i, m) in self.models.iter().enumerate() {
+                for (i, c) in self.covs.iter().enumerate().take(self.n) {
                     let di = &self.d[i];
-                    v += w[i] * (m.covariance()[(a, b)] + di[a] * di[b]);
+                    v += w[i] * (c[(a, b)] + di[a] * di[b]);
                 }
                 cov[(a, b)] = v;
                 cov[(b, a)] = v;
@@ -259,6 +292,37 @@ impl MultipleModelFilter {
     /// Combined angular velocity, ball frame, rad/s.
     pub fn angular_velocity_rad_per_s(&self) -> Vector3<f64> {
         self.combined.x.fixed_rows::<3>(9).into()
+    }
+    /// The combined estimate predicted to `t_s` with each model's process model, without
+    /// changing the filter: every model's mean and covariance predicted (§5.3 eq. (2),
+    /// [`ScaatFilter::predicted`]) and combined with the current mode probabilities, the
+    /// models' spread included — exactly what [`MultipleModelFilter::predict`] followed by
+    /// [`MultipleModelFilter::world_from_ball`] and [`MultipleModelFilter::covariance`] would
+    /// give. For `t_s` at or before the filter's time, the current estimate.
+    pub fn predicted(&self, t_s: f64) -> PredictedState {
+        let now = self.time_s();
+        if !(t_s.is_finite() && t_s > now) {
+            return PredictedState { t_s: now, world_from_ball: self.world_from_ball(), velocity_m_per_s: self.velocity_m_per_s(), angular_velocity_rad_per_s: self.angular_velocity_rad_per_s(), covariance: self.covariance() };
+        }
+        let n = self.models.len();
+        let (q, x, cov) = if n == 1 {
+            self.models[0].predicted(t_s)
+        } else {
+            let parts: [(UnitQuaternion<f64>, State, Cov); MAX_MODELS] = std::array::from_fn(|i| self.models[i.min(n - 1)].predicted(t_s));
+            let k = self.most_probable();
+            let q = parts[k].0;
+            let moments = Moments::of_parts(&parts[..n], &q, k);
+            let (x, cov) = moments.mix(&self.probabilities);
+            (q, x, cov)
+        };
+        let phi: Vector3<f64> = x.fixed_rows::<3>(6).into();
+        PredictedState {
+            t_s,
+            world_from_ball: Isometry3::from_parts(Translation3::from(Vector3::new(x[0], x[1], x[2])), q * UnitQuaternion::from_scaled_axis(phi)),
+            velocity_m_per_s: x.fixed_rows::<3>(3).into(),
+            angular_velocity_rad_per_s: x.fixed_rows::<3>(9).into(),
+            covariance: cov,
+        }
     }
     /// The combined 12×12 covariance (the models' covariances plus their spread), formed on
     /// request (see [`MultipleModelFilter::variances`] for its diagonal alone).

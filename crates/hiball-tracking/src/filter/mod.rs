@@ -24,7 +24,7 @@ mod imm;
 mod leds;
 mod scaat;
 
-pub use imm::{MultipleModelFilter, MultipleModelParams, MAX_MODELS};
+pub use imm::{MultipleModelFilter, MultipleModelParams, PredictedState, MAX_MODELS};
 
 pub use leds::{LedDatabase, LedEstimate};
 pub use scaat::{

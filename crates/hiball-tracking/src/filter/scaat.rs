@@ -335,6 +335,56 @@ pub fn measurement_jacobian(
     Some((uv, j_p, j_phi, j_l))
 }
 
+/// The position-velocity time update over `dt` (§5.3 eq. (2)): `x ← F·x`, `P ← F·P·Fᵀ + Q`,
+/// each pose element with its own integrated-random-walk noise (spectral densities `mu_p`,
+/// `mu_o`). `F·P·Fᵀ` is applied as row and column operations (F is identity plus δt on the
+/// pose/velocity pairs), O(n²) instead of two dense products.
+fn propagate(x: &mut State, pc: &mut Cov, dt: f64, mu_p: &[f64; 3], mu_o: &[f64; 3]) {
+    for (pose, rate) in [(P, V), (PHI, W)] {
+        for i in 0..3 {
+            x[pose + i] += dt * x[rate + i];
+        }
+    }
+    // rows: row(pose) += dt * row(rate)
+    for (pose, rate) in [(P, V), (PHI, W)] {
+        for i in 0..3 {
+            for c in 0..STATE_DIM {
+                let add = dt * pc[(rate + i, c)];
+                pc[(pose + i, c)] += add;
+            }
+        }
+    }
+    // columns: col(pose) += dt * col(rate)
+    for (pose, rate) in [(P, V), (PHI, W)] {
+        for i in 0..3 {
+            for r in 0..STATE_DIM {
+                let add = dt * pc[(r, rate + i)];
+                pc[(r, pose + i)] += add;
+            }
+        }
+    }
+    // Only the pose–pose elements saw both a row and a column operation, in an order that
+    // differs between (a, b) and (b, a) by round-off: make them exactly symmetric again, so
+    // that P stays symmetric bit for bit (the measurement update relies on it).
+    const POSE: [usize; 6] = [P, P + 1, P + 2, PHI, PHI + 1, PHI + 2];
+    for (k, &a) in POSE.iter().enumerate() {
+        for &b in &POSE[k + 1..] {
+            let v = 0.5 * (pc[(a, b)] + pc[(b, a)]);
+            pc[(a, b)] = v;
+            pc[(b, a)] = v;
+        }
+    }
+    let (dt2, dt3) = (dt * dt, dt * dt * dt);
+    for i in 0..3 {
+        for (pose, rate, mu) in [(P, V, mu_p[i]), (PHI, W, mu_o[i])] {
+            pc[(pose + i, pose + i)] += mu * dt3 / 3.0;
+            pc[(pose + i, rate + i)] += mu * dt2 / 2.0;
+            pc[(rate + i, pose + i)] += mu * dt2 / 2.0;
+            pc[(rate + i, rate + i)] += mu * dt;
+        }
+    }
+}
+
 /// The SCAAT filter for one HiBall. `x` and `P` are private: only the filter's own steps
 /// (predict, update, fold) change them, and every step keeps `P` symmetric positive definite.
 #[derive(Debug, Clone)]
@@ -475,52 +525,22 @@ impl ScaatFilter {
             return; // a measurement at the same time (or earlier, never) needs no prediction
         }
         self.t_s = t_s;
-        for (pose, rate) in [(P, V), (PHI, W)] {
-            for i in 0..3 {
-                self.x[pose + i] += dt * self.x[rate + i];
-            }
-        }
-        let pc = &mut self.p_cov;
-        // rows: row(pose) += dt * row(rate)
-        for (pose, rate) in [(P, V), (PHI, W)] {
-            for i in 0..3 {
-                for c in 0..STATE_DIM {
-                    let add = dt * pc[(rate + i, c)];
-                    pc[(pose + i, c)] += add;
-                }
-            }
-        }
-        // columns: col(pose) += dt * col(rate)
-        for (pose, rate) in [(P, V), (PHI, W)] {
-            for i in 0..3 {
-                for r in 0..STATE_DIM {
-                    let add = dt * pc[(r, rate + i)];
-                    pc[(r, pose + i)] += add;
-                }
-            }
-        }
-        // Only the pose–pose elements saw both a row and a column operation, in an order that
-        // differs between (a, b) and (b, a) by round-off: make them exactly symmetric again, so
-        // that P stays symmetric bit for bit (the measurement update relies on it).
-        const POSE: [usize; 6] = [P, P + 1, P + 2, PHI, PHI + 1, PHI + 2];
-        for (k, &a) in POSE.iter().enumerate() {
-            for &b in &POSE[k + 1..] {
-                let v = 0.5 * (pc[(a, b)] + pc[(b, a)]);
-                pc[(a, b)] = v;
-                pc[(b, a)] = v;
-            }
-        }
+        propagate(&mut self.x, &mut self.p_cov, dt, &self.params.position_noise_m2_per_s3, &self.params.orientation_noise_rad2_per_s3);
         self.cross.predict(dt);
-        let pc = &mut self.p_cov;
-        let (dt2, dt3) = (dt * dt, dt * dt * dt);
-        for i in 0..3 {
-            for (pose, rate, mu) in [(P, V, self.params.position_noise_m2_per_s3[i]), (PHI, W, self.params.orientation_noise_rad2_per_s3[i])] {
-                pc[(pose + i, pose + i)] += mu * dt3 / 3.0;
-                pc[(pose + i, rate + i)] += mu * dt2 / 2.0;
-                pc[(rate + i, pose + i)] += mu * dt2 / 2.0;
-                pc[(rate + i, rate + i)] += mu * dt;
-            }
+    }
+
+    /// The time update to `t_s` without changing the filter: the external quaternion, the
+    /// predicted state `F·x` (the increment `φ` grown by `ω·δt`) and covariance `F·P·Fᵀ + Q`,
+    /// exactly what [`ScaatFilter::predict`] would leave (the kept pose–LED cross-covariances,
+    /// which do not enter the pose, aside). For `t_s` at or before the filter's time, its
+    /// current moments.
+    pub fn predicted(&self, t_s: f64) -> (UnitQuaternion<f64>, State, Cov) {
+        let (mut x, mut p) = (self.x, self.p_cov);
+        let dt = t_s - self.t_s;
+        if dt.is_finite() && dt > 0.0 {
+            propagate(&mut x, &mut p, dt, &self.params.position_noise_m2_per_s3, &self.params.orientation_noise_rad2_per_s3);
         }
+        (self.q_ext, x, p)
     }
 
     /// One SCAAT cycle for one measurement (§5.3): predict to the measurement's time, correct with

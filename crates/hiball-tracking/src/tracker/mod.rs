@@ -19,6 +19,9 @@ use hiball_models::sensor::{self, Agc, LedDrive, SensorParams};
 use hiball_models::{Error, Result};
 
 mod geometry;
+mod history;
+use history::{Kept, PoseHistory};
+pub use history::{PoseAt, PoseTime, MAX_PREDICTION_S, POSE_HISTORY_LEN, POSE_HISTORY_S};
 use crate::lock;
 pub use geometry::{GeometryWindow, GEOMETRY_PAIRS};
 use lock::LockMonitor;
@@ -172,6 +175,8 @@ struct BallTracker {
     view_misses: [u8; NUM_VIEWS],
     /// Device time until which each view is passed over as blocked, seconds.
     view_blocked_until_s: [f64; NUM_VIEWS],
+    /// The recent estimates, for [`Tracker::pose_at`] in the past.
+    history: PoseHistory,
 }
 
 /// A view whose last this many readings saw nothing, although selection predicted the LED well
@@ -270,7 +275,10 @@ impl Tracker {
             let filter = MultipleModelFilter::new(ScaatFilter::new(&pose, t0_s, p0, config.filter.clone())?, &config.multiple_model)?;
             let selector = Selector::new(ceiling.len(), config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15u64.wrapping_mul(i as u64 + 1)), config.select.clone());
             let monitor = LockMonitor::new(&config.lock, Self::coasting_std(&filter));
-            balls.push(BallTracker { filter, camera, selector, monitor, geometry: GeometryWindow::default(), geometry_std_m: 0.0, geometry_from_s: t0_s + config.lock.geometry_window_s, state: LockState::Fresh, loss: Some(LockLoss::Recovering), lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, no_led_in_view: false, no_led_since_s: None, scan_next: 0, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS] });
+            balls.push(BallTracker { filter, camera, selector, monitor, geometry: GeometryWindow::default(), geometry_std_m: 0.0, geometry_from_s: t0_s + config.lock.geometry_window_s, state: LockState::Fresh, loss: Some(LockLoss::Recovering), lost_lock: 0, last_event_s: t0_s, relock_by_acquisition: false, no_led_in_view: false, no_led_since_s: None, scan_next: 0, last_good: None, last_good_t_s: t0_s, last_good_velocity_m_per_s: Vector3::zeros(), view_misses: [0; NUM_VIEWS], view_blocked_until_s: [f64::NEG_INFINITY; NUM_VIEWS], history: PoseHistory::default() });
+        }
+        for b in &mut balls {
+            Self::keep(b);
         }
         let led_anchor_m = vec![None; ceiling.len()];
         Ok(Tracker { config, ceiling, sensor, leds, agc, guard, balls, led_anchor_m, turn: 0, stats: TrackerStats::default(), acquisitions: Vec::new() })
@@ -362,6 +370,9 @@ impl Tracker {
             b.last_good = Some(b.filter.world_from_ball());
             b.last_good_t_s = summary.ended_s;
             b.last_good_velocity_m_per_s = b.filter.velocity_m_per_s();
+            // The history before belongs to a filter that is gone.
+            b.history.clear();
+            Self::keep(b);
             stats.acquisitions_locked += 1;
         } else {
             // No pose: not tracked, and why — the scan saw no LED at all, or what it saw fixed
@@ -456,7 +467,7 @@ impl Tracker {
     }
 
     /// The pose of ball `b` extrapolated to `now_s` (constant velocity, §5.3 eq. (2)).
-    fn pose_at(b: &BallTracker, now_s: f64) -> Isometry3<f64> {
+    fn extrapolated(b: &BallTracker, now_s: f64) -> Isometry3<f64> {
         let dt = (now_s - b.filter.time_s()).max(0.0);
         let est = b.filter.world_from_ball();
         let v = b.filter.velocity_m_per_s();
@@ -471,7 +482,7 @@ impl Tracker {
         let n_balls = self.balls.len();
         let Tracker { ceiling, sensor, leds, agc, guard, balls, .. } = self;
         let b = balls.get_mut(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} out of range ({n_balls} balls)")))?;
-        let pose_now = Self::pose_at(b, now_s);
+        let pose_now = Self::extrapolated(b, now_s);
         let ball_pos = pose_now.translation.vector;
         let mask = b.view_blocked_until_s.iter().enumerate().fold(0u32, |m, (i, &t)| if t > now_s { m | (1 << i) } else { m });
         b.selector.set_skip_views(mask);
@@ -512,7 +523,7 @@ impl Tracker {
             return Err(Error::invalid("measurement LED", format!("{led_index} out of range ({n_leds} LEDs)")));
         }
         let choice = Choice { view: m.request.view, led: m.request.led };
-        let ball_pos = Self::pose_at(b, now_s).translation.vector;
+        let ball_pos = Self::extrapolated(b, now_s).translation.vector;
         let half_side = 0.5 * b.camera.active_side_m(ViewId(0));
         stats.measurements += 1;
         b.selector.mark_used(choice.led, m.t_s);
@@ -581,6 +592,7 @@ impl Tracker {
             b.last_good_t_s = m.t_s;
             b.last_good_velocity_m_per_s = b.filter.velocity_m_per_s();
         }
+        Self::keep(b);
         Ok(Self::estimate(b, ball, m.t_s, kind, Some(choice), d2))
     }
 
@@ -593,7 +605,67 @@ impl Tracker {
         stats.no_candidate += 1;
         b.filter.predict(t_s);
         Self::track_lock(b, config, stats, false, None, None, t_s);
+        Self::keep(b);
         Ok(Self::estimate(b, ball, t_s, StepKind::NoCandidate, None, None))
+    }
+
+    /// Keep ball `b`'s estimate as it stands in its history: O(1), a copy of what the step has
+    /// already formed.
+    fn keep(b: &mut BallTracker) {
+        let f = &b.filter;
+        let pose = f.world_from_ball();
+        let v = f.variances();
+        b.history.push(Kept {
+            t_s: f.time_s(),
+            position_m: pose.translation.vector,
+            rotation: pose.rotation,
+            velocity_m_per_s: f.velocity_m_per_s(),
+            angular_velocity_rad_per_s: f.angular_velocity_rad_per_s(),
+            variances: [v[0], v[1], v[2], v[6], v[7], v[8]],
+            state: b.state,
+        });
+    }
+
+    /// The pose of ball `ball` and its covariance at device time `t_s` (OpenXR's
+    /// `xrLocateSpace` at a predicted display time):
+    /// - in the past, down to [`POSE_HISTORY_S`] before the last estimate: interpolated between
+    ///   the two kept estimates around `t_s` (slerp in orientation; the covariance's diagonal);
+    /// - at the last estimate's time: that estimate;
+    /// - up to [`MAX_PREDICTION_S`] after it: predicted by the filter's process model, mean and
+    ///   covariance, without changing the filter ([`MultipleModelFilter::predicted`]: each model
+    ///   predicted and combined as the filter combines them).
+    ///
+    /// Costs nothing in the measurement loop: the history is a ring filled with what each step
+    /// forms anyway, and the prediction is made here, on request. An error names `t_s` when it
+    /// is not finite, more than [`MAX_PREDICTION_S`] ahead, or before the history kept (which
+    /// starts again when acquisition replaces the ball's filter), and `ball` when it is not one
+    /// of the tracker's balls.
+    pub fn pose_at(&self, ball: usize, t_s: f64) -> Result<PoseAt> {
+        let n = self.balls.len();
+        let b = self.balls.get(ball).ok_or_else(|| Error::invalid("ball", format!("{ball} is not one of the tracker's {n} balls")))?;
+        if !t_s.is_finite() {
+            return Err(Error::invalid("t_s", format!("must be a finite time, got {t_s}")));
+        }
+        let now = b.filter.time_s();
+        if t_s >= now {
+            let ahead = t_s - now;
+            // (a nanosecond's slack for a time computed as now + look-ahead)
+            if ahead > MAX_PREDICTION_S + 1e-9 {
+                return Err(Error::invalid("t_s", format!("{t_s} s is {:.1} ms after ball {ball}'s last estimate (at {now} s); the pose is predicted at most {} ms ahead", ahead * 1e3, MAX_PREDICTION_S * 1e3)));
+            }
+            let time = if ahead > 0.0 { PoseTime::Predicted } else { PoseTime::Now };
+            return Ok(PoseAt::from_predicted(&b.filter.predicted(t_s), ball as u8, t_s, time, b.state));
+        }
+        if now - t_s > POSE_HISTORY_S {
+            return Err(Error::invalid("t_s", format!("{t_s} s is {:.1} ms before ball {ball}'s last estimate (at {now} s); the history keeps {} ms", (now - t_s) * 1e3, POSE_HISTORY_S * 1e3)));
+        }
+        b.history.interpolate(ball as u8, t_s).ok_or_else(|| {
+            let kept = match b.history.span_s() {
+                Some((first, _)) => format!("the history kept for ball {ball} starts at {first} s"),
+                None => format!("no history is kept yet for ball {ball}"),
+            };
+            Error::invalid("t_s", format!("{t_s} s is before the kept estimates: {kept}"))
+        })
     }
 
     /// The lock monitor after one cycle (see [`LockParams`]): whether a measurement was
