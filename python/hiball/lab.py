@@ -423,6 +423,7 @@ def simulate_streamed(
     tum_dir: str | os.PathLike[str] | None = None,
     tum_ball: int | None = None,
     tum_header: str = "",
+    predict_ms: Sequence[float] | None = None,
     **options: Any,
 ) -> StreamedRun:
     """:func:`simulate` scored as it runs, in Rust, in memory that does not grow with
@@ -436,8 +437,13 @@ def simulate_streamed(
     :func:`simulate` returns them). With ``tum_dir`` (an existing folder) ``estimate.tum`` and
     ``truth.tum`` of ball ``tum_ball`` (default: the scored ball) are written there as the run goes, each starting with
     ``tum_header`` (``#`` comment lines), and appear under those names only when the run has
-    succeeded (``tum_files`` gives their paths). Also ``stats``, ``run_metrics``, the final LED
-    database and ``wall_seconds``, as :func:`simulate`."""
+    succeeded (``tum_files`` gives their paths). With ``predict_ms`` (look-aheads in ms, each
+    > 0 and at most 100) the scored ball's predicted poses that far ahead are scored against the
+    truth after every estimate in lock (``hiball::sim::predict``): ``prediction`` is a list with
+    one entry per look-ahead — the tracker's :meth:`Tracker.pose_at <hiball._hiball.Tracker.pose_at>`
+    at the top level, the constant-velocity extrapolation under ``baseline``, no prediction under
+    ``hold`` (millimetres and degrees: mean, RMS, 99th percentile). Also ``stats``,
+    ``run_metrics``, the final LED database and ``wall_seconds``, as :func:`simulate`."""
     if the_lab.now_s > 0.0:
         raise ValueError(
             f"the_lab: this Lab has already run ({the_lab.now_s:.3f} s of its clock are spent) and a run starts at time 0; "
@@ -454,10 +460,13 @@ def simulate_streamed(
             the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source,
             score_options_json=json.dumps(dict(score or {})), keep_log=bool(keep_log),
             tum_dir=os.fspath(tum_dir) if tum_dir is not None else None, tum_ball=None if tum_ball is None else int(tum_ball), tum_header=tum_header,
+            predict_ms=None if predict_ms is None else [float(v) for v in predict_ms],
         )
     )
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
     out["score"] = json.loads(out.pop("score_json"))
+    if "prediction_json" in out:
+        out["prediction"] = json.loads(out.pop("prediction_json"))
     return cast(StreamedRun, out)
 
 

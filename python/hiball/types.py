@@ -39,12 +39,15 @@ __all__ = [
     "I8Array",
     "I64Array",
     "JsonObject",
+    "LookaheadScore",
     "MeanMax",
     "Measurement",
     "MeasurementBatch",
     "MotionStats",
     "NoiseBudget",
     "Placement",
+    "PoseAt",
+    "PredictionFigures",
     "RawReadings",
     "Recording",
     "RecordingRaw",
@@ -358,6 +361,43 @@ class SimulationRun(RunLog):
     simulator_seconds: float
 
 
+class PredictionFigures(TypedDict):
+    """One predictor's errors at one look-ahead (``hiball::sim::predict::PredictionFigures``):
+    millimetres and degrees; ``None`` when nothing was scored."""
+
+    samples: int
+    position_mean_mm: float | None
+    position_rms_mm: float | None
+    position_p99_mm: float | None
+    orientation_mean_deg: float | None
+    orientation_rms_deg: float | None
+    orientation_p99_deg: float | None
+
+
+class LookaheadScore(PredictionFigures):
+    """The figures at one look-ahead: the tracker's ``pose_at`` (the top level), the
+    constant-velocity extrapolation (``baseline``) and no prediction (``hold``)."""
+
+    lookahead_ms: float
+    baseline: PredictionFigures
+    hold: PredictionFigures
+
+
+class PoseAt(TypedDict):
+    """A ball's pose at a requested time (:meth:`hiball._hiball.Tracker.pose_at`)."""
+
+    t_s: float
+    ball: int
+    position_m: list[float]
+    quat_xyzw: list[float]
+    velocity_m_per_s: list[float]
+    angular_velocity_rad_per_s: list[float]
+    covariance: F64Array  # (6, 6): position (m), orientation rotation vector (rad)
+    time: str  # 'past', 'now' or 'predicted'
+    state: str
+    locked: bool
+
+
 class _StreamedRunBase(TypedDict):
     stats: TrackerStats
     led_positions_m: F64Array  # (L, 3)
@@ -391,6 +431,7 @@ class StreamedRunRaw(_StreamedRunBase):
 
     score_json: str
     run_metrics_json: str
+    prediction_json: NotRequired[str]
 
 
 class StreamedRun(_StreamedRunBase):
@@ -399,6 +440,7 @@ class StreamedRun(_StreamedRunBase):
 
     score: JsonObject
     run_metrics: RunMetrics
+    prediction: NotRequired[list[LookaheadScore]]  # with predict_ms
 
 
 class ScenarioCheck(TypedDict):

@@ -95,6 +95,16 @@ fn out_of_range_times_and_balls_are_named_errors() {
     assert!(tracker.pose_at(1, t).unwrap_err().to_string().contains("ball"));
 }
 
+/// The history holds the whole last second of a ball tracked alone (its fastest rate).
+#[test]
+fn the_last_second_is_kept() {
+    let (_lab, tracker, est) = walking(6000);
+    let t = est.last().unwrap().t_s;
+    assert!(t - est[0].t_s > 1.2, "the run spans more than the history: {} s", t - est[0].t_s);
+    let p = tracker.pose_at(0, t - POSE_HISTORY_S).unwrap();
+    assert_eq!(p.time, PoseTime::Past);
+}
+
 #[test]
 fn asking_for_poses_changes_nothing_in_the_tracking() {
     let (mut lab_a, mut a, _) = walking(200);

@@ -568,6 +568,9 @@ fn run_to_dict<'py>(
     if let Some(s) = &out.score {
         d.set_item("score_json", to_json(s))?;
     }
+    if let Some(p) = &out.prediction {
+        d.set_item("prediction_json", to_json(p))?;
+    }
     if let Some((e, t)) = &out.tum {
         d.set_item("tum_files", (e.to_string_lossy().into_owned(), t.to_string_lossy().into_owned()))?;
     }
@@ -591,9 +594,13 @@ fn run_to_dict<'py>(
 /// `score_json`. With `tum_dir`, `estimate.tum` and `truth.tum` of ball `tum_ball` are written
 /// there as the run goes (default: the scored ball; beginning with the comment lines `tum_header`), under exclusive
 /// temporary names renamed into place when the run has succeeded; their paths come back as
-/// `tum_files`. Other arguments and the rest of the dict as `simulate`.
+/// `tum_files`. With `predict_ms` (look-aheads in ms, each > 0 and at most 100), the scored
+/// ball's predictions that far ahead are scored against the truth after every estimate in lock
+/// (`hiball::sim::predict`): the figures come back as `prediction_json`, a list with one entry
+/// per look-ahead (the tracker's `pose_at`; `baseline`, the constant-velocity extrapolation;
+/// `hold`, no prediction). Other arguments and the rest of the dict as `simulate`.
 #[pyfunction]
-#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, camera=None, led_database_source=None, score_options_json=None, keep_log=false, tum_dir=None, tum_ball=None, tum_header=None))]
+#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, camera=None, led_database_source=None, score_options_json=None, keep_log=false, tum_dir=None, tum_ball=None, tum_header=None, predict_ms=None))]
 #[allow(clippy::too_many_arguments)]
 fn simulate_streamed<'py>(
     py: Python<'py>,
@@ -608,8 +615,12 @@ fn simulate_streamed<'py>(
     tum_dir: Option<std::path::PathBuf>,
     tum_ball: Option<u8>,
     tum_header: Option<&str>,
+    predict_ms: Option<Vec<f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
+    if let Some(ms) = &predict_ms {
+        py_result(sim::predict::validate_lookaheads_ms("predict_ms", ms))?;
+    }
     let score: sim::ScoreOptions = match score_options_json {
         Some(t) => from_json("score options", t)?,
         None => sim::ScoreOptions::default(),
@@ -634,8 +645,16 @@ fn simulate_streamed<'py>(
         }
         None => None,
     };
-    let stream = sim::StreamOptions { keep_log, score: Some(score), tum: tum_dir.map(|d| (d, tum_ball, tum_header.unwrap_or("").to_string())) };
+    let predict = predict_ms.map(|ms| (score.ball, ms));
+    let stream = sim::StreamOptions { keep_log, score: Some(score), tum: tum_dir.map(|d| (d, tum_ball, tum_header.unwrap_or("").to_string())), predict };
     run_to_dict(py, lab, config, opts, leds, camera, lab_identity, led_warnings, &stream)
+}
+
+/// How far `Tracker.pose_at` reaches: `(max_prediction_s, history_s)`, the look-ahead it
+/// predicts at most and how far back it keeps estimates, seconds.
+#[pyfunction]
+fn pose_at_limits() -> (f64, f64) {
+    (hiball::tracker::MAX_PREDICTION_S, hiball::tracker::POSE_HISTORY_S)
 }
 
 /// The fault scenarios: a list of `(name, summary, criterion)`, in order.
@@ -797,6 +816,37 @@ impl PyTracker {
         let q = p.rotation;
         Ok(([v.x, v.y, v.z], [q.i, q.j, q.k, q.w]))
     }
+
+    /// The pose of ball `ball` and its covariance at device time `t_s` (OpenXR's
+    /// `xrLocateSpace` at a predicted display time): in the past (down to one second before
+    /// the last estimate) interpolated between the kept estimates, at the last estimate's time
+    /// that estimate, up to 100 ms after it predicted by the filter's process model without
+    /// changing the filter. A dict: `t_s`, `ball`, `position_m`, `quat_xyzw`,
+    /// `velocity_m_per_s` (world), `angular_velocity_rad_per_s` (ball frame), `covariance`
+    /// (6×6: position in m, then orientation as a ball-frame rotation vector in rad; in the
+    /// past its diagonal only), `time` ('past', 'now', 'predicted'), `state` (the lock state of
+    /// the estimate it comes from) and `locked`. A `t_s` out of range is a ValueError naming it.
+    #[pyo3(signature = (t_s, ball=0))]
+    fn pose_at<'py>(&self, py: Python<'py>, t_s: f64, ball: usize) -> PyResult<Bound<'py, PyDict>> {
+        let p = py_result(self.inner.pose_at(ball, t_s))?;
+        let d = PyDict::new(py);
+        let v = p.world_from_ball.translation.vector;
+        let q = p.world_from_ball.rotation;
+        d.set_item("t_s", p.t_s)?;
+        d.set_item("ball", p.ball)?;
+        d.set_item("position_m", [v.x, v.y, v.z])?;
+        d.set_item("quat_xyzw", [q.i, q.j, q.k, q.w])?;
+        let vel = p.velocity_m_per_s;
+        let w = p.angular_velocity_rad_per_s;
+        d.set_item("velocity_m_per_s", [vel.x, vel.y, vel.z])?;
+        d.set_item("angular_velocity_rad_per_s", [w.x, w.y, w.z])?;
+        let rows: Vec<[f64; 6]> = (0..6).map(|r| std::array::from_fn(|c| p.covariance[(r, c)])).collect();
+        d.set_item("covariance", PyArray2::from_vec2(py, &rows.iter().map(|r| r.to_vec()).collect::<Vec<_>>()).map_err(|e| invalid("covariance", e.to_string()))?)?;
+        d.set_item("time", p.time.name())?;
+        d.set_item("state", p.state.name())?;
+        d.set_item("locked", p.locked())?;
+        Ok(d)
+    }
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -805,6 +855,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_streamed, m)?)?;
     m.add_function(wrap_pyfunction!(scenario_list, m)?)?;
+    m.add_function(wrap_pyfunction!(pose_at_limits, m)?)?;
     m.add_function(wrap_pyfunction!(run_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(view_footprints, m)?)?;
     m.add_function(wrap_pyfunction!(lab_config_default_json, m)?)?;

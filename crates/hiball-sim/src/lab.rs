@@ -73,6 +73,10 @@ impl<'a> LabTruth<'a> {
         let b = &self.lab.balls[ball as usize];
         b.path.pose_at(t_s)
     }
+    /// The true path of ball `ball` (for scoring predictions at any time).
+    pub fn path(&self, ball: BallIndex) -> &'a BallPath {
+        &self.lab.balls[ball as usize].path
+    }
     /// True LED positions, world frame, indexed by [`LedId`].
     pub fn led_positions_m(&self) -> &'a [Point3<f64>] {
         &self.lab.true_led_in_world

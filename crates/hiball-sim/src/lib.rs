@@ -36,6 +36,7 @@ mod faults;
 mod lab;
 mod run;
 mod scenario;
+pub mod predict;
 pub mod score;
 pub mod tune;
 

@@ -445,6 +445,9 @@ pub struct StreamOptions {
     /// Write `estimate.tum` and `truth.tum` for one ball into a folder as the run goes
     /// ([`crate::TumSink`]): `(folder, ball, header comment lines)`.
     pub tum: Option<(PathBuf, u8, String)>,
+    /// Score the predictions of one ball these look-aheads ahead as the run goes
+    /// ([`crate::predict::PredictionScorer`], memory O(1) in the duration): `(ball, ms)`.
+    pub predict: Option<(u8, Vec<f64>)>,
 }
 
 /// What a [`run_closed_loop_streamed`] run kept.
@@ -456,6 +459,8 @@ pub struct RunOutputs {
     pub score: Option<RunScore>,
     /// The TUM files written (`estimate`, `truth`), when [`StreamOptions::tum`].
     pub tum: Option<(PathBuf, PathBuf)>,
+    /// The prediction figures per look-ahead, when [`StreamOptions::predict`].
+    pub prediction: Option<Vec<crate::predict::LookaheadScore>>,
 }
 
 /// Run the closed loop as [`run_closed_loop_with_cameras`] does, keeping the log, scoring and
@@ -489,6 +494,15 @@ pub fn run_closed_loop_streamed(
         Some((dir, ball, header)) => Some(TumSink::create(dir, *ball, header)?),
         None => None,
     };
+    let mut predict = match &stream.predict {
+        Some((ball, ms)) => {
+            if *ball as usize >= lab.num_balls() {
+                return Err(Error::invalid("predict ball", format!("{ball} out of range (the lab has {} balls)", lab.num_balls())));
+            }
+            Some(crate::predict::PredictionScorer::new(*ball, ms.clone(), lab.truth().path(*ball).clone())?)
+        }
+        None => None,
+    };
     let mut sinks: Vec<&mut dyn EstimateSink> = Vec::new();
     if stream.keep_log {
         sinks.push(&mut log_sink);
@@ -498,6 +512,9 @@ pub fn run_closed_loop_streamed(
     }
     if let Some(t) = tum.as_mut() {
         sinks.push(t);
+    }
+    if let Some(p) = predict.as_mut() {
+        sinks.push(p);
     }
     let stop = AtomicBool::new(false);
     session::run_scored(lab, &mut tracker, &session, &mut sinks, &stop, &serde_json::Value::Null)?;
@@ -515,5 +532,6 @@ pub fn run_closed_loop_streamed(
         log.acquisitions = tracker.acquisitions().to_vec();
         log
     });
-    Ok((tracker, RunOutputs { log, score, tum }))
+    let prediction = predict.map(|p| p.finish());
+    Ok((tracker, RunOutputs { log, score, tum, prediction }))
 }

@@ -32,7 +32,7 @@ fn streaming_figures_equal_the_logs_and_the_blockwise_highpass_the_whole_record(
     let duration = 20.0;
     let mut the_lab = lab("walk", duration, 3);
     let score = ScoreOptions { bins: 4, bin_span_s: duration, ..ScoreOptions::default() };
-    let stream = StreamOptions { keep_log: true, score: Some(score.clone()), tum: None };
+    let stream = StreamOptions { keep_log: true, score: Some(score.clone()), tum: None, predict: None };
     let (_, out) = run_closed_loop_streamed(&mut the_lab, TrackerConfig { seed: 3, ..TrackerConfig::default() }, &opts(duration), None, None, &stream).unwrap();
     let log = out.log.unwrap();
     let s = out.score.unwrap();
@@ -106,7 +106,7 @@ fn tum_files_appear_only_complete() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let header = "# test header\n".to_string();
-    let stream = StreamOptions { keep_log: true, score: None, tum: Some((dir.clone(), 0, header)) };
+    let stream = StreamOptions { keep_log: true, score: None, tum: Some((dir.clone(), 0, header)), predict: None };
     let mut the_lab = lab("slow", 2.0, 1);
     let (_, out) = run_closed_loop_streamed(&mut the_lab, TrackerConfig::default(), &opts(2.0), None, None, &stream).unwrap();
     let (est, truth) = out.tum.unwrap();
@@ -132,7 +132,7 @@ fn tum_files_appear_only_complete() {
     // a run that fails (scoring a ball the lab does not have) leaves nothing behind
     let dir2 = dir.join("failed");
     std::fs::create_dir_all(&dir2).unwrap();
-    let stream = StreamOptions { keep_log: false, score: Some(ScoreOptions { ball: 3, ..ScoreOptions::default() }), tum: Some((dir2.clone(), 0, String::new())) };
+    let stream = StreamOptions { keep_log: false, score: Some(ScoreOptions { ball: 3, ..ScoreOptions::default() }), tum: Some((dir2.clone(), 0, String::new())), predict: None };
     let mut the_lab = lab("slow", 1.0, 1);
     let err = run_closed_loop_streamed(&mut the_lab, TrackerConfig::default(), &opts(1.0), None, None, &stream).unwrap_err();
     assert!(err.to_string().contains("no estimates for ball 3"), "{err}");

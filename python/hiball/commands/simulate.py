@@ -23,6 +23,15 @@ lock: a cold start's acquisition, a start pose being confirmed (≈ 20-30 ms), a
 recovery; ``null`` when the run was never out of lock),
 ``time_unlocked_s`` and ``max_error_while_locked_mm``, computed from the per-estimate
 ``locked`` flags.
+
+``--predict-ms 20,50,100`` adds ``prediction``, keyed by look-ahead in ms: after every estimate
+in lock, how far the tracker's predicted pose that far ahead (``Tracker.pose_at``: the filter's
+own prediction) is from the truth then — ``position_mean_mm``, ``position_rms_mm``,
+``position_p99_mm``, ``orientation_mean_deg``, ``orientation_rms_deg``,
+``orientation_p99_deg`` — and the same figures under ``baseline`` for the constant-velocity
+extrapolation of the estimate (its pose moved on with its velocity and angular velocity) and
+under ``hold`` for no prediction (the estimate as it is); ``samples`` counts the predictions
+scored. Scored as the run goes, in memory flat in its length.
 """
 
 from __future__ import annotations
@@ -42,7 +51,7 @@ from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import MANIFEST, begin_output_set, check_output_set, finish_output_set, write_text_atomic
 from .._hiball import Lab, layout_digest, seal_text
-from ..types import SimulationRun, StreamedRun
+from ..types import LookaheadScore, SimulationRun, StreamedRun
 from ._checks import input_file, interruptible, load_layout, number, output_folder, refuse_with_site
 
 CAMERAS = ("bench", "true-optics", "fitted-pinhole", "design-pinhole")
@@ -60,6 +69,27 @@ seed_int = number(lambda t: int(t, 0), "an integer", lambda v: 0 <= v < 2**64, "
 #: The lock figures every run's JSON carries, from :func:`hiball.lab.simulate`'s
 #: ``run_metrics``.
 LOCK_FIELDS = ("acquisitions", "time_to_lock_s", "time_unlocked_s", "max_error_while_locked_mm")
+
+
+def predict_ms_list(text: str) -> list[float]:
+    """An argparse ``type`` for ``--predict-ms``: comma-separated look-aheads in ms, each finite,
+    > 0 and at most the tracker's prediction limit (100 ms), none twice."""
+    from .._hiball import pose_at_limits
+
+    max_ms = pose_at_limits()[0] * 1e3
+    out: list[float] = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            v = float(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{part!r} in {text!r} is not a number of milliseconds") from None
+        if not (math.isfinite(v) and 0 < v <= max_ms):
+            raise argparse.ArgumentTypeError(f"{part!r}: each look-ahead must be a finite number of ms > 0 and at most {max_ms:g}")
+        if v in out:
+            raise argparse.ArgumentTypeError(f"{part!r} is given twice")
+        out.append(v)
+    return out
 
 
 def scenario_listing() -> str:
@@ -107,6 +137,11 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--out", type=output_folder, default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--bins", type=nonnegative_int, default=0, metavar="N", help="also report the figures over N equal time bins of the run (error_by_bin; e.g. 24 for a day's hours; default: 0, none)")
+    p.add_argument(
+        "--predict-ms", type=predict_ms_list, default=None, metavar="MS[,MS...]",
+        help="also score the pose predicted this far ahead after every estimate in lock (e.g. 20,50,100; each > 0 and at most 100 ms): "
+        "the tracker's prediction, the constant-velocity extrapolation (baseline) and no prediction (hold), against the truth then (prediction in the JSON)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--site", default=None, metavar="DIR", help="run the site in DIR (hiball site init): its ceiling, seed, first ball's path (unless --path) and camera file, tuning and tracker options, and its LED database when it has one (--layout is refused with it)")
     p.set_defaults(func=run)
@@ -240,6 +275,7 @@ def _run(
     keep_log: bool = True,
     out_dir: str | None = None,
     bins: int = 0,
+    predict_ms: list[float] | None = None,
 ) -> tuple[dict[str, Any], SimulationRun | StreamedRun, Lab]:
     """Build the lab for ``path``, run it and score it (see :func:`run_path` and
     :func:`run_path_streamed`, which call this). Returns ``(summary, run, lab)``:
@@ -255,12 +291,13 @@ def _run(
     nothing (each ball acquired, §5.5, before it is tracked) unless ``start_from_truth`` gives the
     tracker the simulator's true start pose (a study of the filter, not of a real start).
 
-    ``keep_log`` False scores the run as it goes (:func:`run_path_streamed`); ``out_dir`` and
-    ``bins`` are its."""
+    ``keep_log`` False scores the run as it goes (:func:`run_path_streamed`); ``out_dir``,
+    ``bins`` and ``predict_ms`` (look-aheads whose predictions are scored: ``prediction`` in the
+    summary, keyed by look-ahead in ms) are its."""
     if not keep_log and bins < 0:
         raise ValueError(f"bins must be >= 0, got {bins}")
-    if keep_log and (out_dir is not None or bins):
-        raise ValueError("out_dir and bins are for a streamed run (keep_log=False); with the log use write_outputs")
+    if keep_log and (out_dir is not None or bins or predict_ms):
+        raise ValueError("out_dir, bins and predict_ms are for a streamed run (keep_log=False); with the log use write_outputs")
     if camera is not None and camera_file is not None:
         raise ValueError(f"camera {camera!r} and camera_file {camera_file!r}: give one or the other")
     if ceiling is None and layout is not None:
@@ -307,9 +344,11 @@ def _run(
             os.makedirs(out_dir, exist_ok=True)
         streamed = lab_mod.simulate_streamed(
             the_lab, tracker, led_database=led_database, camera_model=model, score=score,
-            tum_dir=out_dir, tum_header=tum_header(the_lab) if out_dir is not None else "", **run_opts,
+            tum_dir=out_dir, tum_header=tum_header(the_lab) if out_dir is not None else "", predict_ms=predict_ms, **run_opts,
         )
         summary = summary_from_score(streamed, the_lab, stationary, sim_s, metric_distance_m)
+        if "prediction" in streamed:
+            summary["prediction"] = prediction_by_lookahead(streamed["prediction"])
         run = streamed
     file_warnings += list(run.get("led_database_warnings", []))
     lab_cfg = json.loads(the_lab.config_json())
@@ -348,6 +387,15 @@ def _run(
         "start": "truth" if start_from_truth else "acquisition",
     }
     return summary, run, the_lab
+
+
+def prediction_by_lookahead(scores: list[LookaheadScore]) -> dict[str, dict[str, Any]]:
+    """The streamed run's prediction figures keyed by look-ahead in ms (``"20"``, ``"50"``, …)."""
+    out: dict[str, dict[str, Any]] = {}
+    for s in scores:
+        entry: dict[str, Any] = {k: v for k, v in s.items() if k != "lookahead_ms"}
+        out[f"{s['lookahead_ms']:g}"] = entry
+    return out
 
 
 def score_options(stationary: bool, metric_distance_m: float, bins: int, duration_s: float) -> dict[str, Any]:
@@ -584,6 +632,13 @@ def table(s: dict[str, Any]) -> str:
         ("wall time", f"{_fmt(s['wall_seconds'])} s ({_fmt(s['compute_us_per_update'], 2)} µs compute per update; per estimate {_fmt(s['tracker_compute_us_per_estimate'], 2)} µs tracker, {_fmt(s['simulator_compute_us_per_estimate'], 2)} µs simulator)"),
         ("figures leave out", f"first {_fmt(s['settle_s'], 2)} s (convergence)" + (f", noise filter edges {_fmt(s['noise_edge_s'], 2)} s" if s["noise_edge_s"] else "")),
     ]
+    for ms, e in s.get("prediction", {}).items():
+        b = e["baseline"]
+        rows.append((
+            f"predicted {ms} ms ahead",
+            f"RMS {_fmt(e['position_rms_mm'])} mm, {_fmt(e['orientation_rms_deg'], 3)} deg, p99 {_fmt(e['position_p99_mm'])} mm, {_fmt(e['orientation_p99_deg'], 3)} deg"
+            f" (constant velocity: RMS {_fmt(b['position_rms_mm'])} mm, {_fmt(b['orientation_rms_deg'], 3)} deg; {e['samples']} predictions)",
+        ))
     for b in s.get("error_by_bin", []):
         locked = "n/a" if b["locked_fraction"] is None else f"{100 * b['locked_fraction']:.1f} %"
         rows.append((
@@ -654,6 +709,8 @@ def scenario_table(s: dict[str, Any]) -> str:
 def run_scenario_command(args: argparse.Namespace) -> int:
     if args.out:
         raise ValueError("--out is not available with --scenario (use hiball.lab.run_scenario for the log)")
+    if args.predict_ms:
+        raise ValueError("--predict-ms is not available with --scenario (a scenario has its own figures)")
     if args.scenario == "list":
         if args.json:
             print(json.dumps(lab_mod.scenarios()))
@@ -693,7 +750,7 @@ def run_on_device(args: argparse.Namespace) -> int:
     if args.scenario is not None:
         print("hiball simulate: error: --scenario: only with --device sim (a scenario scripts the simulator)", file=sys.stderr)
         return 2
-    sim_only = sim_only_options(args, ("--camera", "--layout", "--leds", "--path", "--led-error-mm", "--start-from-truth", "--site"))
+    sim_only = sim_only_options(args, ("--camera", "--layout", "--leds", "--path", "--led-error-mm", "--start-from-truth", "--site", "--predict-ms"))
     if sim_only:
         print(f"hiball simulate: error: {sim_only}: only with --device sim (the simulated lab); --device {args.device} would ignore it", file=sys.stderr)
         return 2
@@ -809,7 +866,7 @@ def run(args: argparse.Namespace) -> int:
         run_path_streamed,
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, camera_choice(args), args.metric_distance_m, args.leds,
         camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, layout=args.layout, up_axis=args.up_axis, ceiling=ceiling,
-        start_from_truth=args.start_from_truth, out_dir=args.out, bins=args.bins,
+        start_from_truth=args.start_from_truth, out_dir=args.out, bins=args.bins, predict_ms=args.predict_ms,
     )
     for w in summary.get("warnings", []):
         print(f"hiball simulate: warning: {w}", file=sys.stderr)

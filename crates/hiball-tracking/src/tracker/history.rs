@@ -23,9 +23,10 @@ pub const POSE_HISTORY_S: f64 = 1.0;
 /// centimetres for a walking head.
 pub const MAX_PREDICTION_S: f64 = 0.1;
 
-/// Estimates kept per ball: [`POSE_HISTORY_S`] at up to 4 kHz (one ball alone is estimated at
-/// ≈ 2.4 kHz by the default sensor timing). 4096 × 168 bytes ≈ 690 kB per ball.
-pub const POSE_HISTORY_LEN: usize = 4096;
+/// Estimates kept per ball: [`POSE_HISTORY_S`] at up to 8 kHz (one ball alone is estimated
+/// ≈ 4,000 times a second with the default sensor timing; several share the cycles).
+/// 8192 × 168 bytes ≈ 1.4 MB per ball, allocated once.
+pub const POSE_HISTORY_LEN: usize = 8192;
 
 /// Which part of the timeline a [`PoseAt`] came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
