@@ -207,6 +207,20 @@ struct Outputs<'a> {
     keep_estimates: bool,
     /// What a recording belongs to: the simulated lab's seed and each ball's unit.
     identity: RecordIdentity,
+    /// Also publish each ball's pose predicted this far ahead on VRPN, seconds.
+    predict_s: Option<f64>,
+}
+
+/// `predict_ms` in seconds, checked as the VRPN sink checks it (the error names it).
+fn predict_seconds(predict_ms: Option<f64>, server: Option<&VrpnServer>) -> PyResult<Option<f64>> {
+    match (predict_ms, server) {
+        (Some(ms), Some(s)) => {
+            py_result(VrpnSink::with_prediction(s, ms * 1e-3))?;
+            Ok(Some(ms * 1e-3))
+        }
+        (Some(_), None) => Err(to_py(hiball::Error::invalid("predict_ms", "predicted poses are published on VRPN: give a server"))),
+        (None, _) => Ok(None),
+    }
 }
 
 /// The simulated lab's seed (`None`: real hardware) and each ball's unit, for a recording.
@@ -254,10 +268,15 @@ fn drive<'py>(
     let stop = AtomicBool::new(false);
     let keep = out.keep_estimates;
     let vrpn = out.vrpn;
+    let predict_s = out.predict_s;
     let foxglove = out.foxglove;
     let result = std::thread::scope(|scope| {
         let handle = scope.spawn(|| {
-            let mut vrpn_sink = vrpn.map(VrpnSink::new);
+            let mut vrpn_sink = vrpn.map(|v| match predict_s.map(|s| VrpnSink::with_prediction(v, s)) {
+                Some(Ok(sink)) => sink,
+                // (checked before the run: predict_seconds)
+                _ => VrpnSink::new(v),
+            });
             let mut foxglove_sink = foxglove.map(hiball::server::FoxgloveSink::new);
             let mut kept = KeepSink::default();
             let mut sinks: Vec<&mut dyn EstimateSink> = Vec::new();
@@ -359,12 +378,14 @@ pub(crate) fn estimate_arrays<'py>(py: Python<'py>, kept: &[EstimateRecord]) -> 
 /// options' `duration_s`, publishing every locked estimate on `server` (VRPN sensor = ball
 /// index) and, with `web`, feeding the live viewer (`ball_names`: one per ball; pose messages at
 /// `display_rate_hz` per ball), recording every measurement and estimate to the MCAP file
-/// `record` when given. Ctrl-C (SIGINT), and any signal whose Python handler raises, stops it
-/// cleanly after the current step. Returns a summary dict: `steps`, `published`, `unlocked`,
-/// `sim_duration_s`, `max_lag_s`, `stopped`, `first_locked_s`, ... (and `record`: counts and
-/// bytes, when recording).
+/// `record` when given. With `predict_ms` (> 0, at most 100) each locked estimate is followed
+/// on VRPN by the ball's pose predicted that far ahead (`Tracker.pose_at`), on sensor ball +
+/// `predicted_sensor_offset()` (4), stamped with the time it is predicted for. Ctrl-C (SIGINT),
+/// and any signal whose Python handler raises, stops it cleanly after the current step. Returns
+/// a summary dict: `steps`, `published`, `unlocked`, `sim_duration_s`, `max_lag_s`, `stopped`,
+/// `first_locked_s`, ... (and `record`: counts and bytes, when recording).
 #[pyfunction]
-#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=None, record=None, site=None, foxglove=None))]
+#[pyo3(signature = (lab, server, tracker_config_json=None, run_options_json=None, web=None, ball_names=None, display_rate_hz=None, record=None, site=None, foxglove=None, predict_ms=None))]
 #[allow(clippy::too_many_arguments)]
 fn serve_simulation<'py>(
     py: Python<'py>,
@@ -378,8 +399,10 @@ fn serve_simulation<'py>(
     record: Option<&str>,
     site: Option<std::path::PathBuf>,
     foxglove: Option<&PyFoxgloveServer>,
+    predict_ms: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
+    let predict_s = predict_seconds(predict_ms, Some(server.server()?))?;
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
         return Err(to_py(hiball::Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s))));
     }
@@ -396,7 +419,7 @@ fn serve_simulation<'py>(
         }
         None => None,
     };
-    let out = Outputs { foxglove: foxglove.map(|f| f.server()).transpose()?, vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates: false, identity: lab_identity(&lab.inner) };
+    let out = Outputs { foxglove: foxglove.map(|f| f.server()).transpose()?, vrpn: Some(server.server()?), web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates: false, identity: lab_identity(&lab.inner), predict_s };
     let lab = &mut lab.inner;
     let mut tracker = py_result(sim::start_for_run(lab, config, &opts, None))?;
     let session = sim::session_options(lab, &opts, true);
@@ -529,12 +552,12 @@ fn parse_device(spec: &str) -> hiball::Result<(&'static str, &str)> {
 /// directory, which also gives the ceiling, the tracker's options and the LED database store)
 /// or `camera_file`'s (one or the other is needed), and starts from nothing (acquisition, §5.5); a replay rebuilds the tracker from
 /// the recording's metadata (its tuning unless `tracker_config_json` is given) and starts as
-/// it did. There is no truth: no error is scored. Outputs as for `serve_simulation`;
+/// it did. There is no truth: no error is scored. Outputs (and `predict_ms`) as for `serve_simulation`;
 /// `real_time=False` runs as fast as the device answers; `keep_estimates` returns every
 /// estimate's arrays under `estimates`. The summary also holds `balls`, `device`, and `link`
 /// (TCP counters) or `replay` (measurements served, requests that differed).
 #[pyfunction]
-#[pyo3(signature = (device, tracker_config_json=None, run_options_json=None, server=None, web=None, ball_names=None, display_rate_hz=None, record=None, camera_file=None, real_time=true, keep_estimates=false, connect_timeout_s=None, site=None, foxglove=None))]
+#[pyo3(signature = (device, tracker_config_json=None, run_options_json=None, server=None, web=None, ball_names=None, display_rate_hz=None, record=None, camera_file=None, real_time=true, keep_estimates=false, connect_timeout_s=None, site=None, foxglove=None, predict_ms=None))]
 #[allow(clippy::too_many_arguments)]
 fn run_device<'py>(
     py: Python<'py>,
@@ -552,8 +575,10 @@ fn run_device<'py>(
     connect_timeout_s: Option<f64>,
     site: Option<std::path::PathBuf>,
     foxglove: Option<&PyFoxgloveServer>,
+    predict_ms: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
+    let predict_s = predict_seconds(predict_ms, server.map(|s| s.server()).transpose()?)?;
     if opts.duration_s.is_nan() || opts.duration_s <= 0.0 {
         return Err(to_py(hiball::Error::invalid("duration_s", format!("must be > 0, got {}", opts.duration_s))));
     }
@@ -566,7 +591,7 @@ fn run_device<'py>(
         Some(s) => Some((hiball::server::LedStoreSink::new(py_result(s.led_store())?), hiball::server::SiteCamerasSink::new(s.balls.iter().map(|b| b.camera_model.clone()).collect()))),
         None => None,
     };
-    let out = Outputs { foxglove: foxglove.map(|f| f.server()).transpose()?, vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates, identity };
+    let out = Outputs { foxglove: foxglove.map(|f| f.server()).transpose()?, vrpn: server.map(|s| s.server()).transpose()?, web: web.map(|w| w.server()).transpose()?, names: ball_names.unwrap_or_default(), display_rate_hz: display_rate_hz.unwrap_or(FeedConfig::default().display_rate_hz), record, keep_estimates, identity, predict_s };
     let notes = serde_json::json!({ "device": device, "run_options": opts });
     let ceiling = tracker.ceiling().clone();
     let info = (&ceiling, tracker.num_balls(), tracker.config().led_sigma_m);
@@ -594,6 +619,12 @@ fn run_device<'py>(
     Ok(dict)
 }
 
+/// The VRPN sensor of ball `b`'s predicted pose (`hiball serve --predict-ms`) is `b` + this.
+#[pyfunction]
+fn predicted_sensor_offset() -> u16 {
+    hiball::server::PREDICTED_SENSOR_OFFSET
+}
+
 /// The server's default options as JSON (``host``, ``vrpn_port``, ``vrpn_device``,
 /// ``http_port``, ``viewer``, ``display_rate_hz``): the values a site's ``[server]`` section and
 /// every command line option of ``hiball serve`` start from.
@@ -604,6 +635,7 @@ fn server_options_default_json() -> String {
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(server_options_default_json, m)?)?;
+    m.add_function(wrap_pyfunction!(predicted_sensor_offset, m)?)?;
     m.add_class::<PyVrpnServer>()?;
     m.add_class::<PyWebServer>()?;
     m.add_class::<PyFoxgloveServer>()?;

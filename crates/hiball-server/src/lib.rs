@@ -35,6 +35,6 @@ pub mod wire;
 pub use feed::{FeedConfig, ViewerFeed};
 pub use foxglove::{FoxgloveServer, FoxgloveSink};
 pub use led_store::{LedStoreReport, LedStoreSink, SiteCamerasSink};
-pub use serve::{serve, serve_recorded, tracker_report, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink};
+pub use serve::{predicted_report, serve, serve_recorded, tracker_report, EstimateSink, RecorderSink, ServeSummary, SessionOptions, Step, VrpnSink, PREDICTED_SENSOR_OFFSET};
 pub use vrpn::{ClientMode, ClientStats, ServerStats, TrackerReport, VrpnConfig, VrpnServer, DEFAULT_PORT};
 pub use web::{WebConfig, WebServer, WebStats, DEFAULT_HTTP_PORT, WS_PATH};

@@ -21,18 +21,38 @@ use hiball_models::Result;
 /// What a real-time run did (the session's summary).
 pub type ServeSummary = SessionSummary;
 
+/// The VRPN sensor of ball `b`'s predicted pose is `b +` this ([`VrpnSink::with_prediction`]):
+/// sensors 0–3 are the balls' current poses, 4–7 their poses predicted ahead (an interface
+/// board serves at most four balls, §4.3), whatever the number of balls.
+pub const PREDICTED_SENSOR_OFFSET: u16 = 4;
+
 /// Publishes every locked estimate on a [`VrpnServer`]: sensor = ball index, time = the
 /// measurement's time as Unix time, velocity and angular velocity from the filter (angular
 /// velocity turned from the ball frame into the world frame). VRPN has no "lost" flag, so an
 /// unlocked estimate is simply not published: a pose not in lock is never reported as tracked.
+/// With a look-ahead ([`VrpnSink::with_prediction`]) each is followed by the pose predicted that
+/// far ahead ([`Tracker::pose_at`]) on sensor ball + [`PREDICTED_SENSOR_OFFSET`], stamped with
+/// the time it is predicted for.
 pub struct VrpnSink<'a> {
     server: &'a VrpnServer,
+    predict_s: Option<f64>,
 }
 
 impl<'a> VrpnSink<'a> {
     /// A sink publishing on `server`.
     pub fn new(server: &'a VrpnServer) -> Self {
-        VrpnSink { server }
+        VrpnSink { server, predict_s: None }
+    }
+
+    /// A sink that also publishes each ball's pose predicted `predict_s` ahead (finite, > 0 and
+    /// at most [`hiball_tracking::tracker::MAX_PREDICTION_S`]; the error names it) as a second
+    /// sensor (see [`PREDICTED_SENSOR_OFFSET`]).
+    pub fn with_prediction(server: &'a VrpnServer, predict_s: f64) -> Result<Self> {
+        let max = hiball_tracking::tracker::MAX_PREDICTION_S;
+        if !(predict_s.is_finite() && predict_s > 0.0 && predict_s <= max) {
+            return Err(hiball_models::Error::invalid("predict_ms", format!("must be finite, > 0 and at most {} ms, got {}", max * 1e3, predict_s * 1e3)));
+        }
+        Ok(VrpnSink { server, predict_s: Some(predict_s) })
     }
 }
 
@@ -46,10 +66,39 @@ impl EstimateSink for VrpnSink<'_> {
         // Stamped with the measurement's arrival, so that the server can measure latency when
         // asked to (`VrpnConfig::measure_latency`; free otherwise).
         match step.measurement {
-            Some((_, arrived, _)) => self.server.publish_stamped(&report, arrived),
-            None => self.server.publish(&report),
+            Some((_, arrived, _)) => self.server.publish_stamped(&report, arrived)?,
+            None => self.server.publish(&report)?,
         }
+        if let Some(dt) = self.predict_s {
+            if let Some(report) = predicted_report(e, step.tracker, step.t_unix_s, dt)? {
+                self.server.publish(&report)?;
+            }
+        }
+        Ok(())
     }
+}
+
+/// The VRPN report of ball `e.ball`'s pose predicted `dt_s` after estimate `e`
+/// ([`Tracker::pose_at`]), on sensor ball + [`PREDICTED_SENSOR_OFFSET`], stamped with the time it
+/// is predicted for (`t_unix_s + dt_s`); velocity and angular velocity (world frame) predicted
+/// with it. `None` when the ball has no filter.
+pub fn predicted_report(e: &Estimate, tracker: &Tracker, t_unix_s: f64, dt_s: f64) -> Result<Option<TrackerReport>> {
+    if tracker.filter(e.ball as usize).is_none() {
+        return Ok(None);
+    }
+    let p = tracker.pose_at(e.ball as usize, e.t_s + dt_s)?;
+    let q = p.world_from_ball.rotation;
+    let w_world = q * p.angular_velocity_rad_per_s;
+    let v = p.velocity_m_per_s;
+    let x = p.world_from_ball.translation.vector;
+    Ok(Some(TrackerReport {
+        sensor: e.ball as u16 + PREDICTED_SENSOR_OFFSET,
+        t_unix_s: t_unix_s + dt_s,
+        position_m: [x.x, x.y, x.z],
+        quat_xyzw: [q.i, q.j, q.k, q.w],
+        velocity_m_per_s: [v.x, v.y, v.z],
+        angular_velocity_rad_per_s: [w_world.x, w_world.y, w_world.z],
+    }))
 }
 
 /// The VRPN report of estimate `e` made by `tracker`, stamped `t_unix_s`: sensor = ball index,

@@ -20,6 +20,12 @@ and its motion (a built-in path or a TUM file); ``--balls N`` repeats one path f
 with its own seed). VRPN sensor numbers follow the order given. Over TCP the board says how many
 HiBalls it has.
 
+``--predict-ms N`` (> 0, at most 100) also publishes each ball's pose predicted N ms ahead (the
+tracker's ``pose_at``: the filter's own prediction, as a display asks for the moment its photons
+leave the screen) after each of its locked estimates, as a second sensor: sensor ``b`` is ball
+``b``'s current pose, sensor ``b + 4`` the same ball predicted (``4`` whatever the number of
+balls; a report's time is the time its pose is for, so the predicted one leads by N ms).
+
 Ctrl-C, SIGTERM and SIGHUP stop it cleanly: the summary is printed, any recording is closed,
 and the exit status is 0.
 """
@@ -37,7 +43,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from .. import lab as lab_mod
-from .._hiball import FoxgloveServer, VrpnServer, WebServer, run_device, serve_simulation, server_options_default_json
+from .._hiball import FoxgloveServer, VrpnServer, WebServer, predicted_sensor_offset, run_device, serve_simulation, server_options_default_json
 from ._checks import input_file, load_layout, new_output_file, number, output_file, refuse_with_site
 from .simulate import positive_float, seed_int
 
@@ -189,6 +195,11 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--foxglove-port", type=port_int, default=None, metavar="PORT", help="also publish live to the Foxglove app (Foxglove WebSocket protocol) on this port: each ball's pose (/tf, /hiball/ballN/pose), its σ and lock (/hiball/ballN/status), the LEDs coloured by confidence (/hiball/led_scene); off unless given; 0 picks a free one, printed at start-up")
     p.add_argument("--display-rate", type=positive_float, default=d["display_rate_hz"], metavar="HZ", help=f"viewer pose messages per ball per second (default: {d['display_rate_hz']:g})")
     p.add_argument("--start-from-truth", action="store_true", help="with the simulated lab: start each tracker from the simulator's true pose (plus a small error) instead of acquiring it from nothing (§5.5), the privileged start for studies (a recording of it can be replayed with another tuning)")
+    p.add_argument(
+        "--predict-ms", type=predict_ms_value, default=None, metavar="MS",
+        help=f"also publish each ball's pose predicted MS ahead (> 0, at most 100; the tracker's own prediction) as a second VRPN sensor: "
+        f"sensor B is ball B's current pose, sensor B+{predicted_sensor_offset()} the same ball MS ms ahead (report time = the time the pose is for)",
+    )
     p.add_argument("--vrpn-device", default=d["vrpn_device"], metavar="NAME", help=f"VRPN device name (default: {d['vrpn_device']})")
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--record", type=new_output_file, default=None, metavar="FILE.mcap", help="record every measurement and estimate, LED snapshots and the run metadata, with Foxglove channels for viewing (MCAP, zstd) into a new file (never over an existing one); hiball replay FILE re-runs the filter on it")
@@ -270,12 +281,35 @@ def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer |
         real_time=True,
         **({"site": args.site_info["dir"]} if args.site_info is not None else {}),
         **({"foxglove": args.foxglove_server} if args.foxglove_server is not None else {}),
+        **({"predict_ms": float(args.predict_ms)} if args.predict_ms is not None else {}),
     ))
     site_balls = args.site_info["balls"] if args.site_info is not None else None
     summary["balls"] = [
         {"sensor": i, "name": site_balls[i]["name"] if site_balls else f"ball{i}", "path": None} for i in range(int(summary["balls"]))
     ]
+    add_predicted_sensors(summary, args.predict_ms)
     return summary
+
+
+def predict_ms_value(text: str) -> float:
+    """An argparse ``type`` for ``--predict-ms``: one look-ahead in ms (see
+    :func:`hiball.commands.simulate.predict_ms_list`)."""
+    from .simulate import predict_ms_list
+
+    values = predict_ms_list(text)
+    if len(values) != 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give one look-ahead")
+    return values[0]
+
+
+def add_predicted_sensors(summary: dict[str, Any], predict_ms: float | None) -> None:
+    """With ``--predict-ms``: each ball's ``predicted_sensor`` and the look-ahead in the summary."""
+    if predict_ms is None:
+        return
+    off = predicted_sensor_offset()
+    for b in summary["balls"]:
+        b["predicted_sensor"] = int(b["sensor"]) + off
+    summary["predict_ms"] = float(predict_ms)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -380,6 +414,9 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
         print(f"warning: {line}", file=sys.stderr, flush=True)
     duration = min(float(args.duration), float(the_lab.duration_s))
     sensors = ", ".join(f"sensor {i} = {n} ({p})" for i, (n, p) in enumerate(balls))
+    if args.predict_ms is not None:
+        off = predicted_sensor_offset()
+        sensors += "; predicted " + f"{args.predict_ms:g} ms ahead: " + ", ".join(f"sensor {i + off} = {n}" for i, (n, _) in enumerate(balls))
     viewer = f"; viewer {web.url}" if web is not None else ""
     print(
         f"hiball serve: VRPN {args.vrpn_device}@{args.host}:{server.port} ({sensors}){viewer} for {duration:g} s (Ctrl-C stops)",
@@ -397,6 +434,8 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
         display_rate_hz=float(args.display_rate),
         **({"site": site["dir"]} if site is not None else {}),
         **({"foxglove": args.foxglove_server} if args.foxglove_server is not None else {}),
+        **({"predict_ms": float(args.predict_ms)} if args.predict_ms is not None else {}),
     ))
     summary["balls"] = [{"sensor": i, "name": n, "path": p} for i, (n, p) in enumerate(balls)]
+    add_predicted_sensors(summary, args.predict_ms)
     return summary
