@@ -281,7 +281,7 @@ def _serve_device(args: argparse.Namespace, server: VrpnServer, web: WebServer |
         real_time=True,
         **({"site": args.site_info["dir"]} if args.site_info is not None else {}),
         **({"foxglove": args.foxglove_server} if args.foxglove_server is not None else {}),
-        **({"predict_ms": float(args.predict_ms)} if args.predict_ms is not None else {}),
+        predict_ms=None if args.predict_ms is None else float(args.predict_ms),
     ))
     site_balls = args.site_info["balls"] if args.site_info is not None else None
     summary["balls"] = [
@@ -434,7 +434,7 @@ def _serve_sim(args: argparse.Namespace, balls: list[tuple[str, str]], server: V
         display_rate_hz=float(args.display_rate),
         **({"site": site["dir"]} if site is not None else {}),
         **({"foxglove": args.foxglove_server} if args.foxglove_server is not None else {}),
-        **({"predict_ms": float(args.predict_ms)} if args.predict_ms is not None else {}),
+        predict_ms=None if args.predict_ms is None else float(args.predict_ms),
     ))
     summary["balls"] = [{"sensor": i, "name": n, "path": p} for i, (n, p) in enumerate(balls)]
     add_predicted_sensors(summary, args.predict_ms)
