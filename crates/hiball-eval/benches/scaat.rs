@@ -10,6 +10,11 @@
 //!   the timed loop; the paths last 1,800 s so the loop never runs out of them (a 2 µs cycle uses about 600 s of lab
 //!   time per benchmark).
 //!
+//! - `scaat/pose_at_{past_0.5s,ahead_50ms}`: one [`Tracker::pose_at`] on a tracker settled on
+//!   the walk (half a second back: the search of the kept estimates and the interpolation;
+//!   50 ms ahead: every model of the multiple-model filter predicted and combined, the
+//!   covariance included). On demand, outside the measurement loop; compare with the cycle.
+//!
 //! Compare the median with the paper's 2,000 estimates per second (0.5 ms per estimate, §6.1) and
 //! with the ~100 µs per update of the SCAAT paper (Welch & Bishop 1997): the ratios are
 //! `500 µs / median` and `100 µs / median` (criterion writes the median to
@@ -51,5 +56,18 @@ fn bench_cycle(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_update, bench_cycle);
+fn bench_pose_at(c: &mut Criterion) {
+    let mut group = c.benchmark_group("scaat");
+    group.throughput(Throughput::Elements(1));
+    let (lab, tracker) = closed_loop("walk", 60.0, 8000);
+    let t = tracker.filter(0).expect("ball 0").time_s();
+    assert!(tracker.is_locked(0), "the walk is in lock after settling");
+    for (name, dt) in [("pose_at_past_0.5s", -0.5), ("pose_at_ahead_50ms", 0.05)] {
+        group.bench_function(name, |b| b.iter(|| tracker.pose_at(0, std::hint::black_box(t + dt)).expect("in range")));
+    }
+    drop(lab);
+    group.finish();
+}
+
+criterion_group!(benches, bench_update, bench_cycle, bench_pose_at);
 criterion_main!(benches);
