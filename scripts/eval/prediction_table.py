@@ -47,7 +47,10 @@ from hiball.commands.simulate import is_stationary, score_options
 
 LOOKAHEADS_MS = (20.0, 50.0, 100.0)
 BUILT_IN = ("slow", "walk", "vigorous")
-MOTION = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "shared", "motion")
+#: The recorded paths: ``shared/motion`` beside the repository (as CI lays it out), else
+#: ``/work/shared/motion``.
+_BESIDE = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "shared", "motion"))
+MOTION = _BESIDE if os.path.isdir(_BESIDE) else "/work/shared/motion"
 #: Recorded paths and the up axis of each file (shared/motion/README.md).
 RECORDED = (("bvh_cmu_01_01_head.tum", "+y"), ("tum_fr1_xyz.tum", None), ("tum_fr2_desk.tum", None), ("tumvi_room1.tum", None), ("tumvi_room2.tum", None))
 KF_RATE_HZ = 60.0
@@ -207,7 +210,7 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds of each built-in path (recorded paths: their whole length, at most 150 s)")
     ap.add_argument("--seed", type=int, default=1, help="seed of the runs reported")
     ap.add_argument("--tune-seed", type=int, default=101, help="seed of the runs the Kalman predictor's q is chosen on")
-    ap.add_argument("--motion", default=os.path.normpath(MOTION), help="folder of the recorded paths")
+    ap.add_argument("--motion", default=MOTION, help="folder of the recorded paths ('none': the built-in paths alone)")
     ap.add_argument("--json", default=None, metavar="OUT", help="also write every figure as JSON")
     args = ap.parse_args()
     if args.tune_seed == args.seed:
@@ -218,7 +221,11 @@ def main() -> int:
     print(f"      (sums of 50 ms RMS over the grid {KF_Q_GRID}: position {[round(v, 2) for v in tuning['position_rms_mm_sum'].values()]} mm, "
           f"orientation {[round(v, 3) for v in tuning['orientation_rms_deg_sum'].values()]} deg)")
     paths: list[tuple[str, str | None, float]] = [(p, None, args.duration) for p in BUILT_IN]
-    paths += [(os.path.join(args.motion, f), up, 150.0) for f, up in RECORDED if os.path.exists(os.path.join(args.motion, f))]
+    if args.motion != "none":
+        missing = [f for f, _ in RECORDED if not os.path.exists(os.path.join(args.motion, f))]
+        if missing:
+            ap.error(f"--motion {args.motion}: no {', '.join(missing)} (give the folder of the recorded paths, or 'none' for the built-in paths alone)")
+        paths += [(os.path.join(args.motion, f), up, 150.0) for f, up in RECORDED]
     everything: dict[str, Any] = {"seed": args.seed, "tune_seed": args.tune_seed, "kf_q_position": q_pos, "kf_q_quaternion": q_quat, "paths": {}}
     cols = ("position_mean_mm", "position_rms_mm", "position_p99_mm", "orientation_mean_deg", "orientation_rms_deg", "orientation_p99_deg")
     for path, up, dur in paths:
