@@ -42,6 +42,18 @@ def test_pose_at_from_python():
         tr.pose_at(t, ball=3)
 
 
+def test_pose_at_on_the_notebook_tracker():
+    the_lab, _ = lab.build_lab("slow", duration_s=1.0, seed=5)
+    tr = lab.Tracker(the_lab, start_from_truth=True)
+    est = [tr.step() for _ in range(400)]
+    t = float(est[-1]["t_s"])
+    assert tr.pose_at(t)["position_m"] == list(est[-1]["position_m"])
+    assert tr.pose_at(t + 0.02)["time"] == "predicted"
+    assert tr.pose_at(float(est[-200]["t_s"]))["time"] == "past"
+    with pytest.raises(ValueError, match="t_s"):
+        tr.pose_at(t + 1.0)
+
+
 def test_simulate_predict_ms_json(capsys):
     rc = cli.main(["simulate", "--path", "walk", "--duration", "2", "--seed", "3", "--start-from-truth", "--predict-ms", "20,50", "--json"])
     assert rc == 0

@@ -25,7 +25,7 @@ import numpy as np
 
 from . import motion
 from .fileio import read_text
-from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, StreamedRun, TrackerStats, U32Array
+from .types import AcquireResult, F64Array, PoseAt, ScenarioRun, SimulationRun, StepEstimate, StreamedRun, TrackerStats, U32Array
 from ._hiball import (
     CameraModel,
     Ceiling,
@@ -577,6 +577,17 @@ class Tracker:
     def pose(self, ball: int = 0) -> tuple[list[float], list[float]]:
         """Current ``(position, quat_xyzw)`` estimate."""
         return self._inner.pose(ball)
+
+    def pose_at(self, t_s: float, ball: int = 0) -> PoseAt:
+        """The pose of ``ball`` and its covariance at device time ``t_s`` (OpenXR's
+        ``xrLocateSpace`` at a predicted display time): in the past (down to one second before
+        the last estimate) interpolated between the kept estimates, at the last estimate's time
+        that estimate, up to 100 ms after it predicted by the filter's own process model (mean
+        and covariance, the filter unchanged). A dict: ``position_m``, ``quat_xyzw``, the
+        velocities, ``covariance`` (6×6: position in m, then orientation as a ball-frame rotation
+        vector in rad; in the past its diagonal), ``time`` (``past``, ``now`` or ``predicted``)
+        and the lock ``state``. A ``t_s`` out of range is a :class:`ValueError` naming it."""
+        return self._inner.pose_at(float(t_s), int(ball))
 
     def led_estimates(self) -> tuple[F64Array, U32Array]:
         """Estimated LED positions (N, 3) and update counts (N,)."""
