@@ -43,7 +43,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from .. import lab as lab_mod
-from .._hiball import FoxgloveServer, VrpnServer, WebServer, predicted_sensor_offset, run_device, serve_simulation, server_options_default_json
+from .._hiball import FoxgloveServer, VrpnServer, WebServer, pose_at_limits, predicted_sensor_offset, run_device, serve_simulation, server_options_default_json
 from ._checks import input_file, load_layout, new_output_file, number, output_file, refuse_with_site
 from .simulate import positive_float, seed_int
 
@@ -197,7 +197,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--start-from-truth", action="store_true", help="with the simulated lab: start each tracker from the simulator's true pose (plus a small error) instead of acquiring it from nothing (§5.5), the privileged start for studies (a recording of it can be replayed with another tuning)")
     p.add_argument(
         "--predict-ms", type=predict_ms_value, default=None, metavar="MS",
-        help=f"also publish each ball's pose predicted MS ahead (> 0, at most 100; the tracker's own prediction) as a second VRPN sensor: "
+        help=f"also publish each ball's pose predicted MS ahead (> 0, at most {pose_at_limits()[0] * 1e3:g}; the tracker's own prediction) as a second VRPN sensor: "
         f"sensor B is ball B's current pose, sensor B+{predicted_sensor_offset()} the same ball MS ms ahead (report time = the time the pose is for)",
     )
     p.add_argument("--vrpn-device", default=d["vrpn_device"], metavar="NAME", help=f"VRPN device name (default: {d['vrpn_device']})")

@@ -50,7 +50,7 @@ import numpy as np
 from .. import lab as lab_mod
 from .. import metrics, motion
 from ..fileio import MANIFEST, begin_output_set, check_output_set, finish_output_set, write_text_atomic
-from .._hiball import Lab, layout_digest, seal_text
+from .._hiball import Lab, layout_digest, pose_at_limits, seal_text
 from ..types import LookaheadScore, SimulationRun, StreamedRun
 from ._checks import input_file, interruptible, load_layout, number, output_folder, refuse_with_site
 
@@ -74,7 +74,6 @@ LOCK_FIELDS = ("acquisitions", "time_to_lock_s", "time_unlocked_s", "max_error_w
 def predict_ms_list(text: str) -> list[float]:
     """An argparse ``type`` for ``--predict-ms``: comma-separated look-aheads in ms, each finite,
     > 0 and at most the tracker's prediction limit (100 ms), none twice."""
-    from .._hiball import pose_at_limits
 
     max_ms = pose_at_limits()[0] * 1e3
     out: list[float] = []
@@ -139,7 +138,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--bins", type=nonnegative_int, default=0, metavar="N", help="also report the figures over N equal time bins of the run (error_by_bin; e.g. 24 for a day's hours; default: 0, none)")
     p.add_argument(
         "--predict-ms", type=predict_ms_list, default=None, metavar="MS[,MS...]",
-        help="also score the pose predicted this far ahead after every estimate in lock (e.g. 20,50,100; each > 0 and at most 100 ms): "
+        help=f"also score the pose predicted this far ahead after every estimate in lock (e.g. 20,50,100; each > 0 and at most {pose_at_limits()[0] * 1e3:g} ms): "
         "the tracker's prediction, the constant-velocity extrapolation (baseline) and no prediction (hold), against the truth then (prediction in the JSON)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
