@@ -74,7 +74,6 @@ LOCK_FIELDS = ("acquisitions", "time_to_lock_s", "time_unlocked_s", "max_error_w
 def predict_ms_list(text: str) -> list[float]:
     """An argparse ``type`` for ``--predict-ms``: comma-separated look-aheads in ms, each finite,
     > 0 and at most the tracker's prediction limit (100 ms), none twice."""
-
     max_ms = pose_at_limits()[0] * 1e3
     out: list[float] = []
     for part in text.split(","):
