@@ -26,7 +26,7 @@ from typing import NoReturn
 from . import __version__
 
 #: Sub-command modules, in the order ``hiball --help`` lists them.
-COMMANDS = ["lab", "simulate", "demo", "serve", "replay", "cib_device", "calibrate", "tune", "analyze", "coupon", "report", "site"]
+COMMANDS = ["lab", "simulate", "demo", "serve", "replay", "survey", "smooth", "cib_device", "calibrate", "tune", "analyze", "coupon", "report", "site"]
 
 #: Exit statuses of the contract.
 EXIT_ERROR = 2

@@ -423,6 +423,8 @@ def simulate_streamed(
     tum_dir: str | os.PathLike[str] | None = None,
     tum_ball: int | None = None,
     tum_header: str = "",
+    record: str | os.PathLike[str] | None = None,
+    record_notes: dict[str, Any] | None = None,
     **options: Any,
 ) -> StreamedRun:
     """:func:`simulate` scored as it runs, in Rust, in memory that does not grow with
@@ -436,7 +438,11 @@ def simulate_streamed(
     :func:`simulate` returns them). With ``tum_dir`` (an existing folder) ``estimate.tum`` and
     ``truth.tum`` of ball ``tum_ball`` (default: the scored ball) are written there as the run goes, each starting with
     ``tum_header`` (``#`` comment lines), and appear under those names only when the run has
-    succeeded (``tum_files`` gives their paths). Also ``stats``, ``run_metrics``, the final LED
+    succeeded (``tum_files`` gives their paths). With ``record`` (a file that must not exist
+    yet) the run is recorded as ``hiball serve --record`` records it (MCAP: metadata, every
+    measurement and estimate, LED snapshots; ``record_notes`` go into its metadata's notes), at
+    simulation speed; the file appears under its name only when the run has succeeded, and
+    ``record`` in the result says what it holds. Also ``stats``, ``run_metrics``, the final LED
     database and ``wall_seconds``, as :func:`simulate`."""
     if the_lab.now_s > 0.0:
         raise ValueError(
@@ -454,6 +460,8 @@ def simulate_streamed(
             the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source,
             score_options_json=json.dumps(dict(score or {})), keep_log=bool(keep_log),
             tum_dir=os.fspath(tum_dir) if tum_dir is not None else None, tum_ball=None if tum_ball is None else int(tum_ball), tum_header=tum_header,
+            record=os.fspath(record) if record is not None else None,
+            record_notes_json=json.dumps(record_notes) if record_notes is not None else None,
         )
     )
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))

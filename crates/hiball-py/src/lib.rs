@@ -5,6 +5,7 @@
 use pyo3::prelude::*;
 
 mod ball;
+mod batch;
 mod ceiling;
 mod cib;
 mod errors;
@@ -21,6 +22,7 @@ fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     ball::register(m)?;
+    batch::register(m)?;
     ceiling::register(m)?;
     sensor::register(m)?;
     motion::register(m)?;

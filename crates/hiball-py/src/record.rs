@@ -78,6 +78,86 @@ fn replay_recording<'py>(py: Python<'py>, path: &str, tracker_config_json: Optio
     Ok(d)
 }
 
+/// A recording being written under a temporary name beside its destination (`.NAME.tmp-*`), moved
+/// to the destination only when the run and the recording have succeeded
+/// ([`PendingRecording::commit`]); a failed run removes it ([`PendingRecording::abandon`]), so a
+/// file under the asked name is always a whole recording. The destination must not exist (a
+/// recording is never written over another), checked at creation and again at the move, which
+/// cannot replace a file that appeared meanwhile (a hard link, then the temporary removed).
+pub(crate) struct PendingRecording {
+    recorder: record::Recorder,
+    tmp: std::path::PathBuf,
+    path: std::path::PathBuf,
+}
+
+impl PendingRecording {
+    /// Start a recording for `path` with the lab's identity (seed and units).
+    pub(crate) fn create(path: &std::path::Path, identity: crate::server::RecordIdentity) -> hiball::Result<Self> {
+        if path.exists() || path.symlink_metadata().is_ok() {
+            return Err(hiball::Error::invalid(path.display().to_string(), "exists: a recording is never written over another; choose another name or remove it"));
+        }
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => std::path::PathBuf::from("."),
+        };
+        if !dir.is_dir() {
+            return Err(hiball::Error::invalid(path.display().to_string(), format!("its folder {} does not exist", dir.display())));
+        }
+        let name = path.file_name().ok_or_else(|| hiball::Error::invalid(path.display().to_string(), "has no file name"))?.to_string_lossy().into_owned();
+        let mut attempt = 0;
+        loop {
+            let tmp = dir.join(format!(".{name}.tmp-{:016x}", rand_suffix(attempt)));
+            match record::Recorder::create(&tmp, record::RecorderOptions::default()) {
+                Ok(mut recorder) => {
+                    recorder.set_identity(identity.0, identity.1.clone());
+                    return Ok(PendingRecording { recorder, tmp, path: path.to_path_buf() });
+                }
+                Err(_) if attempt < 8 && tmp.exists() => attempt += 1,
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    /// The recorder, for the run's sink.
+    pub(crate) fn recorder(&mut self) -> &mut record::Recorder {
+        &mut self.recorder
+    }
+
+    /// Finish the recording (summary and footer), sync it and move it to its name.
+    pub(crate) fn commit(self) -> hiball::Result<record::RecordSummary> {
+        let PendingRecording { mut recorder, tmp, path } = self;
+        let result = (|| {
+            let summary = recorder.finish(None)?;
+            let file = recorder.into_inner().into_inner().map_err(|e| hiball::Error::io(&tmp, e.into_error()))?;
+            file.sync_all().map_err(|e| hiball::Error::io(&tmp, e))?;
+            drop(file);
+            match std::fs::hard_link(&tmp, &path) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    return Err(hiball::Error::invalid(path.display().to_string(), "appeared while the run was recording: a recording is never written over another"));
+                }
+                // A file system without hard links: a rename (the name was checked free above).
+                Err(_) => std::fs::rename(&tmp, &path).map_err(|e| hiball::Error::io(&path, e))?,
+            }
+            Ok(summary)
+        })();
+        let _ = std::fs::remove_file(&tmp);
+        result
+    }
+
+    /// Remove the unfinished recording.
+    pub(crate) fn abandon(self) {
+        let tmp = self.tmp.clone();
+        drop(self.recorder);
+        let _ = std::fs::remove_file(tmp);
+    }
+}
+
+fn rand_suffix(attempt: u32) -> u64 {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos() as u64).unwrap_or(0);
+    (std::process::id() as u64) << 32 ^ nanos ^ ((attempt as u64) << 56)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_recording, m)?)?;
     m.add_function(wrap_pyfunction!(replay_recording, m)?)?;

@@ -526,7 +526,7 @@ fn simulate<'py>(
         None => None,
     };
     let stream = sim::StreamOptions { keep_log: true, ..sim::StreamOptions::default() };
-    run_to_dict(py, lab, config, opts, leds, camera, lab_identity, led_warnings, &stream)
+    run_to_dict(py, lab, config, opts, leds, camera, lab_identity, led_warnings, &stream, None)
 }
 
 /// Run the closed loop as `stream` asks and return the `simulate` dict: the log arrays when kept,
@@ -544,12 +544,20 @@ fn run_to_dict<'py>(
     lab_identity: hiball::identity::FileIdentity,
     led_warnings: Vec<String>,
     stream: &sim::StreamOptions,
+    record: Option<(&mut Option<crate::record::PendingRecording>, &serde_json::Value)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let lab_inner = &mut lab.inner;
     let started = std::time::Instant::now();
     let simulated_before = lab_inner.simulator_compute_s();
     let cameras = camera.map(|c| vec![c.inner.clone(); lab_inner.num_balls()]);
-    let result = py.detach(|| sim::run_closed_loop_streamed(lab_inner, config, &opts, leds, cameras, stream));
+    let result = py.detach(|| match record {
+        None => sim::run_closed_loop_streamed(lab_inner, config, &opts, leds, cameras, stream),
+        Some((pending, notes)) => {
+            let recorder = pending.as_mut().expect("a pending recording").recorder();
+            let mut sink = hiball::server::RecorderSink::new(recorder, "simulate");
+            sim::run_closed_loop_streamed_with_sinks(lab_inner, config, &opts, leds, cameras, stream, &mut [&mut sink], notes)
+        }
+    });
     let wall = started.elapsed().as_secs_f64();
     let simulated = lab_inner.simulator_compute_s() - simulated_before;
     let (tracker, out) = py_result(result)?;
@@ -593,7 +601,7 @@ fn run_to_dict<'py>(
 /// temporary names renamed into place when the run has succeeded; their paths come back as
 /// `tum_files`. Other arguments and the rest of the dict as `simulate`.
 #[pyfunction]
-#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, camera=None, led_database_source=None, score_options_json=None, keep_log=false, tum_dir=None, tum_ball=None, tum_header=None))]
+#[pyo3(signature = (lab, tracker_config_json=None, run_options_json=None, led_database_json=None, camera=None, led_database_source=None, score_options_json=None, keep_log=false, tum_dir=None, tum_ball=None, tum_header=None, record=None, record_notes_json=None))]
 #[allow(clippy::too_many_arguments)]
 fn simulate_streamed<'py>(
     py: Python<'py>,
@@ -608,8 +616,20 @@ fn simulate_streamed<'py>(
     tum_dir: Option<std::path::PathBuf>,
     tum_ball: Option<u8>,
     tum_header: Option<&str>,
+    record: Option<std::path::PathBuf>,
+    record_notes_json: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (config, opts) = configs(tracker_config_json, run_options_json)?;
+    let record = match record {
+        Some(path) => {
+            let notes: serde_json::Value = match record_notes_json {
+                Some(t) => from_json("record notes", t)?,
+                None => serde_json::Value::Null,
+            };
+            Some((path, notes))
+        }
+        None => None,
+    };
     let score: sim::ScoreOptions = match score_options_json {
         Some(t) => from_json("score options", t)?,
         None => sim::ScoreOptions::default(),
@@ -635,7 +655,33 @@ fn simulate_streamed<'py>(
         None => None,
     };
     let stream = sim::StreamOptions { keep_log, score: Some(score), tum: tum_dir.map(|d| (d, tum_ball, tum_header.unwrap_or("").to_string())) };
-    run_to_dict(py, lab, config, opts, leds, camera, lab_identity, led_warnings, &stream)
+    match record {
+        None => run_to_dict(py, lab, config, opts, leds, camera, lab_identity, led_warnings, &stream, None),
+        Some((path, notes)) => {
+            let pending = py_result(crate::record::PendingRecording::create(&path, crate::server::lab_identity(&lab.inner)))?;
+            let mut pending = Some(pending);
+            let d = run_to_dict(py, lab, config, opts, leds, camera, lab_identity, led_warnings, &stream, Some((&mut pending, &notes)));
+            let d = match d {
+                Ok(d) => d,
+                Err(e) => {
+                    // The partial file is removed: it must not pass for a whole recording.
+                    if let Some(p) = pending.take() {
+                        p.abandon();
+                    }
+                    return Err(e);
+                }
+            };
+            let written = py_result(pending.take().expect("the recording is still pending").commit())?;
+            let r = PyDict::new(py);
+            r.set_item("path", path.to_string_lossy().into_owned())?;
+            r.set_item("measurements", written.measurements)?;
+            r.set_item("estimates", written.estimates)?;
+            r.set_item("led_snapshots", written.led_snapshots)?;
+            r.set_item("bytes", written.bytes)?;
+            d.set_item("record", r)?;
+            Ok(d)
+        }
+    }
 }
 
 /// The fault scenarios: a list of `(name, summary, criterion)`, in order.

@@ -46,5 +46,5 @@ pub use score::{RunScore, ScoreOptions, StreamScorer, TumSink};
 pub use lab::{Lab, LabConfig, LabTruth, SimBall};
 pub use run::{
     camera_for, run_closed_loop, run_closed_loop_with, run_closed_loop_with_cameras, session_options, start_for_run, start_tracker, start_tracker_with_cameras, start_unlocked,
-    start_unlocked_with_cameras, run_closed_loop_streamed, CameraChoice, RunOutputs, StreamOptions, MeanMax, RunLog, RunMetrics, RunOptions, UnlockedInterval,
+    start_unlocked_with_cameras, run_closed_loop_streamed, run_closed_loop_streamed_with_sinks, CameraChoice, RunOutputs, StreamOptions, MeanMax, RunLog, RunMetrics, RunOptions, UnlockedInterval,
 };

@@ -469,6 +469,24 @@ pub fn run_closed_loop_streamed(
     cameras: Option<Vec<CameraModel>>,
     stream: &StreamOptions,
 ) -> Result<(Tracker, RunOutputs)> {
+    run_closed_loop_streamed_with_sinks(lab, config, opts, leds, cameras, stream, &mut [], &serde_json::Value::Null)
+}
+
+/// [`run_closed_loop_streamed`] handing every step to the caller's `extra` sinks too, after the
+/// run's own (e.g. a recorder, which this crate cannot name: `hiball simulate --record`); `notes`
+/// go to every sink's `begin` (a recording keeps them in its metadata). The loop runs as fast as
+/// it can, never paced by the wall clock.
+#[allow(clippy::too_many_arguments)]
+pub fn run_closed_loop_streamed_with_sinks(
+    lab: &mut Lab,
+    config: TrackerConfig,
+    opts: &RunOptions,
+    leds: Option<LedDatabase>,
+    cameras: Option<Vec<CameraModel>>,
+    stream: &StreamOptions,
+    extra: &mut [&mut dyn EstimateSink],
+    notes: &serde_json::Value,
+) -> Result<(Tracker, RunOutputs)> {
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
         return Err(Error::invalid("duration_s", format!("must be finite and > 0, got {}", opts.duration_s)));
     }
@@ -499,8 +517,11 @@ pub fn run_closed_loop_streamed(
     if let Some(t) = tum.as_mut() {
         sinks.push(t);
     }
+    for s in extra.iter_mut() {
+        sinks.push(&mut **s);
+    }
     let stop = AtomicBool::new(false);
-    session::run_scored(lab, &mut tracker, &session, &mut sinks, &stop, &serde_json::Value::Null)?;
+    session::run_scored(lab, &mut tracker, &session, &mut sinks, &stop, notes)?;
     drop(sinks);
     let score = match scorer.as_mut() {
         Some(s) => Some(s.finish()?),

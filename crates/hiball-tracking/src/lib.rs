@@ -25,6 +25,7 @@
 //!   to a list of sinks, scored only where a truth exists.
 
 pub mod acquire;
+pub mod batch;
 pub mod filter;
 pub mod lock;
 pub mod select;

@@ -43,7 +43,7 @@ from .. import metrics, motion
 from ..fileio import MANIFEST, begin_output_set, check_output_set, finish_output_set, write_text_atomic
 from .._hiball import Lab, layout_digest, seal_text
 from ..types import SimulationRun, StreamedRun
-from ._checks import input_file, interruptible, load_layout, number, output_folder, refuse_with_site
+from ._checks import input_file, interruptible, load_layout, new_output_file, number, output_folder, refuse_with_site
 
 CAMERAS = ("bench", "true-optics", "fitted-pinhole", "design-pinhole")
 #: The up axes a trajectory file may have (--up-axis).
@@ -105,6 +105,10 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--leds", type=input_file, default=None, metavar="FILE", help="start from an LED database saved by an earlier run (its --out DIR/leds.json; same lab and seed) instead of the design positions")
     p.add_argument("--start-from-truth", action="store_true", help="start the tracker from the simulator's true pose (plus a small error) instead of acquiring each ball from nothing (§5.5): the privileged start, for studies of the filter")
     p.add_argument("--out", type=output_folder, default=None, metavar="DIR", help="write estimate.tum, truth.tum and leds.json here")
+    p.add_argument(
+        "--record", type=new_output_file, default=None, metavar="FILE.mcap",
+        help="also record the run as hiball serve --record does (MCAP: every measurement and estimate, LED snapshots, the run's metadata), at simulation speed; the file must not exist and appears only when the run has succeeded (input to hiball replay, survey and smooth)",
+    )
     p.add_argument("--layout", type=input_file, default=None, metavar="FILE.toml", help="ceiling layout file (default: the built-in UNC lab)")
     p.add_argument("--bins", type=nonnegative_int, default=0, metavar="N", help="also report the figures over N equal time bins of the run (error_by_bin; e.g. 24 for a day's hours; default: 0, none)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
@@ -240,6 +244,7 @@ def _run(
     keep_log: bool = True,
     out_dir: str | None = None,
     bins: int = 0,
+    record: str | None = None,
 ) -> tuple[dict[str, Any], SimulationRun | StreamedRun, Lab]:
     """Build the lab for ``path``, run it and score it (see :func:`run_path` and
     :func:`run_path_streamed`, which call this). Returns ``(summary, run, lab)``:
@@ -255,11 +260,12 @@ def _run(
     nothing (each ball acquired, §5.5, before it is tracked) unless ``start_from_truth`` gives the
     tracker the simulator's true start pose (a study of the filter, not of a real start).
 
-    ``keep_log`` False scores the run as it goes (:func:`run_path_streamed`); ``out_dir`` and
-    ``bins`` are its."""
+    ``keep_log`` False scores the run as it goes (:func:`run_path_streamed`); ``out_dir``,
+    ``bins`` and ``record`` (an MCAP recording of the run, :func:`hiball.lab.simulate_streamed`)
+    are its."""
     if not keep_log and bins < 0:
         raise ValueError(f"bins must be >= 0, got {bins}")
-    if keep_log and (out_dir is not None or bins):
+    if keep_log and (out_dir is not None or bins or record is not None):
         raise ValueError("out_dir and bins are for a streamed run (keep_log=False); with the log use write_outputs")
     if camera is not None and camera_file is not None:
         raise ValueError(f"camera {camera!r} and camera_file {camera_file!r}: give one or the other")
@@ -305,9 +311,18 @@ def _run(
         score = score_options(stationary, metric_distance_m, bins, sim_s)
         if out_dir is not None:
             os.makedirs(out_dir, exist_ok=True)
+        notes = None
+        if record is not None:
+            # What rebuilds this lab (and so its truth, for scoring a survey of the recording).
+            notes = {
+                "lab": {
+                    "path": path, "duration_s": float(duration_s), "seed": int(seed), "led_error_mm": led_error_mm,
+                    "layout": layout, "up_axis": up_axis, "built_in_ceiling": ceiling is None and layout is None,
+                },
+            }
         streamed = lab_mod.simulate_streamed(
             the_lab, tracker, led_database=led_database, camera_model=model, score=score,
-            tum_dir=out_dir, tum_header=tum_header(the_lab) if out_dir is not None else "", **run_opts,
+            tum_dir=out_dir, tum_header=tum_header(the_lab) if out_dir is not None else "", record=record, record_notes=notes, **run_opts,
         )
         summary = summary_from_score(streamed, the_lab, stationary, sim_s, metric_distance_m)
         run = streamed
@@ -693,7 +708,7 @@ def run_on_device(args: argparse.Namespace) -> int:
     if args.scenario is not None:
         print("hiball simulate: error: --scenario: only with --device sim (a scenario scripts the simulator)", file=sys.stderr)
         return 2
-    sim_only = sim_only_options(args, ("--camera", "--layout", "--leds", "--path", "--led-error-mm", "--start-from-truth", "--site"))
+    sim_only = sim_only_options(args, ("--camera", "--layout", "--leds", "--path", "--led-error-mm", "--start-from-truth", "--site", "--record"))
     if sim_only:
         print(f"hiball simulate: error: {sim_only}: only with --device sim (the simulated lab); --device {args.device} would ignore it", file=sys.stderr)
         return 2
@@ -809,7 +824,7 @@ def run(args: argparse.Namespace) -> int:
         run_path_streamed,
         args.path, args.duration, args.seed, args.led_error_mm, args.use_autocal, camera_choice(args), args.metric_distance_m, args.leds,
         camera_file=args.camera_file, tuning=args.tuning, single_model=args.single_model, layout=args.layout, up_axis=args.up_axis, ceiling=ceiling,
-        start_from_truth=args.start_from_truth, out_dir=args.out, bins=args.bins,
+        start_from_truth=args.start_from_truth, out_dir=args.out, bins=args.bins, record=args.record,
     )
     for w in summary.get("warnings", []):
         print(f"hiball simulate: warning: {w}", file=sys.stderr)
@@ -819,11 +834,16 @@ def run(args: argparse.Namespace) -> int:
         assert run_id is not None
         finish_output_set(args.out, run_id, out_names)
         summary["files"]["manifest"] = os.path.join(args.out, MANIFEST)
+    if args.record:
+        summary["record"] = result["record"]
     if args.json:
         print(json.dumps(jsonable(summary), allow_nan=False))
     else:
         print(table(summary))
         if args.out:
             print(f"{'wrote':<18}  " + ", ".join(summary["files"].values()))
+        if args.record:
+            r = summary["record"]
+            print(f"{'recorded':<18}  {r['path']}: {r['measurements']} measurements, {r['estimates']} estimates, {r['bytes'] / 1e6:.1f} MB")
     sys.stdout.flush()
     return 0

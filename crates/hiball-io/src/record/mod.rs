@@ -43,6 +43,7 @@
 //! The measurements are those the original tuning asked for: a replay shows what another tuning
 //! makes of the same data, not which LEDs it would have chosen.
 
+pub mod batch;
 pub mod device;
 pub mod proto;
 pub mod scene;
