@@ -72,6 +72,13 @@ BAD_INPUT = [
     ("serve", ["--device", "tcp://127.0.0.1:9", "--vrpn-port", "0", "--http-port", "0"], ["--device", "--site", "--camera-file"]),
     ("serve", ["--site", "missing", "--vrpn-port", "0", "--http-port", "0"], ["missing"]),
     ("replay", ["missing.mcap"], ["missing.mcap"]),
+    ("simulate", ["--record", "existing.mcap"], ["--record", "existing.mcap", "exists"]),
+    ("simulate", ["--record", "nodir/r.mcap"], ["--record", "nodir"]),
+    ("survey", ["missing.mcap", "--out", "leds.json"], ["missing.mcap"]),
+    ("survey", ["existing.mcap", "--out", "nodir/leds.json"], ["--out", "nodir"]),
+    ("survey", ["existing.mcap", "--out", "leds.json"], ["existing.mcap", "not an MCAP file"]),
+    ("smooth", ["missing.mcap", "--out", "s.tum"], ["missing.mcap"]),
+    ("smooth", ["existing.mcap", "--out", "s.tum"], ["existing.mcap", "not an MCAP file"]),
     ("site", ["show", "missing"], ["missing", "does not exist"]),
     ("site", ["init", "afile"], ["afile", "not a directory"]),
     ("cib-device", ["--site", "missing"], ["missing"]),
@@ -131,6 +138,8 @@ INTERRUPT = [
 #: Sub-commands not interrupted above, and why.
 NOT_INTERRUPTED = {
     "replay": "needs a recording; it re-runs the filter in one call, as simulate does",
+    "survey": "needs a recording; one call into the core on a helper thread (as simulate's), abandoned at once on Ctrl-C",
+    "smooth": "needs a recording; one call into the core on a helper thread (as simulate's), abandoned at once on Ctrl-C",
     "analyze": "finishes in well under a second on any file this test can write",
     "lab": "its longest work, the finest coverage grid, takes about a second",
 }

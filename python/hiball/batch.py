@@ -19,18 +19,22 @@ import numpy as np
 from . import metrics
 from .fileio import read_text
 
-__all__ = ["survey", "smooth", "recorded_lab", "survey_scores", "smooth_scores", "batch_options_default"]
+__all__ = ["survey", "smooth", "check_map", "recorded_lab", "survey_scores", "smooth_scores", "batch_options_default"]
 
 
-def batch_options_default() -> dict[str, Any]:
-    """The solver's defaults (``hiball::batch::BatchOptions``)."""
+def batch_options_default(mode: str = "survey") -> dict[str, Any]:
+    """The solver's defaults (``hiball::batch::BatchOptions``) for a survey, or with ``mode``
+    ``"smooth"`` the smoother's (the readings weighted as the filter weighs them)."""
     from ._hiball import batch_options_default_json
 
-    out: dict[str, Any] = json.loads(batch_options_default_json())
+    out: dict[str, Any] = json.loads(batch_options_default_json(mode))
     return out
 
 
-def _adjust(path: str | os.PathLike[str], mode: str, *, reference: str | None = None, leds: str | None = None, options: dict[str, Any] | None = None, ball: int = 0, progress: bool = False) -> dict[str, Any]:
+def _adjust(
+    path: str | os.PathLike[str], mode: str, *, reference: str | None = None, leds: str | np.ndarray | None = None,
+    options: dict[str, Any] | None = None, ball: int = 0, progress: bool = False,
+) -> dict[str, Any]:
     from ._hiball import batch_adjust
 
     p = os.fspath(path)
@@ -38,20 +42,24 @@ def _adjust(path: str | os.PathLike[str], mode: str, *, reference: str | None = 
         raise OSError(f"{p}: no such recording")
     opts_json = None
     if options:
-        merged = batch_options_default()
-        if mode == "smooth":
-            merged["covariance"] = False
+        merged = batch_options_default(mode)
         unknown = set(options) - set(merged)
         if unknown:
             raise ValueError(f"batch options: unknown {sorted(unknown)} (known: {sorted(merged)})")
         merged.update(options)
         opts_json = json.dumps(merged)
+    held = None
+    leds_file: str | None = None
+    if isinstance(leds, np.ndarray):
+        held = np.ascontiguousarray(leds, dtype=float)
+    elif leds is not None:
+        leds_file = os.fspath(leds)
     out: dict[str, Any] = dict(
         batch_adjust(
             p, mode,
             reference_json=read_text(reference, "reference LEDs") if reference is not None else None, reference_source=reference,
-            leds_json=read_text(leds, "LED database") if leds is not None else None, leds_source=leds,
-            options_json=opts_json, ball=int(ball), progress=bool(progress),
+            leds_json=read_text(leds_file, "LED database") if leds_file is not None else None, leds_source=leds_file,
+            options_json=opts_json, ball=int(ball), progress=bool(progress), held_positions_m=held,
         )
     )
     out["fit"] = json.loads(out.pop("fit_json"))
@@ -74,13 +82,24 @@ def survey(path: str | os.PathLike[str], *, reference: str | None = None, option
     return _adjust(path, "survey", reference=reference, options=options, progress=progress)
 
 
-def smooth(path: str | os.PathLike[str], *, leds: str | None = None, ball: int = 0, options: dict[str, Any] | None = None, progress: bool = False) -> dict[str, Any]:
+def smooth(path: str | os.PathLike[str], *, leds: str | np.ndarray | None = None, ball: int = 0, options: dict[str, Any] | None = None, progress: bool = False) -> dict[str, Any]:
     """Smooth the recording ``path``: the same solver with every LED held at the recording's
-    final LED database (or ``leds``, an LED database file), giving the best trajectory the
+    final LED database (or ``leds``: an LED database file, or an N×3 array of positions), giving the best trajectory the
     readings allow. Returns the poses at every recorded estimate in lock of ``ball``
     (``t_s``, ``position_m``, ``quat_xyzw``) beside the recorded ones (``scaat_*``), ``fit``,
     ``iterations`` and ``wall_seconds``."""
     return _adjust(path, "smooth", leds=leds, options=options, ball=ball, progress=progress)
+
+
+def check_map(path: str | os.PathLike[str], leds: str | np.ndarray, options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Judge the LED database file ``leds`` (or an N×3 array of LED positions) against the readings of the recording ``path``: the
+    trajectory solved again with every LED held at the map (:func:`smooth`), and the survey's fit
+    check on the result (``passed``, ``reason``, ``chi2_per_dof``, ``bad_leds``: the LEDs whose
+    readings do not fit the map)."""
+    # Weighted as a survey weighs them (the readings' own noise): a map judged, not a tracker's.
+    opts = dict(batch_options_default("survey"), covariance=False, **(options or {}))
+    fit: dict[str, Any] = smooth(path, leds=leds, options=opts)["fit"]
+    return fit
 
 
 def recorded_lab(notes: dict[str, Any]) -> Any:

@@ -64,6 +64,8 @@ __all__ = [
     "SimulationRunRaw",
     "StreamedRun",
     "StreamedRunRaw",
+    "RecordWritten",
+    "BatchRaw",
     "StepEstimate",
     "LostLockByReason",
     "TrackerStats",
@@ -358,6 +360,47 @@ class SimulationRun(RunLog):
     simulator_seconds: float
 
 
+class RecordWritten(TypedDict):
+    """What a recording written by ``simulate_streamed(record=...)`` holds."""
+
+    path: str
+    measurements: int
+    estimates: int
+    led_snapshots: int
+    bytes: int
+
+
+class BatchRaw(TypedDict):
+    """What the extension's ``batch_adjust`` returns (:mod:`hiball.batch`): the fit check and the
+    iterations as JSON text, the LED map and its σ, the smoothed poses beside the recorded ones."""
+
+    fit_json: str
+    iterations_json: str
+    identity_json: str
+    notes_json: str
+    led_positions_m: F64Array  # (L, 3)
+    led_sigma_m: F64Array  # (L, 3), NaN where not solved
+    led_readings: U32Array  # (L,)
+    design_positions_m: F64Array
+    start_positions_m: F64Array
+    recorded_positions_m: NotRequired[F64Array]
+    led_database_json: NotRequired[str]  # a survey's
+    t_s: F64Array
+    position_m: F64Array
+    quat_xyzw: F64Array
+    scaat_position_m: F64Array
+    scaat_quat_xyzw: F64Array
+    unknowns: int
+    nnz_normal: int
+    covariance_wall_seconds: float
+    readings: int
+    readings_seen: int
+    measurements: int
+    led_sigma_prior_m: float
+    truncated: str | None
+    wall_seconds: float
+
+
 class _StreamedRunBase(TypedDict):
     stats: TrackerStats
     led_positions_m: F64Array  # (L, 3)
@@ -367,6 +410,7 @@ class _StreamedRunBase(TypedDict):
     wall_seconds: float
     simulator_seconds: float
     tum_files: NotRequired[tuple[str, str]]  # (estimate.tum, truth.tum), with tum_dir
+    record: NotRequired[RecordWritten]  # with record=
     # the log (as RunLog), with keep_log
     t_s: NotRequired[F64Array]
     ball: NotRequired[U8Array]

@@ -45,9 +45,10 @@ struct RefFile {
 /// estimate in lock of ball ``ball`` (``t_s``, ``position_m``, ``quat_xyzw``) beside the
 /// recorded ones (``scaat_position_m``, ``scaat_quat_xyzw``), ``iterations_json``,
 /// ``unknowns``, ``readings``, ``readings_seen``, ``measurements``, ``identity_json``,
-/// ``notes_json`` (the recording's metadata notes) and ``wall_seconds``.
+/// ``notes_json`` (the recording's metadata notes) and ``wall_seconds``. ``held_positions_m``
+/// (N×3) holds the LEDs there instead of a database (smooth; for judging a map).
 #[pyfunction]
-#[pyo3(signature = (path, mode, reference_json=None, reference_source=None, leds_json=None, leds_source=None, options_json=None, ball=0, progress=false))]
+#[pyo3(signature = (path, mode, reference_json=None, reference_source=None, leds_json=None, leds_source=None, options_json=None, ball=0, progress=false, held_positions_m=None))]
 #[allow(clippy::too_many_arguments)]
 fn batch_adjust<'py>(
     py: Python<'py>,
@@ -60,6 +61,7 @@ fn batch_adjust<'py>(
     options_json: Option<&str>,
     ball: u8,
     progress: bool,
+    held_positions_m: Option<numpy::PyReadonlyArray2<'py, f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let smooth = match mode {
         "survey" => false,
@@ -68,7 +70,8 @@ fn batch_adjust<'py>(
     };
     let opts: BatchOptions = match options_json {
         Some(t) => serde_json::from_str(t).map_err(|e| invalid("batch options", e.to_string()))?,
-        None => BatchOptions { covariance: !smooth, ..BatchOptions::default() },
+        None if smooth => BatchOptions::smoother(),
+        None => BatchOptions::default(),
     };
     let started = std::time::Instant::now();
     let rec = py.detach(|| Recording::read(path, false)).map_err(to_py)?;
@@ -79,7 +82,14 @@ fn batch_adjust<'py>(
     let mut input = data.input.clone();
     let identity = rec.metadata.identity.clone();
     let n_leds = data.design_m.len();
-    if smooth {
+    if smooth && held_positions_m.is_some() {
+        let a = held_positions_m.expect("checked").as_array().to_owned();
+        if a.shape() != [n_leds, 3] || a.iter().any(|v| !v.is_finite()) {
+            return Err(invalid("held_positions_m", format!("must be {n_leds}×3 finite positions, got shape {:?}", a.shape())));
+        }
+        input.led_positions_m = (0..n_leds).map(|i| Vector3::new(a[(i, 0)], a[(i, 1)], a[(i, 2)])).collect();
+        input.gauge = Gauge::Held;
+    } else if smooth {
         let db = match leds_json {
             Some(text) => {
                 let src = leds_source.unwrap_or("LED database");
@@ -102,14 +112,19 @@ fn batch_adjust<'py>(
         input.led_positions_m = db.leds().iter().map(|l| l.position_m).collect();
         input.gauge = Gauge::Held;
     } else if let Some(text) = reference_json {
+        input.led_start_m = data.final_leds.as_ref().map(|db| db.leds().iter().map(|l| l.position_m).collect());
         let src = reference_source.unwrap_or("reference LEDs");
         let f: RefFile = serde_json::from_str(text).map_err(|e| to_py(hiball::Error::parse(src, e.line(), format!("not a reference-LED file: {e}"))))?;
         if f.format != "hiball-reference-leds" {
             return Err(to_py(hiball::Error::parse(src, 0, format!("format is {:?}, expected \"hiball-reference-leds\"", f.format))));
         }
         input.gauge = Gauge::Reference(f.leds.iter().map(|r| (r.led, Vector3::from(r.position_m), r.sigma_m)).collect());
+    } else {
+        // Start from the map online autocalibration learned (closer than the design: fewer
+        // iterations); the prior stays at the design.
+        input.led_start_m = data.final_leds.as_ref().map(|db| db.leds().iter().map(|l| l.position_m).collect());
     }
-    let start_positions = input.led_positions_m.clone();
+    let start_positions = input.led_start_m.clone().unwrap_or_else(|| input.led_positions_m.clone());
     let sol = py.detach(|| {
         let mut report = |line: &str| {
             if progress {
@@ -181,10 +196,17 @@ fn batch_adjust<'py>(
     Ok(d)
 }
 
-/// The batch options' defaults as JSON (`hiball::batch::BatchOptions`).
+/// The batch options' defaults as JSON (`hiball::batch::BatchOptions`): a survey's, or with
+/// ``mode="smooth"`` the smoother's.
 #[pyfunction]
-fn batch_options_default_json() -> String {
-    serde_json::to_string(&BatchOptions::default()).expect("options serialise")
+#[pyo3(signature = (mode="survey"))]
+fn batch_options_default_json(mode: &str) -> PyResult<String> {
+    let o = match mode {
+        "survey" => BatchOptions::default(),
+        "smooth" => BatchOptions::smoother(),
+        other => return Err(invalid("mode", format!("{other:?} is not survey or smooth"))),
+    };
+    Ok(serde_json::to_string(&o).expect("options serialise"))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -92,7 +92,10 @@ pub struct BatchOptions {
     pub position_noise_m2_per_s3: Option<[f64; 3]>,
     /// Orientation process noise, rad²/s³ per ball axis; `None`: the filter's.
     pub orientation_noise_rad2_per_s3: Option<[f64; 3]>,
-    /// Added to every reading's predicted variance, m²; `None`: the filter's floor.
+    /// Added to every reading's predicted variance, m²; `None`: the filter's floor. Default 0,
+    /// chosen: the readings' own predicted variance fits them (a survey's χ²/dof ≈ 0.9, where
+    /// the filter's tuned floor, which also absorbs the filter's own approximations, gives
+    /// ≈ 0.1: every reading counted three times too noisy; docs/decisions.md).
     pub measurement_variance_floor_m2: Option<f64>,
     /// Huber threshold on a reading's normalised residual (its length in σ). Default 3.
     pub huber_k: f64,
@@ -103,6 +106,9 @@ pub struct BatchOptions {
     pub max_iterations: usize,
     /// Stop when an iteration lowers the cost by less than this fraction. Default 1e-7.
     pub relative_tolerance: f64,
+    /// ... or by less than this (the cost is ½χ²: a decrease of 0.5 is a step of about one
+    /// standard deviation of the whole solution, in its own metric). Default 0.5.
+    pub absolute_tolerance: f64,
     /// Compute the LEDs' marginal covariances at the end (a survey). Default true.
     pub covariance: bool,
     /// The fit check: refuse the solution when the normalised χ² per degree of freedom of the
@@ -114,6 +120,23 @@ pub struct BatchOptions {
     pub max_led_chi2_per_reading: f64,
     /// See [`BatchOptions::max_led_chi2_per_reading`]. Default 10.
     pub check_min_readings: u32,
+    /// The fit check: refuse when more than this fraction of the readings are dropped as gross.
+    /// Default 0.05.
+    pub max_outlier_fraction: f64,
+    /// The fit check: refuse when an LED read at least [`BatchOptions::check_min_readings`]
+    /// times has more than this fraction of its readings dropped as gross. Default 0.5.
+    pub max_led_outlier_fraction: f64,
+}
+
+impl BatchOptions {
+    /// The smoother's settings (`hiball smooth`): the defaults, but the readings weighted as
+    /// the filter weighs them (its floor, which also stands for the held map's own error: the
+    /// map a smoother holds is the tracker's, not a survey's), no covariance, and up to a
+    /// quarter of the readings gross (the readings of LEDs the held map has wrong; each such
+    /// LED is named by the fit check).
+    pub fn smoother() -> Self {
+        BatchOptions { measurement_variance_floor_m2: None, covariance: false, max_outlier_fraction: 0.25, ..BatchOptions::default() }
+    }
 }
 
 impl Default for BatchOptions {
@@ -123,15 +146,18 @@ impl Default for BatchOptions {
             max_gap_s: 0.1,
             position_noise_m2_per_s3: None,
             orientation_noise_rad2_per_s3: None,
-            measurement_variance_floor_m2: None,
+            measurement_variance_floor_m2: Some(0.0),
             huber_k: 3.0,
             outlier_sigma: 8.0,
             max_iterations: 20,
             relative_tolerance: 1e-7,
+            absolute_tolerance: 0.5,
             covariance: true,
             max_chi2_per_dof: 4.0,
             max_led_chi2_per_reading: 12.0,
             check_min_readings: 10,
+            max_outlier_fraction: 0.05,
+            max_led_outlier_fraction: 0.5,
         }
     }
 }
@@ -143,6 +169,10 @@ pub struct BatchInput {
     pub cameras: Vec<CameraModel>,
     /// Every LED's starting (and, with [`Gauge::DesignPrior`], prior) position, world metres.
     pub led_positions_m: Vec<Vector3<f64>>,
+    /// Where the LEDs start, when not at `led_positions_m` (e.g. the map online
+    /// autocalibration learned during the session: closer, so fewer iterations); the gauge's
+    /// prior stays at `led_positions_m`.
+    pub led_start_m: Option<Vec<Vector3<f64>>>,
     /// How the gauge is fixed.
     pub gauge: Gauge,
     /// Every reading, any order.
@@ -172,11 +202,16 @@ pub struct FitCheck {
     pub dof: f64,
     /// `chi2 / dof`: ≈ 1 when the readings fit within their predicted noise.
     pub chi2_per_dof: f64,
-    /// LEDs whose readings do not fit ([`BatchOptions::max_led_chi2_per_reading`]):
-    /// `(LED, readings, mean χ² per reading)`.
-    pub bad_leds: Vec<(u32, u32, f64)>,
+    /// LEDs whose readings do not fit ([`BatchOptions::max_led_chi2_per_reading`],
+    /// [`BatchOptions::max_led_outlier_fraction`]): `(LED, readings, gross readings, mean χ² per
+    /// inlier reading)`.
+    pub bad_leds: Vec<(u32, u32, u32, f64)>,
     /// `true` when the solution passes.
     pub passed: bool,
+    /// `true` when the readings as a whole fit (χ²/dof and the fraction of gross readings),
+    /// whatever single LEDs do: a smoother with a map that is wrong at a few LEDs still gives
+    /// the trajectory, and says which.
+    pub readings_fit: bool,
     /// Why not, when it did not.
     pub reason: Option<String>,
 }
@@ -483,7 +518,16 @@ impl<'a> Problem<'a> {
             return Err(Error::invalid("process noise", "the motion prior needs finite process noise > 0 and a finite floor ≥ 0"));
         }
         // Chains of knots over each ball's initial trajectory.
-        let mut st = State { p: Vec::new(), q: Vec::new(), leds: input.led_positions_m.clone() };
+        let leds = match (&input.led_start_m, &input.gauge) {
+            (Some(start), g) if *g != Gauge::Held => {
+                if start.len() != input.led_positions_m.len() || !start.iter().all(|p| p.iter().all(|v| v.is_finite())) {
+                    return Err(Error::invalid("LED start", format!("{} finite positions needed, got {}", input.led_positions_m.len(), start.len())));
+                }
+                start.clone()
+            }
+            _ => input.led_positions_m.clone(),
+        };
+        let mut st = State { p: Vec::new(), q: Vec::new(), leds };
         let mut chains = Vec::new();
         for traj in &input.initial {
             let mut ball_chains = Vec::new();
@@ -641,13 +685,15 @@ impl<'a> Problem<'a> {
     }
 
     /// The robust cost of `st` (½ Σ ρ over readings, ½ Σ r² over priors).
-    fn cost(&self, st: &State) -> f64 {
+    fn cost(&self, st: &State, cut: f64) -> f64 {
         let mut c = 0.0;
+        let k = self.opts.huber_k;
         for pl in &self.placed {
             let cam = &self.input.cameras[pl.r.ball as usize];
             match linearize(pl, st, cam, &st.leds[pl.r.led as usize], false) {
-                Some((r, _)) => c += robust(r[0] * r[0] + r[1] * r[1], self.opts.huber_k, self.opts.outlier_sigma).0,
-                None => c += robust(f64::INFINITY, self.opts.huber_k, self.opts.outlier_sigma).0,
+                Some((r, _)) => c += robust(r[0] * r[0] + r[1] * r[1], k, cut).0,
+                // Behind its view: as a dropped reading.
+                None => c += k * self.opts.outlier_sigma - 0.5 * k * k,
             }
         }
         for &(k, isp, isr) in &self.priors {
@@ -661,7 +707,7 @@ impl<'a> Problem<'a> {
     }
 
     /// Assemble the normal equations `H`, `g = −Jᵀr` at `st` into `vals` and `g`.
-    fn assemble(&self, st: &State, pat: &Pattern, vals: &mut [f64], g: &mut [f64]) {
+    fn assemble(&self, st: &State, pat: &Pattern, vals: &mut [f64], g: &mut [f64], cut: f64) {
         vals.iter_mut().for_each(|v| *v = 0.0);
         g.iter_mut().for_each(|v| *v = 0.0);
         let lay = &self.lay;
@@ -678,7 +724,7 @@ impl<'a> Problem<'a> {
         for pl in &self.placed {
             let cam = &self.input.cameras[pl.r.ball as usize];
             let Some((r, j)) = linearize(pl, st, cam, &st.leds[pl.r.led as usize], true) else { continue };
-            let (_, w) = robust(r[0] * r[0] + r[1] * r[1], self.opts.huber_k, self.opts.outlier_sigma);
+            let (_, w) = robust(r[0] * r[0] + r[1] * r[1], self.opts.huber_k, cut);
             if w == 0.0 {
                 continue;
             }
@@ -740,6 +786,17 @@ impl<'a> Problem<'a> {
         // solves H·δ = g for both.
     }
 
+    /// Readings more than `cut` σ off at `st`.
+    fn gross(&self, st: &State, cut: f64) -> usize {
+        self.placed
+            .iter()
+            .filter(|pl| match linearize(pl, st, &self.input.cameras[pl.r.ball as usize], &st.leds[pl.r.led as usize], false) {
+                Some((r, _)) => (r[0] * r[0] + r[1] * r[1]).sqrt() > cut,
+                None => true,
+            })
+            .count()
+    }
+
     fn apply(&self, st: &State, d: &[f64]) -> State {
         let mut out = st.clone();
         for k in 0..self.lay.n_knots {
@@ -772,88 +829,80 @@ pub fn solve(input: &BatchInput, opts: &BatchOptions, progress: &mut dyn FnMut(&
     let symbolic = SymbolicLlt::try_new(sym, Side::Upper).map_err(|e| Error::invalid("batch solver", format!("symbolic factorisation failed: {e:?}")))?;
     let mut vals = vec![0.0; nnz];
     let mut g = vec![0.0; n];
-    let mut lambda = 1e-4;
-    let mut cost = prob.cost(&st);
     let mut iterations = Vec::new();
-    for it in 0..opts.max_iterations {
-        let t0 = Instant::now();
-        prob.assemble(&st, &pat, &mut vals, &mut g);
-        let mut accepted = false;
-        let mut tries = 0;
-        loop {
-            let mut damped = vals.clone();
-            for &d in &pat.diag {
-                damped[d] += lambda * vals[d].max(1e-12);
-            }
-            let mat = SparseColMatRef::new(sym, &damped);
-            let llt = match Llt::try_new_with_symbolic(symbolic.clone(), mat, Side::Upper) {
-                Ok(l) => l,
-                Err(_) => {
+    // Two phases: Huber alone first (every reading pulls, with bounded influence, so an LED that
+    // starts millimetres off is drawn in by its readings rather than dropped with them), then
+    // with gross readings dropped at `outlier_sigma`.
+    for (phase, cut) in [(1, f64::INFINITY), (2, opts.outlier_sigma)] {
+        if phase == 2 && prob.gross(&st, cut) == 0 {
+            // Nothing to drop: the second phase's cost is the first's, and so is its solution.
+            break;
+        }
+        let mut lambda = 1e-4;
+        let mut cost = prob.cost(&st, cut);
+        for it in 0..opts.max_iterations {
+            let t0 = Instant::now();
+            prob.assemble(&st, &pat, &mut vals, &mut g, cut);
+            let mut accepted = false;
+            let mut converged = false;
+            for _try in 0..8 {
+                let mut damped = vals.clone();
+                for &d in &pat.diag {
+                    damped[d] += lambda * vals[d].max(1e-12);
+                }
+                let mat = SparseColMatRef::new(sym, &damped);
+                let Ok(llt) = Llt::try_new_with_symbolic(symbolic.clone(), mat, Side::Upper) else {
                     lambda *= 10.0;
-                    tries += 1;
-                    if tries > 8 {
-                        break;
-                    }
                     continue;
+                };
+                let mut rhs = Mat::<f64>::from_fn(n, 1, |i, _| g[i]);
+                llt.solve_in_place(&mut rhs);
+                let d: Vec<f64> = (0..n).map(|i| rhs[(i, 0)]).collect();
+                drop(llt);
+                let cand = prob.apply(&st, &d);
+                let c = prob.cost(&cand, cut);
+                if c.is_finite() && c <= cost {
+                    let cost_before = cost;
+                    let rel = (cost - c) / cost.max(1e-300);
+                    iterations.push(IterationLog { cost, lambda, accepted: true, wall_s: t0.elapsed().as_secs_f64() });
+                    progress(&format!("phase {phase} iteration {}: cost {:.6e} -> {:.6e} (lambda {:.0e}), {:.1} s", it + 1, cost, c, lambda, t0.elapsed().as_secs_f64()));
+                    st = cand;
+                    cost = c;
+                    lambda = (lambda / 10.0).max(1e-9);
+                    accepted = true;
+                    converged = rel < opts.relative_tolerance || cost_before - c < opts.absolute_tolerance;
+                    break;
                 }
-            };
-            let mut rhs = Mat::<f64>::from_fn(n, 1, |i, _| g[i]);
-            llt.solve_in_place(&mut rhs);
-            let d: Vec<f64> = (0..n).map(|i| rhs[(i, 0)]).collect();
-            let cand = prob.apply(&st, &d);
-            let c = prob.cost(&cand);
-            if c.is_finite() && c <= cost {
-                let rel = (cost - c) / cost.max(1e-300);
-                iterations.push(IterationLog { cost, lambda, accepted: true, wall_s: t0.elapsed().as_secs_f64() });
-                progress(&format!("iteration {}: cost {:.6e} → {:.6e} (λ {:.0e}), {:.1} s", it + 1, cost, c, lambda, t0.elapsed().as_secs_f64()));
-                st = cand;
-                cost = c;
-                lambda = (lambda / 10.0).max(1e-9);
-                accepted = true;
-                if rel < opts.relative_tolerance {
-                    tries = usize::MAX;
-                }
+                lambda *= 10.0;
+            }
+            if !accepted {
+                iterations.push(IterationLog { cost, lambda, accepted: false, wall_s: t0.elapsed().as_secs_f64() });
                 break;
             }
-            lambda *= 10.0;
-            tries += 1;
-            if tries > 8 {
+            if converged {
                 break;
             }
-        }
-        if !accepted {
-            iterations.push(IterationLog { cost, lambda, accepted: false, wall_s: t0.elapsed().as_secs_f64() });
-            break;
-        }
-        if tries == usize::MAX {
-            break;
         }
     }
-    // The covariance: LED blocks of H⁻¹ at the solution (undamped).
+    // The gauge, as the prior states it: the readings measure the map's scale only through the
+    // ball's few-centimetre lens baseline, which the bench calibration knows no better than
+    // ≈ 1e-4, so the solved map is moved by the least-squares similarity (position, rotation,
+    // scale) onto the gauge's positions (the design, or the reference LEDs), trajectory with it.
+    let alignment = align_gauge(&prob, &mut st);
+    if let Some((scale, _, _)) = alignment {
+        progress(&format!("gauge: the solved map scaled by 1 {:+.2e} onto the {}", scale - 1.0, if matches!(input.gauge, Gauge::Reference(_)) { "reference LEDs" } else { "design" }));
+    }
+    // The covariance: LED blocks of H⁻¹ at the solution (undamped), from the Cholesky factor
+    // with the LEDs ordered last (see `led_marginals`).
     let t_cov = Instant::now();
     let mut led_cov = vec![None; input.led_positions_m.len()];
     if opts.covariance && prob.lay.n_led_blocks > 0 {
-        prob.assemble(&st, &pat, &mut vals, &mut g);
-        let mat = SparseColMatRef::new(sym, &vals);
-        let llt = Llt::try_new_with_symbolic(symbolic.clone(), mat, Side::Upper).map_err(|e| Error::invalid("batch solver", format!("the normal matrix at the solution is not positive definite ({e:?}): the map is not determined by the readings and the gauge")))?;
-        let blocks: Vec<(usize, u32)> = prob.lay.led_block.iter().enumerate().filter(|(_, b)| **b != u32::MAX).map(|(l, b)| (l, *b)).collect();
-        const BATCH: usize = 16;
-        for (ci, chunk) in blocks.chunks(BATCH).enumerate() {
-            let mut rhs = Mat::<f64>::zeros(n, 3 * chunk.len());
-            for (j, &(_, b)) in chunk.iter().enumerate() {
-                let v = prob.lay.led_var(b);
-                for a in 0..3 {
-                    rhs[(v + a, 3 * j + a)] = 1.0;
-                }
-            }
-            llt.solve_in_place(&mut rhs);
-            for (j, &(l, b)) in chunk.iter().enumerate() {
-                let v = prob.lay.led_var(b);
-                let c = Matrix3::from_fn(|r, cc| 0.5 * (rhs[(v + r, 3 * j + cc)] + rhs[(v + cc, 3 * j + r)]));
-                led_cov[l] = Some(c);
-            }
-            if ci % 32 == 31 {
-                progress(&format!("covariance: {} of {} LEDs", ((ci + 1) * BATCH).min(blocks.len()), blocks.len()));
+        prob.assemble(&st, &pat, &mut vals, &mut g, opts.outlier_sigma);
+        let m = led_marginals(sym, &vals, 6 * prob.lay.n_knots, progress)?;
+        let (scale, rot) = alignment.map_or((1.0, Matrix3::identity()), |(s, r, _)| (s, r));
+        for (l, &b) in prob.lay.led_block.iter().enumerate() {
+            if b != u32::MAX {
+                led_cov[l] = Some(scale * scale * rot * m[b as usize] * rot.transpose());
             }
         }
     }
@@ -887,13 +936,164 @@ pub fn solve(input: &BatchInput, opts: &BatchOptions, progress: &mut dyn FnMut(&
     })
 }
 
+/// Move the solved map (and the trajectory) by the weighted least-squares similarity that best
+/// maps the gauge's LEDs onto their prior positions (Umeyama 1991); returns `(scale, rotation,
+/// translation)`, `None` when the gauge holds the LEDs or has fewer than three.
+fn align_gauge(prob: &Problem<'_>, st: &mut State) -> Option<(f64, Matrix3<f64>, Vector3<f64>)> {
+    let pts: Vec<(Vector3<f64>, Vector3<f64>, f64)> = prob.led_priors.iter().map(|&(l, p, is)| (st.leds[l as usize], p, is * is)).collect();
+    if pts.len() < 3 {
+        return None;
+    }
+    let wsum: f64 = pts.iter().map(|x| x.2).sum();
+    let ca = pts.iter().map(|x| x.0 * x.2).sum::<Vector3<f64>>() / wsum;
+    let cb = pts.iter().map(|x| x.1 * x.2).sum::<Vector3<f64>>() / wsum;
+    let mut cov = Matrix3::zeros();
+    let mut var_a = 0.0;
+    for (a, b, w) in &pts {
+        cov += *w * (b - cb) * (a - ca).transpose();
+        var_a += w * (a - ca).norm_squared();
+    }
+    let svd = cov.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let d = if (u * vt).determinant() < 0.0 { -1.0 } else { 1.0 };
+    let dm = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
+    let rot = u * dm * vt;
+    let scale = (svd.singular_values[0] + svd.singular_values[1] + d * svd.singular_values[2]) / var_a;
+    if !(scale.is_finite() && scale > 0.0) {
+        return None;
+    }
+    let t = cb - scale * rot * ca;
+    let rq = UnitQuaternion::from_matrix(&rot);
+    for l in 0..st.leds.len() {
+        if prob.lay.led_block[l] != u32::MAX {
+            st.leds[l] = scale * rot * st.leds[l] + t;
+        }
+    }
+    for k in 0..st.p.len() {
+        st.p[k] = scale * rot * st.p[k] + t;
+        st.q[k] = rq * st.q[k];
+    }
+    Some((scale, rot, t))
+}
+
+/// The 3×3 diagonal blocks of `H⁻¹` for the unknowns from `first_led` on (3 per LED), `H` the
+/// upper triangle `vals` on pattern `sym`.
+///
+/// With the LEDs ordered after every knot (a fill-reducing order for the knots, AMD's, kept
+/// otherwise), `P·H·Pᵀ = L·Lᵀ` with `L = [[L₁₁, 0], [L₂₁, L₂₂]]` and the LED block of `H⁻¹` is
+/// `(L₂₂·L₂₂ᵀ)⁻¹ = L₂₂⁻ᵀ·L₂₂⁻¹`: its diagonal blocks are those of `Wᵀ·W`, `W = L₂₂⁻¹`, whose
+/// columns are solved from the dense trailing block of the factor alone (the inverse of the
+/// Schur complement on the LEDs, exactly; the knots' part of the factor is never touched again).
+fn led_marginals(sym: SymbolicSparseColMatRef<'_, usize>, vals: &[f64], first_led: usize, progress: &mut dyn FnMut(&str)) -> Result<Vec<Matrix3<f64>>> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::cholesky::llt::factor::LltRegularization;
+    use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, supernodal::SupernodalLltRef, SymbolicCholeskyRaw, SymmetricOrdering};
+    let n = sym.nrows();
+    let nl = n - first_led;
+    let fail = |what: &str| Error::invalid("batch covariance", what.to_string());
+    let amd = factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Amd, Default::default()).map_err(|e| fail(&format!("ordering failed: {e:?}")))?;
+    let order: Vec<usize> = match amd.perm() {
+        Some(p) => p.arrays().0.to_vec(),
+        None => (0..n).collect(),
+    };
+    let mut fwd: Vec<usize> = order.iter().copied().filter(|&v| v < first_led).collect();
+    fwd.extend(order.iter().copied().filter(|&v| v >= first_led));
+    let mut inv = vec![0usize; n];
+    for (i, &v) in fwd.iter().enumerate() {
+        inv[v] = i;
+    }
+    drop(amd);
+    let perm = faer::perm::PermRef::new_checked(&fwd, &inv, n);
+    let params = faer::sparse::linalg::cholesky::CholeskySymbolicParams { supernodal_flop_ratio_threshold: faer::sparse::linalg::SupernodalThreshold::FORCE_SUPERNODAL, ..Default::default() };
+    let symbolic = factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Custom(perm), params).map_err(|e| fail(&format!("symbolic factorisation failed: {e:?}")))?;
+    let par = faer::get_global_parallelism();
+    let mut l_values = vec![0.0; symbolic.len_val()];
+    {
+        let mut mem = MemBuffer::try_new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default())).map_err(|_| fail("out of memory"))?;
+        let mat = SparseColMatRef::new(sym, vals);
+        symbolic
+            .factorize_numeric_llt(&mut l_values, mat, Side::Upper, LltRegularization::default(), par, MemStack::new(&mut mem), Default::default())
+            .map_err(|e| Error::invalid("batch solver", format!("the normal matrix at the solution is not positive definite ({e:?}): the map is not determined by the readings and the gauge")))?;
+    }
+    // The permutation kept the LEDs last? (faer may reorder further; then the trailing block
+    // would not be the LEDs' and the figures would be wrong.)
+    if let Some(p) = symbolic.perm() {
+        let (f, _) = p.arrays();
+        if f[first_led..].iter().any(|&v| v < first_led) {
+            return Err(fail("the factorisation did not keep the LEDs last"));
+        }
+    }
+    let (fwd_final, inv_final): (Vec<usize>, Vec<usize>) = match symbolic.perm() {
+        Some(p) => (p.arrays().0.to_vec(), p.arrays().1.to_vec()),
+        None => ((0..n).collect(), (0..n).collect()),
+    };
+    let _ = fwd_final;
+    let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
+        return Err(fail("the factorisation is not supernodal; its LED block cannot be read"));
+    };
+    // L₂₂, dense.
+    let mut l22 = Mat::<f64>::zeros(nl, nl);
+    let lref = SupernodalLltRef::new(sn, &l_values);
+    for s in 0..sn.n_supernodes() {
+        let (b, e) = (sn.supernode_begin()[s], sn.supernode_end()[s]);
+        if e <= first_led {
+            continue;
+        }
+        let node = lref.supernode(s);
+        let m = node.val();
+        let pattern = node.pattern();
+        for c in b.max(first_led)..e {
+            let cj = c - b;
+            for r in c..e {
+                l22[(r - first_led, c - first_led)] = m[(r - b, cj)];
+            }
+            for (k, &r) in pattern.iter().enumerate() {
+                l22[(r - first_led, c - first_led)] = m[(e - b + k, cj)];
+            }
+        }
+    }
+    drop(l_values);
+    progress(&format!("covariance: the LED block of the factor, {nl} unknowns"));
+    // Columns of W = L₂₂⁻¹ for each LED's three unknowns, a chunk at a time; W is lower
+    // triangular, so the chunk's solve needs only the rows from its first column on.
+    let n_leds = nl / 3;
+    let mut out = vec![Matrix3::zeros(); n_leds];
+    // Positions (in the factor's order) of each LED's three unknowns.
+    let pos: Vec<[usize; 3]> = (0..n_leds).map(|b| std::array::from_fn(|a| inv_final[first_led + 3 * b + a] - first_led)).collect();
+    // Sort LEDs by their first position so a chunk's columns start late.
+    let mut order_leds: Vec<usize> = (0..n_leds).collect();
+    order_leds.sort_by_key(|&b| *pos[b].iter().min().expect("three"));
+    const CHUNK: usize = 128;
+    for (ci, chunk) in order_leds.chunks(CHUNK).enumerate() {
+        let start = chunk.iter().map(|&b| *pos[b].iter().min().expect("three")).min().expect("non-empty chunk");
+        let rows = nl - start;
+        let mut x = Mat::<f64>::zeros(rows, 3 * chunk.len());
+        for (j, &b) in chunk.iter().enumerate() {
+            for a in 0..3 {
+                x[(pos[b][a] - start, 3 * j + a)] = 1.0;
+            }
+        }
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(l22.as_ref().submatrix(start, start, rows, rows), x.as_mut(), par);
+        for (j, &b) in chunk.iter().enumerate() {
+            let w = x.as_ref().subcols(3 * j, 3);
+            let c = w.transpose() * w;
+            out[b] = Matrix3::from_fn(|r, cc| c[(r, cc)]);
+        }
+        if ci % 8 == 7 {
+            progress(&format!("covariance: {} of {n_leds} LEDs", ((ci + 1) * CHUNK).min(n_leds)));
+        }
+    }
+    Ok(out)
+}
+
 fn fit_check(prob: &Problem<'_>, st: &State) -> FitCheck {
     let opts = prob.opts;
     let mut chi2 = 0.0;
     let mut inliers = 0usize;
     let mut outliers = 0usize;
     let n_leds = prob.input.led_positions_m.len();
-    let mut per_led = vec![(0u32, 0.0f64); n_leds];
+    // Per LED: readings, gross readings, Σ χ² of the others.
+    let mut per_led = vec![(0u32, 0u32, 0.0f64); n_leds];
     for pl in &prob.placed {
         let cam = &prob.input.cameras[pl.r.ball as usize];
         let s2 = match linearize(pl, st, cam, &st.leds[pl.r.led as usize], false) {
@@ -904,11 +1104,11 @@ fn fit_check(prob: &Problem<'_>, st: &State) -> FitCheck {
         e.0 += 1;
         if s2.sqrt() > opts.outlier_sigma {
             outliers += 1;
-            e.1 += opts.outlier_sigma * opts.outlier_sigma;
+            e.1 += 1;
         } else {
             inliers += 1;
             chi2 += s2;
-            e.1 += s2;
+            e.2 += s2;
         }
     }
     let unknowns = prob.lay.n() as f64;
@@ -917,23 +1117,36 @@ fn fit_check(prob: &Problem<'_>, st: &State) -> FitCheck {
         + prob.led_priors.iter().map(|&(l, p, is)| ((st.leds[l as usize] - p) * is).norm_squared()).sum::<f64>();
     let dof = 2.0 * inliers as f64 + priors - unknowns;
     let chi2_per_dof = if dof > 0.0 { (chi2 + prior_chi2) / dof } else { f64::NAN };
-    let bad_leds: Vec<(u32, u32, f64)> = per_led
+    let bad_leds: Vec<(u32, u32, u32, f64)> = per_led
         .iter()
         .enumerate()
-        .filter(|(_, (n, s))| *n >= opts.check_min_readings && s / *n as f64 > opts.max_led_chi2_per_reading)
-        .map(|(l, (n, s))| (l as u32, *n, s / *n as f64))
+        .filter(|(_, (n, gross, s))| {
+            let good = n - gross;
+            *n >= opts.check_min_readings && (*gross as f64 > opts.max_led_outlier_fraction * *n as f64 || (good > 0 && s / good as f64 > opts.max_led_chi2_per_reading))
+        })
+        .map(|(l, (n, gross, s))| (l as u32, *n, *gross, if *n > *gross { s / (n - gross) as f64 } else { f64::NAN }))
         .collect();
+    let total = inliers + outliers;
+    let readings_fit = chi2_per_dof.is_finite() && outliers as f64 <= opts.max_outlier_fraction * total as f64 && chi2_per_dof <= opts.max_chi2_per_dof;
     let reason = if !(chi2_per_dof.is_finite()) {
         Some(format!("too few readings ({inliers}) for the {unknowns} unknowns: the fit cannot be judged"))
+    } else if outliers as f64 > opts.max_outlier_fraction * total as f64 {
+        Some(format!("{outliers} of {total} readings ({:.1} %) lie more than {} sigma from the solution (at most {:.1} % allowed)", 100.0 * outliers as f64 / total as f64, opts.outlier_sigma, 100.0 * opts.max_outlier_fraction))
     } else if chi2_per_dof > opts.max_chi2_per_dof {
-        Some(format!("the readings do not fit the solution: χ²/dof {chi2_per_dof:.2} > {} (their predicted noise would give ≈ 1)", opts.max_chi2_per_dof))
+        Some(format!("the readings do not fit the solution: chi2/dof {chi2_per_dof:.2} > {} (their predicted noise would give about 1)", opts.max_chi2_per_dof))
     } else if !bad_leds.is_empty() {
-        let list: Vec<String> = bad_leds.iter().take(10).map(|(l, n, s)| format!("LED {l} ({n} readings, χ² {s:.1} per reading)")).collect();
-        Some(format!("{} LEDs' readings do not fit their solved positions (more than {} per reading, ≈ 2 expected): {}", bad_leds.len(), opts.max_led_chi2_per_reading, list.join(", ")))
+        let list: Vec<String> = bad_leds.iter().take(10).map(|(l, n, gross, s)| format!("LED {l} ({n} readings, {gross} gross, chi2 {s:.1} per other reading)")).collect();
+        Some(format!(
+            "{} LEDs' readings do not fit their positions (more than {:.0} % gross, or chi2 above {} per reading where 2 is expected): {}",
+            bad_leds.len(),
+            100.0 * opts.max_led_outlier_fraction,
+            opts.max_led_chi2_per_reading,
+            list.join(", ")
+        ))
     } else {
         None
     };
-    FitCheck { readings_used: inliers + outliers, readings_outliers: outliers, chi2: chi2 + prior_chi2, dof, chi2_per_dof, bad_leds, passed: reason.is_none(), reason }
+    FitCheck { readings_used: total, readings_outliers: outliers, chi2: chi2 + prior_chi2, dof, chi2_per_dof, bad_leds, passed: reason.is_none(), readings_fit, reason }
 }
 
 /// Judge a map against the readings: the readings' fit with the LEDs held at `leds` (the
@@ -966,6 +1179,62 @@ mod tests {
                 let nb = (r0.inverse() * rb1).scaled_axis() / h;
                 assert!((na - da.column(i)).norm() < 1e-5, "α {al}: ∂/∂a column {i}: {na} vs {}", da.column(i));
                 assert!((nb - db.column(i)).norm() < 1e-5, "α {al}: ∂/∂b column {i}: {nb} vs {}", db.column(i));
+            }
+        }
+    }
+
+    #[test]
+    fn led_marginals_are_the_diagonal_blocks_of_the_inverse() {
+        use rand::{Rng, SeedableRng};
+        // A sparse SPD matrix: a chain of 8 "knots" (6 each) and 5 "LEDs" (3 each), each knot
+        // coupled to its neighbour and to two LEDs.
+        let (nk, nl) = (8usize, 5usize);
+        let n = 6 * nk + 3 * nl;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut a = nalgebra::DMatrix::<f64>::zeros(n, n);
+        for k in 0..nk {
+            let mut cols: Vec<usize> = (6 * k..6 * k + 6).collect();
+            if k + 1 < nk {
+                cols.extend(6 * (k + 1)..6 * (k + 1) + 6);
+            }
+            for l in [k % nl, (3 * k + 1) % nl] {
+                cols.extend(6 * nk + 3 * l..6 * nk + 3 * l + 3);
+            }
+            // Several random rows over these columns: JᵀJ is SPD on them.
+            for _ in 0..12 {
+                let row: Vec<f64> = cols.iter().map(|_| rng.gen_range(-1.0..1.0)).collect();
+                for (i, &ci) in cols.iter().enumerate() {
+                    for (j, &cj) in cols.iter().enumerate() {
+                        a[(ci, cj)] += row[i] * row[j];
+                    }
+                }
+            }
+        }
+        for i in 0..n {
+            a[(i, i)] += 0.1;
+        }
+        let mut col_ptr = vec![0usize];
+        let mut row_idx = Vec::new();
+        let mut vals = Vec::new();
+        for c in 0..n {
+            for r in 0..=c {
+                if a[(r, c)] != 0.0 {
+                    row_idx.push(r);
+                    vals.push(a[(r, c)]);
+                }
+            }
+            col_ptr.push(row_idx.len());
+        }
+        let sym = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+        let m = led_marginals(sym, &vals, 6 * nk, &mut |_| {}).unwrap();
+        let inv = a.clone().try_inverse().unwrap();
+        for l in 0..nl {
+            let v = 6 * nk + 3 * l;
+            for r in 0..3 {
+                for c in 0..3 {
+                    let want = inv[(v + r, v + c)];
+                    assert!((m[l][(r, c)] - want).abs() <= 1e-9 * want.abs().max(1e-3), "LED {l} ({r}, {c}): {} vs {want}", m[l][(r, c)]);
+                }
             }
         }
     }

@@ -54,8 +54,10 @@ def run(args: argparse.Namespace) -> int:
         options["knot_rate_hz"] = float(args.knot_rate_hz)
     result = interruptible(batch.smooth, args.recording, leds=args.leds, ball=args.ball, options=options or None, progress=not args.quiet)
     fit = result["fit"]
-    if not fit["passed"]:
+    if not fit["readings_fit"]:
         raise ValueError(f"{args.recording}: the smoothed trajectory was not written to {args.out}: {fit['reason']}")
+    if not fit["passed"]:
+        print(f"hiball smooth: warning: {fit['reason']}; those LEDs' readings weigh less (robust loss) or are dropped", file=sys.stderr)
     ident = result["identity"]
     header = TUM_HEADER + (f"# identity: {json.dumps(ident, sort_keys=True)}\n" if ident is not None else "")
     traj = motion.Trajectory(np.asarray(result["t_s"], float), np.asarray(result["position_m"], float), np.asarray(result["quat_xyzw"], float))
@@ -67,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
         "readings": int(result["readings"]),
         "readings_outliers": int(fit["readings_outliers"]),
         "chi2_per_dof": fit["chi2_per_dof"],
+        "bad_leds": len(fit["bad_leds"]),
         "iterations": len(result["iterations"]),
         "wall_seconds": float(result["wall_seconds"]),
         "truth": False,

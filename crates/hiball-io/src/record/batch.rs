@@ -89,6 +89,7 @@ pub fn survey_data(rec: &Recording) -> Result<SurveyData> {
     let input = BatchInput {
         cameras,
         led_positions_m: design_m.clone(),
+        led_start_m: None,
         gauge: Gauge::DesignPrior { sigma_m: meta.tracker.led_sigma_m },
         readings,
         initial,
