@@ -62,14 +62,17 @@ def main() -> int:
     a_map = np.asarray(design_run["led_positions_m"])[read]
     b_map = np.asarray(ref_run["led_positions_m"])[read]
     between = metrics.rigid_fit(a_map, b_map)
-    theory = metrics.rigid_fit(design[read], true[read])
-    mean_err = (true[read] - design[read]).mean(axis=0)
-    n = int(read.sum())
+    # The design gauge puts the map's frame on the design's over every LED solved for: off the
+    # truth by the similarity between the design and the truth over those LEDs.
+    solved = counts > 0
+    theory = metrics.rigid_fit(design[solved], true[solved])
+    mean_err = (true[solved] - design[solved]).mean(axis=0)
+    n = int(solved.sum())
+    sigma_true = float(json.loads(the_lab.config_json())["led_error_sigma_m"])
     print(
-        f"the two maps differ by {between['translation_m'] * 1e3:.4f} mm, {between['rotation_deg']:.5f} deg (rigid fit over the {n} LEDs read >= 50 times); "
-        f"the design differs from the truth by {theory['translation_m'] * 1e3:.4f} mm, {theory['rotation_deg']:.5f} deg over the same LEDs "
-        f"(mean installation error {np.linalg.norm(mean_err) * 1e3:.4f} mm; expected sigma_true*sqrt(3/N) = "
-        f"{float(json.loads(the_lab.config_json())['led_error_sigma_m']) * 1e3 * math.sqrt(3.0 / n):.4f} mm)"
+        f"the two maps differ by {between['translation_m'] * 1e3:.4f} mm, {between['rotation_deg']:.5f} deg (rigid fit over the {int(read.sum())} LEDs read >= 50 times); "
+        f"theory: the design differs from the truth over the {n} LEDs solved for by {theory['translation_m'] * 1e3:.4f} mm, {theory['rotation_deg']:.5f} deg "
+        f"(mean installation error {np.linalg.norm(mean_err) * 1e3:.4f} mm; expected sigma_true*sqrt(3/N) = {sigma_true * 1e3 * math.sqrt(3.0 / n):.4f} mm)"
     )
     return 0
 

@@ -43,6 +43,11 @@ use crate::filter::measurement_jacobian;
 use hiball_models::ball::{CameraModel, ViewId};
 use hiball_models::{Error, Result};
 
+/// With [`Gauge::Reference`], the prior on every LED that is not a reference, metres per axis:
+/// chosen, wide enough to fix nothing the readings measure (a 3 m room), narrow enough that an LED
+/// read from one place only keeps a finite depth.
+const REFERENCE_FREE_SIGMA_M: f64 = 1.0;
+
 /// One reading: what the measurement chain made of one LED flash seen by one view.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reading {
@@ -624,6 +629,15 @@ impl<'a> Problem<'a> {
                 }
                 if out.len() < 3 {
                     return Err(Error::invalid("reference LEDs", format!("{} read reference LEDs; at least 3 not in a line are needed to fix the map's position, rotation and scale", out.len())));
+                }
+                // Every other LED gets a prior at its design position so wide that it fixes
+                // nothing the readings measure (its weight is ≈ 1e-9 of a reference's), but an
+                // LED read from one place only still has a depth.
+                let refs: std::collections::HashSet<u32> = out.iter().map(|r| r.0).collect();
+                for l in 0..n_leds {
+                    if lay.led_block[l] != u32::MAX && !refs.contains(&(l as u32)) {
+                        out.push((l as u32, input.led_positions_m[l], 1.0 / REFERENCE_FREE_SIGMA_M));
+                    }
                 }
                 out
             }
