@@ -82,7 +82,7 @@ def main() -> int:
         w, _ = run(hb + ["simulate", "--path", "walk", "--duration", "60", "--seed", s, *extra, "--json"])
         c, _ = run(hb + ["coupon", "--seed", s, *(extra if path else ["--led-map", "design"]), "--json"])
         cm = c["mean_error_mm"]
-        print(f"map {name}: walk 60 s position RMSE {w['position_rmse_mm']:.3f} mm, noise {w.get('noise_position_std_mm', float('nan'))}; coupon mean {cm} mm")
+        print(f"map {name}: walk 60 s position RMSE {w['position_rmse_mm']:.3f} mm, noise {w.get('noise_position_std_mm', float('nan')):.3f} mm; coupon mean {cm:.3f} mm")
     for p in [x for x in a.smooth_paths.split(",") if x]:
         r = os.path.join(work, f"{os.path.basename(p).replace('.tum', '')}.mcap")
         run(hb + ["simulate", "--path", p, "--duration", str(a.smooth_duration), "--seed", s, "--record", r, "--json"])

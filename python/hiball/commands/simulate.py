@@ -669,6 +669,8 @@ def scenario_table(s: dict[str, Any]) -> str:
 def run_scenario_command(args: argparse.Namespace) -> int:
     if args.out:
         raise ValueError("--out is not available with --scenario (use hiball.lab.run_scenario for the log)")
+    if args.record:
+        raise ValueError("--record is not available with --scenario (record a run of --path instead)")
     if args.scenario == "list":
         if args.json:
             print(json.dumps(lab_mod.scenarios()))
