@@ -25,7 +25,7 @@ import numpy as np
 
 from . import motion
 from .fileio import read_text
-from .types import AcquireResult, F64Array, ScenarioRun, SimulationRun, StepEstimate, StreamedRun, TrackerStats, U32Array
+from .types import AcquireResult, F64Array, PoseAt, ScenarioRun, SimulationRun, StepEstimate, StreamedRun, TrackerStats, U32Array
 from ._hiball import (
     CameraModel,
     Ceiling,
@@ -423,6 +423,7 @@ def simulate_streamed(
     tum_dir: str | os.PathLike[str] | None = None,
     tum_ball: int | None = None,
     tum_header: str = "",
+    predict_ms: Sequence[float] | None = None,
     record: str | os.PathLike[str] | None = None,
     record_notes: dict[str, Any] | None = None,
     **options: Any,
@@ -438,12 +439,17 @@ def simulate_streamed(
     :func:`simulate` returns them). With ``tum_dir`` (an existing folder) ``estimate.tum`` and
     ``truth.tum`` of ball ``tum_ball`` (default: the scored ball) are written there as the run goes, each starting with
     ``tum_header`` (``#`` comment lines), and appear under those names only when the run has
-    succeeded (``tum_files`` gives their paths). With ``record`` (a file that must not exist
-    yet) the run is recorded as ``hiball serve --record`` records it (MCAP: metadata, every
-    measurement and estimate, LED snapshots; ``record_notes`` go into its metadata's notes), at
-    simulation speed; the file appears under its name only when the run has succeeded, and
-    ``record`` in the result says what it holds. Also ``stats``, ``run_metrics``, the final LED
-    database and ``wall_seconds``, as :func:`simulate`."""
+    succeeded (``tum_files`` gives their paths). With ``predict_ms`` (look-aheads in ms, each
+    > 0 and at most 100) the scored ball's predicted poses that far ahead are scored against the
+    truth after every estimate in lock (``hiball::sim::predict``): ``prediction`` is a list with
+    one entry per look-ahead — the tracker's :meth:`Tracker.pose_at <hiball._hiball.Tracker.pose_at>`
+    at the top level, the constant-velocity extrapolation under ``baseline``, no prediction under
+    ``hold`` (millimetres and degrees: mean, RMS, 99th percentile). Also ``stats``,
+    ``run_metrics``. With ``record`` (a file that must not exist yet) the run is recorded as
+    ``hiball serve --record`` records it (MCAP: metadata, every measurement and estimate, LED
+    snapshots; ``record_notes`` go into its metadata's notes), at simulation speed; the file
+    appears under its name only when the run has succeeded, and ``record`` in the result says
+    what it holds. Also the final LED database and ``wall_seconds``, as :func:`simulate`."""
     if the_lab.now_s > 0.0:
         raise ValueError(
             f"the_lab: this Lab has already run ({the_lab.now_s:.3f} s of its clock are spent) and a run starts at time 0; "
@@ -460,12 +466,15 @@ def simulate_streamed(
             the_lab, json.dumps(cfg), json.dumps(opts), db_json, camera_model, led_database_source=source,
             score_options_json=json.dumps(dict(score or {})), keep_log=bool(keep_log),
             tum_dir=os.fspath(tum_dir) if tum_dir is not None else None, tum_ball=None if tum_ball is None else int(tum_ball), tum_header=tum_header,
+            predict_ms=None if predict_ms is None else [float(v) for v in predict_ms],
             record=os.fspath(record) if record is not None else None,
             record_notes_json=json.dumps(record_notes) if record_notes is not None else None,
         )
     )
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))
     out["score"] = json.loads(out.pop("score_json"))
+    if "prediction_json" in out:
+        out["prediction"] = json.loads(out.pop("prediction_json"))
     return cast(StreamedRun, out)
 
 
@@ -576,6 +585,17 @@ class Tracker:
     def pose(self, ball: int = 0) -> tuple[list[float], list[float]]:
         """Current ``(position, quat_xyzw)`` estimate."""
         return self._inner.pose(ball)
+
+    def pose_at(self, t_s: float, ball: int = 0) -> PoseAt:
+        """The pose of ``ball`` and its covariance at device time ``t_s`` (OpenXR's
+        ``xrLocateSpace`` at a predicted display time): in the past (down to one second before
+        the last estimate) interpolated between the kept estimates, at the last estimate's time
+        that estimate, up to 100 ms after it predicted by the filter's own process model (mean
+        and covariance, the filter unchanged). A dict: ``position_m``, ``quat_xyzw``, the
+        velocities, ``covariance`` (6×6: position in m, then orientation as a ball-frame rotation
+        vector in rad; in the past its diagonal), ``time`` (``past``, ``now`` or ``predicted``)
+        and the lock ``state``. A ``t_s`` out of range is a :class:`ValueError` naming it."""
+        return self._inner.pose_at(float(t_s), int(ball))
 
     def led_estimates(self) -> tuple[F64Array, U32Array]:
         """Estimated LED positions (N, 3) and update counts (N,)."""

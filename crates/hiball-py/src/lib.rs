@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 
 mod ball;
 mod batch;
+mod bound;
 mod ceiling;
 mod cib;
 mod errors;
@@ -23,6 +24,7 @@ fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     ball::register(m)?;
     batch::register(m)?;
+    bound::register(m)?;
     ceiling::register(m)?;
     sensor::register(m)?;
     motion::register(m)?;
