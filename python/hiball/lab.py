@@ -424,6 +424,8 @@ def simulate_streamed(
     tum_ball: int | None = None,
     tum_header: str = "",
     predict_ms: Sequence[float] | None = None,
+    record: str | os.PathLike[str] | None = None,
+    record_notes: dict[str, Any] | None = None,
     **options: Any,
 ) -> StreamedRun:
     """:func:`simulate` scored as it runs, in Rust, in memory that does not grow with
@@ -443,7 +445,11 @@ def simulate_streamed(
     one entry per look-ahead — the tracker's :meth:`Tracker.pose_at <hiball._hiball.Tracker.pose_at>`
     at the top level, the constant-velocity extrapolation under ``baseline``, no prediction under
     ``hold`` (millimetres and degrees: mean, RMS, 99th percentile). Also ``stats``,
-    ``run_metrics``, the final LED database and ``wall_seconds``, as :func:`simulate`."""
+    ``run_metrics``. With ``record`` (a file that must not exist yet) the run is recorded as
+    ``hiball serve --record`` records it (MCAP: metadata, every measurement and estimate, LED
+    snapshots; ``record_notes`` go into its metadata's notes), at simulation speed; the file
+    appears under its name only when the run has succeeded, and ``record`` in the result says
+    what it holds. Also the final LED database and ``wall_seconds``, as :func:`simulate`."""
     if the_lab.now_s > 0.0:
         raise ValueError(
             f"the_lab: this Lab has already run ({the_lab.now_s:.3f} s of its clock are spent) and a run starts at time 0; "
@@ -461,6 +467,8 @@ def simulate_streamed(
             score_options_json=json.dumps(dict(score or {})), keep_log=bool(keep_log),
             tum_dir=os.fspath(tum_dir) if tum_dir is not None else None, tum_ball=None if tum_ball is None else int(tum_ball), tum_header=tum_header,
             predict_ms=None if predict_ms is None else [float(v) for v in predict_ms],
+            record=os.fspath(record) if record is not None else None,
+            record_notes_json=json.dumps(record_notes) if record_notes is not None else None,
         )
     )
     out["run_metrics"] = json.loads(out.pop("run_metrics_json"))

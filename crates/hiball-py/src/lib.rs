@@ -5,6 +5,7 @@
 use pyo3::prelude::*;
 
 mod ball;
+mod batch;
 mod bound;
 mod ceiling;
 mod cib;
@@ -22,6 +23,7 @@ fn _hiball(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     ball::register(m)?;
+    batch::register(m)?;
     bound::register(m)?;
     ceiling::register(m)?;
     sensor::register(m)?;

@@ -29,6 +29,7 @@
 //!   to a list of sinks, scored only where a truth exists.
 
 pub mod acquire;
+pub mod batch;
 pub mod bound;
 pub mod collinearity;
 pub mod filter;
