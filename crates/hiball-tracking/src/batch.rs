@@ -40,6 +40,7 @@ use faer::{Mat, Side};
 use nalgebra::{Isometry3, Matrix3, SMatrix, Translation3, UnitQuaternion, Vector3};
 
 use crate::filter::measurement_jacobian;
+use crate::filter::{right_jacobian, skew};
 use hiball_models::ball::{CameraModel, ViewId};
 use hiball_models::{Error, Result};
 
@@ -280,21 +281,6 @@ impl BatchSolution {
     }
 }
 
-fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
-}
-
-/// Right Jacobian of SO(3).
-fn jr(phi: &Vector3<f64>) -> Matrix3<f64> {
-    let th2 = phi.norm_squared();
-    let k = skew(phi);
-    if th2 < 1e-10 {
-        return Matrix3::identity() - 0.5 * k + (1.0 / 6.0) * k * k;
-    }
-    let th = th2.sqrt();
-    Matrix3::identity() - (1.0 - th.cos()) / th2 * k + (th - th.sin()) / (th2 * th) * k * k
-}
-
 /// Inverse right Jacobian of SO(3).
 fn jr_inv(phi: &Vector3<f64>) -> Matrix3<f64> {
     let th2 = phi.norm_squared();
@@ -315,7 +301,7 @@ fn interpolate(pa: &Vector3<f64>, ra: &UnitQuaternion<f64>, pb: &Vector3<f64>, r
     let e = UnitQuaternion::from_scaled_axis(aw);
     let r = ra * e;
     let p = pa + al * (pb - pa);
-    let jra = jr(&aw);
+    let jra = right_jacobian(&aw);
     let ji = jr_inv(&w);
     // δR/δa = Exp(αω)ᵀ − α·J_r(αω)·J_l⁻¹(ω), J_l⁻¹(ω) = J_r⁻¹(ω)ᵀ; δR/δb = α·J_r(αω)·J_r⁻¹(ω).
     let da = e.to_rotation_matrix().into_inner().transpose() - al * jra * ji.transpose();

@@ -30,3 +30,5 @@ pub use leds::{LedDatabase, LedEstimate};
 pub use scaat::{
     measurement_jacobian, predict_uv, FilterParams, SHIPPED_TUNING_JSON, Observation, Rejection, ScaatFilter, UpdateOutcome, UpdateStats, STATE_DIM,
 };
+/// The SO(3) helpers the batch solver shares with the filter.
+pub(crate) use scaat::{right_jacobian, skew};

@@ -281,13 +281,13 @@ impl UpdateStats {
 }
 
 /// Skew-symmetric cross-product matrix `[a]×`.
-fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
+pub(crate) fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
 }
 
 /// Right Jacobian of SO(3), `J_r(φ)`: `exp(φ + δ) ≈ exp(φ)·exp(J_r(φ)·δ)` (Solà, Deray &
 /// Atchuthan 2018, eq. (143)).
-fn right_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
+pub(crate) fn right_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
     let th2 = phi.norm_squared();
     let k = skew(phi);
     if th2 < 1e-10 {
