@@ -137,12 +137,7 @@ def survey_scores(result: dict[str, Any], the_lab: Any, min_readings: int = metr
     final = np.asarray(result["led_positions_m"], float)
     cal = metrics.led_calibration(design, true, final, counts, min_readings)
     out: dict[str, Any] = {
-        "led_error_rms_mm_initial": cal["initial_rms_mm"],
-        "led_error_rms_mm_final": cal["final_rms_mm"],
-        "led_error_rms_mm_initial_all_measured": cal["initial_rms_mm_all_measured"],
-        "led_error_rms_mm_final_all_measured": cal["final_rms_mm_all_measured"],
-        "led_error_rms_mm_initial_rigid": cal["initial_rms_mm_rigid"],
-        "led_error_rms_mm_final_rigid": cal["final_rms_mm_rigid"],
+        **metrics.led_error_fields(cal),
         "frame_offset_mm": cal["final_rigid_translation_mm"],
         "frame_rotation_deg": cal["final_rigid_rotation_deg"],
         "leds_read": cal["leds_measured"],

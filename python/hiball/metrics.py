@@ -43,6 +43,7 @@ what is available, so that short runs still give figures.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any, cast
 
 import numpy as np
@@ -305,6 +306,17 @@ def rigid_fit(a_m: np.ndarray, b_m: np.ndarray) -> dict[str, Any]:
 
 
 
+def led_error_fields(cal: Mapping[str, Any]) -> dict[str, float]:
+    """The LED map's error figures of :func:`led_calibration`'s result under the names every
+    command's JSON gives them (``led_error_rms_mm_initial``, ``..._final``, each also over all
+    measured LEDs and after a rigid fit)."""
+    return {
+        f"led_error_rms_mm_{when}{over}": cal[f"{when}_rms_mm{over}"]
+        for over in ("", "_all_measured", "_rigid")
+        for when in ("initial", "final")
+    }
+
+
 def led_calibration(
     design_m: np.ndarray, true_m: np.ndarray, final_m: np.ndarray, measured: np.ndarray, min_updates: int = MIN_LED_UPDATES
 ) -> dict[str, Any]:
@@ -464,12 +476,7 @@ def summarize(
         "noise_position_std_mm_per_axis": noise["position_std_mm_per_axis"],
         "noise_orientation_std_deg_per_axis": noise["orientation_std_deg_per_axis"],
         "noise_method": noise["method"],
-        "led_error_rms_mm_initial": cal["initial_rms_mm"],
-        "led_error_rms_mm_final": cal["final_rms_mm"],
-        "led_error_rms_mm_initial_all_measured": cal["initial_rms_mm_all_measured"],
-        "led_error_rms_mm_final_all_measured": cal["final_rms_mm_all_measured"],
-        "led_error_rms_mm_initial_rigid": cal["initial_rms_mm_rigid"],
-        "led_error_rms_mm_final_rigid": cal["final_rms_mm_rigid"],
+        **led_error_fields(cal),
         "led_map_rotation_deg": cal["final_rigid_rotation_deg"],
         "led_map_translation_mm": cal["final_rigid_translation_mm"],
         "leds_measured": cal["leds_measured"],
