@@ -820,7 +820,7 @@ def run_on_device(args: argparse.Namespace) -> int:
             ident = record_mod.read(args.device[len("replay:"):])["metadata"].get("identity")
         else:
             ident = json.loads(_hiball.identity_for_ceiling(_hiball.Ceiling.unc_default(), None))
-        header = "# hiball trajectory: world_from_ball, t tx ty tz qx qy qz qw (s, m, Hamilton quaternion w last)\n"
+        header = TUM_HEADER
         if ident is not None:
             header += f"# identity: {json.dumps(ident, sort_keys=True)}\n"
         write_text_atomic(path, _hiball.seal_text(header + "\n".join(rows) + "\n"))

@@ -18,9 +18,8 @@ from .. import batch, motion
 from .._hiball import seal_text
 from ..fileio import check_output_set, write_text_atomic
 from ._checks import input_file, interruptible, output_file
+from .simulate import TUM_HEADER
 
-#: The first comment line of the TUM file (as ``hiball simulate --out`` writes it).
-TUM_HEADER = "# hiball trajectory: world_from_ball, t tx ty tz qx qy qz qw (s, m, Hamilton quaternion w last)\n"
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
