@@ -4,6 +4,7 @@
 
 use hiball::device::Hardware;
 use hiball::motion::{generated_path, Room};
+use hiball::sim::predict::rotation_angle_rad as angle_rad;
 use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
 use hiball::tracker::{Estimate, PoseTime, Tracker, TrackerConfig, MAX_PREDICTION_S, POSE_HISTORY_S};
 use hiball::ceiling::Ceiling;
@@ -20,11 +21,6 @@ fn walking(steps: usize) -> (Lab, Tracker, Vec<Estimate>) {
         estimates.push(tracker.step(&mut lab).unwrap());
     }
     (lab, tracker, estimates)
-}
-
-fn angle_rad(a: &nalgebra::UnitQuaternion<f64>, b: &nalgebra::UnitQuaternion<f64>) -> f64 {
-    let d = a.inverse() * b;
-    2.0 * d.imag().norm().atan2(d.w.abs())
 }
 
 #[test]

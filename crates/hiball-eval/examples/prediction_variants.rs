@@ -12,17 +12,13 @@
 use hiball::ceiling::Ceiling;
 use hiball::device::Hardware;
 use hiball::motion::{generated_path, Room};
+use hiball::sim::predict::rotation_angle_rad;
 use hiball::sim::{start_tracker, Lab, LabConfig, RunOptions};
 use hiball::tracker::TrackerConfig;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 const LOOKAHEADS_MS: [f64; 3] = [20.0, 50.0, 100.0];
 const TAUS_S: [f64; 4] = [0.05, 0.1, 0.2, 0.4];
-
-fn angle(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
-    let d = a.inverse() * b;
-    2.0 * d.imag().norm().atan2(d.w.abs())
-}
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -67,7 +63,7 @@ fn main() {
                     for (j, p) in poses.iter().enumerate() {
                         let s = &mut sums[j][k];
                         s.0 += (p.translation.vector - tp.translation.vector).norm_squared();
-                        s.1 += angle(&tp.rotation, &p.rotation).powi(2);
+                        s.1 += rotation_angle_rad(&tp.rotation, &p.rotation).powi(2);
                         s.2 += 1;
                     }
                 }
