@@ -79,6 +79,8 @@ BAD_INPUT = [
     ("survey", ["existing.mcap", "--out", "leds.json"], ["existing.mcap", "not an MCAP file"]),
     ("smooth", ["missing.mcap", "--out", "s.tum"], ["missing.mcap"]),
     ("smooth", ["existing.mcap", "--out", "s.tum"], ["existing.mcap", "not an MCAP file"]),
+    ("survey", ["existing.mcap", "--out", "leds.json", "--knot-rate-hz", "nan"], ["--knot-rate-hz", "finite number > 0"]),
+    ("smooth", ["existing.mcap", "--out", "s.tum", "--knot-rate-hz", "-1"], ["--knot-rate-hz", "finite number > 0"]),
     ("site", ["show", "missing"], ["missing", "does not exist"]),
     ("site", ["init", "afile"], ["afile", "not a directory"]),
     ("cib-device", ["--site", "missing"], ["missing"]),

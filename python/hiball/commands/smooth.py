@@ -18,7 +18,7 @@ from .. import batch, motion
 from .._hiball import seal_text
 from ..fileio import check_output_set, write_text_atomic
 from ._checks import input_file, interruptible, output_file
-from .simulate import TUM_HEADER
+from .simulate import TUM_HEADER, positive_float
 
 
 
@@ -37,7 +37,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--out", type=output_file, required=True, metavar="FILE.tum", help="the smoothed trajectory to write")
     p.add_argument("--leds", type=input_file, default=None, metavar="FILE", help="hold the LEDs at this LED database (hiball survey --out, or simulate --out DIR/leds.json) instead of the recording's final one")
     p.add_argument("--ball", type=int, default=0, metavar="N", help="the ball to write (default 0)")
-    p.add_argument("--knot-rate-hz", type=float, default=None, metavar="HZ", help="trajectory knots per second (default: the solver's, 100)")
+    p.add_argument("--knot-rate-hz", type=positive_float, default=None, metavar="HZ", help=f"trajectory knots per second (default: the solver's, {batch.batch_options_default('smooth')['knot_rate_hz']:g})")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)

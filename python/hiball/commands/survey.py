@@ -14,6 +14,7 @@ from typing import Any
 from .. import batch
 from ..fileio import write_text_atomic
 from ._checks import input_file, interruptible, output_file
+from .simulate import positive_float
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -34,7 +35,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "--reference", type=input_file, default=None, metavar="FILE.json",
         help='fix the map by surveyed reference LEDs instead of the design prior: {"format": "hiball-reference-leds", "leds": [{"led": 0, "position_m": [x, y, z], "sigma_m": 1e-4}, ...]} (at least 3 read LEDs, not in a line)',
     )
-    p.add_argument("--knot-rate-hz", type=float, default=None, metavar="HZ", help="trajectory knots per second (default: the solver's, 100)")
+    p.add_argument("--knot-rate-hz", type=positive_float, default=None, metavar="HZ", help=f"trajectory knots per second (default: the solver's, {batch.batch_options_default('survey')['knot_rate_hz']:g})")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run)
